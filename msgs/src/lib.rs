@@ -1,0 +1,1 @@
+//! Subscriber-facing message types (filled in by the daemon issue).

@@ -1,0 +1,1 @@
+//! stairsense: algorithms.
