@@ -1,1 +1,2 @@
 //! stairsense: algorithms.
+pub mod polar;
