@@ -1,2 +1,5 @@
 //! stairsense: algorithms.
 pub mod polar;
+pub mod inspect;
+pub mod viz;
+pub mod replay_report;

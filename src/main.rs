@@ -1,1 +1,236 @@
-fn main() {}
+//! The `stairsense` command line: one binary, one subcommand per job.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use stairsense::{inspect, polar, replay_report};
+use stairsense_drivers::dump::DumpReader;
+use stairsense_drivers::{FrameSource, PixelFormat};
+use stairsense_hw_mocks::faults::{FaultPlan, FaultySource};
+use stairsense_hw_mocks::replay::{ReplayOptions, ReplaySource, ReplayTiming};
+use stairsense_hw_mocks::synth::{self, Scene, SynthConfig};
+
+#[derive(Parser)]
+#[command(name = "stairsense", version, about = "Stair perception for a lower-limb exoskeleton: polarization + TOF")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Render a synthetic scene as a raw sensor dump, with ground truth.
+    Synth(SynthArgs),
+    /// Summarise a dump, or draw one of its frames as PNGs.
+    Inspect(InspectArgs),
+    /// Replay a dump through the driver trait and the polarization core.
+    Replay(ReplayArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCmd),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum PixelFormatArg {
+    Mono8,
+    Mono12,
+    Mono12p,
+}
+
+#[derive(clap::Args)]
+struct SynthArgs {
+    /// upstairs, downstairs, flat, wall, ramp, curb, vplate, checkerboard
+    #[arg(long)]
+    scene: String,
+    #[arg(long, default_value_t = 30)]
+    frames: u32,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Also render the right camera of the 50 mm stereo pair.
+    #[arg(long)]
+    right: bool,
+    #[arg(long, value_enum, default_value = "mono8")]
+    pixel_format: PixelFormatArg,
+    /// Start distance to the scene, metres.
+    #[arg(long)]
+    distance_m: Option<f64>,
+    /// Render without sensor noise (for exactness checks).
+    #[arg(long)]
+    no_noise: bool,
+    /// Dense depth and normal truth every N-th frame (0: never).
+    #[arg(long, default_value_t = 10)]
+    dense_every: u32,
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct InspectArgs {
+    file: PathBuf,
+    /// Machine-readable summary.
+    #[arg(long)]
+    json: bool,
+    /// Draw this pol_left frame (needs --out).
+    #[arg(long, requires = "out")]
+    frame: Option<u64>,
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct ReplayArgs {
+    dump: PathBuf,
+    /// As fast as possible instead of the recorded timing.
+    #[arg(long)]
+    fast: bool,
+    /// Start again at the end (use with --max-frames).
+    #[arg(long = "loop")]
+    looping: bool,
+    #[arg(long)]
+    max_frames: Option<u64>,
+    /// Inject faults, e.g. "drop%10,truncate@3:100,stall@20:300ms".
+    #[arg(long, default_value = "")]
+    faults: String,
+    #[arg(long, default_value_t = 0)]
+    fault_seed: u64,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Subcommand)]
+enum BenchCmd {
+    /// Polarization decoding chains on a raw PNG or a dump's first frame.
+    Polar {
+        file: PathBuf,
+        #[arg(long)]
+        json: bool,
+        /// Timed iterations per chain.
+        #[arg(long, default_value_t = 20)]
+        iterations: usize,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match dispatch(cli.cmd) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // The one place errors are reported: the whole context chain, once.
+            tracing::error!("{e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn dispatch(cmd: Cmd) -> Result<()> {
+    match cmd {
+        Cmd::Synth(a) => synth_cmd(a),
+        Cmd::Inspect(a) => inspect_cmd(a),
+        Cmd::Replay(a) => replay_cmd(a),
+        Cmd::Bench(BenchCmd::Polar { file, json, iterations }) => bench_polar(file, json, iterations),
+    }
+}
+
+fn synth_cmd(a: SynthArgs) -> Result<()> {
+    let scene: Scene = a.scene.parse().with_context(|| format!("--scene {}", a.scene))?;
+    let cfg = SynthConfig {
+        scene,
+        frames: a.frames,
+        seed: a.seed,
+        right: a.right,
+        pixel_format: match a.pixel_format {
+            PixelFormatArg::Mono8 => PixelFormat::Mono8,
+            PixelFormatArg::Mono12 => PixelFormat::Mono12,
+            PixelFormatArg::Mono12p => PixelFormat::Mono12p,
+        },
+        distance_m: a.distance_m,
+        noise: !a.no_noise,
+        dense_every: a.dense_every,
+        ..SynthConfig::default()
+    };
+    let report = synth::synthesize(&cfg, &a.output).with_context(|| format!("rendering {}", a.output.display()))?;
+    println!(
+        "{}: {} frames ({} polarization, {} TOF), {:.1} MB in {:.1} s",
+        a.output.display(),
+        report.frames,
+        report.pol_frames,
+        report.tof_frames,
+        report.bytes as f64 / 1e6,
+        report.render_ms / 1e3
+    );
+    Ok(())
+}
+
+fn inspect_cmd(a: InspectArgs) -> Result<()> {
+    let reader = DumpReader::open(&a.file)?;
+    if let (Some(frame), Some(out)) = (a.frame, &a.out) {
+        let paths = inspect::render_frame(&reader, frame, out)?;
+        for p in paths {
+            println!("wrote {}", p.display());
+        }
+        return Ok(());
+    }
+    let summary = inspect::summarize(&reader)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{summary}");
+    }
+    Ok(())
+}
+
+fn replay_cmd(a: ReplayArgs) -> Result<()> {
+    let opts = ReplayOptions {
+        timing: if a.fast { ReplayTiming::Fast } else { ReplayTiming::Recorded },
+        looping: a.looping,
+        ..ReplayOptions::default()
+    };
+    let replay = ReplaySource::open(&a.dump, opts)?;
+    let plan = FaultPlan::parse(&a.faults, a.fault_seed).context("--faults")?;
+    let mut source: Box<dyn FrameSource> =
+        if plan.rules.is_empty() { Box::new(replay) } else { Box::new(FaultySource::new(replay, plan)) };
+    let report = replay_report::run(source.as_mut(), a.max_frames)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{report}");
+    }
+    Ok(())
+}
+
+fn bench_polar(file: PathBuf, json: bool, iterations: usize) -> Result<()> {
+    let raw = if file.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
+        polar::io::load_png(&file, stairsense_drivers::MosaicLayout::IMX250MZR)?
+    } else {
+        first_pol_frame(&file)?
+    };
+    let view = raw.view()?;
+    let opts = polar::BenchOptions { iterations, ..polar::BenchOptions::default() };
+    let report = polar::run_polar_bench(&view, &opts)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{report}");
+    }
+    Ok(())
+}
+
+fn first_pol_frame(path: &std::path::Path) -> Result<polar::RawImage> {
+    use stairsense_drivers::dump::DumpRecord;
+    let reader = DumpReader::open(path)?;
+    let mut cur = reader.cursor();
+    while let Some(rec) = cur.next() {
+        if let DumpRecord::Frame { meta, data } = rec? {
+            if let (true, Some(layout)) = (meta.stream.is_polarization(), meta.layout) {
+                return Ok(polar::RawImage { data: data.to_vec(), width: meta.width, height: meta.height, format: meta.pixel_format, layout });
+            }
+        }
+    }
+    anyhow::bail!("{}: no polarization frame in this dump", path.display())
+}

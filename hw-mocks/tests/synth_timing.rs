@@ -8,6 +8,15 @@ use std::time::Instant;
 use stairsense_drivers::PixelFormat;
 use stairsense_hw_mocks::synth::{synthesize, PolEye, PolRenderer, PolTruth, Scene, SceneModel, SynthConfig, TofRenderer};
 
+/// Process CPU time (user + system), seconds, from /proc/self/stat.
+fn cpu_s() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let rest = s.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let t = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (t(11) + t(12)) / 100.0
+}
+
 fn pgm(path: &std::path::Path, w: usize, h: usize, px: &[u8]) {
     let mut f = std::fs::File::create(path).unwrap();
     write!(f, "P5\n{w} {h}\n255\n").unwrap();
@@ -23,10 +32,12 @@ fn thirty_frame_dump_timing() {
     let model = SceneModel::build(&cfg).unwrap();
     let pol = PolRenderer::new(&model, PolEye::Left).unwrap();
     let mut raw = vec![0u8; pol.raw_len()];
-    for _ in 0..2 {
-        let t = Instant::now();
-        pol.render(3, &mut raw, None, None).unwrap();
-        println!("pol frame: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
+    for _ in 0..3 {
+        let (t, c) = (Instant::now(), cpu_s());
+        for k in 0..5 {
+            pol.render(k, &mut raw, None, None).unwrap();
+        }
+        println!("pol frame: {:.1} ms wall, {:.1} ms cpu", t.elapsed().as_secs_f64() * 200.0, (cpu_s() - c) * 200.0);
     }
     let mut truth = PolTruth::new(pol.width(), pol.height());
     let t = Instant::now();
@@ -43,9 +54,9 @@ fn thirty_frame_dump_timing() {
     for (scene, fmt) in [(Scene::Upstairs, PixelFormat::Mono8), (Scene::Upstairs, PixelFormat::Mono12)] {
         let cfg = SynthConfig { scene, pixel_format: fmt, seed: 3, ..SynthConfig::default() };
         let path = dir.join(format!("{}-{}.mcap", scene.name(), fmt.name()));
-        let t = Instant::now();
+        let (t, c) = (Instant::now(), cpu_s());
         let r = synthesize(&cfg, &path).unwrap();
-        println!("{scene} {fmt}: {:.2} s wall, report {:?}", t.elapsed().as_secs_f64(), r);
+        println!("{scene} {fmt}: {:.2} s wall, {:.2} s cpu, report {:?}", t.elapsed().as_secs_f64(), cpu_s() - c, r);
     }
     std::fs::remove_dir_all(&dir).ok();
 }

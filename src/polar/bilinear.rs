@@ -31,7 +31,7 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn band_generic<P: Px>(src: &[P], w: usize, h: usize, cells: [usize; 4], round: Rounding, v: &Validity, band: &mut Band<'_>) {
+fn band_generic<P: Px, const ISA: u8>(src: &[P], w: usize, h: usize, cells: [usize; 4], round: Rounding, v: &Validity, band: &mut Band<'_>) {
     if w < 4 || h < 4 {
         return;
     }
@@ -53,8 +53,8 @@ fn band_generic<P: Px>(src: &[P], w: usize, h: usize, cells: [usize; 4], round: 
         let mut out = band.row(r, w);
         let pat = Pat { main: pattern::<LANES, 1>(kinds), odd: pattern::<1, 1>(kinds), even: pattern::<1, 0>(kinds) };
         match round {
-            Rounding::OpenCv => row::<P, true>(u, m, d, w, kinds, &pat, v, &mut out),
-            Rounding::Exact => row::<P, false>(u, m, d, w, kinds, &pat, v, &mut out),
+            Rounding::OpenCv => row::<P, true, ISA>(u, m, d, w, kinds, &pat, v, &mut out),
+            Rounding::Exact => row::<P, false, ISA>(u, m, d, w, kinds, &pat, v, &mut out),
         }
     }
 }
@@ -68,19 +68,19 @@ struct Pat {
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn row<P: Px, const CV: bool>(u: &[P], m: &[P], d: &[P], w: usize, kinds: [usize; 4], pat: &Pat, v: &Validity, out: &mut RowOut<'_>) {
+fn row<P: Px, const CV: bool, const ISA: u8>(u: &[P], m: &[P], d: &[P], w: usize, kinds: [usize; 4], pat: &Pat, v: &Validity, out: &mut RowOut<'_>) {
     // Interior columns 1..w-1; chunks start at odd x, so lane j has column
     // parity (1 + j) & 1.
     let mut x = 1;
     while x + LANES < w {
-        chunk::<P, LANES, 1, CV>(u, m, d, x, kinds, &pat.main, v, out);
+        chunk::<P, LANES, 1, CV, ISA>(u, m, d, x, kinds, &pat.main, v, out);
         x += LANES;
     }
     while x < w - 1 {
         if x & 1 == 1 {
-            chunk::<P, 1, 1, CV>(u, m, d, x, kinds, &pat.odd, v, out);
+            chunk::<P, 1, 1, CV, ISA>(u, m, d, x, kinds, &pat.odd, v, out);
         } else {
-            chunk::<P, 1, 0, CV>(u, m, d, x, kinds, &pat.even, v, out);
+            chunk::<P, 1, 0, CV, ISA>(u, m, d, x, kinds, &pat.even, v, out);
         }
         x += 1;
     }
@@ -90,7 +90,7 @@ fn row<P: Px, const CV: bool>(u: &[P], m: &[P], d: &[P], w: usize, kinds: [usize
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn chunk<P: Px, const N: usize, const PHASE: usize, const CV: bool>(
+fn chunk<P: Px, const N: usize, const PHASE: usize, const CV: bool, const ISA: u8>(
     u: &[P],
     m: &[P],
     d: &[P],
@@ -132,5 +132,5 @@ fn chunk<P: Px, const N: usize, const PHASE: usize, const CV: bool>(
         let c = fmax(fmax(dl[j], dc[j]), dr[j]);
         fmax(fmax(a, b), c)
     });
-    out.put_kinds::<N, PHASE>(x, &k, pat, kinds, &peak, v);
+    out.put_kinds::<N, PHASE, ISA>(x, &k, pat, kinds, &peak, v);
 }

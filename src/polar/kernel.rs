@@ -60,7 +60,7 @@ macro_rules! simd_dispatch {
                     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2")]
                     #[allow(clippy::too_many_arguments)]
                     unsafe fn v512<$($gp: $gb),*>($($a: $t),*) {
-                        $generic($($a),*)
+                        $generic::<$($gp,)* { $crate::polar::kernel::ISA_AVX512 }>($($a),*)
                     }
                     // SAFETY: the CPU has the features (checked just above).
                     unsafe { v512($($a),*) };
@@ -70,14 +70,14 @@ macro_rules! simd_dispatch {
                     #[target_feature(enable = "avx2")]
                     #[allow(clippy::too_many_arguments)]
                     unsafe fn v256<$($gp: $gb),*>($($a: $t),*) {
-                        $generic($($a),*)
+                        $generic::<$($gp,)* { $crate::polar::kernel::ISA_AVX2 }>($($a),*)
                     }
                     // SAFETY: the CPU has AVX2 (checked just above).
                     unsafe { v256($($a),*) };
                     return;
                 }
             }
-            $generic($($a),*)
+            $generic::<$($gp,)* { $crate::polar::kernel::ISA_BASE }>($($a),*)
         }
     };
 }
@@ -99,6 +99,103 @@ pub fn simd_name() -> &'static str {
     {
         std::env::consts::ARCH
     }
+}
+
+/// Which clone a generic kernel body is compiled into (a const parameter,
+/// so the body can pick ISA-specific intrinsics at compile time).
+pub(crate) const ISA_BASE: u8 = 0;
+pub(crate) const ISA_AVX2: u8 = 1;
+pub(crate) const ISA_AVX512: u8 = 2;
+
+/// 1/x. In the SIMD clones: the hardware reciprocal estimate (rcp14: 2^-14,
+/// rcp: 1.5·2^-12 relative) refined by one Newton step, ≤ ~2^-22 relative
+/// error, much cheaper than a vector divide; elsewhere an exact divide.
+/// x = 0 gives inf or NaN: callers mask those lanes.
+#[inline(always)]
+pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        if ISA == ISA_AVX512 && N % 16 == 0 {
+            let mut out = [0.0f32; N];
+            let mut c = 0;
+            while c + 16 <= N {
+                // SAFETY: ISA_AVX512 is only instantiated inside the AVX-512
+                // clone of `simd_dispatch`; c + 16 <= N bounds both pointers.
+                unsafe {
+                    let v = _mm512_loadu_ps(x.as_ptr().add(c));
+                    let r = _mm512_rcp14_ps(v);
+                    let r = _mm512_mul_ps(r, _mm512_sub_ps(_mm512_set1_ps(2.0), _mm512_mul_ps(v, r)));
+                    _mm512_storeu_ps(out.as_mut_ptr().add(c), r);
+                }
+                c += 16;
+            }
+            return out;
+        }
+        if ISA == ISA_AVX2 && N % 8 == 0 {
+            let mut out = [0.0f32; N];
+            let mut c = 0;
+            while c + 8 <= N {
+                // SAFETY: ISA_AVX2 is only instantiated inside the AVX2 clone.
+                unsafe {
+                    let v = _mm256_loadu_ps(x.as_ptr().add(c));
+                    let r = _mm256_rcp_ps(v);
+                    let r = _mm256_mul_ps(r, _mm256_sub_ps(_mm256_set1_ps(2.0), _mm256_mul_ps(v, r)));
+                    _mm256_storeu_ps(out.as_mut_ptr().add(c), r);
+                }
+                c += 8;
+            }
+            return out;
+        }
+    }
+    arr!(N, |j| 1.0 / x[j])
+}
+
+/// √q for q ≥ 0 (0 where q ≤ 0). SIMD clones: reciprocal-sqrt estimate plus
+/// one Newton step, q·rsqrt(q), ≤ ~2^-21 relative error.
+#[inline(always)]
+pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        if ISA == ISA_AVX512 && N % 16 == 0 {
+            let mut out = [0.0f32; N];
+            let mut c = 0;
+            while c + 16 <= N {
+                // SAFETY: as in `recip`.
+                unsafe {
+                    let v = _mm512_loadu_ps(q.as_ptr().add(c));
+                    let y = _mm512_rsqrt14_ps(v);
+                    let t = _mm512_mul_ps(_mm512_mul_ps(v, y), y);
+                    let y = _mm512_mul_ps(y, _mm512_sub_ps(_mm512_set1_ps(1.5), _mm512_mul_ps(_mm512_set1_ps(0.5), t)));
+                    let s = _mm512_mul_ps(v, y);
+                    let pos = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(v, _mm512_setzero_ps());
+                    _mm512_storeu_ps(out.as_mut_ptr().add(c), _mm512_maskz_mov_ps(pos, s));
+                }
+                c += 16;
+            }
+            return out;
+        }
+        if ISA == ISA_AVX2 && N % 8 == 0 {
+            let mut out = [0.0f32; N];
+            let mut c = 0;
+            while c + 8 <= N {
+                // SAFETY: as in `recip`.
+                unsafe {
+                    let v = _mm256_loadu_ps(q.as_ptr().add(c));
+                    let y = _mm256_rsqrt_ps(v);
+                    let t = _mm256_mul_ps(_mm256_mul_ps(v, y), y);
+                    let y = _mm256_mul_ps(y, _mm256_sub_ps(_mm256_set1_ps(1.5), _mm256_mul_ps(_mm256_set1_ps(0.5), t)));
+                    let s = _mm256_mul_ps(v, y);
+                    let pos = _mm256_cmp_ps::<_CMP_GT_OQ>(v, _mm256_setzero_ps());
+                    _mm256_storeu_ps(out.as_mut_ptr().add(c), _mm256_and_ps(s, pos));
+                }
+                c += 8;
+            }
+            return out;
+        }
+    }
+    arr!(N, |j| if q[j] > 0.0 { q[j].sqrt() } else { 0.0 })
 }
 
 /// N consecutive values of `s` from `at`.
@@ -229,8 +326,8 @@ impl RowOut<'_> {
     /// Writes the products (and angles, if kept) of N pixels at column `x`.
     /// `i` is [I0, I45, I90, I135]; `peak` the largest raw sample each pixel used.
     #[inline(always)]
-    pub fn put<const N: usize>(&mut self, x: usize, i: &[[f32; N]; 4], peak: &[f32; N], v: &Validity) {
-        let (int, dop, aop, mask) = products(i, peak, v);
+    pub fn put<const N: usize, const ISA: u8>(&mut self, x: usize, i: &[[f32; N]; 4], peak: &[f32; N], v: &Validity) {
+        let (int, dop, aop, mask) = products::<N, ISA>(i, peak, v);
         self.int[x..x + N].copy_from_slice(&int);
         self.dop[x..x + N].copy_from_slice(&dop);
         self.aop[x..x + N].copy_from_slice(&aop);
@@ -246,7 +343,7 @@ impl RowOut<'_> {
     /// s0 = ΣK/2 and (s1, s2) from (C−D, H−V) through the row's lane
     /// pattern `pat`, without building the angle images unless they are kept.
     #[inline(always)]
-    pub fn put_kinds<const N: usize, const PHASE: usize>(
+    pub fn put_kinds<const N: usize, const PHASE: usize, const ISA: u8>(
         &mut self,
         x: usize,
         k: &[[f32; N]; 4],
@@ -260,7 +357,7 @@ impl RowOut<'_> {
         let d2 = arr!(N, |j| k[1][j] - k[2][j]);
         let s1 = arr!(N, |j| pat[0][j] * d1[j] + pat[1][j] * d2[j]);
         let s2 = arr!(N, |j| pat[2][j] * d1[j] + pat[3][j] * d2[j]);
-        let (int, dop, aop, mask) = products_s(&s0, &s1, &s2, peak, v);
+        let (int, dop, aop, mask) = products_s::<N, ISA>(&s0, &s1, &s2, peak, v);
         self.int[x..x + N].copy_from_slice(&int);
         self.dop[x..x + N].copy_from_slice(&dop);
         self.aop[x..x + N].copy_from_slice(&aop);
@@ -291,7 +388,7 @@ impl RowOut<'_> {
 /// Stokes products of N pixels: intensity (s0/2), DoP in [0, 1], AoP in
 /// [0, π), validity flags.
 #[inline(always)]
-pub(crate) fn products<const N: usize>(
+pub(crate) fn products<const N: usize, const ISA: u8>(
     i: &[[f32; N]; 4],
     peak: &[f32; N],
     v: &Validity,
@@ -299,35 +396,35 @@ pub(crate) fn products<const N: usize>(
     let s0 = arr!(N, |j| (i[0][j] + i[1][j] + i[2][j] + i[3][j]) * 0.5);
     let s1 = arr!(N, |j| i[0][j] - i[2][j]);
     let s2 = arr!(N, |j| i[1][j] - i[3][j]);
-    products_s(&s0, &s1, &s2, peak, v)
+    products_s::<N, ISA>(&s0, &s1, &s2, peak, v)
 }
 
 /// `products` from the Stokes components directly.
 #[inline(always)]
-pub(crate) fn products_s<const N: usize>(
+pub(crate) fn products_s<const N: usize, const ISA: u8>(
     s0: &[f32; N],
     s1: &[f32; N],
     s2: &[f32; N],
     peak: &[f32; N],
     v: &Validity,
 ) -> ([f32; N], [f32; N], [f32; N], [u8; N]) {
+    let hyp = sqrt_arr::<N, ISA>(&arr!(N, |j| s1[j] * s1[j] + s2[j] * s2[j]));
+    let mn = arr!(N, |j| fmin(s1[j].abs(), s2[j].abs()));
+    let mx = arr!(N, |j| fmax(s1[j].abs(), s2[j].abs()));
+    // One reciprocal for both DoP = hyp/s0 and the atan ratio mn/mx. s0 ≤ 0
+    // only when all four samples are 0 (then mx = 0 too), so masking the
+    // lanes with s0 ≤ 0 or mx = 0 loses nothing.
+    let r = recip::<N, ISA>(&arr!(N, |j| s0[j] * mx[j]));
     let mut int = [0.0f32; N];
     let mut dop = [0.0f32; N];
     let mut aop = [0.0f32; N];
     let mut mask = [0u8; N];
     for j in 0..N {
-        let (s0, s1, s2) = (s0[j], s1[j], s2[j]);
-        let hyp = (s1 * s1 + s2 * s2).sqrt();
-        // One division for both DoP = hyp/s0 and the atan ratio mn/mx.
-        let (mn, mx) = (fmin(s1.abs(), s2.abs()), fmax(s1.abs(), s2.abs()));
-        // s0 ≤ 0 only when all four samples are 0 (then mx = 0 too), so the
-        // shared division is safe wherever its result is used.
-        let r = 1.0 / (s0 * mx);
-        let ok = s0 > 0.0 && mx > 0.0;
-        dop[j] = if ok { fmin(hyp * mx * r, 1.0) } else { 0.0 };
-        let ratio = if ok { fmin(mn * s0 * r, 1.0) } else { 0.0 };
-        aop[j] = aop_from_ratio(s2, s1, ratio);
-        let m = s0 * 0.5;
+        let ok = s0[j] > 0.0 && mx[j] > 0.0;
+        dop[j] = if ok { fmin(hyp[j] * mx[j] * r[j], 1.0) } else { 0.0 };
+        let ratio = if ok { fmin(mn[j] * s0[j] * r[j], 1.0) } else { 0.0 };
+        aop[j] = aop_from_ratio(s2[j], s1[j], ratio);
+        let m = s0[j] * 0.5;
         int[j] = m;
         let sat = if peak[j] >= v.saturated { MASK_SATURATED } else { 0 };
         let dark = if m < v.dark { MASK_DARK } else { 0 };

@@ -85,7 +85,7 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn orth_generic(pad: &[f32], w: usize, h: usize, eps: f32, y0: usize, dst: &mut [f32]) {
+fn orth_generic<const ISA: u8>(pad: &[f32], w: usize, h: usize, eps: f32, y0: usize, dst: &mut [f32]) {
     let pw = w + 2 * PAD;
     let ow = w + 2;
     let _ = h;
@@ -98,11 +98,11 @@ fn orth_generic(pad: &[f32], w: usize, h: usize, eps: f32, y0: usize, dst: &mut 
         }
         let mut x = 0;
         while x + LANES <= ow {
-            orth_chunk::<LANES>(&rows, x, eps, orow);
+            orth_chunk::<LANES, ISA>(&rows, x, eps, orow);
             x += LANES;
         }
         while x < ow {
-            orth_chunk::<1>(&rows, x, eps, orow);
+            orth_chunk::<1, ISA>(&rows, x, eps, orow);
             x += 1;
         }
     }
@@ -110,7 +110,7 @@ fn orth_generic(pad: &[f32], w: usize, h: usize, eps: f32, y0: usize, dst: &mut 
 
 /// O at padded-by-1 columns x..x+N (padded raw column x+2 is the centre).
 #[inline(always)]
-fn orth_chunk<const N: usize>(rows: &[&[f32]; 5], x: usize, eps: f32, out: &mut [f32]) {
+fn orth_chunk<const N: usize, const ISA: u8>(rows: &[&[f32]; 5], x: usize, eps: f32, out: &mut [f32]) {
     let at = |k: usize, dx: usize| -> [f32; N] { load::<N>(rows[k], x + dx) };
     let c = at(2, 2);
     let (m2m2, m1m1, p1p1, p2p2) = (at(0, 0), at(1, 1), at(3, 3), at(4, 4));
@@ -135,7 +135,7 @@ simd_dispatch! {
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn newton_generic(pad: &[f32], orth: &[f32], w: usize, cells: [usize; 4], eps: f32, maxv: f32, v: &Validity, band: &mut Band<'_>) {
+fn newton_generic<const ISA: u8>(pad: &[f32], orth: &[f32], w: usize, cells: [usize; 4], eps: f32, maxv: f32, v: &Validity, band: &mut Band<'_>) {
     let pw = w + 2 * PAD;
     let ow = w + 2;
     for r in 0..band.rows(w) {
@@ -153,14 +153,14 @@ fn newton_generic(pad: &[f32], orth: &[f32], w: usize, cells: [usize; 4], eps: f
         let (pm, pe, po) = (pattern::<LANES, 0>(kinds), pattern::<1, 0>(kinds), pattern::<1, 1>(kinds));
         let mut x = 0;
         while x + LANES <= w {
-            newton_chunk::<LANES, 0>(&rr, &or, x, kinds, &pm, eps, maxv, v, &mut out);
+            newton_chunk::<LANES, 0, ISA>(&rr, &or, x, kinds, &pm, eps, maxv, v, &mut out);
             x += LANES;
         }
         while x < w {
             if x & 1 == 0 {
-                newton_chunk::<1, 0>(&rr, &or, x, kinds, &pe, eps, maxv, v, &mut out);
+                newton_chunk::<1, 0, ISA>(&rr, &or, x, kinds, &pe, eps, maxv, v, &mut out);
             } else {
-                newton_chunk::<1, 1>(&rr, &or, x, kinds, &po, eps, maxv, v, &mut out);
+                newton_chunk::<1, 1, ISA>(&rr, &or, x, kinds, &po, eps, maxv, v, &mut out);
             }
             x += 1;
         }
@@ -169,7 +169,7 @@ fn newton_generic(pad: &[f32], orth: &[f32], w: usize, cells: [usize; 4], eps: f
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn newton_chunk<const N: usize, const PHASE: usize>(
+fn newton_chunk<const N: usize, const PHASE: usize, const ISA: u8>(
     rr: &[&[f32]; 5],
     or: &[&[f32]; 3],
     x: usize,
@@ -209,5 +209,5 @@ fn newton_chunk<const N: usize, const PHASE: usize>(
         peak[j] = fmax(fmax(fmax(c[j], rl1[j]), fmax(rr1[j], ru1[j])), rd1[j]);
     }
     let k = [c, hh, vv, dd];
-    out.put_kinds::<N, PHASE>(x, &k, pat, kinds, &peak, v);
+    out.put_kinds::<N, PHASE, ISA>(x, &k, pat, kinds, &peak, v);
 }

@@ -13,7 +13,7 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn band_generic<P: Px>(src: &[P], w: usize, cells: [usize; 4], v: &Validity, band: &mut Band<'_>) {
+fn band_generic<P: Px, const ISA: u8>(src: &[P], w: usize, cells: [usize; 4], v: &Validity, band: &mut Band<'_>) {
     let ow = w / 2;
     for r in 0..band.rows(ow) {
         let y = band.y0 + r;
@@ -21,25 +21,25 @@ fn band_generic<P: Px>(src: &[P], w: usize, cells: [usize; 4], v: &Validity, ban
             return;
         };
         let mut out = band.row(r, ow);
-        row(r0, r1, ow, cells, v, &mut out);
+        row::<P, ISA>(r0, r1, ow, cells, v, &mut out);
     }
 }
 
 #[inline(always)]
-fn row<P: Px>(r0: &[P], r1: &[P], ow: usize, cells: [usize; 4], v: &Validity, out: &mut RowOut<'_>) {
+fn row<P: Px, const ISA: u8>(r0: &[P], r1: &[P], ow: usize, cells: [usize; 4], v: &Validity, out: &mut RowOut<'_>) {
     let mut x = 0;
     while x + LANES <= ow {
-        chunk::<P, LANES>(r0, r1, x, cells, v, out);
+        chunk::<P, LANES, ISA>(r0, r1, x, cells, v, out);
         x += LANES;
     }
     while x < ow {
-        chunk::<P, 1>(r0, r1, x, cells, v, out);
+        chunk::<P, 1, ISA>(r0, r1, x, cells, v, out);
         x += 1;
     }
 }
 
 #[inline(always)]
-fn chunk<P: Px, const N: usize>(r0: &[P], r1: &[P], x: usize, cells: [usize; 4], v: &Validity, out: &mut RowOut<'_>) {
+fn chunk<P: Px, const N: usize, const ISA: u8>(r0: &[P], r1: &[P], x: usize, cells: [usize; 4], v: &Validity, out: &mut RowOut<'_>) {
     let a = &r0[2 * x..2 * x + 2 * N];
     let b = &r1[2 * x..2 * x + 2 * N];
     let c: [[f32; N]; 4] = [
@@ -50,5 +50,5 @@ fn chunk<P: Px, const N: usize>(r0: &[P], r1: &[P], x: usize, cells: [usize; 4],
     ];
     let i = [c[cells[0] & 3], c[cells[1] & 3], c[cells[2] & 3], c[cells[3] & 3]];
     let peak = max4(&c[0], &c[1], &c[2], &c[3]);
-    out.put(x, &i, &peak, v);
+    out.put::<N, ISA>(x, &i, &peak, v);
 }

@@ -524,13 +524,17 @@ impl<'m> PolRenderer<'m> {
                     (true, Some(q), None) => run = Some((q, q)),
                     _ => {
                         if let Some((s0, s1)) = run.take() {
-                            out.push([s0, s1]);
+                            if s0 != s1 {
+                                out.push([s0, s1]);
+                            }
                         }
                     }
                 }
             }
             if let Some((s0, s1)) = run.take() {
-                out.push([s0, s1]);
+                if s0 != s1 {
+                    out.push([s0, s1]);
+                }
             }
         }
         out

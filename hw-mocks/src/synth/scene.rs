@@ -579,7 +579,11 @@ impl SceneModel {
             Scene::Checkerboard => build_checkerboard(cfg.seed, cfg.frames, dist_mm, &full_res(&rig.pol_left)),
         };
         let mut lrng = stream(cfg.seed, Purpose::Motion, 1, 0, 0);
-        let l = [u(&mut lrng, -0.45, -0.25), u(&mut lrng, 0.15, 0.35), 0.88];
+        // Stairs and floors: a ceiling light behind-left of the walker; targets: a lamp beside the camera.
+        let l = match cfg.scene {
+            Scene::Vplate | Scene::Checkerboard => [-0.75, u(&mut lrng, -0.1, 0.1), 0.6],
+            _ => [u(&mut lrng, -0.45, -0.25), u(&mut lrng, 0.15, 0.35), 0.88],
+        };
         let ln = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
         let light_world = [l[0] / ln, l[1] / ln, l[2] / ln];
         let timing = make_timing(cfg);

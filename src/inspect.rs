@@ -1,0 +1,298 @@
+//! `stairsense inspect`: what a dump holds, and pictures of one frame.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use stairsense_drivers::dump::{DumpError, DumpReader, DumpRecord, FrameTruth, SceneTruth};
+use stairsense_drivers::{FrameMeta, PixelFormat, Rig, StreamId};
+
+use crate::polar::{self, Method, PolarConfig, PolarPipeline, RawView};
+use crate::viz::{self, Rgb, VizError};
+
+/// Why `inspect` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum InspectError {
+    #[error(transparent)]
+    Dump(#[from] DumpError),
+    #[error(transparent)]
+    Viz(#[from] VizError),
+    #[error(transparent)]
+    Polar(#[from] polar::PolarError),
+    #[error("{path}: frame {frame} not found: the dump has {available} pol_left frames (0..{available})")]
+    NoSuchFrame { path: PathBuf, frame: u64, available: u64 },
+    #[error("{path}: {detail}")]
+    Io { path: PathBuf, detail: String },
+}
+
+/// One stream, as `inspect` reports it.
+#[derive(Debug, Clone, Serialize)]
+pub struct StreamReport {
+    pub frames: u64,
+    pub width: u32,
+    pub height: u32,
+    pub pixel_format: PixelFormat,
+    pub fps: Option<f64>,
+    pub duration_s: f64,
+    pub missing_frames: u64,
+    pub max_gap_ms: f64,
+    pub seq_reversals: u64,
+    pub ts_reversals: u64,
+    pub ts_jumps: u64,
+    pub mbytes: f64,
+}
+
+/// Truth, summarised.
+#[derive(Debug, Clone, Serialize)]
+pub struct TruthReport {
+    pub scene: SceneTruth,
+    pub frames_with_truth: u64,
+    pub dense_frames: Vec<u64>,
+    pub frames_with_stairs_in_view: u64,
+}
+
+/// The summary `inspect FILE` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct InspectSummary {
+    pub file: String,
+    pub file_mbytes: f64,
+    pub format_version: String,
+    pub streams: BTreeMap<StreamId, StreamReport>,
+    pub rig: Option<Rig>,
+    pub truth: Option<TruthReport>,
+}
+
+/// Builds the summary of an opened dump.
+pub fn summarize(reader: &DumpReader) -> Result<InspectSummary, DumpError> {
+    let info = reader.info();
+    let streams = info
+        .streams
+        .iter()
+        .map(|(id, s)| {
+            let m = &s.monitor;
+            let duration_s = match (m.first_rx_ns, m.last_rx_ns) {
+                (Some(a), Some(b)) => (b.saturating_sub(a)) as f64 / 1e9,
+                _ => 0.0,
+            };
+            let r = StreamReport {
+                frames: s.frames,
+                width: s.width,
+                height: s.height,
+                pixel_format: s.pixel_format,
+                fps: m.fps(),
+                duration_s,
+                missing_frames: m.missing,
+                max_gap_ms: m.max_gap_ns as f64 / 1e6,
+                seq_reversals: m.seq_reversals,
+                ts_reversals: m.ts_reversals,
+                ts_jumps: m.ts_jumps,
+                mbytes: s.bytes as f64 / 1e6,
+            };
+            (*id, r)
+        })
+        .collect();
+    let truth = match &info.scene {
+        Some(scene) => {
+            let truths = reader.truths()?;
+            Some(TruthReport {
+                scene: scene.clone(),
+                frames_with_truth: truths.len() as u64,
+                dense_frames: info.dense_frames.clone(),
+                frames_with_stairs_in_view: truths.iter().filter(|t| t.bbox_px.is_some()).count() as u64,
+            })
+        }
+        None => None,
+    };
+    Ok(InspectSummary {
+        file: reader.path().display().to_string(),
+        file_mbytes: info.file_bytes as f64 / 1e6,
+        format_version: info.format_version.clone(),
+        streams,
+        rig: info.rig.clone(),
+        truth,
+    })
+}
+
+impl fmt::Display for InspectSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "{}  ({:.1} MB, stairsense dump format {})", self.file, self.file_mbytes, self.format_version)?;
+        writeln!(f, "\nstreams:")?;
+        writeln!(f, "  {:<10} {:>6} {:>11} {:<12} {:>7} {:>8} {:>8} {:>9} {:>10}", "stream", "frames", "size", "format", "fps", "dur s", "missing", "max gap", "ts anom.")?;
+        for (id, s) in &self.streams {
+            writeln!(
+                f,
+                "  {:<10} {:>6} {:>11} {:<12} {:>7} {:>8.2} {:>8} {:>6.1} ms {:>10}",
+                id.name(),
+                s.frames,
+                format!("{}x{}", s.width, s.height),
+                s.pixel_format.name(),
+                s.fps.map_or("-".into(), |v| format!("{v:.2}")),
+                s.duration_s,
+                s.missing_frames,
+                s.max_gap_ms,
+                s.ts_reversals + s.ts_jumps + s.seq_reversals,
+            )?;
+        }
+        if let Some(rig) = &self.rig {
+            writeln!(f, "\nrig:")?;
+            let cam = |name: &str, c: &stairsense_drivers::CameraModel, f: &mut fmt::Formatter<'_>| {
+                writeln!(f, "  {name:<10} {}x{}  fx {:.2} fy {:.2} cx {:.2} cy {:.2}  dist {:?}", c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.distortion)
+            };
+            cam("pol_left", &rig.pol_left, f)?;
+            if let Some(r) = &rig.pol_right {
+                cam("pol_right", r, f)?;
+            }
+            cam("tof", &rig.tof, f)?;
+            let t = rig.pol_from_tof.translation_mm;
+            writeln!(f, "  pol_from_tof     t = ({:.2}, {:.2}, {:.2}) mm", t[0], t[1], t[2])?;
+            if let Some(rl) = &rig.right_from_left {
+                let t = rl.translation_mm;
+                writeln!(f, "  right_from_left  t = ({:.2}, {:.2}, {:.2}) mm", t[0], t[1], t[2])?;
+            }
+        }
+        match &self.truth {
+            None => writeln!(f, "\ntruth: none (not a synthetic dump)")?,
+            Some(t) => {
+                let s = &t.scene;
+                writeln!(f, "\ntruth: scene `{}`, label {}, seed {}, n = {}", s.scene, s.label.name(), s.seed, s.refractive_index)?;
+                if let Some(st) = &s.stairs {
+                    let r: Vec<f64> = st.steps.iter().map(|x| x.riser_mm).collect();
+                    let g: Vec<f64> = st.steps.iter().map(|x| x.tread_mm).collect();
+                    let range = |v: &[f64]| {
+                        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+                        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                        format!("{lo:.1}–{hi:.1}")
+                    };
+                    writeln!(
+                        f,
+                        "  stairs: {} steps, riser {} mm, tread {} mm, width {:.0} mm, yaw {:.1}°, first edge at {:.0} mm",
+                        st.steps.len(),
+                        range(&r),
+                        range(&g),
+                        st.width_mm,
+                        st.yaw_deg,
+                        st.first_edge_mm
+                    )?;
+                }
+                writeln!(
+                    f,
+                    "  {} frames with truth, stairs in view in {}, dense truth for frames {:?}",
+                    t.frames_with_truth, t.frames_with_stairs_in_view, t.dense_frames
+                )?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Writes the pictures of pol_left frame `frame` into `out_dir`; returns their paths.
+pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<Vec<PathBuf>, InspectError> {
+    std::fs::create_dir_all(out_dir).map_err(|e| InspectError::Io { path: out_dir.to_path_buf(), detail: e.to_string() })?;
+    let available = reader.info().streams.get(&StreamId::PolLeft).map_or(0, |s| s.frames);
+    // The pol frame, the TOF frames nearest in capture time, and the truth.
+    let mut pol: Option<(FrameMeta, Vec<u8>)> = None;
+    let mut tof: BTreeMap<StreamId, (FrameMeta, Vec<u8>)> = BTreeMap::new();
+    let mut truth: Option<FrameTruth> = None;
+    let mut pol_index = 0u64;
+    let mut cur = reader.cursor();
+    while let Some(rec) = cur.next() {
+        match rec? {
+            DumpRecord::Frame { meta, data } if meta.stream == StreamId::PolLeft => {
+                if pol_index == frame {
+                    pol = Some((meta, data.to_vec()));
+                }
+                pol_index += 1;
+            }
+            DumpRecord::Frame { meta, data } if matches!(meta.stream, StreamId::TofDepth | StreamId::TofIr) => {
+                let better = match (&pol, tof.get(&meta.stream)) {
+                    (_, None) => true,
+                    (Some((p, _)), Some((old, _))) => meta.host_rx_ns.abs_diff(p.host_rx_ns) < old.host_rx_ns.abs_diff(p.host_rx_ns),
+                    (None, Some(_)) => true,
+                };
+                if better {
+                    tof.insert(meta.stream, (meta, data.to_vec()));
+                }
+            }
+            DumpRecord::Truth(t) if t.frame == frame => truth = Some(t),
+            _ => {}
+        }
+    }
+    let (meta, data) = pol.ok_or(InspectError::NoSuchFrame { path: reader.path().to_path_buf(), frame, available })?;
+    let mut written = Vec::new();
+    let name = |what: &str| out_dir.join(format!("frame{frame:04}_{what}.png"));
+
+    // Raw mosaic, every pixel as the sensor saw it, scaled to 8 bits.
+    let raw = RawView::from_frame(&meta, &data)?;
+    let (w, h) = (raw.width(), raw.height());
+    let mut codes = vec![0u16; w * h];
+    polar::unpack::unpack(&raw, &mut codes)?;
+    let shift = meta.pixel_format.significant_bits().saturating_sub(8);
+    let mosaic: Vec<u8> = codes.iter().map(|c| (c >> shift).min(255) as u8).collect();
+    let p = name("mosaic");
+    viz::write_png(&p, w, h, png::ColorType::Grayscale, &mosaic)?;
+    written.push(p);
+
+    // Polarization products at half resolution (superpixel).
+    let mut cfg = PolarConfig::all(w, h, 1);
+    cfg.bilinear = false;
+    cfg.newton = false;
+    cfg.keep_angles = false;
+    let mut pipe = PolarPipeline::new(cfg)?;
+    let prod = pipe.process(&raw, Method::Superpixel)?;
+    let (pw, ph) = (prod.width, prod.height);
+    let intensity = viz::normalize_to_u8(&prod.intensity, 0.01, 0.99);
+    let dop: Vec<u8> = prod.dop.iter().map(|d| ((d / 0.3).clamp(0.0, 1.0) * 255.0) as u8).collect();
+    let p = name("dop");
+    viz::write_png(&p, pw, ph, png::ColorType::Grayscale, &dop)?;
+    written.push(p);
+    let aop = Rgb {
+        width: pw,
+        height: ph,
+        data: prod
+            .aop
+            .iter()
+            .zip(&prod.dop)
+            .flat_map(|(a, d)| {
+                let c = viz::turbo(*a as f64 / std::f64::consts::PI);
+                let k = (d / 0.05).clamp(0.0, 1.0);
+                c.map(|v| (v as f32 * k) as u8)
+            })
+            .collect(),
+    };
+    let p = name("aop");
+    aop.write_png(&p)?;
+    written.push(p);
+
+    // Truth overlay on the intensity image (half resolution: full-res px / 2).
+    if let Some(t) = &truth {
+        let mut img = Rgb::from_gray(pw, ph, &intensity);
+        let half = |q: [f64; 2]| [(q[0] - 0.5) / 2.0, (q[1] - 0.5) / 2.0];
+        if let Some(b) = t.bbox_px {
+            let a = half([b[0], b[1]]);
+            let c = half([b[2], b[3]]);
+            img.rect([a[0], a[1], c[0], c[1]], [0, 255, 0], 3);
+        }
+        for e in &t.edges_px {
+            img.line(half(e[0]), half(e[1]), [255, 40, 40], 3);
+        }
+        let p = name("truth");
+        img.write_png(&p)?;
+        written.push(p);
+    }
+
+    if let Some((m, d)) = tof.get(&StreamId::TofDepth) {
+        let depth: Vec<u16> = d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect();
+        let img = viz::depth_to_rgb(m.width as usize, m.height as usize, &depth, 300.0, 4000.0);
+        let p = name("tof_depth");
+        img.write_png(&p)?;
+        written.push(p);
+    }
+    if let Some((m, d)) = tof.get(&StreamId::TofIr) {
+        let ir: Vec<f32> = d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]) as f32).collect();
+        let p = name("tof_ir");
+        viz::write_png(&p, m.width as usize, m.height as usize, png::ColorType::Grayscale, &viz::normalize_to_u8(&ir, 0.01, 0.99))?;
+        written.push(p);
+    }
+    Ok(written)
+}
