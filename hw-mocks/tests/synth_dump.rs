@@ -1,5 +1,7 @@
 //! Whole dumps: determinism (SHA-256 of the file), stream timing and truth records.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use sha2::{Digest, Sha256};
 use stairsense_drivers::dump::{DumpReader, DumpRecord};
 use stairsense_drivers::{PixelFormat, StreamId};

@@ -1,5 +1,7 @@
 //! Mono12p is the same image as Mono12, packed; Mono8 is the 8-bit quantisation.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use stairsense_drivers::PixelFormat;
 use stairsense_hw_mocks::synth::{PolEye, PolRenderer, Scene, SceneModel, SynthConfig};
 

@@ -3,6 +3,8 @@
 //! Decode of one 2×2 cell (angles from the layout): s0 = ½ΣI, s1 = I0 − I90,
 //! s2 = I45 − I135, DoP = √(s1² + s2²)/s0, AoP = ½·atan2(s2, s1) mod π.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use stairsense_drivers::layout::Angle;
 use stairsense_drivers::{MosaicLayout, PixelFormat};
 use stairsense_hw_mocks::synth::{PolEye, PolRenderer, PolTruth, Scene, SceneModel, SensorModel, SynthConfig};
@@ -195,7 +197,7 @@ fn noise_statistics_match_the_model() {
     assert!((sensor.sigma_dn(1000.0, format) - ((1000.0 * k + 6.25f64).sqrt() / k)).abs() < 1e-9);
     let (mut zd, mut za) = (Vec::new(), Vec::new());
     // Simple-formula check, binned by I_un: (sum err², sum predicted², n).
-    let mut bins = vec![(0.0f64, 0.0f64, 0usize); 8];
+    let mut bins = [(0.0f64, 0.0f64, 0usize); 8];
     for ci in 0..noisy.h / 2 {
         for cj in 0..noisy.w / 2 {
             let (q, t, _) = noisy.cell(ci, cj);

@@ -1,6 +1,8 @@
 //! Stair truth: within the configured ranges and consistent with the geometry;
 //! the stairs project inside the image.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use stairsense_hw_mocks::synth::{PolEye, PolRenderer, Scene, SceneModel, SynthConfig};
 
 #[test]

@@ -2,6 +2,8 @@
 //! `cargo test -p stairsense-hw-mocks --release --test synth_timing -- --ignored --nocapture`).
 //! `SYNTH_PREVIEW=dir` also writes preview images (PGM) of every scene.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::io::Write;
 use std::time::Instant;
 
@@ -73,7 +75,7 @@ fn previews() {
         let pol = PolRenderer::new(&model, PolEye::Left).unwrap();
         let mut raw = vec![0u8; pol.raw_len()];
         let mut truth = PolTruth::new(pol.width(), pol.height());
-        let k = 15.min(cfg.frames - 1);
+        let k: u32 = std::env::var("SYNTH_FRAME").ok().and_then(|v| v.parse().ok()).unwrap_or(15).min(cfg.frames - 1);
         let st = pol.render(k, &mut raw, Some(&mut truth), None).unwrap();
         let (w, h) = (pol.width() as usize, pol.height() as usize);
         // Half-size previews: raw (mosaic), s0, DoP ×4, AoP.
@@ -86,7 +88,30 @@ fn previews() {
             }
             out
         };
-        pgm(&dir.join(format!("{scene}_raw.pgm")), w / 2, h / 2, &half(&|i| raw[i] as f32));
+        let mut img = half(&|i| raw[i] as f32);
+        let (hw, hh) = (w / 2, h / 2);
+        let mut plot = |x: f64, y: f64, v: u8| {
+            let (c, r) = ((x / 2.0).round() as i64, (y / 2.0).round() as i64);
+            if c >= 0 && r >= 0 && (c as usize) < hw && (r as usize) < hh {
+                img[r as usize * hw + c as usize] = v;
+            }
+        };
+        for e in pol.visible_edges(k) {
+            for s in 0..=400 {
+                let f = s as f64 / 400.0;
+                plot(e[0][0] + f * (e[1][0] - e[0][0]), e[0][1] + f * (e[1][1] - e[0][1]), 255);
+            }
+        }
+        if let Some(b) = st.stair_bbox_px {
+            for s in 0..=400 {
+                let f = s as f64 / 400.0;
+                plot(b[0] + f * (b[2] - b[0]), b[1], 0);
+                plot(b[0] + f * (b[2] - b[0]), b[3], 0);
+                plot(b[0], b[1] + f * (b[3] - b[1]), 0);
+                plot(b[2], b[1] + f * (b[3] - b[1]), 0);
+            }
+        }
+        pgm(&dir.join(format!("{scene}_raw.pgm")), w / 2, h / 2, &img);
         pgm(&dir.join(format!("{scene}_dop.pgm")), w / 2, h / 2, &half(&|i| truth.dop[i] * 255.0 * 4.0));
         pgm(&dir.join(format!("{scene}_aop.pgm")), w / 2, h / 2, &half(&|i| truth.aop[i] / std::f32::consts::PI * 255.0));
         let tof = TofRenderer::new(&model);

@@ -1,5 +1,7 @@
 //! TOF depth error statistics against the documented `TofNoiseModel`.
 
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
+
 use stairsense_hw_mocks::synth::{tof_flags, Scene, SceneModel, SynthConfig, TofNoiseModel, TofRenderer, TofTruth};
 
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {

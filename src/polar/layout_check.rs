@@ -36,9 +36,15 @@ use super::unpack::unpack_rows;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "verdict")]
 pub enum LayoutVerdict {
-    /// The data supports the configured layout (as far as it can tell).
+    /// Orthogonal diagonals confirmed and the edge prior clearly picks the
+    /// configured layout.
     Consistent,
-    /// The data points at another layout: warn.
+    /// Orthogonal diagonals confirmed; which of the 8 layouts it is cannot be
+    /// told from this frame (the usual outcome: see the module docs). Not a
+    /// reason to warn; verify once with a polarizer sheet.
+    OrthogonalOnly,
+    /// Orthogonal diagonals confirmed and the edge prior clearly picks
+    /// another layout: warn (it rests on a scene prior, so say so).
     Disagrees { estimated: MosaicLayout },
     /// The orthogonal pairs are not on the diagonals: not the expected
     /// mosaic at all (binned, already demosaiced, wrong sensor): warn.
@@ -70,9 +76,13 @@ pub struct LayoutReport {
 
 /// Minimum flat-region DoP for check 1 to mean anything.
 const MIN_FLAT_DOP: f64 = 0.01;
-/// Minimum |score| and margin over the runner-up (ignoring the 180° twin).
-const MIN_SCORE: f64 = 0.1;
-const MIN_MARGIN: f64 = 0.05;
+/// Edge-prior score and margin over the runner-up needed to name a layout.
+/// On the two real frames in shared/data (a glossy camera body; a polarizer
+/// sheet whose AoP is unrelated to its edges) the best scores are 0.09 and
+/// 0.20 with margins of 0.04 and 0.05, and the prior picks the wrong layout
+/// both times, so only a much stronger signal may decide.
+const MIN_SCORE: f64 = 0.3;
+const MIN_MARGIN: f64 = 0.15;
 
 /// Runs both checks on `raw` against `configured` (the view's own layout is
 /// ignored). Allocates its working planes: a start-up check, not per frame.
@@ -165,10 +175,10 @@ pub fn check_layout(raw: &RawView<'_>, configured: MosaicLayout) -> Result<Layou
         LayoutVerdict::Inconclusive { reason: format!("too little polarized content (flat DoP {flat_dop:.4}, edge score {best_score:.3})") }
     } else if flat_dop >= MIN_FLAT_DOP && rd > 0.8 * rr.min(rc) {
         LayoutVerdict::NotOrthogonalDiagonals
+    } else if flat_dop < MIN_FLAT_DOP {
+        LayoutVerdict::Inconclusive { reason: format!("too little polarized content in flat regions (DoP {flat_dop:.4})") }
     } else if best_score < MIN_SCORE || best_score - runner_up < MIN_MARGIN {
-        LayoutVerdict::Inconclusive {
-            reason: format!("orthogonal diagonals confirmed, but the edge prior is weak (best {best_score:.3}, runner-up {runner_up:.3})"),
-        }
+        LayoutVerdict::OrthogonalOnly
     } else if best == configured {
         LayoutVerdict::Consistent
     } else {

@@ -5,8 +5,8 @@
 //!   ρ(θ) = (n − 1/n)² sin²θ / (2 + 2n² − (n + 1/n)² sin²θ + 4 cosθ √(n² − sin²θ))
 //!
 //! ρ rises monotonically from 0 at θ = 0 to ρ_max = (n² − 1)/(n² + 1) at 90°
-//! (0.385 for n = 1.5), so it has a closed-form inverse (Atkinson & Hancock
-//! 2006, obtained by squaring eq. 18 into a quadratic in sin²θ). DoP above
+//! (0.385 for n = 1.5), so it has a closed-form inverse (squaring eq. 18
+//! gives a quadratic in sin²θ, see `zenith_closed_form`). DoP above
 //! ρ_max cannot be diffuse: those pixels are flagged specular.
 
 use std::f32::consts::FRAC_PI_2;
@@ -29,14 +29,25 @@ pub fn diffuse_dop_max(n: f64) -> f64 {
 
 /// Closed-form inverse of `diffuse_dop`: θ in [0, π/2] for ρ in [0, ρ_max];
 /// ρ above ρ_max gives π/2, below 0 gives 0.
+///
+/// With A = (n − 1/n)², B = (n + 1/n)², K = 2 + 2n² and x = sin²θ, eq. 18
+/// reads 4ρ·cosθ·√(n² − x) = x(A + ρB) − ρK; squaring gives
+///   [(A + ρB)² − 16ρ²] x² − 2ρK(A + ρB − 4ρ) x + 4ρ²(n² − 1)² = 0.
+/// The larger root is the physical one (the smaller solves the sign-flipped
+/// equation); both terms of its numerator are positive, so it has no
+/// cancellation even at tiny ρ.
 pub fn zenith_closed_form(dop: f64, n: f64) -> f64 {
     let rho = dop.clamp(0.0, diffuse_dop_max(n));
-    let (n2, n4, r2) = (n * n, n.powi(4), rho * rho);
-    let num = 2.0 * rho + 2.0 * n2 * rho - 2.0 * n2 + n4 + r2 + 4.0 * n2 * r2 - n4 * r2
-        - 4.0 * n * n2 * rho * (1.0 - r2).max(0.0).sqrt()
-        + 1.0;
-    let den = n4 * r2 + 2.0 * n4 * rho + n4 + 6.0 * n2 * r2 + 4.0 * n2 * rho - 2.0 * n2 + r2 + 2.0 * rho + 1.0;
-    (num / den).clamp(0.0, 1.0).sqrt().asin()
+    let a = (n - 1.0 / n).powi(2);
+    let b = (n + 1.0 / n).powi(2);
+    let k = 2.0 + 2.0 * n * n;
+    let ab = a + rho * b;
+    let a2 = ab * ab - 16.0 * rho * rho;
+    let a1 = -2.0 * rho * k * (ab - 4.0 * rho);
+    let a0 = 4.0 * rho * rho * (n * n - 1.0).powi(2);
+    let disc = (a1 * a1 - 4.0 * a2 * a0).max(0.0);
+    let x = if a2 > 0.0 { (-a1 + disc.sqrt()) / (2.0 * a2) } else { 0.0 };
+    x.clamp(0.0, 1.0).sqrt().asin()
 }
 
 /// Entries of the zenith LUT (linear interpolation between them).

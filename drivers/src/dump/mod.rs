@@ -14,6 +14,7 @@
 //! the rig (`rig`, as rig TOML) and the scene truth (`scene`, JSON).
 
 mod cdr;
+pub use cdr::CdrError;
 pub mod reader;
 pub mod schema;
 pub mod truth;

@@ -302,7 +302,7 @@ pub(crate) fn pack_row(format: PixelFormat, dn: &[u16], out: &mut [u8]) {
     }
 }
 
-fn split<'a>(buf: Option<&'a mut [f32]>, chunk: usize, n: usize) -> Vec<Option<&'a mut [f32]>> {
+fn split(buf: Option<&mut [f32]>, chunk: usize, n: usize) -> Vec<Option<&mut [f32]>> {
     match buf {
         Some(b) => b.chunks_mut(chunk).map(Some).collect(),
         None => (0..n).map(|_| None).collect(),

@@ -3,7 +3,6 @@
 //! a writer thread takes finished frames through a short queue.
 
 use std::path::Path;
-use std::sync::mpsc;
 use std::time::Instant;
 
 use stairsense_drivers::dump::{DenseTruth, DumpWriter, FrameTruth};
@@ -13,8 +12,15 @@ use super::pol::{PolEye, PolRenderer};
 use super::tof::TofRenderer;
 use super::{SceneModel, SynthConfig, SynthError, SynthReport};
 
+struct PolJob {
+    left: (FrameMeta, Vec<u8>),
+    right: Option<(FrameMeta, Vec<u8>)>,
+    truth: FrameTruth,
+    dense: Option<DenseTruth>,
+}
+
 enum Job {
-    Pol { left: (FrameMeta, Vec<u8>), right: Option<(FrameMeta, Vec<u8>)>, truth: FrameTruth, dense: Option<DenseTruth> },
+    Pol(Box<PolJob>),
     Tof { depth: (FrameMeta, Vec<u8>), ir: (FrameMeta, Vec<u8>) },
 }
 
@@ -49,20 +55,22 @@ pub fn synthesize(cfg: &SynthConfig, out: &Path) -> Result<SynthReport, SynthErr
     events.sort();
 
     let raw_len = left.raw_len();
-    let (tx, rx) = mpsc::sync_channel::<Job>(2);
-    let (ret_tx, ret_rx) = mpsc::channel::<Vec<u8>>();
+    let (tx, rx) = crossbeam_channel::bounded::<Job>(2);
+    let (ret_tx, ret_rx) = crossbeam_channel::bounded::<Vec<u8>>(6);
     let mut counts = (0u32, 0u32);
     let result = std::thread::scope(|s| {
         let handle = s.spawn(move || -> Result<(), SynthError> {
             let mut writer = writer;
             for job in rx {
                 match job {
-                    Job::Pol { left, right, truth, dense } => {
+                    Job::Pol(job) => {
+                        let PolJob { left, right, truth, dense } = *job;
                         writer.write_frame(&left.0, &left.1)?;
-                        ret_tx.send(left.1).ok();
+                        // Hand the buffer back for reuse (dropped when the queue is full).
+                        ret_tx.try_send(left.1).ok();
                         if let Some((meta, data)) = right {
                             writer.write_frame(&meta, &data)?;
-                            ret_tx.send(data).ok();
+                            ret_tx.try_send(data).ok();
                         }
                         writer.write_truth(&truth)?;
                         if let Some(d) = dense {
@@ -115,7 +123,7 @@ pub fn synthesize(cfg: &SynthConfig, out: &Path) -> Result<SynthReport, SynthErr
                             edges_px: left.visible_edges(k),
                             dense: want_dense,
                         };
-                        Job::Pol { left: (meta, raw), right: right_frame, truth, dense }
+                        Job::Pol(Box::new(PolJob { left: (meta, raw), right: right_frame, truth, dense }))
                     }
                     Event::Tof(j) => {
                         tof.render(j, &mut depth, &mut ir, None)?;

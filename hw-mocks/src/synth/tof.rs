@@ -75,6 +75,9 @@ struct Px {
 
 const TOF_BAND_ROWS: usize = 8;
 
+/// One band of the truth planes: depth, amplitude, sigma, multipath, expected, flags.
+type TruthChunk<'a> = (&'a mut [f32], &'a mut [f32], &'a mut [f32], &'a mut [f32], &'a mut [f32], &'a mut [u8]);
+
 impl<'m> TofRenderer<'m> {
     pub fn new(model: &'m SceneModel) -> TofRenderer<'m> {
         TofRenderer { model, cam: model.rig().tof }
@@ -154,7 +157,7 @@ impl<'m> TofRenderer<'m> {
         }
         let px = &px;
         let band = TOF_BAND_ROWS * w;
-        let mut tchunks: Vec<Option<(&mut [f32], &mut [f32], &mut [f32], &mut [f32], &mut [f32], &mut [u8])>> = match truth {
+        let mut tchunks: Vec<Option<TruthChunk<'_>>> = match truth {
             Some(t) => t
                 .depth_mm
                 .chunks_mut(band)
