@@ -65,6 +65,7 @@ fn right_camera_disparity_matches_baseline() {
             }
         }
     }
+    println!("{good} of {checked} textured blocks at fx·B/z ± 2 px");
     assert!(checked >= 20, "only {checked} textured blocks");
     assert!(good as f64 >= 0.9 * checked as f64, "{good} of {checked} blocks at the expected disparity");
 }

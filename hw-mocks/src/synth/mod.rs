@@ -51,29 +51,42 @@ use stairsense_drivers::{MosaicLayout, PixelFormat};
 
 pub use noise::{SensorModel, TofNoiseModel};
 pub use pol::{PolEye, PolFrameStats, PolRenderer, PolTruth};
-pub use scene::SceneModel;
+pub use scene::{SceneModel, POL_EXPOSURE_US, REFRACTIVE_INDEX, TOF_EXPOSURE_US};
 pub use sequence::synthesize;
 pub use tof::{tof_flags, TofRenderer, TofTruth};
 
-/// The scenes `synth` can render.
+/// The scenes `synth` can render. Unless stated, the rig walks forward (world
+/// +x) at 0.8–1.1 m/s with the camera 1.0–1.3 m high, pitched down 25–40°,
+/// with ±12–15 mm head bob at 1.7–2.0 Hz and ±1.5–2.5° yaw sway; it stops
+/// short of the obstacle. Everything is drawn from the seed and recorded in
+/// `SceneTruth.params`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Scene {
-    /// Walking towards an ascending flight (3–8 steps) with an upper landing.
+    /// An ascending flight of 3–8 steps (riser 100–200 mm, tread 220–370 mm with
+    /// 2R + G in 550–700, nosing 0–32 mm, width 0.75–1.5 m, yaw ±10°, per-step
+    /// jitter ±5 mm) starting `distance_m` (default 2 m) ahead, an upper landing
+    /// and a back wall, side walls for half the seeds. Textured treads, plain risers.
     Upstairs,
-    /// Walking on the top landing towards a descending flight.
+    /// The rig on the top landing (z = 0) of a stairwell, walking towards a
+    /// descending flight drawn like `Upstairs`, first edge 1.5 m ahead; lower floor and far wall.
     Downstairs,
-    /// Level textured floor with glossy patches.
+    /// Level textured floor with glossy (specular) patches.
     Flat,
-    /// Walking towards a wall standing on the floor.
+    /// A plain wall standing on the floor, 2.5 m ahead, yawed ±15°; camera pitched 10–20°.
     Wall,
-    /// Walking towards a ramp of 4–12°.
+    /// A 4–12° ramp, 2.5 m long and 1.8 m wide, starting 2 m ahead, then a landing and a wall.
     Ramp,
-    /// Walking towards a single step up (a kerb), 100–200 mm.
+    /// A single 100–200 mm kerb 2 m ahead (a 3 m long step up onto a 2.5 m deep sidewalk).
     Curb,
-    /// A V-shaped pair of plates (30, 60 or 90° opening) with its apex at 0.5 m.
+    /// Two vertical plates forming a V of 30, 60 or 90° (`[30, 60, 90][seed % 3]`)
+    /// with its apex 0.5 m in front of a stationary, level camera, opening
+    /// towards it; a wall behind.
     Vplate,
-    /// A 12×9-square, 10 mm checkerboard at a new pose in every frame.
+    /// A 12×9-square, 10 mm checkerboard (10 mm white margin) at a new pose in
+    /// every polarization frame (0.8–1.3 × 0.45 m away, tilted ±30°, rolled
+    /// ±20°, fully in view at the default distance); stationary level camera. Board poses in
+    /// `params.scene.board_poses`.
     Checkerboard,
 }
 

@@ -50,7 +50,7 @@ pub(crate) fn distance_range(scene: Scene) -> (f64, f64) {
         Scene::Upstairs | Scene::Downstairs | Scene::Wall => (0.6, 8.0),
         Scene::Flat | Scene::Ramp | Scene::Curb => (0.5, 10.0),
         Scene::Vplate => (0.3, 2.0),
-        Scene::Checkerboard => (0.25, 1.5),
+        Scene::Checkerboard => (0.35, 1.5),
     }
 }
 
