@@ -35,10 +35,20 @@ fn main() -> anyhow::Result<()> {
             let a = p.demosaic(&raw, m)?;
             let (w, h) = (a.width, a.height);
             for (k, deg) in [0, 45, 90, 135].iter().enumerate() {
-                write_npy_f32(&dir.join(format!("{}_i{deg}.npy", m.name())), h, w, &a.planes[k])?;
+                write_npy_f32(
+                    &dir.join(format!("{}_i{deg}.npy", m.name())),
+                    h,
+                    w,
+                    &a.planes[k],
+                )?;
             }
             if let Some((pr, _)) = p.last(m) {
-                write_npy_f32(&dir.join(format!("{}_intensity.npy", m.name())), h, w, &pr.intensity)?;
+                write_npy_f32(
+                    &dir.join(format!("{}_intensity.npy", m.name())),
+                    h,
+                    w,
+                    &pr.intensity,
+                )?;
                 write_npy_f32(&dir.join(format!("{}_dop.npy", m.name())), h, w, &pr.dop)?;
                 write_npy_f32(&dir.join(format!("{}_aop.npy", m.name())), h, w, &pr.aop)?;
             }

@@ -4,3 +4,6 @@ pub mod inspect;
 pub mod viz;
 pub mod replay_report;
 pub mod config;
+pub mod pipeline;
+pub mod ipc;
+pub mod listen;

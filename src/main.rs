@@ -5,9 +5,11 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use stairsense::{inspect, polar, replay_report};
+use stairsense::pipeline::{FrameRecord, HealthSnapshot, OutputSink, Pipeline, PipelineOptions, PolarSink, SinkError, StageTimes};
+use stairsense::replay_report::ReplayReport;
+use stairsense::{inspect, polar};
 use stairsense_drivers::dump::DumpReader;
-use stairsense_drivers::{FrameSource, PixelFormat};
+use stairsense_drivers::{FrameSource, PixelFormat, SourceError};
 use stairsense_hw_mocks::faults::{FaultPlan, FaultySource};
 use stairsense_hw_mocks::replay::{ReplayOptions, ReplaySource, ReplayTiming};
 use stairsense_hw_mocks::synth::{self, Scene, SynthConfig};
@@ -25,7 +27,7 @@ enum Cmd {
     Synth(SynthArgs),
     /// Summarise a dump, or draw one of its frames as PNGs.
     Inspect(InspectArgs),
-    /// Replay a dump through the driver trait and the polarization core.
+    /// Replay a dump through the pipeline (recorded timing, or --fast).
     Replay(ReplayArgs),
     /// Benchmarks.
     #[command(subcommand)]
@@ -97,6 +99,9 @@ struct ReplayArgs {
     fault_seed: u64,
     #[arg(long)]
     json: bool,
+    /// Write the per-frame report (records, stage times, truth) as JSON.
+    #[arg(long)]
+    report: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -189,19 +194,83 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
     let opts = ReplayOptions {
         timing: if a.fast { ReplayTiming::Fast } else { ReplayTiming::Recorded },
         looping: a.looping,
+        buffers: 16,
         ..ReplayOptions::default()
     };
     let replay = ReplaySource::open(&a.dump, opts)?;
+    let scene = replay.reader().info().scene.clone();
+    let truths = replay.reader().truths()?;
     let plan = FaultPlan::parse(&a.faults, a.fault_seed).context("--faults")?;
-    let mut source: Box<dyn FrameSource> =
+    let source: Box<dyn FrameSource> =
         if plan.rules.is_empty() { Box::new(replay) } else { Box::new(FaultySource::new(replay, plan)) };
-    let report = replay_report::run(source.as_mut(), a.max_frames)?;
+    let source: Box<dyn FrameSource> = match a.max_frames {
+        Some(n) => Box::new(Limit { inner: source, left: n }),
+        None => source,
+    };
+    let popts = PipelineOptions { lossless: a.fast, keep_records: true, ..PipelineOptions::default() };
+    let pipeline = Pipeline::start(vec![source], popts, Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)), Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)))?;
+    let summary = pipeline.wait()?;
+    let report = ReplayReport::new(a.dump.display().to_string(), scene, &truths, summary);
+    if let Some(path) = &a.report {
+        let json = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+    }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print!("{report}");
     }
     Ok(())
+}
+
+/// Discards results (publishing comes with the iceoryx2 services).
+struct NullSink;
+
+impl PolarSink for NullSink {
+    fn publish(&mut self, _: &stairsense_drivers::FrameMeta, _: &StageTimes, _: &stairsense::polar::Products) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
+
+impl OutputSink for NullSink {
+    fn frame(&mut self, _: &FrameRecord) -> Result<(), SinkError> {
+        Ok(())
+    }
+    fn health(&mut self, _: &HealthSnapshot) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
+
+/// Ends a source after `left` frames (`--max-frames`).
+struct Limit {
+    inner: Box<dyn FrameSource>,
+    left: u64,
+}
+
+impl FrameSource for Limit {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn start(&mut self) -> Result<(), SourceError> {
+        self.inner.start()
+    }
+    fn next_frame(&mut self, timeout: std::time::Duration) -> Result<stairsense_drivers::Frame, SourceError> {
+        if self.left == 0 {
+            return Err(SourceError::EndOfStream { source_name: self.inner.name().to_string() });
+        }
+        let f = self.inner.next_frame(timeout)?;
+        self.left -= 1;
+        Ok(f)
+    }
+    fn stop(&mut self) -> Result<(), SourceError> {
+        self.inner.stop()
+    }
+    fn state(&self) -> stairsense_drivers::SourceState {
+        self.inner.state()
+    }
+    fn stats(&self) -> stairsense_drivers::source::SourceStats {
+        self.inner.stats()
+    }
 }
 
 fn bench_polar(file: PathBuf, json: bool, iterations: usize) -> Result<()> {

@@ -3,5 +3,6 @@
 
 pub mod conformance;
 pub mod faults;
+pub mod pattern;
 pub mod replay;
 pub mod synth;

@@ -149,3 +149,15 @@ fn writer_only_timing() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+#[ignore = "profiling; run by hand in release (e.g. under perf stat)"]
+fn five_pol_frames() {
+    let cfg = SynthConfig { scene: Scene::Upstairs, seed: 3, ..SynthConfig::default() };
+    let model = SceneModel::build(&cfg).unwrap();
+    let pol = PolRenderer::new(&model, PolEye::Left).unwrap();
+    let mut raw = vec![0u8; pol.raw_len()];
+    for k in 0..5 {
+        pol.render(k, &mut raw, None, None).unwrap();
+    }
+}

@@ -33,7 +33,13 @@ pub struct BenchOptions {
 
 impl Default for BenchOptions {
     fn default() -> Self {
-        BenchOptions { iterations: 30, warmup: 3, threads: 0, newton: true, rounding: Rounding::OpenCv }
+        BenchOptions {
+            iterations: 30,
+            warmup: 3,
+            threads: 0,
+            newton: true,
+            rounding: Rounding::OpenCv,
+        }
     }
 }
 
@@ -66,14 +72,25 @@ pub struct BenchReport {
 impl BenchReport {
     /// Median ms of `chain` on `threads`.
     pub fn ms(&self, chain: &str, threads: usize) -> Option<f64> {
-        self.chains.iter().find(|c| c.chain == chain && c.threads == threads).map(|c| c.ms_median)
+        self.chains
+            .iter()
+            .find(|c| c.chain == chain && c.threads == threads)
+            .map(|c| c.ms_median)
     }
 }
 
 impl fmt::Display for BenchReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "polar bench: {}x{} {}, {} frames per row, SIMD {}", self.width, self.height, self.format, self.iterations, self.simd)?;
-        writeln!(f, "{:<11} {:>7} {:>10} {:>9} {:>9} {:>9} {:>9} {:>8}", "chain", "threads", "ms median", "ms min", "MB read", "MB write", "floor ms", "x floor")?;
+        writeln!(
+            f,
+            "polar bench: {}x{} {}, {} frames per row, SIMD {}",
+            self.width, self.height, self.format, self.iterations, self.simd
+        )?;
+        writeln!(
+            f,
+            "{:<11} {:>7} {:>10} {:>9} {:>9} {:>9} {:>9} {:>8}",
+            "chain", "threads", "ms median", "ms min", "MB read", "MB write", "floor ms", "x floor"
+        )?;
         for c in &self.chains {
             writeln!(
                 f,
@@ -136,12 +153,18 @@ pub fn chain_bytes(method: Method, w: usize, h: usize, format: PixelFormat) -> (
 /// Times a memcpy of `bytes` on `pool`, split in bands.
 fn floor_ms(pool: &BandPool, src: &[u8], dst: &mut [u8], bytes: usize, opts: &BenchOptions) -> f64 {
     let bytes = bytes.min(src.len()).min(dst.len());
-    let chunk = bytes.div_ceil(rows_per_band(1 << 16, pool.threads()).max(1)).max(1);
-    let chunk = bytes.div_ceil(MAX_BANDS.min((1 << 16) / chunk.max(1)).max(1)).max(chunk);
+    let chunk = bytes
+        .div_ceil(rows_per_band(1 << 16, pool.threads()).max(1))
+        .max(1);
+    let chunk = bytes
+        .div_ceil(MAX_BANDS.min((1 << 16) / chunk.max(1)).max(1))
+        .max(chunk);
     let mut times = Vec::with_capacity(opts.iterations);
     for it in 0..opts.warmup + opts.iterations {
         let mut jobs: [Option<(&[u8], &mut [u8])>; MAX_BANDS] = {
-            let mut i = src[..bytes].chunks(chunk).zip(dst[..bytes].chunks_mut(chunk));
+            let mut i = src[..bytes]
+                .chunks(chunk)
+                .zip(dst[..bytes].chunks_mut(chunk));
             std::array::from_fn(|_| i.next())
         };
         let t = Instant::now();
@@ -161,12 +184,21 @@ fn floor_ms(pool: &BandPool, src: &[u8], dst: &mut [u8], bytes: usize, opts: &Be
 /// Runs every chain on 1 thread and on all threads, with the memory floor.
 pub fn run_polar_bench(raw: &RawView<'_>, opts: &BenchOptions) -> Result<BenchReport, PolarError> {
     let (w, h) = (raw.width(), raw.height());
-    let all = if opts.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.threads };
+    let all = if opts.threads == 0 {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    } else {
+        opts.threads
+    };
     let mut counts = vec![1];
     if all > 1 {
         counts.push(all);
     }
-    let methods: Vec<Method> = Method::ALL.into_iter().filter(|m| opts.newton || *m != Method::Newton).collect();
+    let methods: Vec<Method> = Method::ALL
+        .into_iter()
+        .filter(|m| opts.newton || *m != Method::Newton)
+        .collect();
     let max_bytes = methods
         .iter()
         .map(|m| {
@@ -210,5 +242,13 @@ pub fn run_polar_bench(raw: &RawView<'_>, opts: &BenchOptions) -> Result<BenchRe
             });
         }
     }
-    Ok(BenchReport { width: w, height: h, format: raw.format(), iterations: opts.iterations, threads_all: all, simd: simd_name().into(), chains })
+    Ok(BenchReport {
+        width: w,
+        height: h,
+        format: raw.format(),
+        iterations: opts.iterations,
+        threads_all: all,
+        simd: simd_name().into(),
+        chains,
+    })
 }

@@ -31,7 +31,15 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn band_generic<P: Px, const ISA: u8>(src: &[P], w: usize, h: usize, cells: [usize; 4], round: Rounding, v: &Validity, band: &mut Band<'_>) {
+fn band_generic<P: Px, const ISA: u8>(
+    src: &[P],
+    w: usize,
+    h: usize,
+    cells: [usize; 4],
+    round: Rounding,
+    v: &Validity,
+    band: &mut Band<'_>,
+) {
     if w < 4 || h < 4 {
         return;
     }
@@ -51,7 +59,11 @@ fn band_generic<P: Px, const ISA: u8>(src: &[P], w: usize, h: usize, cells: [usi
         let p = (yc & 1) << 1;
         let kinds = cells.map(|c| (c ^ p) & 3);
         let mut out = band.row(r, w);
-        let pat = Pat { main: pattern::<LANES, 1>(kinds), odd: pattern::<1, 1>(kinds), even: pattern::<1, 0>(kinds) };
+        let pat = Pat {
+            main: pattern::<LANES, 1>(kinds),
+            odd: pattern::<1, 1>(kinds),
+            even: pattern::<1, 0>(kinds),
+        };
         match round {
             Rounding::OpenCv => row::<P, true, ISA>(u, m, d, w, kinds, &pat, v, &mut out),
             Rounding::Exact => row::<P, false, ISA>(u, m, d, w, kinds, &pat, v, &mut out),
@@ -68,7 +80,16 @@ struct Pat {
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn row<P: Px, const CV: bool, const ISA: u8>(u: &[P], m: &[P], d: &[P], w: usize, kinds: [usize; 4], pat: &Pat, v: &Validity, out: &mut RowOut<'_>) {
+fn row<P: Px, const CV: bool, const ISA: u8>(
+    u: &[P],
+    m: &[P],
+    d: &[P],
+    w: usize,
+    kinds: [usize; 4],
+    pat: &Pat,
+    v: &Validity,
+    out: &mut RowOut<'_>,
+) {
     // Interior columns 1..w-1; chunks start at odd x, so lane j has column
     // parity (1 + j) & 1.
     let mut x = 1;
@@ -116,7 +137,8 @@ fn chunk<P: Px, const N: usize, const PHASE: usize, const CV: bool, const ISA: u
         (
             arr!(N, |j| ((ml[j] + mr[j] + 1.0) * 0.5).floor()),
             arr!(N, |j| ((uc[j] + dc[j] + 1.0) * 0.5).floor()),
-            arr!(N, |j| ((ul[j] + ur[j] + dl[j] + dr[j] + 2.0) * 0.25).floor()),
+            arr!(N, |j| ((ul[j] + ur[j] + dl[j] + dr[j] + 2.0) * 0.25)
+                .floor()),
         )
     } else {
         (

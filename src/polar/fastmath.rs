@@ -29,14 +29,31 @@ pub fn fast_atan2(y: f32, x: f32) -> f32 {
 /// caller (lets the Stokes kernel share one division with DoP).
 #[inline(always)]
 pub fn atan2_from_ratio(y: f32, x: f32, a: f32) -> f32 {
+    atan2_from_ratio_fma::<false>(y, x, a)
+}
+
+/// a·b + c, fused when `FMA` (only inside the SIMD clones, which enable the
+/// fma target feature; elsewhere `mul_add` could be a libm call).
+#[inline(always)]
+pub(crate) fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// `atan2_from_ratio`, with fused multiply-adds when `FMA`.
+#[inline(always)]
+pub(crate) fn atan2_from_ratio_fma<const FMA: bool>(y: f32, x: f32, a: f32) -> f32 {
     let (ax, ay) = (x.abs(), y.abs());
     let s = a * a;
     let p = -0.011_721_2_f32;
-    let p = p * s + 0.052_653_32;
-    let p = p * s - 0.116_432_87;
-    let p = p * s + 0.193_543_46;
-    let p = p * s - 0.332_623_47;
-    let p = p * s + 0.999_977_26;
+    let p = madd::<FMA>(p, s, 0.052_653_32);
+    let p = madd::<FMA>(p, s, -0.116_432_87);
+    let p = madd::<FMA>(p, s, 0.193_543_46);
+    let p = madd::<FMA>(p, s, -0.332_623_47);
+    let p = madd::<FMA>(p, s, 0.999_977_26);
     let r = p * a;
     let r = if ay > ax { FRAC_PI_2 - r } else { r };
     let r = if x < 0.0 { PI - r } else { r };
@@ -63,7 +80,13 @@ pub fn fast_aop(s2: f32, s1: f32) -> f32 {
 /// `fast_aop` given the octant ratio (see `atan2_from_ratio`).
 #[inline(always)]
 pub fn aop_from_ratio(s2: f32, s1: f32, a: f32) -> f32 {
-    let h = 0.5 * atan2_from_ratio(s2, s1, a);
+    aop_from_ratio_fma::<false>(s2, s1, a)
+}
+
+/// `aop_from_ratio`, with fused multiply-adds when `FMA`.
+#[inline(always)]
+pub(crate) fn aop_from_ratio_fma<const FMA: bool>(s2: f32, s1: f32, a: f32) -> f32 {
+    let h = 0.5 * atan2_from_ratio_fma::<FMA>(s2, s1, a);
     let h = if h < 0.0 { h + PI } else { h };
     if h >= PI {
         0.0
@@ -110,7 +133,17 @@ mod tests {
 
     #[test]
     fn aop_range_edges() {
-        for (s2, s1) in [(0.0, 1.0), (-0.0, 1.0), (-1e-30, 1.0), (0.0, -1.0), (-0.0, -1.0), (-1e-30, -1.0), (0.0, 0.0), (1.0, 0.0), (-1.0, 0.0)] {
+        for (s2, s1) in [
+            (0.0, 1.0),
+            (-0.0, 1.0),
+            (-1e-30, 1.0),
+            (0.0, -1.0),
+            (-0.0, -1.0),
+            (-1e-30, -1.0),
+            (0.0, 0.0),
+            (1.0, 0.0),
+            (-1.0, 0.0),
+        ] {
             let a = fast_aop(s2, s1);
             assert!((0.0..PI).contains(&a), "{s2} {s1} -> {a}");
         }

@@ -5,7 +5,9 @@
 //! N = 1 for tails) so LLVM vectorises them and the tails compute bit-for-bit
 //! what the vector body would.
 
-use super::fastmath::aop_from_ratio;
+use std::sync::atomic::{AtomicU8, Ordering};
+
+use super::fastmath::{aop_from_ratio_fma, madd};
 use super::planes::{AnglePlanes, Products, Validity, MASK_DARK, MASK_SATURATED};
 
 /// Lanes per chunk in the hot loops.
@@ -50,14 +52,25 @@ pub(crate) fn fmin(a: f32, b: f32) -> f32 {
 /// Defines `$name` as a runtime dispatch over clones of `$generic` compiled
 /// for AVX-512 and AVX2 (the body is `#[inline(always)]`, so each clone is
 /// vectorised for its ISA); other CPUs and architectures get the baseline.
+///
+/// AVX-512 target features and intrinsics are stable since Rust 1.89; the
+/// workspace still declares rust-version 1.85 (hence the lint allowance
+/// below: the toolchain in use is 1.95, and 1.89 is this module's real MSRV).
 macro_rules! simd_dispatch {
     ($(#[$m:meta])* fn $name:ident <$($gp:ident : $gb:path),*> ($($a:ident : $t:ty),* $(,)?) => $generic:ident) => {
         $(#[$m])*
+        #[allow(clippy::incompatible_msrv)]
         pub(crate) fn $name<$($gp: $gb),*>($($a: $t),*) {
             #[cfg(target_arch = "x86_64")]
             {
-                if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") && std::is_x86_feature_detected!("avx512vl") {
-                    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2")]
+                let limit = $crate::polar::kernel::isa_limit();
+                if limit >= $crate::polar::kernel::ISA_AVX512
+                    && std::is_x86_feature_detected!("avx512f")
+                    && std::is_x86_feature_detected!("avx512bw")
+                    && std::is_x86_feature_detected!("avx512vl")
+                    && std::is_x86_feature_detected!("fma")
+                {
+                    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
                     #[allow(clippy::too_many_arguments)]
                     unsafe fn v512<$($gp: $gb),*>($($a: $t),*) {
                         $generic::<$($gp,)* { $crate::polar::kernel::ISA_AVX512 }>($($a),*)
@@ -66,8 +79,11 @@ macro_rules! simd_dispatch {
                     unsafe { v512($($a),*) };
                     return;
                 }
-                if std::is_x86_feature_detected!("avx2") {
-                    #[target_feature(enable = "avx2")]
+                if limit >= $crate::polar::kernel::ISA_AVX2
+                    && std::is_x86_feature_detected!("avx2")
+                    && std::is_x86_feature_detected!("fma")
+                {
+                    #[target_feature(enable = "avx2,fma")]
                     #[allow(clippy::too_many_arguments)]
                     unsafe fn v256<$($gp: $gb),*>($($a: $t),*) {
                         $generic::<$($gp,)* { $crate::polar::kernel::ISA_AVX2 }>($($a),*)
@@ -84,14 +100,22 @@ macro_rules! simd_dispatch {
 pub(crate) use simd_dispatch;
 
 /// The vector ISA the kernels dispatch to on this CPU.
+#[allow(clippy::incompatible_msrv)]
 pub fn simd_name() -> &'static str {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") && std::is_x86_feature_detected!("avx512vl") {
-            return "avx512";
+        let fma = std::is_x86_feature_detected!("fma");
+        let limit = isa_limit();
+        if limit >= ISA_AVX512
+            && std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx512bw")
+            && std::is_x86_feature_detected!("avx512vl")
+            && fma
+        {
+            return "avx512+fma";
         }
-        if std::is_x86_feature_detected!("avx2") {
-            return "avx2";
+        if limit >= ISA_AVX2 && std::is_x86_feature_detected!("avx2") && fma {
+            return "avx2+fma";
         }
         "sse2"
     }
@@ -107,11 +131,39 @@ pub(crate) const ISA_BASE: u8 = 0;
 pub(crate) const ISA_AVX2: u8 = 1;
 pub(crate) const ISA_AVX512: u8 = 2;
 
+/// An instruction-set level for `limit_isa`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Isa {
+    /// Portable code (still autovectorised for the target's baseline).
+    Base,
+    Avx2,
+    Avx512,
+}
+
+static ISA_LIMIT: AtomicU8 = AtomicU8::new(ISA_AVX512);
+
+/// Caps the instruction set the kernels may use, process-wide (tests of
+/// every code path on one machine, A/B timings). Default: the best the CPU has.
+pub fn limit_isa(isa: Isa) {
+    let v = match isa {
+        Isa::Base => ISA_BASE,
+        Isa::Avx2 => ISA_AVX2,
+        Isa::Avx512 => ISA_AVX512,
+    };
+    ISA_LIMIT.store(v, Ordering::Relaxed);
+}
+
+#[inline]
+pub(crate) fn isa_limit() -> u8 {
+    ISA_LIMIT.load(Ordering::Relaxed)
+}
+
 /// 1/x. In the SIMD clones: the hardware reciprocal estimate (rcp14: 2^-14,
 /// rcp: 1.5·2^-12 relative) refined by one Newton step, ≤ ~2^-22 relative
 /// error, much cheaper than a vector divide; elsewhere an exact divide.
 /// x = 0 gives inf or NaN: callers mask those lanes.
 #[inline(always)]
+#[allow(clippy::incompatible_msrv)]
 pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
     #[cfg(target_arch = "x86_64")]
     {
@@ -125,7 +177,8 @@ pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
                 unsafe {
                     let v = _mm512_loadu_ps(x.as_ptr().add(c));
                     let r = _mm512_rcp14_ps(v);
-                    let r = _mm512_mul_ps(r, _mm512_sub_ps(_mm512_set1_ps(2.0), _mm512_mul_ps(v, r)));
+                    let r =
+                        _mm512_mul_ps(r, _mm512_sub_ps(_mm512_set1_ps(2.0), _mm512_mul_ps(v, r)));
                     _mm512_storeu_ps(out.as_mut_ptr().add(c), r);
                 }
                 c += 16;
@@ -140,7 +193,8 @@ pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
                 unsafe {
                     let v = _mm256_loadu_ps(x.as_ptr().add(c));
                     let r = _mm256_rcp_ps(v);
-                    let r = _mm256_mul_ps(r, _mm256_sub_ps(_mm256_set1_ps(2.0), _mm256_mul_ps(v, r)));
+                    let r =
+                        _mm256_mul_ps(r, _mm256_sub_ps(_mm256_set1_ps(2.0), _mm256_mul_ps(v, r)));
                     _mm256_storeu_ps(out.as_mut_ptr().add(c), r);
                 }
                 c += 8;
@@ -154,6 +208,7 @@ pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
 /// √q for q ≥ 0 (0 where q ≤ 0). SIMD clones: reciprocal-sqrt estimate plus
 /// one Newton step, q·rsqrt(q), ≤ ~2^-21 relative error.
 #[inline(always)]
+#[allow(clippy::incompatible_msrv)]
 pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] {
     #[cfg(target_arch = "x86_64")]
     {
@@ -167,7 +222,10 @@ pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] 
                     let v = _mm512_loadu_ps(q.as_ptr().add(c));
                     let y = _mm512_rsqrt14_ps(v);
                     let t = _mm512_mul_ps(_mm512_mul_ps(v, y), y);
-                    let y = _mm512_mul_ps(y, _mm512_sub_ps(_mm512_set1_ps(1.5), _mm512_mul_ps(_mm512_set1_ps(0.5), t)));
+                    let y = _mm512_mul_ps(
+                        y,
+                        _mm512_sub_ps(_mm512_set1_ps(1.5), _mm512_mul_ps(_mm512_set1_ps(0.5), t)),
+                    );
                     let s = _mm512_mul_ps(v, y);
                     let pos = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(v, _mm512_setzero_ps());
                     _mm512_storeu_ps(out.as_mut_ptr().add(c), _mm512_maskz_mov_ps(pos, s));
@@ -185,7 +243,10 @@ pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] 
                     let v = _mm256_loadu_ps(q.as_ptr().add(c));
                     let y = _mm256_rsqrt_ps(v);
                     let t = _mm256_mul_ps(_mm256_mul_ps(v, y), y);
-                    let y = _mm256_mul_ps(y, _mm256_sub_ps(_mm256_set1_ps(1.5), _mm256_mul_ps(_mm256_set1_ps(0.5), t)));
+                    let y = _mm256_mul_ps(
+                        y,
+                        _mm256_sub_ps(_mm256_set1_ps(1.5), _mm256_mul_ps(_mm256_set1_ps(0.5), t)),
+                    );
                     let s = _mm256_mul_ps(v, y);
                     let pos = _mm256_cmp_ps::<_CMP_GT_OQ>(v, _mm256_setzero_ps());
                     _mm256_storeu_ps(out.as_mut_ptr().add(c), _mm256_and_ps(s, pos));
@@ -211,13 +272,20 @@ pub(crate) fn load<const N: usize>(s: &[f32], at: usize) -> [f32; N] {
 /// at even columns, odd columns flip the horizontal bit. Lane j sits at
 /// column parity (PHASE + j) & 1.
 #[inline(always)]
-pub(crate) fn blend<const N: usize, const PHASE: usize>(k: &[[f32; N]; 4], kinds: [usize; 4]) -> [[f32; N]; 4] {
+pub(crate) fn blend<const N: usize, const PHASE: usize>(
+    k: &[[f32; N]; 4],
+    kinds: [usize; 4],
+) -> [[f32; N]; 4] {
     let mut i = [[0.0f32; N]; 4];
     for a in 0..4 {
         let even = &k[kinds[a] & 3];
         let odd = &k[(kinds[a] ^ 1) & 3];
         for j in 0..N {
-            i[a][j] = if (PHASE + j) & 1 == 0 { even[j] } else { odd[j] };
+            i[a][j] = if (PHASE + j) & 1 == 0 {
+                even[j]
+            } else {
+                odd[j]
+            };
         }
     }
     i
@@ -250,7 +318,11 @@ pub(crate) fn pattern<const N: usize, const PHASE: usize>(kinds: [usize; 4]) -> 
     let mut p = [[0.0f32; N]; 4];
     for (c, row) in p.iter_mut().enumerate() {
         for (j, v) in row.iter_mut().enumerate() {
-            *v = if (PHASE + j) & 1 == 0 { even[c] } else { odd[c] };
+            *v = if (PHASE + j) & 1 == 0 {
+                even[c]
+            } else {
+                odd[c]
+            };
         }
     }
     p
@@ -274,7 +346,12 @@ impl Px for u16 {
 }
 
 #[inline(always)]
-pub(crate) fn max4<const N: usize>(a: &[f32; N], b: &[f32; N], c: &[f32; N], d: &[f32; N]) -> [f32; N] {
+pub(crate) fn max4<const N: usize>(
+    a: &[f32; N],
+    b: &[f32; N],
+    c: &[f32; N],
+    d: &[f32; N],
+) -> [f32; N] {
     arr!(N, |j| fmax(fmax(a[j], b[j]), fmax(c[j], d[j])))
 }
 
@@ -299,11 +376,7 @@ pub(crate) struct RowOut<'b> {
 
 impl<'a> Band<'a> {
     pub fn rows(&self, w: usize) -> usize {
-        if w == 0 {
-            0
-        } else {
-            self.int.len() / w
-        }
+        self.int.len().checked_div(w).unwrap_or(0)
     }
 
     /// Row `r` (relative to the band) of every output plane.
@@ -316,7 +389,12 @@ impl<'a> Band<'a> {
             aop: &mut self.aop[s.clone()],
             mask: &mut self.mask[s.clone()],
             angles: self.angles.as_mut().map(|[a, b, c, d]| {
-                [&mut a[s.clone()], &mut b[s.clone()], &mut c[s.clone()], &mut d[s.clone()]]
+                [
+                    &mut a[s.clone()],
+                    &mut b[s.clone()],
+                    &mut c[s.clone()],
+                    &mut d[s.clone()],
+                ]
             }),
         }
     }
@@ -326,7 +404,13 @@ impl RowOut<'_> {
     /// Writes the products (and angles, if kept) of N pixels at column `x`.
     /// `i` is [I0, I45, I90, I135]; `peak` the largest raw sample each pixel used.
     #[inline(always)]
-    pub fn put<const N: usize, const ISA: u8>(&mut self, x: usize, i: &[[f32; N]; 4], peak: &[f32; N], v: &Validity) {
+    pub fn put<const N: usize, const ISA: u8>(
+        &mut self,
+        x: usize,
+        i: &[[f32; N]; 4],
+        peak: &[f32; N],
+        v: &Validity,
+    ) {
         let (int, dop, aop, mask) = products::<N, ISA>(i, peak, v);
         self.int[x..x + N].copy_from_slice(&int);
         self.dop[x..x + N].copy_from_slice(&dop);
@@ -408,7 +492,14 @@ pub(crate) fn products_s<const N: usize, const ISA: u8>(
     peak: &[f32; N],
     v: &Validity,
 ) -> ([f32; N], [f32; N], [f32; N], [u8; N]) {
-    let hyp = sqrt_arr::<N, ISA>(&arr!(N, |j| s1[j] * s1[j] + s2[j] * s2[j]));
+    // Fused multiply-adds only in the SIMD clones (they enable `fma`).
+    const { assert!(ISA <= ISA_AVX512) };
+    let fma = ISA != ISA_BASE;
+    let hyp = if fma {
+        sqrt_arr::<N, ISA>(&arr!(N, |j| madd::<true>(s1[j], s1[j], s2[j] * s2[j])))
+    } else {
+        sqrt_arr::<N, ISA>(&arr!(N, |j| s1[j] * s1[j] + s2[j] * s2[j]))
+    };
     let mn = arr!(N, |j| fmin(s1[j].abs(), s2[j].abs()));
     let mx = arr!(N, |j| fmax(s1[j].abs(), s2[j].abs()));
     // One reciprocal for both DoP = hyp/s0 and the atan ratio mn/mx. s0 ≤ 0
@@ -421,12 +512,28 @@ pub(crate) fn products_s<const N: usize, const ISA: u8>(
     let mut mask = [0u8; N];
     for j in 0..N {
         let ok = s0[j] > 0.0 && mx[j] > 0.0;
-        dop[j] = if ok { fmin(hyp[j] * mx[j] * r[j], 1.0) } else { 0.0 };
-        let ratio = if ok { fmin(mn[j] * s0[j] * r[j], 1.0) } else { 0.0 };
-        aop[j] = aop_from_ratio(s2[j], s1[j], ratio);
+        dop[j] = if ok {
+            fmin(hyp[j] * mx[j] * r[j], 1.0)
+        } else {
+            0.0
+        };
+        let ratio = if ok {
+            fmin(mn[j] * s0[j] * r[j], 1.0)
+        } else {
+            0.0
+        };
+        aop[j] = if fma {
+            aop_from_ratio_fma::<true>(s2[j], s1[j], ratio)
+        } else {
+            aop_from_ratio_fma::<false>(s2[j], s1[j], ratio)
+        };
         let m = s0[j] * 0.5;
         int[j] = m;
-        let sat = if peak[j] >= v.saturated { MASK_SATURATED } else { 0 };
+        let sat = if peak[j] >= v.saturated {
+            MASK_SATURATED
+        } else {
+            0
+        };
         let dark = if m < v.dark { MASK_DARK } else { 0 };
         mask[j] = sat | dark;
     }
@@ -441,10 +548,18 @@ pub(crate) fn split_bands<'a>(
 ) -> [Option<Band<'a>>; MAX_BANDS] {
     let w = out.width;
     let n = (rows_per_band * w).max(1);
-    let mut planes = out.intensity.chunks_mut(n).zip(out.dop.chunks_mut(n)).zip(out.aop.chunks_mut(n)).zip(out.mask.chunks_mut(n));
+    let mut planes = out
+        .intensity
+        .chunks_mut(n)
+        .zip(out.dop.chunks_mut(n))
+        .zip(out.aop.chunks_mut(n))
+        .zip(out.mask.chunks_mut(n));
     let mut ang = angles.map(|a| {
         let [p0, p1, p2, p3] = &mut a.planes;
-        p0.chunks_mut(n).zip(p1.chunks_mut(n)).zip(p2.chunks_mut(n)).zip(p3.chunks_mut(n))
+        p0.chunks_mut(n)
+            .zip(p1.chunks_mut(n))
+            .zip(p2.chunks_mut(n))
+            .zip(p3.chunks_mut(n))
     });
     std::array::from_fn(|b| {
         let (((int, dop), aop), mask) = planes.next()?;
@@ -452,7 +567,14 @@ pub(crate) fn split_bands<'a>(
             Some(it) => it.next().map(|(((a, b), c), d)| [a, b, c, d]),
             None => None,
         };
-        Some(Band { y0: b * rows_per_band, int, dop, aop, mask, angles })
+        Some(Band {
+            y0: b * rows_per_band,
+            int,
+            dop,
+            aop,
+            mask,
+            angles,
+        })
     })
 }
 

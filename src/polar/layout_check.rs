@@ -17,8 +17,8 @@
 //!    intensity gradient. The score (−1..1) is the DoP- and gradient-weighted
 //!    mean of cos(2φ − 2ψ) over edges (ψ = gradient direction). What stays
 //!    unidentifiable: (a) the angle sign convention (a mirrored layout plus
-//!    the opposite convention scores the same; we fix φ counter-clockwise
-//!    as displayed, as in `zenith::normal_candidates`), and (b) diffuse vs
+//!    the opposite convention scores the same; we fix φ from +x towards +y,
+//!    image down, as in `zenith::normal_candidates`), and (b) diffuse vs
 //!    specular: φ+90° (the 180°-rotated layout) flips the score's sign,
 //!    exactly what specular-dominated edges do. So the prior only separates
 //!    the 8 layouts into 4 pairs {L, L rotated 180°} plus a weak sign.
@@ -74,6 +74,24 @@ pub struct LayoutReport {
     pub edge_pixels: usize,
 }
 
+impl LayoutReport {
+    /// A line for the daemon's log when the data contradicts the config;
+    /// `None` when there is nothing to warn about.
+    pub fn warning(&self) -> Option<String> {
+        match &self.verdict {
+            LayoutVerdict::Disagrees { estimated } => Some(format!(
+                "mosaic layout: configured {}, but edge statistics point at {} (diffuse-contour prior; check ReverseX/Y, OffsetX/Y, or verify with a polarizer sheet)",
+                self.configured, estimated
+            )),
+            LayoutVerdict::NotOrthogonalDiagonals => Some(format!(
+                "mosaic layout: orthogonal analyser pairs are not on the diagonals (residual diag {:.2} vs rows {:.2} / cols {:.2}); is this a raw polarization mosaic?",
+                self.residual_diag, self.residual_rows, self.residual_cols
+            )),
+            _ => None,
+        }
+    }
+}
+
 /// Minimum flat-region DoP for check 1 to mean anything.
 const MIN_FLAT_DOP: f64 = 0.01;
 /// Edge-prior score and margin over the runner-up needed to name a layout.
@@ -86,7 +104,10 @@ const MIN_MARGIN: f64 = 0.15;
 
 /// Runs both checks on `raw` against `configured` (the view's own layout is
 /// ignored). Allocates its working planes: a start-up check, not per frame.
-pub fn check_layout(raw: &RawView<'_>, configured: MosaicLayout) -> Result<LayoutReport, PolarError> {
+pub fn check_layout(
+    raw: &RawView<'_>,
+    configured: MosaicLayout,
+) -> Result<LayoutReport, PolarError> {
     let (w, h) = (raw.width(), raw.height());
     let (ow, oh) = (w / 2, h / 2);
     let mut cells: [Vec<f32>; 4] = std::array::from_fn(|_| vec![0.0; ow * oh]);
@@ -103,18 +124,21 @@ pub fn check_layout(raw: &RawView<'_>, configured: MosaicLayout) -> Result<Layou
         }
     }
     let sum = |k: usize| -> f64 { cells.iter().map(|c| f64::from(c[k])).sum() };
-    // Gradient of the superpixel sum, central differences, y up.
+    // Gradient of the superpixel sum, central differences, y down.
     let mut grad = Vec::with_capacity(ow * oh);
     for y in 1..oh.saturating_sub(1) {
         for x in 1..ow.saturating_sub(1) {
             let k = y * ow + x;
             let gx = sum(k + 1) - sum(k - 1);
-            let gy = sum(k - ow) - sum(k + ow);
+            let gy = sum(k + ow) - sum(k - ow);
             grad.push((k, gx, gy, gx.abs() + gy.abs()));
         }
     }
     if grad.len() < 16 {
-        return Err(PolarError::BadDimensions { width: w, height: h });
+        return Err(PolarError::BadDimensions {
+            width: w,
+            height: h,
+        });
     }
     let mut mags: Vec<f64> = grad.iter().map(|g| g.3).collect();
     let q = |mags: &mut Vec<f64>, f: f64| -> f64 {
@@ -172,11 +196,17 @@ pub fn check_layout(raw: &RawView<'_>, configured: MosaicLayout) -> Result<Layou
     let runner_up = ranked.get(1).map(|s| s.1).unwrap_or(0.0);
 
     let verdict = if flat_dop < MIN_FLAT_DOP && best_score.abs() < MIN_SCORE {
-        LayoutVerdict::Inconclusive { reason: format!("too little polarized content (flat DoP {flat_dop:.4}, edge score {best_score:.3})") }
+        LayoutVerdict::Inconclusive {
+            reason: format!(
+                "too little polarized content (flat DoP {flat_dop:.4}, edge score {best_score:.3})"
+            ),
+        }
     } else if flat_dop >= MIN_FLAT_DOP && rd > 0.8 * rr.min(rc) {
         LayoutVerdict::NotOrthogonalDiagonals
     } else if flat_dop < MIN_FLAT_DOP {
-        LayoutVerdict::Inconclusive { reason: format!("too little polarized content in flat regions (DoP {flat_dop:.4})") }
+        LayoutVerdict::Inconclusive {
+            reason: format!("too little polarized content in flat regions (DoP {flat_dop:.4})"),
+        }
     } else if best_score < MIN_SCORE || best_score - runner_up < MIN_MARGIN {
         LayoutVerdict::OrthogonalOnly
     } else if best == configured {

@@ -59,17 +59,26 @@ pub fn psnr(truth: &[f32], est: &[f32], peak: f64) -> f64 {
 }
 
 /// Compares estimated angle planes with truth planes (both `width`×`height`).
-pub fn measure_planes(truth: &[&[f32]; 4], est: &AnglePlanes, peak: f64, border: usize) -> Result<DemosaicQuality, PolarError> {
+pub fn measure_planes(
+    truth: &[&[f32]; 4],
+    est: &AnglePlanes,
+    peak: f64,
+    border: usize,
+) -> Result<DemosaicQuality, PolarError> {
     let (w, h) = (est.width, est.height);
     let n = w * h;
     for t in truth.iter() {
         if t.len() != n {
-            return Err(PolarError::OutputSize { expected: n, got: t.len() });
+            return Err(PolarError::OutputSize {
+                expected: n,
+                got: t.len(),
+            });
         }
     }
     let e = est.as_slices();
     let mut se = [0.0f64; 4];
-    let (mut dop_se, mut dop_ae, mut aop_ae, mut aop_n, mut false_sum, mut false_n, mut cnt) = (0.0, 0.0, 0.0, 0usize, 0.0, 0usize, 0usize);
+    let (mut dop_se, mut dop_ae, mut aop_ae, mut aop_n, mut false_sum, mut false_n, mut cnt) =
+        (0.0, 0.0, 0.0, 0usize, 0.0, 0usize, 0usize);
     for y in border..h.saturating_sub(border) {
         for x in border..w.saturating_sub(border) {
             let k = y * w + x;
@@ -98,15 +107,29 @@ pub fn measure_planes(truth: &[&[f32]; 4], est: &AnglePlanes, peak: f64, border:
         }
     }
     let c = cnt.max(1) as f64;
-    let psnr_db = se.map(|s| if s == 0.0 { f64::INFINITY } else { 10.0 * (peak * peak / (s / c)).log10() });
+    let psnr_db = se.map(|s| {
+        if s == 0.0 {
+            f64::INFINITY
+        } else {
+            10.0 * (peak * peak / (s / c)).log10()
+        }
+    });
     Ok(DemosaicQuality {
         psnr_db,
         psnr_mean_db: psnr_db.iter().sum::<f64>() / 4.0,
         dop_rmse: (dop_se / c).sqrt(),
         dop_mae: dop_ae / c,
-        aop_mae_deg: if aop_n > 0 { (aop_ae / aop_n as f64).to_degrees() } else { 0.0 },
+        aop_mae_deg: if aop_n > 0 {
+            (aop_ae / aop_n as f64).to_degrees()
+        } else {
+            0.0
+        },
         aop_pixels: aop_n,
-        false_dop_mean: if false_n > 0 { false_sum / false_n as f64 } else { 0.0 },
+        false_dop_mean: if false_n > 0 {
+            false_sum / false_n as f64
+        } else {
+            0.0
+        },
         pixels: cnt,
     })
 }
@@ -116,7 +139,12 @@ pub fn measure_planes(truth: &[&[f32]; 4], est: &AnglePlanes, peak: f64, border:
 /// as the raw codes). Superpixel output is upsampled by pixel replication for
 /// scoring. Sets up its own pipeline (allocates: a measurement, not the
 /// frame path). `border` pixels at each edge are excluded.
-pub fn measure_demosaic(truth_i: &[&[f32]; 4], raw: &RawView<'_>, method: Method, border: usize) -> Result<DemosaicQuality, PolarError> {
+pub fn measure_demosaic(
+    truth_i: &[&[f32]; 4],
+    raw: &RawView<'_>,
+    method: Method,
+    border: usize,
+) -> Result<DemosaicQuality, PolarError> {
     let (w, h) = (raw.width(), raw.height());
     let mut cfg = PolarConfig::all(w, h, 1);
     cfg.superpixel = method == Method::Superpixel;
@@ -142,10 +170,19 @@ pub fn measure_demosaic(truth_i: &[&[f32]; 4], raw: &RawView<'_>, method: Method
 
 /// Samples truth angle images through a mosaic (what the sensor would record),
 /// rounding to `format`'s codes. For tests and the synthetic renderer.
-pub fn mosaic_from_truth(truth_i: &[&[f32]; 4], width: usize, height: usize, layout: MosaicLayout, format: PixelFormat) -> Result<RawImage, PolarError> {
+pub fn mosaic_from_truth(
+    truth_i: &[&[f32]; 4],
+    width: usize,
+    height: usize,
+    layout: MosaicLayout,
+    format: PixelFormat,
+) -> Result<RawImage, PolarError> {
     let n = width * height;
     if truth_i.iter().any(|t| t.len() != n) {
-        return Err(PolarError::OutputSize { expected: n, got: truth_i[0].len() });
+        return Err(PolarError::OutputSize {
+            expected: n,
+            got: truth_i[0].len(),
+        });
     }
     let max = f32::from(super::raw::max_code(format));
     let code = |y: usize, x: usize| -> u16 {
@@ -164,8 +201,16 @@ pub fn mosaic_from_truth(truth_i: &[&[f32]; 4], width: usize, height: usize, lay
     let format = match format {
         PixelFormat::Mono8 => PixelFormat::Mono8,
         PixelFormat::Mono10 => PixelFormat::Mono10,
-        PixelFormat::Mono12 | PixelFormat::Mono12Packed | PixelFormat::Mono12p => PixelFormat::Mono12,
+        PixelFormat::Mono12 | PixelFormat::Mono12Packed | PixelFormat::Mono12p => {
+            PixelFormat::Mono12
+        }
         _ => PixelFormat::Mono16,
     };
-    Ok(RawImage { data, width: width as u32, height: height as u32, format, layout })
+    Ok(RawImage {
+        data,
+        width: width as u32,
+        height: height as u32,
+        format,
+        layout,
+    })
 }

@@ -37,6 +37,7 @@ pub mod zenith;
 pub use bench::{run_polar_bench, BenchOptions, BenchReport};
 pub use bilinear::Rounding;
 pub use error::PolarError;
+pub use kernel::{limit_isa, simd_name, Isa};
 pub use layout_check::{check_layout, LayoutReport, LayoutVerdict};
 pub use measure::{measure_demosaic, DemosaicQuality};
 pub use pipeline::{Method, PolarConfig, PolarPipeline};

@@ -120,6 +120,27 @@ pub(crate) struct CamScene {
 
 pub(crate) const NEAR_MM: f32 = 1.0;
 
+/// min/max as single `minss`/`maxss` (f32::min's NaN handling costs four
+/// instructions). A NaN (0·∞ when the camera lies exactly on a slab plane)
+/// yields the other operand or itself; either way at most that box is missed.
+#[inline(always)]
+fn fmin(a: f32, b: f32) -> f32 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+#[inline(always)]
+fn fmax(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
 #[inline]
 fn mat_vec(m: &[[f32; 3]; 3], v: [f32; 3]) -> [f32; 3] {
     [
@@ -234,9 +255,9 @@ impl CamScene {
             let ty1 = b.rel_max[1] * inv[1];
             let tz0 = b.rel_min[2] * inv[2];
             let tz1 = b.rel_max[2] * inv[2];
-            let (nx, ny, nz) = (tx0.min(tx1), ty0.min(ty1), tz0.min(tz1));
-            let tn = nx.max(ny).max(nz);
-            let tf = tx0.max(tx1).min(ty0.max(ty1)).min(tz0.max(tz1));
+            let (nx, ny, nz) = (fmin(tx0, tx1), fmin(ty0, ty1), fmin(tz0, tz1));
+            let tn = fmax(fmax(nx, ny), nz);
+            let tf = fmin(fmin(fmax(tx0, tx1), fmax(ty0, ty1)), fmax(tz0, tz1));
             if tn <= tf && tn > NEAR_MM && tn < best.t {
                 // The entry face is the slab whose near plane was crossed last.
                 let axis = if tn == nx {

@@ -1,0 +1,2 @@
+//! IPC benchmark (being written).
+fn main() {}

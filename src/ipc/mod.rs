@@ -1,0 +1,427 @@
+//! The daemon's publishing side of the zero-copy IPC (iceoryx2).
+//!
+//! [`Publishers::new`] creates one iceoryx2 node and the four services of
+//! `stairsense-msgs` under [`IpcConfig::prefix`]:
+//!
+//! | service | payload | QoS |
+//! | --- | --- | --- |
+//! | `polar` | `[f32]` + [`PolarHeader`] user header | `polar_max_subscribers`, buffer `polar_buffer`, history 0, one borrowed sample per subscriber |
+//! | `stairs` | [`StairsMsg`] | `max_subscribers`, buffer `subscriber_buffer`, history `history` |
+//! | `health` | [`HealthMsg`] | as `stairs` |
+//! | `events` | event ids `EVENT_POLAR/STAIRS/HEALTH` after every send | listeners for all subscribers; `EVENT_PUBLISHER_DEAD` when the daemon was found dead |
+//!
+//! Every publish-subscribe service has **safe overflow** on: the publisher
+//! never blocks on a slow subscriber, the subscriber's oldest sample is
+//! overwritten instead (the subscriber sees a gap in `seq`).
+//!
+//! Shared memory is reserved up front per publisher:
+//! `(subscribers × (buffer + borrowed) + history + loans) × sample size`.
+//! For `polar` at 1224×1024×3 f32 (15 MB a sample) with 4 subscribers and
+//! buffer 2 that is 13 samples, about 195 MB of `/dev/shm` (tmpfs pages,
+//! touched as they are used); size `polar_max_subscribers`/`polar_buffer`
+//! deliberately.
+//!
+//! # Threads
+//!
+//! `Publishers<ipc::Service>` (the default, [`IpcPublishers`]) is not `Send`:
+//! iceoryx2's `ipc` ports must stay on the thread that created their node.
+//! Create it on the publishing stage's own thread. If it has to move between
+//! threads, use [`ThreadsafePublishers`] (`ipc_threadsafe::Service`), which is
+//! `Send` at the cost of a mutex per operation. Both talk to the same
+//! subscribers: the service variant is a property of the process, not of the
+//! shared memory.
+//!
+//! # Signals
+//!
+//! The node is created with `SignalHandlingMode::Disabled`: the daemon owns
+//! SIGINT/SIGTERM. Drop the [`Publishers`] on shutdown so that the services
+//! are removed cleanly; after a crash the next node that opens them (daemon
+//! or subscriber) cleans the dead node up.
+//!
+//! # Per-frame cost
+//!
+//! `publish_*` loan a sample in the preallocated shared memory, write into it
+//! and send: no heap allocation per call (checked by `tests/ipc_alloc.rs`).
+
+use std::mem::MaybeUninit;
+use std::time::Duration;
+
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::notifier::{Notifier, NotifierCreateError, NotifierNotifyError};
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::{LoanError, SendError};
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as pubsub_factory};
+
+use crate::polar::planes::Products;
+pub use stairsense_msgs::{HealthMsg, PolarHeader, StairsMsg};
+use stairsense_msgs::{
+    EVENT_HEALTH, EVENT_ID_MAX, EVENT_POLAR, EVENT_PUBLISHER_DEAD, EVENT_PUBLISHER_GONE, EVENT_STAIRS, MSG_VERSION,
+    POLAR_PLANES, SERVICE_EVENTS, SERVICE_HEALTH, SERVICE_POLAR, SERVICE_STAIRS, STAGE_PUBLISH,
+};
+
+/// Publishers on `ipc::Service`: not `Send`, create them on the thread that publishes.
+pub type IpcPublishers = Publishers<ipc::Service>;
+/// Publishers on `ipc_threadsafe::Service`: `Send`, may move between threads.
+pub type ThreadsafePublishers = Publishers<ipc_threadsafe::Service>;
+
+/// What the daemon's IPC looks like.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IpcConfig {
+    /// Prefix of every service name, e.g. `"stairsense/"` → `stairsense/polar`.
+    pub prefix: String,
+    /// iceoryx2 node name (shown by `iox2 node list`).
+    pub node_name: String,
+    /// Subscribers each of `stairs` and `health` supports.
+    pub max_subscribers: usize,
+    /// Samples a `stairs`/`health` subscriber queues before the oldest is overwritten.
+    pub subscriber_buffer: usize,
+    /// Samples of `stairs`/`health` a subscriber that connects late still gets.
+    pub history: usize,
+    /// Subscribers the `polar` service supports (each costs `polar_buffer + 1` frames of shm).
+    pub polar_max_subscribers: usize,
+    /// Frames a `polar` subscriber queues before the oldest is overwritten.
+    pub polar_buffer: usize,
+    /// Largest product plane the `polar` slice holds, pixels.
+    pub max_width: usize,
+    pub max_height: usize,
+    /// Publishers per service: 1 daemon, plus one spare so that a restarted
+    /// daemon can come up while the dead one's slot still awaits cleanup.
+    pub max_publishers: usize,
+}
+
+impl Default for IpcConfig {
+    fn default() -> Self {
+        IpcConfig {
+            prefix: stairsense_msgs::DEFAULT_PREFIX.to_owned(),
+            node_name: "stairsense".to_owned(),
+            max_subscribers: 8,
+            subscriber_buffer: 4,
+            history: 1,
+            polar_max_subscribers: 4,
+            polar_buffer: 2,
+            max_width: 1224,
+            max_height: 1024,
+            max_publishers: 2,
+        }
+    }
+}
+
+impl IpcConfig {
+    /// Elements of the largest `polar` slice (planes × width × height).
+    pub fn max_polar_len(&self) -> usize {
+        POLAR_PLANES as usize * self.max_width * self.max_height
+    }
+}
+
+/// What can go wrong creating the services or publishing.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    #[error("invalid iceoryx2 name {name:?}: {reason}")]
+    InvalidName { name: String, reason: String },
+    #[error("invalid IPC config: {0}")]
+    InvalidConfig(String),
+    #[error("cannot create the iceoryx2 node: {0:?}")]
+    Node(NodeCreationFailure),
+    #[error("cannot open or create service {service}: {source:?}")]
+    PubSubService { service: String, source: PublishSubscribeOpenOrCreateError },
+    #[error("cannot open or create event service {service}: {source:?}")]
+    EventService { service: String, source: EventOpenOrCreateError },
+    #[error("cannot create a publisher on {service}: {source:?}")]
+    Publisher { service: String, source: PublisherCreateError },
+    #[error("cannot create the notifier on {service}: {source:?}")]
+    Notifier { service: String, source: NotifierCreateError },
+    #[error("polar products {width}x{height} exceed the configured maximum of {max_width}x{max_height}")]
+    FrameTooLarge { width: usize, height: usize, max_width: usize, max_height: usize },
+    #[error("polar products are inconsistent: {width}x{height} but planes of {intensity}/{dop}/{aop} elements")]
+    BadProducts { width: usize, height: usize, intensity: usize, dop: usize, aop: usize },
+    #[error("cannot loan a sample on {service}: {source:?}")]
+    Loan { service: &'static str, source: LoanError },
+    #[error("cannot send on {service}: {source:?}")]
+    Send { service: &'static str, source: SendError },
+    #[error("cannot notify the event service: {0:?}")]
+    Notify(NotifierNotifyError),
+}
+
+/// Result of one publish.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Published {
+    /// `publish_ns` written into the sample.
+    pub publish_ns: u64,
+    /// Subscribers the sample was delivered to.
+    pub subscribers: usize,
+    /// Listeners woken on the event service.
+    pub listeners: usize,
+}
+
+/// Subscribers and listeners per service, from the services' shared state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct Connections {
+    pub polar_subscribers: usize,
+    pub stairs_subscribers: usize,
+    pub health_subscribers: usize,
+    pub listeners: usize,
+}
+
+/// The daemon's ports. Fields drop in declaration order: ports before
+/// services before the node.
+pub struct Publishers<S: Service> {
+    polar: Publisher<S, [f32], PolarHeader>,
+    stairs: Publisher<S, StairsMsg, ()>,
+    health: Publisher<S, HealthMsg, ()>,
+    notifier: Notifier<S>,
+    polar_service: pubsub_factory::PortFactory<S, [f32], PolarHeader>,
+    stairs_service: pubsub_factory::PortFactory<S, StairsMsg, ()>,
+    health_service: pubsub_factory::PortFactory<S, HealthMsg, ()>,
+    events_service: event_factory::PortFactory<S>,
+    max_polar_len: usize,
+    max_width: usize,
+    max_height: usize,
+    node: Node<S>,
+}
+
+fn service_name(prefix: &str, service: &str) -> Result<ServiceName, IpcError> {
+    let name = stairsense_msgs::service_name(prefix, service);
+    ServiceName::new(&name).map_err(|e| IpcError::InvalidName { name, reason: format!("{e:?}") })
+}
+
+impl<S: Service> Publishers<S> {
+    /// Creates the node, opens or creates the four services and their ports.
+    /// A service left by a dead daemon is reclaimed: opening it cleans up the
+    /// dead node first (iceoryx2 `cleanup_dead_nodes_on_open`).
+    pub fn new(cfg: &IpcConfig) -> Result<Self, IpcError> {
+        if cfg.max_width == 0 || cfg.max_height == 0 {
+            return Err(IpcError::InvalidConfig("max_width and max_height must be > 0".into()));
+        }
+        if cfg.max_subscribers == 0 || cfg.polar_max_subscribers == 0 || cfg.max_publishers == 0 {
+            return Err(IpcError::InvalidConfig("max_subscribers, polar_max_subscribers and max_publishers must be > 0".into()));
+        }
+        if cfg.subscriber_buffer == 0 || cfg.polar_buffer == 0 {
+            return Err(IpcError::InvalidConfig("subscriber_buffer and polar_buffer must be > 0".into()));
+        }
+        let node_name = NodeName::new(&cfg.node_name)
+            .map_err(|e| IpcError::InvalidName { name: cfg.node_name.clone(), reason: format!("{e:?}") })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<S>()
+            .map_err(IpcError::Node)?;
+
+        let polar_name = service_name(&cfg.prefix, SERVICE_POLAR)?;
+        let polar_service = node
+            .service_builder(&polar_name)
+            .publish_subscribe::<[f32]>()
+            .user_header::<PolarHeader>()
+            .enable_safe_overflow(true)
+            .max_publishers(cfg.max_publishers)
+            .max_subscribers(cfg.polar_max_subscribers)
+            .subscriber_max_buffer_size(cfg.polar_buffer)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .open_or_create()
+            .map_err(|source| IpcError::PubSubService { service: polar_name.to_string(), source })?;
+        let max_polar_len = cfg.max_polar_len();
+        let polar = polar_service
+            .publisher_builder()
+            .initial_max_slice_len(max_polar_len)
+            // Frames never grow past the configured maximum: a static segment,
+            // reserved once, and a clear error instead of a reallocation.
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|source| IpcError::Publisher { service: polar_name.to_string(), source })?;
+
+        let stairs_name = service_name(&cfg.prefix, SERVICE_STAIRS)?;
+        let stairs_service = node
+            .service_builder(&stairs_name)
+            .publish_subscribe::<StairsMsg>()
+            .enable_safe_overflow(true)
+            .max_publishers(cfg.max_publishers)
+            .max_subscribers(cfg.max_subscribers)
+            .subscriber_max_buffer_size(cfg.subscriber_buffer)
+            .history_size(cfg.history)
+            .open_or_create()
+            .map_err(|source| IpcError::PubSubService { service: stairs_name.to_string(), source })?;
+        let stairs = stairs_service
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|source| IpcError::Publisher { service: stairs_name.to_string(), source })?;
+
+        let health_name = service_name(&cfg.prefix, SERVICE_HEALTH)?;
+        let health_service = node
+            .service_builder(&health_name)
+            .publish_subscribe::<HealthMsg>()
+            .enable_safe_overflow(true)
+            .max_publishers(cfg.max_publishers)
+            .max_subscribers(cfg.max_subscribers)
+            .subscriber_max_buffer_size(cfg.subscriber_buffer)
+            .history_size(cfg.history)
+            .open_or_create()
+            .map_err(|source| IpcError::PubSubService { service: health_name.to_string(), source })?;
+        let health = health_service
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|source| IpcError::Publisher { service: health_name.to_string(), source })?;
+
+        let events_name = service_name(&cfg.prefix, SERVICE_EVENTS)?;
+        let events_service = node
+            .service_builder(&events_name)
+            .event()
+            .max_notifiers(cfg.max_publishers)
+            .max_listeners(cfg.max_subscribers + cfg.polar_max_subscribers)
+            .event_id_max_value(EVENT_ID_MAX)
+            .notifier_dropped_event(EventId::new(EVENT_PUBLISHER_GONE))
+            .notifier_dead_event(EventId::new(EVENT_PUBLISHER_DEAD))
+            .open_or_create()
+            .map_err(|source| IpcError::EventService { service: events_name.to_string(), source })?;
+        let notifier = events_service
+            .notifier_builder()
+            .create()
+            .map_err(|source| IpcError::Notifier { service: events_name.to_string(), source })?;
+
+        Ok(Publishers {
+            polar,
+            stairs,
+            health,
+            notifier,
+            polar_service,
+            stairs_service,
+            health_service,
+            events_service,
+            max_polar_len,
+            max_width: cfg.max_width,
+            max_height: cfg.max_height,
+            node,
+        })
+    }
+
+    /// The iceoryx2 node (for its id or to list services).
+    pub fn node(&self) -> &Node<S> {
+        &self.node
+    }
+
+    /// Elements of the largest `polar` slice this publisher can send.
+    pub fn max_polar_len(&self) -> usize {
+        self.max_polar_len
+    }
+
+    /// Ports connected right now (counts include dead processes' ports until
+    /// their nodes are cleaned up).
+    pub fn connections(&self) -> Connections {
+        Connections {
+            polar_subscribers: self.polar_service.dynamic_config().number_of_subscribers(),
+            stairs_subscribers: self.stairs_service.dynamic_config().number_of_subscribers(),
+            health_subscribers: self.health_service.dynamic_config().number_of_subscribers(),
+            listeners: self.events_service.dynamic_config().number_of_listeners(),
+        }
+    }
+
+    /// Publishes intensity, DoP and AoP of `products` as one `polar` sample.
+    ///
+    /// `header` gives `seq`, `capture_ns`, `layout_deg`, `stream` and the
+    /// stage times of the earlier stages; this fills in `version`, `planes`,
+    /// `width`, `height`, `publish_ns` and the publish stage's start and end
+    /// (the end is `publish_ns`, taken just before the send). The planes are
+    /// copied straight into the loaned shared memory.
+    pub fn publish_polar(&self, header: &PolarHeader, products: &Products) -> Result<Published, IpcError> {
+        let start_ns = stairsense_msgs::monotonic_ns();
+        let (w, h) = (products.width, products.height);
+        let n = w * h;
+        if products.intensity.len() != n || products.dop.len() != n || products.aop.len() != n {
+            return Err(IpcError::BadProducts {
+                width: w,
+                height: h,
+                intensity: products.intensity.len(),
+                dop: products.dop.len(),
+                aop: products.aop.len(),
+            });
+        }
+        if w > self.max_width || h > self.max_height || n * POLAR_PLANES as usize > self.max_polar_len {
+            return Err(IpcError::FrameTooLarge { width: w, height: h, max_width: self.max_width, max_height: self.max_height });
+        }
+        let mut sample = self
+            .polar
+            .loan_slice_uninit(n * POLAR_PLANES as usize)
+            .map_err(|source| IpcError::Loan { service: SERVICE_POLAR, source })?;
+        {
+            let payload = sample.payload_mut();
+            let (i_dst, rest) = payload.split_at_mut(n);
+            let (d_dst, a_dst) = rest.split_at_mut(n);
+            copy_into(i_dst, &products.intensity);
+            copy_into(d_dst, &products.dop);
+            copy_into(a_dst, &products.aop);
+        }
+        // SAFETY: the three copies above wrote all `3 * n` elements of the slice.
+        let mut sample = unsafe { sample.assume_init() };
+        let publish_ns = stairsense_msgs::monotonic_ns();
+        {
+            let hdr = sample.user_header_mut();
+            *hdr = *header;
+            hdr.version = MSG_VERSION;
+            hdr.planes = POLAR_PLANES;
+            hdr._reserved0 = 0;
+            hdr.width = w as u32;
+            hdr.height = h as u32;
+            hdr.stage_start_ns[STAGE_PUBLISH] = start_ns;
+            hdr.stage_end_ns[STAGE_PUBLISH] = publish_ns;
+            hdr.publish_ns = publish_ns;
+        }
+        let subscribers = sample.send().map_err(|source| IpcError::Send { service: SERVICE_POLAR, source })?;
+        let listeners = self.notify(EVENT_POLAR)?;
+        Ok(Published { publish_ns, subscribers, listeners })
+    }
+
+    /// Publishes `msg` on `stairs` (with `version` and `publish_ns` set).
+    pub fn publish_stairs(&self, msg: &StairsMsg) -> Result<Published, IpcError> {
+        let sample = self.stairs.loan_uninit().map_err(|source| IpcError::Loan { service: SERVICE_STAIRS, source })?;
+        let publish_ns = stairsense_msgs::monotonic_ns();
+        let mut out = *msg;
+        out.version = MSG_VERSION;
+        out._reserved0 = [0; 2];
+        out.publish_ns = publish_ns;
+        let subscribers = sample
+            .write_payload(out)
+            .send()
+            .map_err(|source| IpcError::Send { service: SERVICE_STAIRS, source })?;
+        let listeners = self.notify(EVENT_STAIRS)?;
+        Ok(Published { publish_ns, subscribers, listeners })
+    }
+
+    /// Publishes `msg` on `health` (with `version` and `publish_ns` set).
+    pub fn publish_health(&self, msg: &HealthMsg) -> Result<Published, IpcError> {
+        let mut sample = self.health.loan_uninit().map_err(|source| IpcError::Loan { service: SERVICE_HEALTH, source })?;
+        let publish_ns = stairsense_msgs::monotonic_ns();
+        // Written in place: HealthMsg is 744 bytes, no need for a stack copy.
+        let out = sample.payload_mut().write(*msg);
+        out.version = MSG_VERSION;
+        out.publish_ns = publish_ns;
+        // SAFETY: `write` initialised the whole payload.
+        let sample = unsafe { sample.assume_init() };
+        let subscribers = sample.send().map_err(|source| IpcError::Send { service: SERVICE_HEALTH, source })?;
+        let listeners = self.notify(EVENT_HEALTH)?;
+        Ok(Published { publish_ns, subscribers, listeners })
+    }
+
+    fn notify(&self, event: usize) -> Result<usize, IpcError> {
+        self.notifier.notify_with_custom_event_id(EventId::new(event)).map_err(IpcError::Notify)
+    }
+
+    /// Removes resources of dead nodes (crashed subscribers or an earlier
+    /// daemon) now instead of at the next open. Returns how many were cleaned.
+    pub fn cleanup_dead_nodes(&self, timeout: Duration) -> usize {
+        let state = self.node.blocking_cleanup_dead_nodes(timeout);
+        state.cleanups as usize
+    }
+}
+
+#[inline]
+fn copy_into(dst: &mut [MaybeUninit<f32>], src: &[f32]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        d.write(*s);
+    }
+}

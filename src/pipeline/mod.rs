@@ -1,0 +1,633 @@
+//! The staged pipeline: acquisition → pairing → polarization → output, on
+//! named threads joined by bounded queues.
+//!
+//! - The camera edge is one bounded queue that every acquisition thread feeds;
+//!   when it is full the oldest frame is dropped (and counted) so a camera is
+//!   never blocked. In `lossless` mode (deterministic fast replay) it blocks instead.
+//! - Frames move by value; a buffer returns to its driver's pool when the
+//!   stage that consumed it drops it.
+//! - Each result carries its capture time and every stage's start and end.
+//! - Sinks are built inside the thread that uses them (iceoryx2 ports are not `Send`).
+
+pub mod clock;
+pub mod pairing;
+pub mod stats;
+
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
+use serde::Serialize;
+use stairsense_drivers::{Frame, FrameMeta, FrameSource, SourceError, SourceState, StreamId};
+
+use crate::polar::{Method, PolarConfig, PolarPipeline, Products, RawView, MASK_DARK, MASK_SATURATED};
+use clock::monotonic_ns;
+use pairing::{Pair, Pairer, PairingStats};
+pub use stats::{LatencySummary, Stage, StageLatencies, StageTimes};
+
+/// Pipeline settings (from the config's `[pipeline]`).
+#[derive(Debug, Clone)]
+pub struct PipelineOptions {
+    pub pair_tolerance_ns: u64,
+    /// How long a polarization frame may wait for its TOF partner (wall time).
+    pub pair_wait_ns: u64,
+    pub edge_depth: usize,
+    pub stage_depth: usize,
+    pub polar_threads: usize,
+    pub health_period: Duration,
+    /// Block at the camera edge instead of dropping (deterministic replay).
+    pub lossless: bool,
+    /// Keep every frame's record for the replay report.
+    pub keep_records: bool,
+}
+
+impl Default for PipelineOptions {
+    fn default() -> Self {
+        PipelineOptions {
+            pair_tolerance_ns: 20_000_000,
+            pair_wait_ns: 8_000_000,
+            edge_depth: 2,
+            stage_depth: 2,
+            polar_threads: 1,
+            health_period: Duration::from_millis(500),
+            lossless: false,
+            keep_records: false,
+        }
+    }
+}
+
+/// A sink failed; the frame's result is lost, the pipeline goes on.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{sink}: {detail}")]
+pub struct SinkError {
+    pub sink: &'static str,
+    pub detail: String,
+}
+
+/// Receives the polarization products (the `polar` service).
+pub trait PolarSink {
+    fn publish(&mut self, meta: &FrameMeta, times: &StageTimes, products: &Products) -> Result<(), SinkError>;
+}
+
+/// Receives per-frame results and health (the `stairs` and `health` services, reports).
+pub trait OutputSink {
+    fn frame(&mut self, record: &FrameRecord) -> Result<(), SinkError>;
+    fn health(&mut self, health: &HealthSnapshot) -> Result<(), SinkError>;
+}
+
+pub type PolarSinkFactory = Box<dyn FnOnce() -> Result<Box<dyn PolarSink>, SinkError> + Send>;
+pub type OutputSinkFactory = Box<dyn FnOnce() -> Result<Box<dyn OutputSink>, SinkError> + Send>;
+
+/// What the pipeline found for one polarization frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FrameRecord {
+    pub stream: StreamId,
+    pub seq: u64,
+    /// Host receive time of the frame (its capture time as the driver stamped it).
+    pub capture_ns: u64,
+    pub device_ts_ns: u64,
+    pub tof_seq: Option<u64>,
+    pub tof_capture_ns: Option<u64>,
+    pub times: StageTimes,
+    /// Mean DoP over valid pixels, and the valid fraction.
+    pub mean_dop: f32,
+    pub valid_fraction: f32,
+    /// Median TOF depth of the paired frame, mm.
+    pub tof_median_mm: Option<u16>,
+    /// The polarization stage failed on this frame (bad payload, wrong format).
+    pub polar_error: bool,
+}
+
+/// One source's health.
+#[derive(Debug, Clone, Serialize)]
+pub struct SourceHealth {
+    pub name: String,
+    pub state: SourceState,
+    pub delivered: u64,
+    pub dropped: u64,
+    pub timeouts: u64,
+    pub reconnects: u64,
+}
+
+/// What health reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct HealthSnapshot {
+    pub seq: u64,
+    pub uptime_ns: u64,
+    pub sources: Vec<SourceHealth>,
+    /// Frames per stream that reached the edge, and that the edge dropped.
+    pub edge_frames: [u64; 4],
+    pub edge_drops: [u64; 4],
+    pub bad_frames: u64,
+    pub pairing: PairingStats,
+    pub stages: Vec<(Stage, LatencySummary)>,
+    pub published: u64,
+    pub last_error: Option<String>,
+}
+
+/// Counters the threads share, lock-free except the rare last error.
+struct Shared {
+    stop: AtomicBool,
+    sources: Vec<SourceCell>,
+    edge_frames: [AtomicU64; 4],
+    edge_drops: [AtomicU64; 4],
+    bad_frames: AtomicU64,
+    paired: AtomicU64,
+    unpaired_pol: AtomicU64,
+    unpaired_tof: AtomicU64,
+    published: AtomicU64,
+    last_error: Mutex<Option<String>>,
+    started_ns: u64,
+}
+
+struct SourceCell {
+    name: String,
+    state: AtomicU8,
+    delivered: AtomicU64,
+    dropped: AtomicU64,
+    timeouts: AtomicU64,
+    reconnects: AtomicU64,
+}
+
+const STATES: [SourceState; 6] =
+    [SourceState::Idle, SourceState::Streaming, SourceState::Stalled, SourceState::Disconnected, SourceState::Reconnecting, SourceState::Ended];
+
+fn state_code(s: SourceState) -> u8 {
+    STATES.iter().position(|x| *x == s).unwrap_or(0) as u8
+}
+
+impl Shared {
+    fn error(&self, msg: String) {
+        if let Ok(mut g) = self.last_error.lock() {
+            *g = Some(msg);
+        }
+    }
+
+    fn progress(&self) -> u64 {
+        self.published.load(Ordering::Relaxed)
+    }
+}
+
+/// Why the pipeline could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error("starting thread `{name}`: {source}")]
+    Spawn { name: String, source: std::io::Error },
+    #[error("source {name}: {source}")]
+    Source { name: String, source: SourceError },
+    #[error(transparent)]
+    Sink(#[from] SinkError),
+    #[error("latency histograms: {0}")]
+    Histogram(#[from] hdrhistogram::CreationError),
+}
+
+/// The end-of-run summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct PipelineSummary {
+    pub frames: u64,
+    pub health: HealthSnapshot,
+    pub records: Vec<FrameRecord>,
+}
+
+/// A running pipeline.
+pub struct Pipeline {
+    shared: Arc<Shared>,
+    acquisition: Vec<JoinHandle<()>>,
+    stages: Vec<JoinHandle<()>>,
+    output: Option<JoinHandle<Result<PipelineSummary, PipelineError>>>,
+}
+
+/// A cheap handle for watchdogs and signal handlers.
+#[derive(Clone)]
+pub struct PipelineHandle {
+    shared: Arc<Shared>,
+}
+
+impl PipelineHandle {
+    /// Frames published so far: the watchdog pets only while this grows.
+    pub fn progress(&self) -> u64 {
+        self.shared.progress()
+    }
+    pub fn request_stop(&self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+    }
+    /// True once every source has streamed at least one frame.
+    pub fn all_streaming(&self) -> bool {
+        self.shared.sources.iter().all(|s| s.delivered.load(Ordering::Relaxed) > 0)
+    }
+}
+
+fn spawn<T: Send + 'static>(name: &str, f: impl FnOnce() -> T + Send + 'static) -> Result<JoinHandle<T>, PipelineError> {
+    std::thread::Builder::new().name(name.to_string()).spawn(f).map_err(|source| PipelineError::Spawn { name: name.to_string(), source })
+}
+
+impl Pipeline {
+    /// Starts every source and stage.
+    pub fn start(
+        sources: Vec<Box<dyn FrameSource>>,
+        opts: PipelineOptions,
+        polar_sink: PolarSinkFactory,
+        output_sink: OutputSinkFactory,
+    ) -> Result<Pipeline, PipelineError> {
+        let shared = Arc::new(Shared {
+            stop: AtomicBool::new(false),
+            sources: sources
+                .iter()
+                .map(|s| SourceCell {
+                    name: s.name().to_string(),
+                    state: AtomicU8::new(0),
+                    delivered: AtomicU64::new(0),
+                    dropped: AtomicU64::new(0),
+                    timeouts: AtomicU64::new(0),
+                    reconnects: AtomicU64::new(0),
+                })
+                .collect(),
+            edge_frames: Default::default(),
+            edge_drops: Default::default(),
+            bad_frames: AtomicU64::new(0),
+            paired: AtomicU64::new(0),
+            unpaired_pol: AtomicU64::new(0),
+            unpaired_tof: AtomicU64::new(0),
+            published: AtomicU64::new(0),
+            last_error: Mutex::new(None),
+            started_ns: monotonic_ns(),
+        });
+        let edge_cap = opts.edge_depth.max(1) * 4;
+        let (edge_tx, edge_rx) = bounded::<(Frame, u64)>(edge_cap);
+        let (polar_tx, polar_rx) = bounded::<(Pair, StageTimes)>(opts.stage_depth.max(1));
+        let (out_tx, out_rx) = bounded::<(FrameRecord, Option<Frame>)>(opts.stage_depth.max(1));
+
+        let latencies = StageLatencies::new()?;
+        let mut acquisition = Vec::new();
+        for (i, mut src) in sources.into_iter().enumerate() {
+            src.start().map_err(|source| PipelineError::Source { name: src.name().to_string(), source })?;
+            let (tx, rx, sh, lossless) = (edge_tx.clone(), edge_rx.clone(), shared.clone(), opts.lossless);
+            let name = format!("acq-{i}");
+            acquisition.push(spawn(&name, move || acquire(src.as_mut(), i, &tx, &rx, &sh, lossless))?);
+        }
+        drop(edge_tx);
+        let mut stages = Vec::new();
+        {
+            let (sh, tol, wait) = (shared.clone(), opts.pair_tolerance_ns, opts.pair_wait_ns);
+            stages.push(spawn("pairing", move || pair_stage(&edge_rx, &polar_tx, &sh, tol, wait))?);
+        }
+        {
+            let (sh, threads) = (shared.clone(), opts.polar_threads);
+            stages.push(spawn("polar", move || polar_stage(&polar_rx, &out_tx, &sh, threads, polar_sink))?);
+        }
+        let sh = shared.clone();
+        let output = spawn("publish", move || output_stage(&out_rx, &sh, latencies, &opts, output_sink))?;
+        Ok(Pipeline { shared, acquisition, stages, output: Some(output) })
+    }
+
+    pub fn handle(&self) -> PipelineHandle {
+        PipelineHandle { shared: self.shared.clone() }
+    }
+
+    /// Waits for the sources to end (or a stop request), drains the queues,
+    /// and returns the summary.
+    pub fn wait(mut self) -> Result<PipelineSummary, PipelineError> {
+        for t in self.acquisition.drain(..) {
+            let _ = t.join();
+        }
+        for t in self.stages.drain(..) {
+            let _ = t.join();
+        }
+        match self.output.take().map(|t| t.join()) {
+            Some(Ok(r)) => r,
+            _ => Err(PipelineError::Sink(SinkError { sink: "publish", detail: "the output thread panicked".into() })),
+        }
+    }
+}
+
+/// Acquisition: pull frames, stamp them, push them over the edge.
+fn acquire(src: &mut dyn FrameSource, index: usize, tx: &Sender<(Frame, u64)>, rx: &Receiver<(Frame, u64)>, sh: &Shared, lossless: bool) {
+    let cell = &sh.sources[index];
+    let mut warned_transient = false;
+    loop {
+        if sh.stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let res = src.next_frame(Duration::from_millis(100));
+        cell.state.store(state_code(src.state()), Ordering::Relaxed);
+        let frame = match res {
+            Ok(f) => f,
+            Err(SourceError::EndOfStream { .. }) => break,
+            Err(e) if e.is_transient() => {
+                if !matches!(e, SourceError::Timeout { .. }) {
+                    // Warn once per outage; health carries the state meanwhile.
+                    if !warned_transient {
+                        tracing::warn!(source = src.name(), error = %e, "source interrupted");
+                        warned_transient = true;
+                    }
+                    sh.error(e.to_string());
+                }
+                continue;
+            }
+            Err(e) => {
+                tracing::error!(source = src.name(), error = %e, "source failed");
+                sh.error(e.to_string());
+                break;
+            }
+        };
+        if warned_transient {
+            tracing::info!(source = src.name(), "source streaming again");
+            warned_transient = false;
+        }
+        let acquired_ns = monotonic_ns();
+        let stats = src.stats();
+        cell.delivered.store(stats.delivered, Ordering::Relaxed);
+        cell.dropped.store(stats.dropped, Ordering::Relaxed);
+        cell.timeouts.store(stats.timeouts, Ordering::Relaxed);
+        cell.reconnects.store(stats.reconnects, Ordering::Relaxed);
+        let stream = frame.meta.stream.index();
+        sh.edge_frames[stream].fetch_add(1, Ordering::Relaxed);
+        if lossless {
+            if tx.send((frame, acquired_ns)).is_err() {
+                break;
+            }
+            continue;
+        }
+        match tx.try_send((frame, acquired_ns)) {
+            Ok(()) => {}
+            Err(TrySendError::Disconnected(_)) => break,
+            Err(TrySendError::Full(item)) => {
+                // Newest wins: drop the oldest queued frame, then queue this one.
+                if let Ok((old, _)) = rx.try_recv() {
+                    sh.edge_drops[old.meta.stream.index()].fetch_add(1, Ordering::Relaxed);
+                }
+                if let Err(TrySendError::Full((f, _)) | TrySendError::Disconnected((f, _))) = tx.try_send(item) {
+                    sh.edge_drops[f.meta.stream.index()].fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+    cell.state.store(state_code(SourceState::Ended), Ordering::Relaxed);
+    let _ = src.stop();
+}
+
+fn pair_stage(rx: &Receiver<(Frame, u64)>, tx: &Sender<(Pair, StageTimes)>, sh: &Shared, tolerance_ns: u64, wait_ns: u64) {
+    let mut pairer = Pairer::new(tolerance_ns);
+    // Acquisition times of pending frames, by stream and seq (bounded by the pairer).
+    let mut acquired: [(u64, u64); pairing::PENDING * 2] = [(u64::MAX, 0); pairing::PENDING * 2];
+    let mut slot = 0usize;
+    let forward = |pair: Pair, acquired: &[(u64, u64)]| {
+        let start = monotonic_ns();
+        let acq = acquired.iter().find(|(seq, _)| *seq == pair.pol.meta.seq).map_or(start, |(_, t)| *t);
+        let times = StageTimes { acquired_ns: acq, pairing_start_ns: start, pairing_end_ns: start, ..StageTimes::default() };
+        let _ = tx.send((pair, times));
+    };
+    // Reused every frame: at most PENDING + 1 pairs per push and PENDING per expiry.
+    let mut out: Vec<Pair> = Vec::with_capacity(2 * pairing::PENDING + 2);
+    loop {
+        // Wake when the oldest pending frame has waited long enough, or for the next frame.
+        let received = rx.recv_timeout(Duration::from_nanos(wait_ns.max(1_000_000)));
+        let now = monotonic_ns();
+        let mut emit = |p: Pair| out.push(p);
+        let (frame, acquired_ns) = match received {
+            Ok(item) => item,
+            Err(RecvTimeoutError::Timeout) => {
+                pairer.expire(|f| waited(&acquired, f, now, wait_ns), &mut emit);
+                for p in out.drain(..) {
+                    forward(p, &acquired);
+                }
+                if sh.stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        match frame.meta.stream {
+            StreamId::PolLeft => {
+                acquired[slot] = (frame.meta.seq, acquired_ns);
+                slot = (slot + 1) % acquired.len();
+                pairer.push_pol(frame, &mut emit);
+            }
+            StreamId::TofDepth => pairer.push_tof(frame, &mut emit),
+            // The right camera feeds stereo (a later stage); IR is not used yet.
+            StreamId::PolRight | StreamId::TofIr => {}
+        }
+        pairer.expire(|f| waited(&acquired, f, now, wait_ns), &mut emit);
+        for p in out.drain(..) {
+            forward(p, &acquired);
+        }
+        sh.paired.store(pairer.stats.paired, Ordering::Relaxed);
+        sh.unpaired_pol.store(pairer.stats.unpaired_pol, Ordering::Relaxed);
+        sh.unpaired_tof.store(pairer.stats.unpaired_tof, Ordering::Relaxed);
+    }
+    pairer.flush(&mut |p| out.push(p));
+    for p in out.drain(..) {
+        forward(p, &acquired);
+    }
+    sh.paired.store(pairer.stats.paired, Ordering::Relaxed);
+    sh.unpaired_pol.store(pairer.stats.unpaired_pol, Ordering::Relaxed);
+    sh.unpaired_tof.store(pairer.stats.unpaired_tof, Ordering::Relaxed);
+}
+
+/// Whether a pending polarization frame has waited `wait_ns` since acquisition.
+fn waited(acquired: &[(u64, u64)], f: &Frame, now: u64, wait_ns: u64) -> bool {
+    let acq = acquired.iter().find(|(seq, _)| *seq == f.meta.seq).map_or(0, |(_, t)| *t);
+    acq + wait_ns <= now
+}
+
+fn polar_stage(rx: &Receiver<(Pair, StageTimes)>, tx: &Sender<(FrameRecord, Option<Frame>)>, sh: &Shared, threads: usize, sink: PolarSinkFactory) {
+    let mut sink = match sink() {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!(error = %e, "polar sink unavailable; polar products are not published");
+            sh.error(e.to_string());
+            return;
+        }
+    };
+    let mut pipe: Option<PolarPipeline> = None;
+    let mut warned_sink = false;
+    let mut tof_scratch: Vec<u16> = Vec::new();
+    while let Ok((pair, mut times)) = rx.recv() {
+        times.polar_start_ns = monotonic_ns();
+        let meta = pair.pol.meta;
+        let mut record = FrameRecord {
+            stream: meta.stream,
+            seq: meta.seq,
+            capture_ns: meta.host_rx_ns,
+            device_ts_ns: meta.device_ts_ns,
+            tof_seq: pair.tof.as_ref().map(|t| t.meta.seq),
+            tof_capture_ns: pair.tof.as_ref().map(|t| t.meta.host_rx_ns),
+            times,
+            mean_dop: 0.0,
+            valid_fraction: 0.0,
+            tof_median_mm: pair.tof.as_ref().and_then(|t| median_depth(t, &mut tof_scratch)),
+            polar_error: false,
+        };
+        let result = RawView::from_frame(&meta, pair.pol.data()).and_then(|raw| {
+            let fits = pipe.as_ref().is_some_and(|p| p.config().width == raw.width() && p.config().height == raw.height());
+            if !fits {
+                let mut cfg = PolarConfig::all(raw.width(), raw.height(), threads);
+                cfg.bilinear = false;
+                cfg.newton = false;
+                cfg.keep_angles = false;
+                pipe = Some(PolarPipeline::new(cfg)?);
+            }
+            match pipe.as_mut() {
+                Some(p) => p.process(&raw, Method::Superpixel).map(Some),
+                None => Ok(None),
+            }
+        });
+        match result {
+            Ok(Some(products)) => {
+                let (mut sum, mut n) = (0.0f64, 0usize);
+                for (d, m) in products.dop.iter().zip(&products.mask) {
+                    if m & (MASK_DARK | MASK_SATURATED) == 0 {
+                        sum += *d as f64;
+                        n += 1;
+                    }
+                }
+                record.mean_dop = if n > 0 { (sum / n as f64) as f32 } else { 0.0 };
+                record.valid_fraction = n as f32 / products.dop.len().max(1) as f32;
+                record.times.polar_end_ns = monotonic_ns();
+                if let Err(e) = sink.publish(&meta, &record.times, products) {
+                    if !warned_sink {
+                        tracing::warn!(error = %e, "publishing polar products failed (warning once)");
+                        warned_sink = true;
+                    }
+                    sh.error(e.to_string());
+                }
+            }
+            Ok(None) => {}
+            Err(e) => {
+                record.polar_error = true;
+                record.times.polar_end_ns = monotonic_ns();
+                sh.bad_frames.fetch_add(1, Ordering::Relaxed);
+                sh.error(format!("{} frame {}: {e}", meta.stream, meta.seq));
+            }
+        }
+        // The polarization frame's buffer goes back to its pool here.
+        drop(pair.pol);
+        if tx.send((record, pair.tof)).is_err() {
+            break;
+        }
+    }
+}
+
+/// Median of the valid depths of a TOF frame, mm.
+fn median_depth(f: &Frame, scratch: &mut Vec<u16>) -> Option<u16> {
+    scratch.clear();
+    scratch.extend(f.data().chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).filter(|d| *d > 0));
+    if scratch.is_empty() {
+        return None;
+    }
+    let mid = scratch.len() / 2;
+    Some(*scratch.select_nth_unstable(mid).1)
+}
+
+impl HealthSnapshot {
+    fn empty() -> Self {
+        HealthSnapshot {
+            seq: 0,
+            uptime_ns: 0,
+            sources: Vec::new(),
+            edge_frames: [0; 4],
+            edge_drops: [0; 4],
+            bad_frames: 0,
+            pairing: PairingStats::default(),
+            stages: Vec::new(),
+            published: 0,
+            last_error: None,
+        }
+    }
+}
+
+/// Refreshes `h` in place; allocates only on first use and when the last error text grows.
+fn fill_snapshot(h: &mut HealthSnapshot, sh: &Shared, latencies: &StageLatencies, seq: u64) {
+    let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
+    h.seq = seq;
+    h.uptime_ns = monotonic_ns().saturating_sub(sh.started_ns);
+    if h.sources.len() != sh.sources.len() {
+        h.sources = sh
+            .sources
+            .iter()
+            .map(|c| SourceHealth { name: c.name.clone(), state: SourceState::Idle, delivered: 0, dropped: 0, timeouts: 0, reconnects: 0 })
+            .collect();
+    }
+    for (dst, c) in h.sources.iter_mut().zip(&sh.sources) {
+        dst.state = STATES.get(c.state.load(Ordering::Relaxed) as usize).copied().unwrap_or(SourceState::Idle);
+        dst.delivered = load(&c.delivered);
+        dst.dropped = load(&c.dropped);
+        dst.timeouts = load(&c.timeouts);
+        dst.reconnects = load(&c.reconnects);
+    }
+    h.edge_frames = std::array::from_fn(|i| load(&sh.edge_frames[i]));
+    h.edge_drops = std::array::from_fn(|i| load(&sh.edge_drops[i]));
+    h.bad_frames = load(&sh.bad_frames);
+    h.pairing = PairingStats { paired: load(&sh.paired), unpaired_pol: load(&sh.unpaired_pol), unpaired_tof: load(&sh.unpaired_tof) };
+    if h.stages.is_empty() {
+        h.stages = Stage::ALL.iter().filter(|s| **s != Stage::Acquisition).map(|s| (*s, LatencySummary::default())).collect();
+    }
+    for (stage, summary) in h.stages.iter_mut() {
+        *summary = latencies.summary(*stage);
+    }
+    h.published = load(&sh.published);
+    if let Ok(g) = sh.last_error.lock() {
+        match (&mut h.last_error, g.as_ref()) {
+            (Some(dst), Some(src)) => dst.clone_from(src),
+            (dst, src) => *dst = src.cloned(),
+        }
+    }
+}
+
+fn output_stage(
+    rx: &Receiver<(FrameRecord, Option<Frame>)>,
+    sh: &Shared,
+    mut latencies: StageLatencies,
+    opts: &PipelineOptions,
+    sink: OutputSinkFactory,
+) -> Result<PipelineSummary, PipelineError> {
+    let mut sink = sink()?;
+    let mut records = Vec::new();
+    let mut frames = 0u64;
+    let mut health_seq = 0u64;
+    let mut next_health = monotonic_ns();
+    let period_ns = opts.health_period.as_nanos() as u64;
+    let mut warned = false;
+    let mut health = HealthSnapshot::empty();
+    loop {
+        let item = match rx.recv_timeout(opts.health_period) {
+            Ok(item) => Some(item),
+            Err(RecvTimeoutError::Timeout) => None,
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        if let Some((mut record, tof)) = item {
+            record.times.publish_start_ns = monotonic_ns();
+            // The TOF frame would feed the depth stage here; its buffer is released now.
+            drop(tof);
+            if let Err(e) = sink.frame(&record) {
+                if !warned {
+                    tracing::warn!(error = %e, "publishing results failed (warning once)");
+                    warned = true;
+                }
+                sh.error(e.to_string());
+            }
+            record.times.publish_end_ns = monotonic_ns();
+            latencies.record(&record.times);
+            sh.published.fetch_add(1, Ordering::Relaxed);
+            frames += 1;
+            if opts.keep_records {
+                records.push(record);
+            }
+        }
+        let now = monotonic_ns();
+        if now >= next_health {
+            next_health = now + period_ns;
+            fill_snapshot(&mut health, sh, &latencies, health_seq);
+            health_seq += 1;
+            if let Err(e) = sink.health(&health) {
+                sh.error(e.to_string());
+            }
+        }
+    }
+    fill_snapshot(&mut health, sh, &latencies, health_seq);
+    let _ = sink.health(&health);
+    Ok(PipelineSummary { frames, health, records })
+}

@@ -1,0 +1,486 @@
+//! Real iceoryx2 between real processes.
+//!
+//! The test binary re-executes itself (`current_exe()` with `STAIRSENSE_IPC_CHILD`
+//! set, running only `child_entry`) to act as a subscriber (`stairsense::listen::run`)
+//! or as a publisher in a separate process; the Python subscriber
+//! `examples/python/listen.py` runs from the repository's `.venv`.
+//! Every test uses its own service prefix, so parallel tests never share services.
+
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use stairsense::ipc::{IpcConfig, IpcPublishers};
+use stairsense::listen::{self, ListenOptions, Service};
+use stairsense::polar::planes::Products;
+use stairsense_msgs::*;
+
+const CHILD_ENV: &str = "STAIRSENSE_IPC_CHILD";
+const W: usize = 64;
+const H: usize = 48;
+const LONG: Duration = Duration::from_secs(30);
+
+fn unique_prefix(test: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!("sstest/{}/{}/{}/", std::process::id(), test, N.fetch_add(1, Ordering::Relaxed))
+}
+
+fn test_config(prefix: &str) -> IpcConfig {
+    IpcConfig {
+        prefix: prefix.to_owned(),
+        node_name: "stairsense-test".to_owned(),
+        max_width: W,
+        max_height: H,
+        // Deep enough that no subscriber loses a sample in these tests.
+        polar_buffer: 32,
+        subscriber_buffer: 32,
+        history: 0,
+        ..IpcConfig::default()
+    }
+}
+
+/// Synthetic products whose values depend on `seq` and the pixel index.
+fn products(seq: u64) -> Products {
+    let mut p = Products::new(W, H);
+    for i in 0..W * H {
+        p.intensity[i] = (seq as f32) * 10.0 + (i % 251) as f32 * 0.25;
+        p.dop[i] = ((i as u64 + seq) % 100) as f32 / 100.0;
+        p.aop[i] = ((i as u64 * 7 + seq) % 314) as f32 / 100.0;
+    }
+    p
+}
+
+fn expected_polar(seq: u64) -> (u32, [f64; 3]) {
+    let p = products(seq);
+    let mut all = Vec::with_capacity(3 * W * H);
+    all.extend_from_slice(&p.intensity);
+    all.extend_from_slice(&p.dop);
+    all.extend_from_slice(&p.aop);
+    let mean = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64;
+    (listen::crc32_f32(&all), [mean(&p.intensity), mean(&p.dop), mean(&p.aop)])
+}
+
+fn polar_header(seq: u64) -> PolarHeader {
+    PolarHeader {
+        seq,
+        capture_ns: monotonic_ns(),
+        layout_deg: [90, 45, 135, 0],
+        stream: 0,
+        ..PolarHeader::ZERO
+    }
+}
+
+fn stairs_msg(seq: u64) -> StairsMsg {
+    let mut m = StairsMsg { seq, capture_ns: monotonic_ns(), ..StairsMsg::ZERO };
+    m.verdict = VERDICT_UPSTAIRS;
+    m.verdict_confidence = 0.75;
+    m.stable_frames = seq as u32;
+    m.step_count = 3;
+    m.flags = STAIRS_FLAG_GEOMETRY_VALID | STAIRS_FLAG_FROM_DEPTH;
+    for (k, s) in m.steps.iter_mut().take(3).enumerate() {
+        s.riser_mm = 170.0 + k as f32;
+        s.tread_mm = 280.0 + seq as f32;
+        s.edge_distance_horizontal_mm = 1000.0 + 280.0 * k as f32;
+        s.edge_left_mm = [-400.0, 300.0, 1000.0 + k as f32];
+        s.edge_right_mm = [400.0, 300.0, 1000.0 + k as f32];
+    }
+    m
+}
+
+// ------------------------------------------------------------ child processes
+
+/// Entry point of the child processes; a no-op in a normal test run.
+#[test]
+fn child_entry() {
+    let Ok(role) = std::env::var(CHILD_ENV) else { return };
+    let env = |k: &str| std::env::var(k).unwrap_or_default();
+    let code = match role.as_str() {
+        "listen" => {
+            let opts = ListenOptions {
+                prefix: env("SS_PREFIX"),
+                service: env("SS_SERVICE").parse().unwrap(),
+                count: env("SS_COUNT").parse().ok(),
+                json: true,
+                timeout: Duration::from_millis(env("SS_TIMEOUT_MS").parse().unwrap()),
+                checksum: true,
+            };
+            let stdout = std::io::stdout();
+            let mut out = stdout.lock();
+            let summary = listen::run(&opts, &mut out).unwrap();
+            writeln!(out, "{}", serde_json::json!({ "summary": summary })).unwrap();
+            out.flush().unwrap();
+            0
+        }
+        "publish" => {
+            // Publishes polar + stairs every 10 ms until killed.
+            let cfg = test_config(&env("SS_PREFIX"));
+            let pubs = IpcPublishers::new(&cfg).unwrap();
+            println!("{}", serde_json::json!({ "ready": true }));
+            let frames: Vec<Products> = (0..4).map(products).collect();
+            let mut seq = 0u64;
+            loop {
+                pubs.publish_polar(&polar_header(seq), &frames[(seq % 4) as usize]).unwrap();
+                pubs.publish_stairs(&stairs_msg(seq)).unwrap();
+                seq += 1;
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        other => panic!("unknown child role {other}"),
+    };
+    std::process::exit(code);
+}
+
+struct Proc {
+    child: Child,
+    lines: Receiver<String>,
+    seen: Vec<Value>,
+}
+
+impl Proc {
+    fn spawn(mut cmd: Command) -> Proc {
+        let mut child = cmd.stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, rx) = sync_channel(100_000);
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Proc { child, lines: rx, seen: Vec::new() }
+    }
+
+    fn rust(role: &str, envs: &[(&str, String)]) -> Proc {
+        let mut cmd = Command::new(std::env::current_exe().unwrap());
+        cmd.args(["child_entry", "--exact", "--nocapture", "--test-threads=1"]).env(CHILD_ENV, role);
+        for (k, v) in envs {
+            cmd.env(k, v);
+        }
+        Proc::spawn(cmd)
+    }
+
+    fn rust_listener(prefix: &str, service: &str, count: Option<u64>, timeout: Duration) -> Proc {
+        Proc::rust(
+            "listen",
+            &[
+                ("SS_PREFIX", prefix.to_owned()),
+                ("SS_SERVICE", service.to_owned()),
+                ("SS_COUNT", count.map(|c| c.to_string()).unwrap_or_default()),
+                ("SS_TIMEOUT_MS", timeout.as_millis().to_string()),
+            ],
+        )
+    }
+
+    /// Waits until the JSON lines seen so far satisfy `pred`.
+    fn wait_for(&mut self, what: &str, timeout: Duration, pred: impl Fn(&[Value]) -> bool) {
+        let deadline = Instant::now() + timeout;
+        while !pred(&self.seen) {
+            let left = deadline.saturating_duration_since(Instant::now());
+            assert!(!left.is_zero(), "timed out waiting for {what}; got {:#?}", self.seen);
+            if let Ok(line) = self.lines.recv_timeout(left.min(Duration::from_millis(100))) {
+                if let Ok(v) = serde_json::from_str::<Value>(&line) {
+                    self.seen.push(v);
+                }
+            }
+        }
+    }
+
+    /// Waits for the process to exit and collects the rest of its output.
+    fn finish(mut self, timeout: Duration) -> (i32, Vec<Value>) {
+        let deadline = Instant::now() + timeout;
+        let status = loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                break s;
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!("child did not exit in {timeout:?}; output so far {:#?}", self.seen);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        // The reader thread ends at EOF.
+        while let Ok(line) = self.lines.recv_timeout(Duration::from_secs(5)) {
+            if let Ok(v) = serde_json::from_str::<Value>(&line) {
+                self.seen.push(v);
+            }
+        }
+        (status.code().unwrap_or(-1), self.seen)
+    }
+
+    fn sigkill(&mut self) {
+        self.child.kill().unwrap(); // SIGKILL
+        self.child.wait().unwrap(); // reaped: its node is now detectably dead
+    }
+
+    fn signal(&self, sig: &str) {
+        let ok = Command::new("kill").args([sig, &self.child.id().to_string()]).status().unwrap().success();
+        assert!(ok);
+    }
+}
+
+fn samples<'a>(lines: &'a [Value], service: &str) -> Vec<&'a Value> {
+    lines.iter().filter(|v| v["service"] == service).collect()
+}
+
+fn wait_until(what: &str, timeout: Duration, mut cond: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !cond() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn python() -> Option<std::path::PathBuf> {
+    let py = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
+    let ok = py.exists()
+        && Command::new(&py).args(["-c", "import iceoryx2"]).output().map(|o| o.status.success()).unwrap_or(false);
+    if ok {
+        return Some(py);
+    }
+    // CI installs it (scripts/requirements.txt): never skip silently there.
+    assert!(
+        std::env::var("CI").as_deref() != Ok("true"),
+        "CI=true but .venv/bin/python with the iceoryx2 module is missing (pip install -r scripts/requirements.txt)"
+    );
+    println!("SKIPPED the Python subscriber: .venv/bin/python or its iceoryx2 module is missing (pip install iceoryx2==0.10.0)");
+    None
+}
+
+fn python_listener(py: &std::path::Path, prefix: &str, service: &str, count: u64) -> Proc {
+    let mut cmd = Command::new(py);
+    cmd.arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/python/listen.py"))
+        .args(["--prefix", prefix, "--service", service, "--count", &count.to_string()])
+        .args(["--json", "--checksum", "--timeout", "20"]);
+    Proc::spawn(cmd)
+}
+
+// ------------------------------------------------------------ the tests
+
+fn check_polar_line(v: &Value, seq: u64) {
+    let (crc, means) = expected_polar(seq);
+    assert_eq!(v["seq"], seq, "{v}");
+    assert_eq!(v["width"], W as u64, "{v}");
+    assert_eq!(v["height"], H as u64, "{v}");
+    assert_eq!(v["planes"], 3, "{v}");
+    assert_eq!(v["elements"], (3 * W * H) as u64, "{v}");
+    assert_eq!(v["crc32"], crc as u64, "payload checksum of seq {seq}: {v}");
+    assert_eq!(v["layout_deg"], serde_json::json!([90, 45, 135, 0]), "{v}");
+    for (k, key) in ["mean_intensity", "mean_dop", "mean_aop"].into_iter().enumerate() {
+        let got = v[key].as_f64().unwrap();
+        assert!((got - means[k]).abs() <= 1e-6 * means[k].abs().max(1.0), "{key} {got} vs {} in {v}", means[k]);
+    }
+    assert_eq!(v["gap"], 0, "{v}");
+    assert!(v["latency_us"].as_f64().unwrap() >= 0.0);
+}
+
+fn check_stairs_line(v: &Value, seq: u64) {
+    let m = stairs_msg(seq);
+    assert_eq!(v["seq"], seq, "{v}");
+    assert_eq!(v["verdict"], "upstairs", "{v}");
+    assert_eq!(v["step_count"], 3, "{v}");
+    assert_eq!(v["stable_frames"], seq, "{v}");
+    assert_eq!(v["flags"], (STAIRS_FLAG_GEOMETRY_VALID | STAIRS_FLAG_FROM_DEPTH) as u64, "{v}");
+    let steps = v["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), 3);
+    for (k, s) in steps.iter().enumerate() {
+        assert_eq!(s["riser_mm"].as_f64().unwrap(), m.steps[k].riser_mm as f64, "{v}");
+        assert_eq!(s["tread_mm"].as_f64().unwrap(), m.steps[k].tread_mm as f64, "{v}");
+        assert_eq!(s["edge_left_mm"][2].as_f64().unwrap(), m.steps[k].edge_left_mm[2] as f64, "{v}");
+    }
+}
+
+/// N polar frames and N stairs messages, seq 0..N, to a Rust and a Python
+/// subscriber process: each gets every sample, in order, with the published values.
+#[test]
+fn roundtrip_to_rust_and_python_subscribers() {
+    const N: u64 = 20;
+    let prefix = unique_prefix("roundtrip");
+    let pubs = IpcPublishers::new(&test_config(&prefix)).unwrap();
+    let py = python();
+
+    let rust = Proc::rust_listener(&prefix, "all", Some(2 * N), LONG);
+    let pyproc = py.as_ref().map(|py| python_listener(py, &prefix, "all", 2 * N));
+    let subs = 1 + pyproc.is_some() as usize;
+    wait_until("subscribers to connect", LONG, || {
+        let c = pubs.connections();
+        c.polar_subscribers == subs && c.stairs_subscribers == subs && c.listeners == subs
+    });
+
+    let frames: Vec<Products> = (0..N).map(products).collect();
+    for seq in 0..N {
+        let p = pubs.publish_polar(&polar_header(seq), &frames[seq as usize]).unwrap();
+        assert_eq!(p.subscribers, subs);
+        let s = pubs.publish_stairs(&stairs_msg(seq)).unwrap();
+        assert_eq!(s.subscribers, subs);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+
+    let mut outputs = vec![("rust", rust.finish(LONG))];
+    if let Some(p) = pyproc {
+        outputs.push(("python", p.finish(LONG)));
+    }
+    for (who, (code, lines)) in &outputs {
+        assert_eq!(*code, 0, "{who} subscriber exit status; output {lines:#?}");
+        let polar = samples(lines, "polar");
+        let stairs = samples(lines, "stairs");
+        assert_eq!(polar.len() as u64, N, "{who}: polar samples");
+        assert_eq!(stairs.len() as u64, N, "{who}: stairs samples");
+        for (seq, v) in polar.iter().enumerate() {
+            check_polar_line(v, seq as u64);
+        }
+        for (seq, v) in stairs.iter().enumerate() {
+            check_stairs_line(v, seq as u64);
+        }
+        let summary = lines.iter().find(|v| v.get("summary").is_some()).unwrap();
+        assert_eq!(summary["summary"]["stop"], "count", "{who}: {summary}");
+        assert_eq!(summary["summary"]["polar"]["gaps"], 0, "{who}: {summary}");
+        if *who == "python" {
+            for v in &polar {
+                assert_eq!(v["errors"], serde_json::json!([]), "{v}");
+                // Document what the binding reports as payload().len(): the known bug (bytes).
+                let reported = v["payload_len_reported"].as_u64().unwrap();
+                assert!(reported == (3 * W * H) as u64 || reported == (3 * W * H * 4) as u64);
+            }
+        }
+    }
+}
+
+/// The Python ctypes mirrors have the Rust layout (size, alignment, offsets).
+#[test]
+fn python_mirrors_match_rust_layout() {
+    let Some(py) = python() else { return };
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/python/listen.py");
+    let out = Command::new(py).arg(script).arg("--layout").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    macro_rules! check {
+        ($t:ty, $name:expr, [$($f:ident),*]) => {{
+            let e = &v[$name];
+            assert_eq!(e["size"], std::mem::size_of::<$t>() as u64, "{} size", $name);
+            assert_eq!(e["align"], std::mem::align_of::<$t>() as u64, "{} align", $name);
+            let mut n = 0;
+            $( assert_eq!(e["offsets"][stringify!($f)], std::mem::offset_of!($t, $f) as u64, "{}.{}", $name, stringify!($f)); n += 1; )*
+            assert_eq!(e["offsets"].as_object().unwrap().len(), n, "{} field count", $name);
+        }};
+    }
+    check!(PolarHeader, TYPE_NAME_POLAR_HEADER, [version, planes, seq, capture_ns, publish_ns, width, height, layout_deg, stream, _reserved0, stage_start_ns, stage_end_ns]);
+    check!(StairStep, "stairsense/v1/StairStep", [riser_mm, tread_mm, edge_distance_horizontal_mm, edge_distance_vertical_mm, edge_left_mm, edge_right_mm]);
+    check!(StairsMsg, TYPE_NAME_STAIRS_MSG, [version, verdict, step_count, _reserved0, seq, capture_ns, publish_ns, verdict_confidence, stable_frames, yaw_deg, width_mm, confidence, flags, steps]);
+    check!(SensorHealth, "stairsense/v1/SensorHealth", [present, state, _reserved0, fps, delivered, dropped, incomplete, timeouts, reconnects]);
+    check!(StageHealth, "stairsense/v1/StageHealth", [name, p50_us, p99_us, max_us, _reserved0, frames, drops]);
+    check!(HealthMsg, TYPE_NAME_HEALTH_MSG, [version, stage_count, seq, uptime_ns, publish_ns, last_error_ns, sensors, stages, last_error]);
+}
+
+/// A subscriber SIGKILLed mid-stream: the publisher keeps publishing without
+/// error, and a new subscriber receives.
+#[test]
+fn subscriber_killed_mid_stream() {
+    let prefix = unique_prefix("killsub");
+    let pubs = IpcPublishers::new(&test_config(&prefix)).unwrap();
+    let frames: Vec<Products> = (0..4).map(products).collect();
+    let mut first = Proc::rust_listener(&prefix, "polar", None, LONG);
+    wait_until("first subscriber", LONG, || pubs.connections().polar_subscribers == 1);
+
+    let mut seq = 0u64;
+    let publish = |n: u64, seq: &mut u64| {
+        for _ in 0..n {
+            pubs.publish_polar(&polar_header(*seq), &frames[(*seq % 4) as usize]).unwrap();
+            *seq += 1;
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    publish(5, &mut seq);
+    first.wait_for("5 polar samples", LONG, |l| samples(l, "polar").len() >= 5);
+    first.sigkill();
+
+    // The dead subscriber's queue fills up; safe overflow: the publisher never blocks or fails.
+    publish(100, &mut seq);
+
+    let second = Proc::rust_listener(&prefix, "polar", Some(5), LONG);
+    // The new node cleans the dead one up on creation: only the live subscriber stays.
+    wait_until("second subscriber (and the dead one cleaned up)", LONG, || {
+        pubs.cleanup_dead_nodes(Duration::from_millis(10));
+        pubs.connections().polar_subscribers == 1 && pubs.connections().listeners == 1
+    });
+    let from = seq;
+    publish(5, &mut seq);
+    let (code, lines) = second.finish(LONG);
+    assert_eq!(code, 0, "{lines:#?}");
+    let polar = samples(&lines, "polar");
+    assert_eq!(polar.len(), 5);
+    for (k, v) in polar.iter().enumerate() {
+        assert_eq!(v["seq"], from + k as u64, "{v}");
+        assert_eq!(v["crc32"], expected_polar((from + k as u64) % 4).0 as u64, "{v}");
+    }
+}
+
+/// The publisher process SIGKILLed; a new publisher with the same prefix
+/// reclaims the services (dead-node cleanup) and the subscriber resumes.
+#[test]
+fn publisher_killed_and_replaced() {
+    let prefix = unique_prefix("killpub");
+    let mut publisher = Proc::rust("publish", &[("SS_PREFIX", prefix.clone())]);
+    publisher.wait_for("publisher ready", LONG, |l| l.iter().any(|v| v["ready"] == true));
+
+    let mut sub = Proc::rust_listener(&prefix, "all", None, LONG);
+    sub.wait_for("stairs from the first publisher", LONG, |l| samples(l, "stairs").len() >= 5);
+    publisher.sigkill();
+
+    // Same prefix, same QoS: open_or_create finds the services (the subscriber
+    // keeps them alive), removes the dead node and its ports, and attaches.
+    let pubs = IpcPublishers::new(&test_config(&prefix)).unwrap();
+    let frames: Vec<Products> = (0..4).map(products).collect();
+    wait_until("dead publisher cleaned up", LONG, || {
+        pubs.cleanup_dead_nodes(Duration::from_millis(10));
+        pubs.connections().stairs_subscribers == 1
+    });
+    for k in 0..10u64 {
+        let seq = 1000 + k;
+        pubs.publish_polar(&polar_header(seq), &frames[(seq % 4) as usize]).unwrap();
+        let s = pubs.publish_stairs(&stairs_msg(seq)).unwrap();
+        assert_eq!(s.subscribers, 1, "the surviving subscriber is connected to the new publisher");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    sub.wait_for("stairs from the new publisher", LONG, |l| {
+        samples(l, "stairs").iter().filter(|v| v["seq"].as_u64().unwrap() >= 1000).count() >= 10
+    });
+    // SIGTERM: the listener stops cleanly and reports.
+    sub.signal("-TERM");
+    let (code, lines) = sub.finish(LONG);
+    assert_eq!(code, 0, "{lines:#?}");
+    let new: Vec<u64> = samples(&lines, "stairs")
+        .iter()
+        .map(|v| v["seq"].as_u64().unwrap())
+        .filter(|&s| s >= 1000)
+        .collect();
+    assert_eq!(new, (1000..1010).collect::<Vec<_>>());
+    let polar_new = samples(&lines, "polar").iter().filter(|v| v["seq"].as_u64().unwrap() >= 1000).count();
+    assert_eq!(polar_new, 10);
+    let summary = &lines.iter().find(|v| v.get("summary").is_some()).unwrap()["summary"];
+    assert_eq!(summary["stop"], "signal", "{summary}");
+    assert!(summary["stairs"]["gaps"].as_u64().unwrap() >= 1, "seq jumped to 1000: {summary}");
+    assert!(lines.iter().any(|v| v["event"] == "publisher_dead"), "dead-notifier event seen: {lines:#?}");
+}
+
+/// Without the services, `run` gives up after the timeout with a clear error.
+#[test]
+fn listen_without_daemon_times_out() {
+    let opts = ListenOptions {
+        prefix: unique_prefix("nodaemon"),
+        service: Service::Stairs,
+        count: Some(1),
+        json: true,
+        timeout: Duration::from_millis(300),
+        checksum: false,
+    };
+    let mut out = Vec::new();
+    let t = Instant::now();
+    let err = listen::run(&opts, &mut out).unwrap_err();
+    assert!(matches!(err, listen::ListenError::NoService { .. }), "{err}");
+    assert!(t.elapsed() < Duration::from_secs(5));
+}
