@@ -187,3 +187,13 @@ proptest! {
         }
     }
 }
+
+/// Found by the fuzzer: an uncompressed chunk whose inner record overruns it
+/// made mcap's linear reader underflow. It must be a typed error.
+#[test]
+fn overrunning_uncompressed_chunk_is_corrupt_not_a_panic() {
+    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/chunk-overrun.mcap")).unwrap();
+    let e = DumpReader::from_bytes(Path::new("overrun.mcap"), bytes).err().unwrap();
+    assert!(matches!(e, DumpError::Corrupt { .. }), "{e}");
+    assert!(e.to_string().contains("overruns the chunk"), "{e}");
+}

@@ -79,6 +79,12 @@ impl DumpReader {
 
     /// Validates a dump already in memory; `path` is only used in errors.
     pub fn from_bytes(path: &Path, bytes: Vec<u8>) -> Result<Self, DumpError> {
+        check_chunk_framing(&bytes).map_err(|(record, offset, detail)| DumpError::Corrupt {
+            path: path.to_path_buf(),
+            record,
+            offset,
+            detail,
+        })?;
         let mut info = DumpInfo {
             format_version: String::new(),
             rig: None,
@@ -176,6 +182,55 @@ impl DumpReader {
         }
         Ok(None)
     }
+}
+
+/// Checks that the records inside every uncompressed chunk tile it exactly.
+///
+/// mcap 0.26's linear reader trusts inner record lengths of uncompressed chunks
+/// and underflows a counter when one overruns its chunk (found by our fuzzer);
+/// this walk rejects such files first, with the exact offset. Returns
+/// (top-level record index, byte offset, detail) on failure.
+fn check_chunk_framing(bytes: &[u8]) -> Result<(), (u64, u64, String)> {
+    const CHUNK: u8 = 0x06;
+    const FOOTER: u8 = 0x02;
+    let rd_u64 = |at: usize| bytes.get(at..at + 8).and_then(|b| b.try_into().ok()).map(u64::from_le_bytes);
+    let rd_u32 = |at: usize| bytes.get(at..at + 4).and_then(|b| b.try_into().ok()).map(u32::from_le_bytes);
+    let mut at = mcap::MAGIC.len();
+    let mut index = 0u64;
+    // Malformed framing elsewhere is the linear reader's to report; stop quietly.
+    while let (Some(&opcode), Some(len)) = (bytes.get(at), rd_u64(at + 1)) {
+        let body = at + 9;
+        let Some(end) = usize::try_from(len).ok().and_then(|l| body.checked_add(l)) else { return Ok(()) };
+        if end > bytes.len() || opcode == FOOTER {
+            return Ok(());
+        }
+        if opcode == CHUNK {
+            // message_start_time, message_end_time, uncompressed_size, uncompressed_crc, compression, records_len
+            let Some(comp_len) = rd_u32(body + 28) else { return Ok(()) };
+            let comp_at = body + 32;
+            let Some(records_at) = comp_at.checked_add(comp_len as usize) else { return Ok(()) };
+            if comp_len == 0 {
+                let Some(records_len) = rd_u64(records_at) else { return Ok(()) };
+                let start = records_at + 8;
+                let Some(stop) = usize::try_from(records_len).ok().and_then(|l| start.checked_add(l)).filter(|s| *s <= end) else {
+                    return Err((index, at as u64, format!("chunk claims {records_len} bytes of records, more than it holds")));
+                };
+                let mut inner = start;
+                while inner < stop {
+                    let inner_len = rd_u64(inner + 1).and_then(|l| usize::try_from(l).ok());
+                    match inner_len.and_then(|l| (inner + 9).checked_add(l)) {
+                        Some(next) if next <= stop => inner = next,
+                        _ => {
+                            return Err((index, inner as u64, format!("a record inside the uncompressed chunk at byte {at} overruns the chunk")));
+                        }
+                    }
+                }
+            }
+        }
+        at = end;
+        index += 1;
+    }
+    Ok(())
 }
 
 fn f32s(b: &[u8]) -> Vec<f32> {
