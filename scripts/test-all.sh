@@ -7,7 +7,10 @@ bash scripts/setup.sh
 
 export CARGO_TERM_COLOR=never
 cargo fmt --all --check
-cargo clippy --workspace --all-targets --profile ci -- -D warnings
+# unwrap/expect/eprintln are denied in library and binary code, allowed in tests.
+cargo clippy --workspace --lib --bins --profile ci -- -D warnings
+cargo clippy --workspace --tests --benches --examples --profile ci -- -D warnings \
+  -A clippy::unwrap_used -A clippy::expect_used -A clippy::print_stderr
 cargo nextest run --workspace --cargo-profile ci --no-fail-fast
 cargo test --workspace --doc --profile ci
 
