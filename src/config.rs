@@ -7,7 +7,7 @@ use serde::Deserialize;
 use stairsense_drivers::{MosaicLayout, PixelFormat};
 
 /// The whole configuration file.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
     #[serde(default)]
@@ -89,6 +89,9 @@ pub struct PipelineConfig {
     /// Pair a polarization frame with a TOF frame captured within this time.
     #[serde(default = "default_pair_tolerance_ms")]
     pub pair_tolerance_ms: f64,
+    /// How long a polarization frame may wait for its TOF partner, ms.
+    #[serde(default = "default_pair_wait_ms")]
+    pub pair_wait_ms: f64,
     /// Frames held at the camera edge per stream; the oldest is dropped beyond it.
     #[serde(default = "default_edge_depth")]
     pub edge_queue_depth: usize,
@@ -105,6 +108,9 @@ pub struct PipelineConfig {
 
 fn default_pair_tolerance_ms() -> f64 {
     20.0
+}
+fn default_pair_wait_ms() -> f64 {
+    8.0
 }
 fn default_edge_depth() -> usize {
     2
@@ -123,6 +129,7 @@ impl Default for PipelineConfig {
     fn default() -> Self {
         PipelineConfig {
             pair_tolerance_ms: default_pair_tolerance_ms(),
+            pair_wait_ms: default_pair_wait_ms(),
             edge_queue_depth: default_edge_depth(),
             stage_queue_depth: default_stage_depth(),
             polar_threads: default_threads(),
@@ -195,6 +202,9 @@ impl Config {
         let p = &self.pipeline;
         if !(p.pair_tolerance_ms > 0.0 && p.pair_tolerance_ms <= 500.0) {
             return Err(bad("pipeline.pair_tolerance_ms", format!("{} is out of range; allowed: > 0 and ≤ 500 ms", p.pair_tolerance_ms)));
+        }
+        if !(p.pair_wait_ms >= 0.0 && p.pair_wait_ms <= 100.0) {
+            return Err(bad("pipeline.pair_wait_ms", format!("{} is out of range; allowed: 0 to 100 ms", p.pair_wait_ms)));
         }
         for (key, v, lo, hi) in [
             ("pipeline.edge_queue_depth", p.edge_queue_depth, 1, 64),

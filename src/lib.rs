@@ -7,3 +7,4 @@ pub mod config;
 pub mod pipeline;
 pub mod ipc;
 pub mod listen;
+pub mod daemon;

@@ -7,7 +7,8 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use stairsense::pipeline::{FrameRecord, HealthSnapshot, OutputSink, Pipeline, PipelineOptions, PolarSink, SinkError, StageTimes};
 use stairsense::replay_report::ReplayReport;
-use stairsense::{inspect, polar};
+use stairsense::config::{Config, ConfigError};
+use stairsense::{daemon, inspect, polar};
 use stairsense_drivers::dump::DumpReader;
 use stairsense_drivers::{FrameSource, PixelFormat, SourceError};
 use stairsense_hw_mocks::faults::{FaultPlan, FaultySource};
@@ -23,6 +24,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Run the daemon from a TOML config (exits 2 on a config error).
+    Run(RunArgs),
     /// Render a synthetic scene as a raw sensor dump, with ground truth.
     Synth(SynthArgs),
     /// Summarise a dump, or draw one of its frames as PNGs.
@@ -32,6 +35,12 @@ enum Cmd {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCmd),
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    #[arg(long)]
+    config: PathBuf,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -84,6 +93,9 @@ struct InspectArgs {
 #[derive(clap::Args)]
 struct ReplayArgs {
     dump: PathBuf,
+    /// Daemon config for pipeline and publishing options (its `sensors` are ignored).
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// As fast as possible instead of the recorded timing.
     #[arg(long)]
     fast: bool,
@@ -128,13 +140,18 @@ fn main() -> ExitCode {
         Err(e) => {
             // The one place errors are reported: the whole context chain, once.
             tracing::error!("{e:#}");
-            ExitCode::FAILURE
+            if e.chain().any(|c| c.is::<ConfigError>()) {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }
 
 fn dispatch(cmd: Cmd) -> Result<()> {
     match cmd {
+        Cmd::Run(a) => run_cmd(a),
         Cmd::Synth(a) => synth_cmd(a),
         Cmd::Inspect(a) => inspect_cmd(a),
         Cmd::Replay(a) => replay_cmd(a),
@@ -190,6 +207,41 @@ fn inspect_cmd(a: InspectArgs) -> Result<()> {
     Ok(())
 }
 
+fn pipeline_options(cfg: &Config) -> PipelineOptions {
+    let p = &cfg.pipeline;
+    PipelineOptions {
+        pair_tolerance_ns: (p.pair_tolerance_ms * 1e6) as u64,
+        pair_wait_ns: (p.pair_wait_ms * 1e6) as u64,
+        edge_depth: p.edge_queue_depth,
+        stage_depth: p.stage_queue_depth,
+        polar_threads: p.polar_threads,
+        health_period: std::time::Duration::from_secs_f64(1.0 / cfg.publish.health_hz),
+        ..PipelineOptions::default()
+    }
+}
+
+fn run_cmd(a: RunArgs) -> Result<()> {
+    let cfg = Config::load(&a.config)?;
+    let Some(dump) = cfg.sensors.replay.clone() else {
+        anyhow::bail!(
+            "{}: no frame source: this build has no camera drivers yet; set `sensors.replay` to a dump",
+            a.config.display()
+        );
+    };
+    let opts = ReplayOptions { timing: ReplayTiming::Recorded, buffers: cfg.pipeline.frame_buffers, ..ReplayOptions::default() };
+    let source = ReplaySource::open(&dump, opts)?;
+    tracing::info!(source = source.name(), "starting");
+    let pipeline = Pipeline::start(
+        vec![Box::new(source)],
+        pipeline_options(&cfg),
+        Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)),
+        Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)),
+    )?;
+    let summary = daemon::supervise(pipeline)?;
+    tracing::info!(frames = summary.frames, "stopped");
+    Ok(())
+}
+
 fn replay_cmd(a: ReplayArgs) -> Result<()> {
     let opts = ReplayOptions {
         timing: if a.fast { ReplayTiming::Fast } else { ReplayTiming::Recorded },
@@ -207,9 +259,13 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
         Some(n) => Box::new(Limit { inner: source, left: n }),
         None => source,
     };
-    let popts = PipelineOptions { lossless: a.fast, keep_records: true, ..PipelineOptions::default() };
+    let cfg = match &a.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    let popts = PipelineOptions { lossless: a.fast, keep_records: true, ..pipeline_options(&cfg) };
     let pipeline = Pipeline::start(vec![source], popts, Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)), Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)))?;
-    let summary = pipeline.wait()?;
+    let summary = daemon::supervise(pipeline)?;
     let report = ReplayReport::new(a.dump.display().to_string(), scene, &truths, summary);
     if let Some(path) = &a.report {
         let json = serde_json::to_string_pretty(&report)?;

@@ -282,6 +282,11 @@ impl Pipeline {
         Ok(Pipeline { shared, acquisition, stages, output: Some(output) })
     }
 
+    /// True once every stage has exited (sources ended, queues drained).
+    pub fn is_finished(&self) -> bool {
+        self.output.as_ref().is_none_or(|t| t.is_finished())
+    }
+
     pub fn handle(&self) -> PipelineHandle {
         PipelineHandle { shared: self.shared.clone() }
     }
@@ -393,9 +398,7 @@ fn pair_stage(rx: &Receiver<(Frame, u64)>, tx: &Sender<(Pair, StageTimes)>, sh: 
                 for p in out.drain(..) {
                     forward(p, &acquired);
                 }
-                if sh.stop.load(Ordering::Relaxed) {
-                    break;
-                }
+                // On stop, acquisition ends first and closes the edge: the queues drain.
                 continue;
             }
             Err(RecvTimeoutError::Disconnected) => break,

@@ -97,6 +97,13 @@ fn row<P: Px, const CV: bool, const ISA: u8>(
         chunk::<P, LANES, 1, CV, ISA>(u, m, d, x, kinds, &pat.main, v, out);
         x += LANES;
     }
+    // The rest: one more full chunk ending at w-2, overlapping the last one
+    // (same lanes, same results), rather than a slow scalar tail. Its start
+    // w-1-LANES is odd like every chunk start (w is even).
+    if x < w - 1 && w > LANES + 1 {
+        chunk::<P, LANES, 1, CV, ISA>(u, m, d, w - 1 - LANES, kinds, &pat.main, v, out);
+        x = w - 1;
+    }
     while x < w - 1 {
         if x & 1 == 1 {
             chunk::<P, 1, 1, CV, ISA>(u, m, d, x, kinds, &pat.odd, v, out);
@@ -154,5 +161,5 @@ fn chunk<P: Px, const N: usize, const PHASE: usize, const CV: bool, const ISA: u
         let c = fmax(fmax(dl[j], dc[j]), dr[j]);
         fmax(fmax(a, b), c)
     });
-    out.put_kinds::<N, PHASE, ISA>(x, &k, pat, kinds, &peak, v);
+    out.put_kinds::<N, PHASE, ISA>(x, k, pat, kinds, &peak, v);
 }

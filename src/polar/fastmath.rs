@@ -67,14 +67,9 @@ pub(crate) fn atan2_from_ratio_fma<const FMA: bool>(y: f32, x: f32, a: f32) -> f
 /// Angle of polarization ½·atan2(s2, s1) wrapped into [0, π).
 #[inline(always)]
 pub fn fast_aop(s2: f32, s1: f32) -> f32 {
-    let h = 0.5 * fast_atan2(s2, s1);
-    let h = if h < 0.0 { h + PI } else { h };
-    // h + π can round up to exactly π for tiny negative h.
-    if h >= PI {
-        0.0
-    } else {
-        h
-    }
+    let ax = s1.abs().max(s2.abs());
+    let a = if ax > 0.0 { s1.abs().min(s2.abs()) / ax } else { 0.0 };
+    aop_from_ratio(s2, s1, a)
 }
 
 /// `fast_aop` given the octant ratio (see `atan2_from_ratio`).
@@ -88,12 +83,17 @@ pub fn aop_from_ratio(s2: f32, s1: f32, a: f32) -> f32 {
 pub(crate) fn aop_from_ratio_fma<const FMA: bool>(s2: f32, s1: f32, a: f32) -> f32 {
     let h = 0.5 * atan2_from_ratio_fma::<FMA>(s2, s1, a);
     let h = if h < 0.0 { h + PI } else { h };
-    if h >= PI {
-        0.0
-    } else {
+    // h + π can round up to π for tiny negative h; the largest f32 below π
+    // is the same orientation (mod π) and keeps the range half-open.
+    if h < PI_BELOW {
         h
+    } else {
+        PI_BELOW
     }
 }
+
+/// The largest f32 below π.
+pub const PI_BELOW: f32 = f32::from_bits(PI.to_bits() - 1);
 
 /// Exact (libm) reference of `fast_aop`, for tests and slow paths.
 pub fn aop_exact(s2: f32, s1: f32) -> f32 {

@@ -158,10 +158,10 @@ pub(crate) fn isa_limit() -> u8 {
     ISA_LIMIT.load(Ordering::Relaxed)
 }
 
-/// 1/x. In the SIMD clones: the hardware reciprocal estimate (rcp14: 2^-14,
-/// rcp: 1.5·2^-12 relative) refined by one Newton step, ≤ ~2^-22 relative
-/// error, much cheaper than a vector divide; elsewhere an exact divide.
-/// x = 0 gives inf or NaN: callers mask those lanes.
+/// 1/x for x > 0. In the SIMD clones: the hardware reciprocal estimate
+/// (rcp14: 2^-14, rcp: 1.5·2^-12 relative) refined by one Newton step
+/// (≤ ~2^-22 relative), much cheaper than a vector divide; elsewhere an
+/// exact divide.
 #[inline(always)]
 #[allow(clippy::incompatible_msrv)]
 pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
@@ -173,12 +173,11 @@ pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
             let mut c = 0;
             while c + 16 <= N {
                 // SAFETY: ISA_AVX512 is only instantiated inside the AVX-512
-                // clone of `simd_dispatch`; c + 16 <= N bounds both pointers.
+                // (+FMA) clone of `simd_dispatch`; c + 16 <= N bounds both pointers.
                 unsafe {
                     let v = _mm512_loadu_ps(x.as_ptr().add(c));
                     let r = _mm512_rcp14_ps(v);
-                    let r =
-                        _mm512_mul_ps(r, _mm512_sub_ps(_mm512_set1_ps(2.0), _mm512_mul_ps(v, r)));
+                    let r = _mm512_mul_ps(r, _mm512_fnmadd_ps(v, r, _mm512_set1_ps(2.0)));
                     _mm512_storeu_ps(out.as_mut_ptr().add(c), r);
                 }
                 c += 16;
@@ -189,12 +188,11 @@ pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
             let mut out = [0.0f32; N];
             let mut c = 0;
             while c + 8 <= N {
-                // SAFETY: ISA_AVX2 is only instantiated inside the AVX2 clone.
+                // SAFETY: ISA_AVX2 is only instantiated inside the AVX2+FMA clone.
                 unsafe {
                     let v = _mm256_loadu_ps(x.as_ptr().add(c));
                     let r = _mm256_rcp_ps(v);
-                    let r =
-                        _mm256_mul_ps(r, _mm256_sub_ps(_mm256_set1_ps(2.0), _mm256_mul_ps(v, r)));
+                    let r = _mm256_mul_ps(r, _mm256_fnmadd_ps(v, r, _mm256_set1_ps(2.0)));
                     _mm256_storeu_ps(out.as_mut_ptr().add(c), r);
                 }
                 c += 8;
@@ -205,8 +203,9 @@ pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
     arr!(N, |j| 1.0 / x[j])
 }
 
-/// √q for q ≥ 0 (0 where q ≤ 0). SIMD clones: reciprocal-sqrt estimate plus
-/// one Newton step, q·rsqrt(q), ≤ ~2^-21 relative error.
+/// √q for q ≥ 0. SIMD clones: reciprocal-sqrt estimate of q + MIN_POSITIVE
+/// (finite even at q = 0, so no mask is needed) plus one Newton step folded
+/// into q·rsqrt(q); ≤ ~2^-21 relative error.
 #[inline(always)]
 #[allow(clippy::incompatible_msrv)]
 pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] {
@@ -220,15 +219,10 @@ pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] 
                 // SAFETY: as in `recip`.
                 unsafe {
                     let v = _mm512_loadu_ps(q.as_ptr().add(c));
-                    let y = _mm512_rsqrt14_ps(v);
-                    let t = _mm512_mul_ps(_mm512_mul_ps(v, y), y);
-                    let y = _mm512_mul_ps(
-                        y,
-                        _mm512_sub_ps(_mm512_set1_ps(1.5), _mm512_mul_ps(_mm512_set1_ps(0.5), t)),
-                    );
-                    let s = _mm512_mul_ps(v, y);
-                    let pos = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(v, _mm512_setzero_ps());
-                    _mm512_storeu_ps(out.as_mut_ptr().add(c), _mm512_maskz_mov_ps(pos, s));
+                    let y = _mm512_rsqrt14_ps(_mm512_add_ps(v, _mm512_set1_ps(f32::MIN_POSITIVE)));
+                    let hy = _mm512_mul_ps(v, y);
+                    let f = _mm512_fnmadd_ps(_mm512_set1_ps(0.5), _mm512_mul_ps(hy, y), _mm512_set1_ps(1.5));
+                    _mm512_storeu_ps(out.as_mut_ptr().add(c), _mm512_mul_ps(hy, f));
                 }
                 c += 16;
             }
@@ -241,22 +235,17 @@ pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] 
                 // SAFETY: as in `recip`.
                 unsafe {
                     let v = _mm256_loadu_ps(q.as_ptr().add(c));
-                    let y = _mm256_rsqrt_ps(v);
-                    let t = _mm256_mul_ps(_mm256_mul_ps(v, y), y);
-                    let y = _mm256_mul_ps(
-                        y,
-                        _mm256_sub_ps(_mm256_set1_ps(1.5), _mm256_mul_ps(_mm256_set1_ps(0.5), t)),
-                    );
-                    let s = _mm256_mul_ps(v, y);
-                    let pos = _mm256_cmp_ps::<_CMP_GT_OQ>(v, _mm256_setzero_ps());
-                    _mm256_storeu_ps(out.as_mut_ptr().add(c), _mm256_and_ps(s, pos));
+                    let y = _mm256_rsqrt_ps(_mm256_add_ps(v, _mm256_set1_ps(f32::MIN_POSITIVE)));
+                    let hy = _mm256_mul_ps(v, y);
+                    let f = _mm256_fnmadd_ps(_mm256_set1_ps(0.5), _mm256_mul_ps(hy, y), _mm256_set1_ps(1.5));
+                    _mm256_storeu_ps(out.as_mut_ptr().add(c), _mm256_mul_ps(hy, f));
                 }
                 c += 8;
             }
             return out;
         }
     }
-    arr!(N, |j| if q[j] > 0.0 { q[j].sqrt() } else { 0.0 })
+    arr!(N, |j| q[j].max(0.0).sqrt())
 }
 
 /// N consecutive values of `s` from `at`.
@@ -276,16 +265,23 @@ pub(crate) fn blend<const N: usize, const PHASE: usize>(
     k: &[[f32; N]; 4],
     kinds: [usize; 4],
 ) -> [[f32; N]; 4] {
+    // `match` rather than `k[kinds[a]]`: a run-time index would pin `k` to
+    // the stack; the kinds are constant along a row, so these branches
+    // predict perfectly.
+    let pick = |kd: usize| -> &[f32; N] {
+        match kd & 3 {
+            0 => &k[0],
+            1 => &k[1],
+            2 => &k[2],
+            _ => &k[3],
+        }
+    };
     let mut i = [[0.0f32; N]; 4];
     for a in 0..4 {
-        let even = &k[kinds[a] & 3];
-        let odd = &k[(kinds[a] ^ 1) & 3];
+        let even = pick(kinds[a]);
+        let odd = pick(kinds[a] ^ 1);
         for j in 0..N {
-            i[a][j] = if (PHASE + j) & 1 == 0 {
-                even[j]
-            } else {
-                odd[j]
-            };
+            i[a][j] = if (PHASE + j) & 1 == 0 { even[j] } else { odd[j] };
         }
     }
     i
@@ -430,7 +426,7 @@ impl RowOut<'_> {
     pub fn put_kinds<const N: usize, const PHASE: usize, const ISA: u8>(
         &mut self,
         x: usize,
-        k: &[[f32; N]; 4],
+        k: [[f32; N]; 4],
         pat: &[[f32; N]; 4],
         kinds: [usize; 4],
         peak: &[f32; N],
@@ -447,7 +443,7 @@ impl RowOut<'_> {
         self.aop[x..x + N].copy_from_slice(&aop);
         self.mask[x..x + N].copy_from_slice(&mask);
         if let Some(a) = self.angles.as_mut() {
-            let i = blend::<N, PHASE>(k, kinds);
+            let i = blend::<N, PHASE>(&k, kinds);
             for c in 0..4 {
                 a[c][x..x + N].copy_from_slice(&i[c]);
             }
@@ -502,26 +498,18 @@ pub(crate) fn products_s<const N: usize, const ISA: u8>(
     };
     let mn = arr!(N, |j| fmin(s1[j].abs(), s2[j].abs()));
     let mx = arr!(N, |j| fmax(s1[j].abs(), s2[j].abs()));
-    // One reciprocal for both DoP = hyp/s0 and the atan ratio mn/mx. s0 ≤ 0
-    // only when all four samples are 0 (then mx = 0 too), so masking the
-    // lanes with s0 ≤ 0 or mx = 0 loses nothing.
-    let r = recip::<N, ISA>(&arr!(N, |j| s0[j] * mx[j]));
+    // One reciprocal for both DoP = hyp/s0 and the atan ratio mn/mx. The
+    // MIN_POSITIVE keeps it finite where s0·mx = 0 (then hyp = mn = 0 and
+    // both products are 0), so no lane masking is needed. s0 ≥ 0 for
+    // non-negative intensities; the clamps keep DoP in [0, 1] regardless.
+    let r = recip::<N, ISA>(&arr!(N, |j| s0[j] * mx[j] + f32::MIN_POSITIVE));
     let mut int = [0.0f32; N];
     let mut dop = [0.0f32; N];
     let mut aop = [0.0f32; N];
     let mut mask = [0u8; N];
     for j in 0..N {
-        let ok = s0[j] > 0.0 && mx[j] > 0.0;
-        dop[j] = if ok {
-            fmin(hyp[j] * mx[j] * r[j], 1.0)
-        } else {
-            0.0
-        };
-        let ratio = if ok {
-            fmin(mn[j] * s0[j] * r[j], 1.0)
-        } else {
-            0.0
-        };
+        dop[j] = fmin(fmax(hyp[j] * mx[j] * r[j], 0.0), 1.0);
+        let ratio = mn[j] * s0[j] * r[j];
         aop[j] = if fma {
             aop_from_ratio_fma::<true>(s2[j], s1[j], ratio)
         } else {

@@ -111,6 +111,10 @@ fn orth_generic<const ISA: u8>(
             orth_chunk::<LANES, ISA>(&rows, x, eps, orow);
             x += LANES;
         }
+        if x < ow && ow >= LANES {
+            orth_chunk::<LANES, ISA>(&rows, ow - LANES, eps, orow);
+            x = ow;
+        }
         while x < ow {
             orth_chunk::<1, ISA>(&rows, x, eps, orow);
             x += 1;
@@ -186,6 +190,12 @@ fn newton_generic<const ISA: u8>(
             newton_chunk::<LANES, 0, ISA>(&rr, &or, x, kinds, &pm, eps, maxv, v, &mut out);
             x += LANES;
         }
+        // One overlapping full chunk instead of a scalar tail; w − LANES is
+        // even like every chunk start.
+        if x < w && w >= LANES {
+            newton_chunk::<LANES, 0, ISA>(&rr, &or, w - LANES, kinds, &pm, eps, maxv, v, &mut out);
+            x = w;
+        }
         while x < w {
             if x & 1 == 0 {
                 newton_chunk::<1, 0, ISA>(&rr, &or, x, kinds, &pe, eps, maxv, v, &mut out);
@@ -239,5 +249,5 @@ fn newton_chunk<const N: usize, const PHASE: usize, const ISA: u8>(
         peak[j] = fmax(fmax(fmax(c[j], rl1[j]), fmax(rr1[j], ru1[j])), rd1[j]);
     }
     let k = [c, hh, vv, dd];
-    out.put_kinds::<N, PHASE, ISA>(x, &k, pat, kinds, &peak, v);
+    out.put_kinds::<N, PHASE, ISA>(x, k, pat, kinds, &peak, v);
 }

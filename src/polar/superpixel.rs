@@ -48,6 +48,11 @@ fn row<P: Px, const ISA: u8>(
         chunk::<P, LANES, ISA>(r0, r1, x, cells, v, out);
         x += LANES;
     }
+    // One overlapping full chunk instead of a scalar tail (same results).
+    if x < ow && ow >= LANES {
+        chunk::<P, LANES, ISA>(r0, r1, ow - LANES, cells, v, out);
+        x = ow;
+    }
     while x < ow {
         chunk::<P, 1, ISA>(r0, r1, x, cells, v, out);
         x += 1;
