@@ -197,3 +197,12 @@ fn overrunning_uncompressed_chunk_is_corrupt_not_a_panic() {
     assert!(matches!(e, DumpError::Corrupt { .. }), "{e}");
     assert!(e.to_string().contains("overruns the chunk"), "{e}");
 }
+
+/// Found by the fuzzer: a malformed attachment made mcap's record parser panic.
+#[test]
+fn malformed_attachment_is_not_a_panic() {
+    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/attachment-short.mcap")).unwrap();
+    if let Ok(r) = DumpReader::from_bytes(Path::new("att.mcap"), bytes) {
+        let _ = drain(&r);
+    }
+}

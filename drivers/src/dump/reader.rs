@@ -334,6 +334,12 @@ impl<'a> RecordCursor<'a> {
                 }
             };
             self.records += 1;
+            // Parse only the record types a dump's content lives in. The rest
+            // (indexes, statistics, attachments…) is the linear reader's to check,
+            // and mcap 0.26 can panic parsing a malformed attachment (found by fuzzing).
+            if !matches!(opcode, mcap::records::op::SCHEMA | mcap::records::op::CHANNEL | mcap::records::op::MESSAGE | mcap::records::op::METADATA) {
+                continue;
+            }
             let rec = match mcap::parse_record(opcode, body) {
                 Ok(r) => r,
                 Err(e) => {
