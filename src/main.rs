@@ -67,6 +67,9 @@ struct SynthArgs {
     /// Start distance to the scene, metres.
     #[arg(long)]
     distance_m: Option<f64>,
+    /// Walk away from the scene instead of towards it.
+    #[arg(long)]
+    away: bool,
     /// Render without sensor noise (for exactness checks).
     #[arg(long)]
     no_noise: bool,
@@ -174,6 +177,7 @@ fn synth_cmd(a: SynthArgs) -> Result<()> {
         distance_m: a.distance_m,
         noise: !a.no_noise,
         dense_every: a.dense_every,
+        walk_away: a.away,
         ..SynthConfig::default()
     };
     let report = synth::synthesize(&cfg, &a.output).with_context(|| format!("rendering {}", a.output.display()))?;

@@ -82,3 +82,20 @@ fn upstairs_bbox_inside_image_in_every_frame() {
         assert!((985.0..=1315.0).contains(&z), "camera height {z}");
     }
 }
+
+/// Walking away: the rig's distance to the first edge grows frame by frame.
+#[test]
+fn walking_away_moves_back_from_the_stairs() {
+    use stairsense_hw_mocks::synth::{Scene, SceneModel, SynthConfig};
+    for away in [false, true] {
+        let cfg = SynthConfig { scene: Scene::Upstairs, frames: 20, seed: 4, walk_away: away, ..SynthConfig::default() };
+        let model = SceneModel::build(&cfg).unwrap();
+        let x: Vec<f64> = (0..20).map(|k| model.world_from_pol(k).translation_mm[0]).collect();
+        let moved = x[19] - x[0];
+        if away {
+            assert!(moved < -300.0, "walking away moved {moved} mm along x");
+        } else {
+            assert!(moved > 300.0, "walking towards moved {moved} mm along x");
+        }
+    }
+}

@@ -116,6 +116,59 @@ fn row<P: Px, const CV: bool, const ISA: u8>(
     out.copy_col(w - 2, w - 1);
 }
 
+/// Neighbour kinds [C, H, V, D] and the 3×3 peak of N pixels, OpenCV
+/// rounding, in integers (exact, and cheaper than float rounding).
+/// `u`, `m`, `d` are the rows above, at and below, from column x−1.
+#[inline(always)]
+fn kinds_opencv<P: Px, const N: usize>(u: &[P], m: &[P], d: &[P]) -> ([[f32; N]; 4], [f32; N]) {
+    let ld = |r: &[P], o: usize| -> [u32; N] {
+        let r = &r[o..o + N];
+        let mut a = [0u32; N];
+        for j in 0..N {
+            a[j] = r[j].u();
+        }
+        a
+    };
+    let (ul, uc, ur) = (ld(u, 0), ld(u, 1), ld(u, 2));
+    let (ml, mc, mr) = (ld(m, 0), ld(m, 1), ld(m, 2));
+    let (dl, dc, dr) = (ld(d, 0), ld(d, 1), ld(d, 2));
+    let c = arr!(N, |j| mc[j] as f32);
+    let h = arr!(N, |j| ((ml[j] + mr[j] + 1) >> 1) as f32);
+    let v = arr!(N, |j| ((uc[j] + dc[j] + 1) >> 1) as f32);
+    let dd = arr!(N, |j| ((ul[j] + ur[j] + dl[j] + dr[j] + 2) >> 2) as f32);
+    let peak = arr!(N, |j| {
+        let a = ul[j].max(uc[j]).max(ur[j]);
+        let b = ml[j].max(mc[j]).max(mr[j]);
+        let e = dl[j].max(dc[j]).max(dr[j]);
+        a.max(b).max(e) as f32
+    });
+    ([c, h, v, dd], peak)
+}
+
+/// `kinds_opencv` with exact float means.
+#[inline(always)]
+fn kinds_exact<P: Px, const N: usize>(u: &[P], m: &[P], d: &[P]) -> ([[f32; N]; 4], [f32; N]) {
+    let ul: [f32; N] = arr!(N, |j| u[j].f());
+    let uc: [f32; N] = arr!(N, |j| u[j + 1].f());
+    let ur: [f32; N] = arr!(N, |j| u[j + 2].f());
+    let ml: [f32; N] = arr!(N, |j| m[j].f());
+    let mc: [f32; N] = arr!(N, |j| m[j + 1].f());
+    let mr: [f32; N] = arr!(N, |j| m[j + 2].f());
+    let dl: [f32; N] = arr!(N, |j| d[j].f());
+    let dc: [f32; N] = arr!(N, |j| d[j + 1].f());
+    let dr: [f32; N] = arr!(N, |j| d[j + 2].f());
+    let h = arr!(N, |j| (ml[j] + mr[j]) * 0.5);
+    let v = arr!(N, |j| (uc[j] + dc[j]) * 0.5);
+    let dd = arr!(N, |j| (ul[j] + ur[j] + dl[j] + dr[j]) * 0.25);
+    let peak: [f32; N] = arr!(N, |j| {
+        let a = fmax(fmax(ul[j], uc[j]), ur[j]);
+        let b = fmax(fmax(ml[j], mc[j]), mr[j]);
+        let c = fmax(fmax(dl[j], dc[j]), dr[j]);
+        fmax(fmax(a, b), c)
+    });
+    ([mc, h, v, dd], peak)
+}
+
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn chunk<P: Px, const N: usize, const PHASE: usize, const CV: bool, const ISA: u8>(
@@ -131,35 +184,6 @@ fn chunk<P: Px, const N: usize, const PHASE: usize, const CV: bool, const ISA: u
     let u = &u[x - 1..x + N + 1];
     let m = &m[x - 1..x + N + 1];
     let d = &d[x - 1..x + N + 1];
-    let ul: [f32; N] = arr!(N, |j| u[j].f());
-    let uc: [f32; N] = arr!(N, |j| u[j + 1].f());
-    let ur: [f32; N] = arr!(N, |j| u[j + 2].f());
-    let ml: [f32; N] = arr!(N, |j| m[j].f());
-    let mc: [f32; N] = arr!(N, |j| m[j + 1].f());
-    let mr: [f32; N] = arr!(N, |j| m[j + 2].f());
-    let dl: [f32; N] = arr!(N, |j| d[j].f());
-    let dc: [f32; N] = arr!(N, |j| d[j + 1].f());
-    let dr: [f32; N] = arr!(N, |j| d[j + 2].f());
-    let (hh, vv, dd): ([f32; N], [f32; N], [f32; N]) = if CV {
-        (
-            arr!(N, |j| ((ml[j] + mr[j] + 1.0) * 0.5).floor()),
-            arr!(N, |j| ((uc[j] + dc[j] + 1.0) * 0.5).floor()),
-            arr!(N, |j| ((ul[j] + ur[j] + dl[j] + dr[j] + 2.0) * 0.25)
-                .floor()),
-        )
-    } else {
-        (
-            arr!(N, |j| (ml[j] + mr[j]) * 0.5),
-            arr!(N, |j| (uc[j] + dc[j]) * 0.5),
-            arr!(N, |j| (ul[j] + ur[j] + dl[j] + dr[j]) * 0.25),
-        )
-    };
-    let k = [mc, hh, vv, dd];
-    let peak: [f32; N] = arr!(N, |j| {
-        let a = fmax(fmax(ul[j], uc[j]), ur[j]);
-        let b = fmax(fmax(ml[j], mc[j]), mr[j]);
-        let c = fmax(fmax(dl[j], dc[j]), dr[j]);
-        fmax(fmax(a, b), c)
-    });
+    let (k, peak) = if CV { kinds_opencv::<P, N>(u, m, d) } else { kinds_exact::<P, N>(u, m, d) };
     out.put_kinds::<N, PHASE, ISA>(x, k, pat, kinds, &peak, v);
 }

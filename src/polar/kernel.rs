@@ -327,17 +327,26 @@ pub(crate) fn pattern<const N: usize, const PHASE: usize>(kinds: [usize; 4]) -> 
 /// An input sample: raw bytes (Mono8) or unpacked u16.
 pub(crate) trait Px: Copy + Send + Sync + 'static {
     fn f(self) -> f32;
+    fn u(self) -> u32;
 }
 impl Px for u8 {
     #[inline(always)]
     fn f(self) -> f32 {
         f32::from(self)
     }
+    #[inline(always)]
+    fn u(self) -> u32 {
+        u32::from(self)
+    }
 }
 impl Px for u16 {
     #[inline(always)]
     fn f(self) -> f32 {
         f32::from(self)
+    }
+    #[inline(always)]
+    fn u(self) -> u32 {
+        u32::from(self)
     }
 }
 

@@ -173,6 +173,8 @@ pub struct SynthConfig {
     pub dense_every: u32,
     /// The mosaic layout the synthetic sensor delivers.
     pub layout: MosaicLayout,
+    /// Walk away from the scene (backwards) instead of towards it.
+    pub walk_away: bool,
 }
 
 impl Default for SynthConfig {
@@ -187,6 +189,7 @@ impl Default for SynthConfig {
             noise: true,
             dense_every: 10,
             layout: MosaicLayout::IMX250MZR,
+            walk_away: false,
         }
     }
 }

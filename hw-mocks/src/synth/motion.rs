@@ -22,6 +22,8 @@ pub(crate) struct Motion {
     pub pitch_sway_rad: f64,
     pub roll_sway_rad: f64,
     pub phase_rad: f64,
+    /// Walk backwards: start at the far end of the travel and move away from the scene.
+    pub away: bool,
 }
 
 impl Motion {
@@ -39,6 +41,7 @@ impl Motion {
             pitch_sway_rad: 0.0,
             roll_sway_rad: 0.0,
             phase_rad: 0.0,
+            away: false,
         }
     }
 
@@ -47,7 +50,12 @@ impl Motion {
         let tau = std::f64::consts::TAU;
         let step = tau * self.step_hz * t_s + self.phase_rad;
         let stride = 0.5 * step;
-        let travel = (self.speed_mm_s * t_s).min(self.travel_max_mm).max(0.0);
+        let walked = self.speed_mm_s * t_s;
+        let travel = match (self.away, self.travel_max_mm.is_finite() && self.travel_max_mm < 1e12) {
+            (false, _) => walked.min(self.travel_max_mm).max(0.0),
+            (true, true) => (self.travel_max_mm - walked).max(0.0),
+            (true, false) => -walked,
+        };
         let yaw = self.yaw_rad + self.yaw_sway_rad * stride.sin();
         let pitch = self.pitch_rad + self.pitch_sway_rad * (step + 0.7).sin();
         let roll = self.roll_sway_rad * (stride + 1.3).sin();

@@ -153,6 +153,7 @@ fn walking(rng: &mut ChaCha8Rng, travel_max_mm: f64, pitch_deg: (f64, f64)) -> M
         pitch_sway_rad: u(rng, 0.5, 1.0).to_radians(),
         roll_sway_rad: u(rng, 0.3, 0.7).to_radians(),
         phase_rad: u(rng, 0.0, std::f64::consts::TAU),
+        away: false,
     }
 }
 
@@ -590,13 +591,16 @@ impl SceneModel {
         let tof_frames = timing.tof_frames(cfg.frames);
         let sensor = SensorModel::IMX250MZR;
         let tof_model = TofNoiseModel::DCAM550;
+        let mut motion = built.motion;
+        motion.away = cfg.walk_away;
         let params = json!({
             "synth": {
                 "frames": cfg.frames, "seed": cfg.seed, "right": cfg.right, "pixel_format": cfg.pixel_format.name(),
                 "distance_m": dist_m, "noise": cfg.noise, "dense_every": cfg.dense_every, "layout": cfg.layout.degrees(),
+                "walk_away": cfg.walk_away,
             },
             "scene": built.params,
-            "motion": built.motion,
+            "motion": motion,
             "timing": timing,
             "light_world": light_world,
             "lighting": { "ambient": AMBIENT, "diffuse": DIFFUSE, "env": ENV, "background": BACKGROUND },
@@ -625,7 +629,7 @@ impl SceneModel {
             geometry: built.geometry,
             materials: mats,
             concave: built.concave,
-            motion: built.motion,
+            motion,
             timing,
             light_world,
             edges_world: built.edges_world,
