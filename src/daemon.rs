@@ -17,9 +17,10 @@ pub enum DaemonError {
     Pipeline(#[from] PipelineError),
 }
 
-/// Runs until the pipeline ends by itself or a termination signal arrives,
-/// then drains and returns the summary.
-pub fn supervise(pipeline: Pipeline) -> Result<PipelineSummary, DaemonError> {
+/// Runs until the pipeline ends by itself, a termination signal arrives or
+/// `run_for` has passed, then drains and returns the summary.
+pub fn supervise(pipeline: Pipeline, run_for: Option<Duration>) -> Result<PipelineSummary, DaemonError> {
+    let started = Instant::now();
     let term = Arc::new(AtomicBool::new(false));
     for (sig, name) in [(signal_hook::consts::SIGTERM, "SIGTERM"), (signal_hook::consts::SIGINT, "SIGINT")] {
         signal_hook::flag::register(sig, term.clone()).map_err(|source| DaemonError::Signal { signal: name, source })?;
@@ -32,7 +33,8 @@ pub fn supervise(pipeline: Pipeline) -> Result<PipelineSummary, DaemonError> {
     let mut stopping = false;
     while !pipeline.is_finished() {
         std::thread::sleep(Duration::from_millis(50));
-        if term.load(Ordering::Relaxed) && !stopping {
+        let timed_out = run_for.is_some_and(|d| started.elapsed() >= d);
+        if (term.load(Ordering::Relaxed) || timed_out) && !stopping {
             stopping = true;
             tracing::info!("termination requested; draining");
             let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);

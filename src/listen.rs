@@ -485,7 +485,11 @@ impl Printer<'_> {
 }
 
 /// Subscribes as `opts` says and prints to `out` until `count`, a signal or the timeout.
+///
+/// iceoryx2's own log goes to stderr at level Error unless `IOX2_LOG_LEVEL` says otherwise
+/// (its "no config file" warning would otherwise precede every run).
 pub fn run(opts: &ListenOptions, out: &mut dyn Write) -> Result<ListenSummary, ListenError> {
+    set_log_level_from_env_or(LogLevel::Error);
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()

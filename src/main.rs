@@ -121,6 +121,14 @@ struct ReplayArgs {
 
 #[derive(Subcommand)]
 enum BenchCmd {
+    /// The pipeline at the sensor rate: a dump looped with its recorded timing.
+    Pipeline {
+        dump: PathBuf,
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Polarization decoding chains on a raw PNG or a dump's first frame.
     Polar {
         file: PathBuf,
@@ -159,6 +167,7 @@ fn dispatch(cmd: Cmd) -> Result<()> {
         Cmd::Inspect(a) => inspect_cmd(a),
         Cmd::Replay(a) => replay_cmd(a),
         Cmd::Bench(BenchCmd::Polar { file, json, iterations }) => bench_polar(file, json, iterations),
+        Cmd::Bench(BenchCmd::Pipeline { dump, seconds, json }) => bench_pipeline(dump, seconds, json),
     }
 }
 
@@ -241,7 +250,7 @@ fn run_cmd(a: RunArgs) -> Result<()> {
         Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)),
         Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)),
     )?;
-    let summary = daemon::supervise(pipeline)?;
+    let summary = daemon::supervise(pipeline, None)?;
     tracing::info!(frames = summary.frames, "stopped");
     Ok(())
 }
@@ -269,7 +278,7 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
     };
     let popts = PipelineOptions { lossless: a.fast, keep_records: true, ..pipeline_options(&cfg) };
     let pipeline = Pipeline::start(vec![source], popts, Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)), Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)))?;
-    let summary = daemon::supervise(pipeline)?;
+    let summary = daemon::supervise(pipeline, None)?;
     let report = ReplayReport::new(a.dump.display().to_string(), scene, &truths, summary);
     if let Some(path) = &a.report {
         let json = serde_json::to_string_pretty(&report)?;
@@ -331,6 +340,32 @@ impl FrameSource for Limit {
     fn stats(&self) -> stairsense_drivers::source::SourceStats {
         self.inner.stats()
     }
+}
+
+fn bench_pipeline(dump: PathBuf, seconds: f64, json: bool) -> Result<()> {
+    let opts = ReplayOptions { timing: ReplayTiming::Recorded, looping: true, buffers: 16, ..ReplayOptions::default() };
+    let source = ReplaySource::open(&dump, opts)?;
+    let cfg = Config::default();
+    let pipeline = Pipeline::start(
+        vec![Box::new(source)],
+        pipeline_options(&cfg),
+        Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)),
+        Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)),
+    )?;
+    let summary = daemon::supervise(pipeline, Some(std::time::Duration::from_secs_f64(seconds)))?;
+    let h = &summary.health;
+    if json {
+        println!("{}", serde_json::to_string_pretty(h)?);
+        return Ok(());
+    }
+    let drops: u64 = h.edge_drops.iter().sum();
+    println!("pipeline bench: {} for {seconds:.0} s at the recorded rate", dump.display());
+    println!("  frames published {}, edge drops {drops}, bad frames {}", summary.frames, h.bad_frames);
+    println!("  pairing: {} paired, {} pol without TOF, {} TOF without pol", h.pairing.paired, h.pairing.unpaired_pol, h.pairing.unpaired_tof);
+    for (stage, l) in &h.stages {
+        println!("  {:<11} p50 {:>8.0} µs  p99 {:>8.0} µs  max {:>8.0} µs", stage.name(), l.p50_us, l.p99_us, l.max_us);
+    }
+    Ok(())
 }
 
 fn bench_polar(file: PathBuf, json: bool, iterations: usize) -> Result<()> {

@@ -209,7 +209,7 @@ impl Proc {
                 self.seen.push(v);
             }
         }
-        (status.code().unwrap_or(-1), self.seen)
+        (status.code().unwrap_or(-1), std::mem::take(&mut self.seen))
     }
 
     fn sigkill(&mut self) {
@@ -220,6 +220,16 @@ impl Proc {
     fn signal(&self, sig: &str) {
         let ok = Command::new("kill").args([sig, &self.child.id().to_string()]).status().unwrap().success();
         assert!(ok);
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        // Never leave a child behind (a failed assertion unwinds through here).
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
     }
 }
 
@@ -328,7 +338,7 @@ fn roundtrip_to_rust_and_python_subscribers() {
         assert_eq!(*code, 0, "{who} subscriber exit status; output {lines:#?}");
         let polar = samples(lines, "polar");
         let stairs = samples(lines, "stairs");
-        assert_eq!(polar.len() as u64, N, "{who}: polar samples");
+        assert_eq!(polar.len() as u64, N, "{who}: polar samples in {lines:#?}");
         assert_eq!(stairs.len() as u64, N, "{who}: stairs samples");
         for (seq, v) in polar.iter().enumerate() {
             check_polar_line(v, seq as u64);

@@ -240,7 +240,7 @@ def handle_polar(sample, track, args, out):
     h = sample.user_header().contents
     recv_ns = monotonic_ns()
     # The binding's payload().len() counts bytes for slices of f32: use the header.
-    elements = sample.header().number_of_elements
+    elements = sample.header.number_of_elements
     reported_len = sample.payload().len()
     data = (ctypes.c_float * elements).from_address(sample.payload_ptr)
     plane = h.width * h.height
@@ -392,7 +392,7 @@ def main() -> int:
         print(json.dumps(layout()))
         return 0
 
-    iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
+    iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
     out = sys.stdout
     node = (iox2.NodeBuilder.new()
             .signal_handling_mode(iox2.SignalHandlingMode.HandleTerminationRequests)

@@ -33,13 +33,7 @@ pub struct BenchOptions {
 
 impl Default for BenchOptions {
     fn default() -> Self {
-        BenchOptions {
-            iterations: 30,
-            warmup: 3,
-            threads: 0,
-            newton: true,
-            rounding: Rounding::OpenCv,
-        }
+        BenchOptions { iterations: 30, warmup: 3, threads: 0, newton: true, rounding: Rounding::OpenCv }
     }
 }
 
@@ -72,10 +66,7 @@ pub struct BenchReport {
 impl BenchReport {
     /// Median ms of `chain` on `threads`.
     pub fn ms(&self, chain: &str, threads: usize) -> Option<f64> {
-        self.chains
-            .iter()
-            .find(|c| c.chain == chain && c.threads == threads)
-            .map(|c| c.ms_median)
+        self.chains.iter().find(|c| c.chain == chain && c.threads == threads).map(|c| c.ms_median)
     }
 }
 
@@ -153,18 +144,12 @@ pub fn chain_bytes(method: Method, w: usize, h: usize, format: PixelFormat) -> (
 /// Times a memcpy of `bytes` on `pool`, split in bands.
 fn floor_ms(pool: &BandPool, src: &[u8], dst: &mut [u8], bytes: usize, opts: &BenchOptions) -> f64 {
     let bytes = bytes.min(src.len()).min(dst.len());
-    let chunk = bytes
-        .div_ceil(rows_per_band(1 << 16, pool.threads()).max(1))
-        .max(1);
-    let chunk = bytes
-        .div_ceil(MAX_BANDS.min((1 << 16) / chunk.max(1)).max(1))
-        .max(chunk);
+    let chunk = bytes.div_ceil(rows_per_band(1 << 16, pool.threads()).max(1)).max(1);
+    let chunk = bytes.div_ceil(MAX_BANDS.min((1 << 16) / chunk.max(1)).max(1)).max(chunk);
     let mut times = Vec::with_capacity(opts.iterations);
     for it in 0..opts.warmup + opts.iterations {
         let mut jobs: [Option<(&[u8], &mut [u8])>; MAX_BANDS] = {
-            let mut i = src[..bytes]
-                .chunks(chunk)
-                .zip(dst[..bytes].chunks_mut(chunk));
+            let mut i = src[..bytes].chunks(chunk).zip(dst[..bytes].chunks_mut(chunk));
             std::array::from_fn(|_| i.next())
         };
         let t = Instant::now();
@@ -185,9 +170,7 @@ fn floor_ms(pool: &BandPool, src: &[u8], dst: &mut [u8], bytes: usize, opts: &Be
 pub fn run_polar_bench(raw: &RawView<'_>, opts: &BenchOptions) -> Result<BenchReport, PolarError> {
     let (w, h) = (raw.width(), raw.height());
     let all = if opts.threads == 0 {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
     } else {
         opts.threads
     };
@@ -195,10 +178,7 @@ pub fn run_polar_bench(raw: &RawView<'_>, opts: &BenchOptions) -> Result<BenchRe
     if all > 1 {
         counts.push(all);
     }
-    let methods: Vec<Method> = Method::ALL
-        .into_iter()
-        .filter(|m| opts.newton || *m != Method::Newton)
-        .collect();
+    let methods: Vec<Method> = Method::ALL.into_iter().filter(|m| opts.newton || *m != Method::Newton).collect();
     let max_bytes = methods
         .iter()
         .map(|m| {

@@ -6,13 +6,7 @@ use stairsense_drivers::PixelFormat;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PolarError {
     #[error("payload is {got} bytes, but {width}x{height} {format} needs exactly {expected}")]
-    PayloadSize {
-        width: usize,
-        height: usize,
-        format: PixelFormat,
-        expected: usize,
-        got: usize,
-    },
+    PayloadSize { width: usize, height: usize, format: PixelFormat, expected: usize, got: usize },
     #[error("{width}x{height} is not a valid mosaic size (need even dimensions of at least 4x4)")]
     BadDimensions { width: usize, height: usize },
     #[error("pixel format {0} does not carry a polarizer mosaic")]
@@ -20,12 +14,7 @@ pub enum PolarError {
     #[error("the frame has no mosaic layout (not a polarization stream)")]
     NoLayout,
     #[error("frame is {got_w}x{got_h}, but the pipeline was set up for {want_w}x{want_h}")]
-    SizeMismatch {
-        want_w: usize,
-        want_h: usize,
-        got_w: usize,
-        got_h: usize,
-    },
+    SizeMismatch { want_w: usize, want_h: usize, got_w: usize, got_h: usize },
     #[error("output buffer holds {got} elements, {expected} needed")]
     OutputSize { expected: usize, got: usize },
     #[error("refractive index {0} outside (1, 3]")]

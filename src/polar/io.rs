@@ -25,9 +25,7 @@ pub fn decode_png(bytes: &[u8], layout: MosaicLayout) -> Result<RawImage, PolarE
     dec.set_transformations(png::Transformations::IDENTITY);
     let mut reader = dec.read_info().map_err(|e| PolarError::Io(e.to_string()))?;
     let mut buf = vec![0u8; reader.output_buffer_size()];
-    let info = reader
-        .next_frame(&mut buf)
-        .map_err(|e| PolarError::Io(e.to_string()))?;
+    let info = reader.next_frame(&mut buf).map_err(|e| PolarError::Io(e.to_string()))?;
     if info.color_type != png::ColorType::Grayscale {
         return Err(PolarError::Io(format!(
             "raw mosaic PNG must be single-channel grayscale, not {:?}",
@@ -45,38 +43,19 @@ pub fn decode_png(bytes: &[u8], layout: MosaicLayout) -> Result<RawImage, PolarE
             }
             (d, PixelFormat::Mono16)
         }
-        other => {
-            return Err(PolarError::Io(format!(
-                "unsupported PNG bit depth {other:?}"
-            )))
-        }
+        other => return Err(PolarError::Io(format!("unsupported PNG bit depth {other:?}"))),
     };
-    let img = RawImage {
-        data,
-        width: w,
-        height: h,
-        format,
-        layout,
-    };
+    let img = RawImage { data, width: w, height: h, format, layout };
     img.view()?;
     Ok(img)
 }
 
 /// Writes a C-order little-endian f32 array of shape (height, width) as .npy.
-pub fn write_npy_f32(
-    path: &Path,
-    height: usize,
-    width: usize,
-    data: &[f32],
-) -> Result<(), PolarError> {
+pub fn write_npy_f32(path: &Path, height: usize, width: usize, data: &[f32]) -> Result<(), PolarError> {
     if data.len() != height * width {
-        return Err(PolarError::OutputSize {
-            expected: height * width,
-            got: data.len(),
-        });
+        return Err(PolarError::OutputSize { expected: height * width, got: data.len() });
     }
-    let mut header =
-        format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({height}, {width}), }}");
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({height}, {width}), }}");
     // Magic (6) + version (2) + header length (2) + header, padded to 64 with '\n' last.
     while (10 + header.len() + 1) % 64 != 0 {
         header.push(' ');

@@ -261,10 +261,7 @@ pub(crate) fn load<const N: usize>(s: &[f32], at: usize) -> [f32; N] {
 /// at even columns, odd columns flip the horizontal bit. Lane j sits at
 /// column parity (PHASE + j) & 1.
 #[inline(always)]
-pub(crate) fn blend<const N: usize, const PHASE: usize>(
-    k: &[[f32; N]; 4],
-    kinds: [usize; 4],
-) -> [[f32; N]; 4] {
+pub(crate) fn blend<const N: usize, const PHASE: usize>(k: &[[f32; N]; 4], kinds: [usize; 4]) -> [[f32; N]; 4] {
     // `match` rather than `k[kinds[a]]`: a run-time index would pin `k` to
     // the stack; the kinds are constant along a row, so these branches
     // predict perfectly.
@@ -314,11 +311,7 @@ pub(crate) fn pattern<const N: usize, const PHASE: usize>(kinds: [usize; 4]) -> 
     let mut p = [[0.0f32; N]; 4];
     for (c, row) in p.iter_mut().enumerate() {
         for (j, v) in row.iter_mut().enumerate() {
-            *v = if (PHASE + j) & 1 == 0 {
-                even[c]
-            } else {
-                odd[c]
-            };
+            *v = if (PHASE + j) & 1 == 0 { even[c] } else { odd[c] };
         }
     }
     p
@@ -327,16 +320,11 @@ pub(crate) fn pattern<const N: usize, const PHASE: usize>(kinds: [usize; 4]) -> 
 /// An input sample: raw bytes (Mono8) or unpacked u16.
 pub(crate) trait Px: Copy + Send + Sync + 'static {
     fn f(self) -> f32;
-    fn u(self) -> u32;
 }
 impl Px for u8 {
     #[inline(always)]
     fn f(self) -> f32 {
         f32::from(self)
-    }
-    #[inline(always)]
-    fn u(self) -> u32 {
-        u32::from(self)
     }
 }
 impl Px for u16 {
@@ -344,19 +332,10 @@ impl Px for u16 {
     fn f(self) -> f32 {
         f32::from(self)
     }
-    #[inline(always)]
-    fn u(self) -> u32 {
-        u32::from(self)
-    }
 }
 
 #[inline(always)]
-pub(crate) fn max4<const N: usize>(
-    a: &[f32; N],
-    b: &[f32; N],
-    c: &[f32; N],
-    d: &[f32; N],
-) -> [f32; N] {
+pub(crate) fn max4<const N: usize>(a: &[f32; N], b: &[f32; N], c: &[f32; N], d: &[f32; N]) -> [f32; N] {
     arr!(N, |j| fmax(fmax(a[j], b[j]), fmax(c[j], d[j])))
 }
 
@@ -393,14 +372,10 @@ impl<'a> Band<'a> {
             dop: &mut self.dop[s.clone()],
             aop: &mut self.aop[s.clone()],
             mask: &mut self.mask[s.clone()],
-            angles: self.angles.as_mut().map(|[a, b, c, d]| {
-                [
-                    &mut a[s.clone()],
-                    &mut b[s.clone()],
-                    &mut c[s.clone()],
-                    &mut d[s.clone()],
-                ]
-            }),
+            angles: self
+                .angles
+                .as_mut()
+                .map(|[a, b, c, d]| [&mut a[s.clone()], &mut b[s.clone()], &mut c[s.clone()], &mut d[s.clone()]]),
         }
     }
 }
@@ -409,13 +384,7 @@ impl RowOut<'_> {
     /// Writes the products (and angles, if kept) of N pixels at column `x`.
     /// `i` is [I0, I45, I90, I135]; `peak` the largest raw sample each pixel used.
     #[inline(always)]
-    pub fn put<const N: usize, const ISA: u8>(
-        &mut self,
-        x: usize,
-        i: &[[f32; N]; 4],
-        peak: &[f32; N],
-        v: &Validity,
-    ) {
+    pub fn put<const N: usize, const ISA: u8>(&mut self, x: usize, i: &[[f32; N]; 4], peak: &[f32; N], v: &Validity) {
         let (int, dop, aop, mask) = products::<N, ISA>(i, peak, v);
         self.int[x..x + N].copy_from_slice(&int);
         self.dop[x..x + N].copy_from_slice(&dop);
@@ -526,11 +495,7 @@ pub(crate) fn products_s<const N: usize, const ISA: u8>(
         };
         let m = s0[j] * 0.5;
         int[j] = m;
-        let sat = if peak[j] >= v.saturated {
-            MASK_SATURATED
-        } else {
-            0
-        };
+        let sat = if peak[j] >= v.saturated { MASK_SATURATED } else { 0 };
         let dark = if m < v.dark { MASK_DARK } else { 0 };
         mask[j] = sat | dark;
     }
@@ -545,18 +510,11 @@ pub(crate) fn split_bands<'a>(
 ) -> [Option<Band<'a>>; MAX_BANDS] {
     let w = out.width;
     let n = (rows_per_band * w).max(1);
-    let mut planes = out
-        .intensity
-        .chunks_mut(n)
-        .zip(out.dop.chunks_mut(n))
-        .zip(out.aop.chunks_mut(n))
-        .zip(out.mask.chunks_mut(n));
+    let mut planes =
+        out.intensity.chunks_mut(n).zip(out.dop.chunks_mut(n)).zip(out.aop.chunks_mut(n)).zip(out.mask.chunks_mut(n));
     let mut ang = angles.map(|a| {
         let [p0, p1, p2, p3] = &mut a.planes;
-        p0.chunks_mut(n)
-            .zip(p1.chunks_mut(n))
-            .zip(p2.chunks_mut(n))
-            .zip(p3.chunks_mut(n))
+        p0.chunks_mut(n).zip(p1.chunks_mut(n)).zip(p2.chunks_mut(n)).zip(p3.chunks_mut(n))
     });
     std::array::from_fn(|b| {
         let (((int, dop), aop), mask) = planes.next()?;
@@ -564,14 +522,7 @@ pub(crate) fn split_bands<'a>(
             Some(it) => it.next().map(|(((a, b), c), d)| [a, b, c, d]),
             None => None,
         };
-        Some(Band {
-            y0: b * rows_per_band,
-            int,
-            dop,
-            aop,
-            mask,
-            angles,
-        })
+        Some(Band { y0: b * rows_per_band, int, dop, aop, mask, angles })
     })
 }
 

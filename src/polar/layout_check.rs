@@ -104,10 +104,7 @@ const MIN_MARGIN: f64 = 0.15;
 
 /// Runs both checks on `raw` against `configured` (the view's own layout is
 /// ignored). Allocates its working planes: a start-up check, not per frame.
-pub fn check_layout(
-    raw: &RawView<'_>,
-    configured: MosaicLayout,
-) -> Result<LayoutReport, PolarError> {
+pub fn check_layout(raw: &RawView<'_>, configured: MosaicLayout) -> Result<LayoutReport, PolarError> {
     let (w, h) = (raw.width(), raw.height());
     let (ow, oh) = (w / 2, h / 2);
     let mut cells: [Vec<f32>; 4] = std::array::from_fn(|_| vec![0.0; ow * oh]);
@@ -135,10 +132,7 @@ pub fn check_layout(
         }
     }
     if grad.len() < 16 {
-        return Err(PolarError::BadDimensions {
-            width: w,
-            height: h,
-        });
+        return Err(PolarError::BadDimensions { width: w, height: h });
     }
     let mut mags: Vec<f64> = grad.iter().map(|g| g.3).collect();
     let q = |mags: &mut Vec<f64>, f: f64| -> f64 {
@@ -197,9 +191,7 @@ pub fn check_layout(
 
     let verdict = if flat_dop < MIN_FLAT_DOP && best_score.abs() < MIN_SCORE {
         LayoutVerdict::Inconclusive {
-            reason: format!(
-                "too little polarized content (flat DoP {flat_dop:.4}, edge score {best_score:.3})"
-            ),
+            reason: format!("too little polarized content (flat DoP {flat_dop:.4}, edge score {best_score:.3})"),
         }
     } else if flat_dop >= MIN_FLAT_DOP && rd > 0.8 * rr.min(rc) {
         LayoutVerdict::NotOrthogonalDiagonals

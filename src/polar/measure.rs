@@ -69,10 +69,7 @@ pub fn measure_planes(
     let n = w * h;
     for t in truth.iter() {
         if t.len() != n {
-            return Err(PolarError::OutputSize {
-                expected: n,
-                got: t.len(),
-            });
+            return Err(PolarError::OutputSize { expected: n, got: t.len() });
         }
     }
     let e = est.as_slices();
@@ -107,29 +104,15 @@ pub fn measure_planes(
         }
     }
     let c = cnt.max(1) as f64;
-    let psnr_db = se.map(|s| {
-        if s == 0.0 {
-            f64::INFINITY
-        } else {
-            10.0 * (peak * peak / (s / c)).log10()
-        }
-    });
+    let psnr_db = se.map(|s| if s == 0.0 { f64::INFINITY } else { 10.0 * (peak * peak / (s / c)).log10() });
     Ok(DemosaicQuality {
         psnr_db,
         psnr_mean_db: psnr_db.iter().sum::<f64>() / 4.0,
         dop_rmse: (dop_se / c).sqrt(),
         dop_mae: dop_ae / c,
-        aop_mae_deg: if aop_n > 0 {
-            (aop_ae / aop_n as f64).to_degrees()
-        } else {
-            0.0
-        },
+        aop_mae_deg: if aop_n > 0 { (aop_ae / aop_n as f64).to_degrees() } else { 0.0 },
         aop_pixels: aop_n,
-        false_dop_mean: if false_n > 0 {
-            false_sum / false_n as f64
-        } else {
-            0.0
-        },
+        false_dop_mean: if false_n > 0 { false_sum / false_n as f64 } else { 0.0 },
         pixels: cnt,
     })
 }
@@ -179,10 +162,7 @@ pub fn mosaic_from_truth(
 ) -> Result<RawImage, PolarError> {
     let n = width * height;
     if truth_i.iter().any(|t| t.len() != n) {
-        return Err(PolarError::OutputSize {
-            expected: n,
-            got: truth_i[0].len(),
-        });
+        return Err(PolarError::OutputSize { expected: n, got: truth_i[0].len() });
     }
     let max = f32::from(super::raw::max_code(format));
     let code = |y: usize, x: usize| -> u16 {
@@ -201,16 +181,8 @@ pub fn mosaic_from_truth(
     let format = match format {
         PixelFormat::Mono8 => PixelFormat::Mono8,
         PixelFormat::Mono10 => PixelFormat::Mono10,
-        PixelFormat::Mono12 | PixelFormat::Mono12Packed | PixelFormat::Mono12p => {
-            PixelFormat::Mono12
-        }
+        PixelFormat::Mono12 | PixelFormat::Mono12Packed | PixelFormat::Mono12p => PixelFormat::Mono12,
         _ => PixelFormat::Mono16,
     };
-    Ok(RawImage {
-        data,
-        width: width as u32,
-        height: height as u32,
-        format,
-        layout,
-    })
+    Ok(RawImage { data, width: width as u32, height: height as u32, format, layout })
 }

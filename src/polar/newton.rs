@@ -87,22 +87,14 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn orth_generic<const ISA: u8>(
-    pad: &[f32],
-    w: usize,
-    h: usize,
-    eps: f32,
-    y0: usize,
-    dst: &mut [f32],
-) {
+fn orth_generic<const ISA: u8>(pad: &[f32], w: usize, h: usize, eps: f32, y0: usize, dst: &mut [f32]) {
     let pw = w + 2 * PAD;
     let ow = w + 2;
     let _ = h;
     for (r, orow) in dst.chunks_exact_mut(ow).enumerate() {
         // O row oy is image row oy−1, i.e. padded row oy+2 (= y + PAD).
         let c = y0 + r + 2;
-        let rows: [&[f32]; 5] =
-            std::array::from_fn(|k| pad.get((c + k - 2) * pw..(c + k - 1) * pw).unwrap_or(&[]));
+        let rows: [&[f32]; 5] = std::array::from_fn(|k| pad.get((c + k - 2) * pw..(c + k - 1) * pw).unwrap_or(&[]));
         if rows.iter().any(|r| r.len() != pw) {
             return;
         }
@@ -124,12 +116,7 @@ fn orth_generic<const ISA: u8>(
 
 /// O at padded-by-1 columns x..x+N (padded raw column x+2 is the centre).
 #[inline(always)]
-fn orth_chunk<const N: usize, const ISA: u8>(
-    rows: &[&[f32]; 5],
-    x: usize,
-    eps: f32,
-    out: &mut [f32],
-) {
+fn orth_chunk<const N: usize, const ISA: u8>(rows: &[&[f32]; 5], x: usize, eps: f32, out: &mut [f32]) {
     let at = |k: usize, dx: usize| -> [f32; N] { load::<N>(rows[k], x + dx) };
     let c = at(2, 2);
     let (m2m2, m1m1, p1p1, p2p2) = (at(0, 0), at(1, 1), at(3, 3), at(4, 4));
@@ -169,22 +156,16 @@ fn newton_generic<const ISA: u8>(
     for r in 0..band.rows(w) {
         let y = band.y0 + r;
         let pc = y + PAD;
-        let rr: [&[f32]; 5] =
-            std::array::from_fn(|k| pad.get((pc + k - 2) * pw..(pc + k - 1) * pw).unwrap_or(&[]));
+        let rr: [&[f32]; 5] = std::array::from_fn(|k| pad.get((pc + k - 2) * pw..(pc + k - 1) * pw).unwrap_or(&[]));
         let oc = y + 1;
-        let or: [&[f32]; 3] =
-            std::array::from_fn(|k| orth.get((oc + k - 1) * ow..(oc + k) * ow).unwrap_or(&[]));
+        let or: [&[f32]; 3] = std::array::from_fn(|k| orth.get((oc + k - 1) * ow..(oc + k) * ow).unwrap_or(&[]));
         if rr.iter().any(|s| s.len() != pw) || or.iter().any(|s| s.len() != ow) {
             return;
         }
         let p = (y & 1) << 1;
         let kinds = cells.map(|c| (c ^ p) & 3);
         let mut out = band.row(r, w);
-        let (pm, pe, po) = (
-            pattern::<LANES, 0>(kinds),
-            pattern::<1, 0>(kinds),
-            pattern::<1, 1>(kinds),
-        );
+        let (pm, pe, po) = (pattern::<LANES, 0>(kinds), pattern::<1, 0>(kinds), pattern::<1, 1>(kinds));
         let mut x = 0;
         while x + LANES <= w {
             newton_chunk::<LANES, 0, ISA>(&rr, &or, x, kinds, &pm, eps, maxv, v, &mut out);

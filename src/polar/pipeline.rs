@@ -81,10 +81,7 @@ struct Outputs {
 
 impl Outputs {
     fn new(w: usize, h: usize, angles: bool) -> Self {
-        Outputs {
-            products: Products::new(w, h),
-            angles: angles.then(|| AnglePlanes::new(w, h)),
-        }
+        Outputs { products: Products::new(w, h), angles: angles.then(|| AnglePlanes::new(w, h)) }
     }
 }
 
@@ -105,10 +102,7 @@ impl PolarPipeline {
     pub fn new(cfg: PolarConfig) -> Result<Self, PolarError> {
         let (w, h) = (cfg.width, cfg.height);
         if w < 4 || h < 4 || w % 2 != 0 || h % 2 != 0 {
-            return Err(PolarError::BadDimensions {
-                width: w,
-                height: h,
-            });
+            return Err(PolarError::BadDimensions { width: w, height: h });
         }
         let pool = BandPool::new(cfg.threads)?;
         let nt = cfg.newton;
@@ -116,19 +110,9 @@ impl PolarPipeline {
             cfg,
             pool,
             unpacked: vec![0; w * h],
-            pad: if nt {
-                vec![0.0; (w + 2 * PAD) * (h + 2 * PAD)]
-            } else {
-                Vec::new()
-            },
-            orth: if nt {
-                vec![0.0; (w + 2) * (h + 2)]
-            } else {
-                Vec::new()
-            },
-            sp: cfg
-                .superpixel
-                .then(|| Outputs::new(w / 2, h / 2, cfg.keep_angles)),
+            pad: if nt { vec![0.0; (w + 2 * PAD) * (h + 2 * PAD)] } else { Vec::new() },
+            orth: if nt { vec![0.0; (w + 2) * (h + 2)] } else { Vec::new() },
+            sp: cfg.superpixel.then(|| Outputs::new(w / 2, h / 2, cfg.keep_angles)),
             bil: cfg.bilinear.then(|| Outputs::new(w, h, cfg.keep_angles)),
             nt: nt.then(|| Outputs::new(w, h, cfg.keep_angles)),
         })
@@ -144,31 +128,22 @@ impl PolarPipeline {
     /// Runs `method` on `raw`; returns its products.
     pub fn process(&mut self, raw: &RawView<'_>, method: Method) -> Result<&Products, PolarError> {
         self.run(raw, method)?;
-        let o = self
-            .outputs(method)
-            .ok_or(PolarError::NotConfigured(method.name()))?;
+        let o = self.outputs(method).ok_or(PolarError::NotConfigured(method.name()))?;
         Ok(&o.products)
     }
 
     /// Runs `method`; returns its angle images (needs `keep_angles`).
-    pub fn demosaic(
-        &mut self,
-        raw: &RawView<'_>,
-        method: Method,
-    ) -> Result<&AnglePlanes, PolarError> {
+    pub fn demosaic(&mut self, raw: &RawView<'_>, method: Method) -> Result<&AnglePlanes, PolarError> {
         if !self.cfg.keep_angles {
             return Err(PolarError::NotConfigured("keep_angles"));
         }
         self.run(raw, method)?;
-        self.outputs(method)
-            .and_then(|o| o.angles.as_ref())
-            .ok_or(PolarError::NotConfigured(method.name()))
+        self.outputs(method).and_then(|o| o.angles.as_ref()).ok_or(PolarError::NotConfigured(method.name()))
     }
 
     /// Products and angles of the last run of `method`.
     pub fn last(&self, method: Method) -> Option<(&Products, Option<&AnglePlanes>)> {
-        self.outputs(method)
-            .map(|o| (&o.products, o.angles.as_ref()))
+        self.outputs(method).map(|o| (&o.products, o.angles.as_ref()))
     }
 
     fn outputs(&self, m: Method) -> Option<&Outputs> {
@@ -189,10 +164,7 @@ impl PolarPipeline {
                 got_h: h,
             });
         }
-        let v = self
-            .cfg
-            .validity
-            .unwrap_or_else(|| Validity::for_bits(raw.format().significant_bits()));
+        let v = self.cfg.validity.unwrap_or_else(|| Validity::for_bits(raw.format().significant_bits()));
         let cells = cells_of(raw.layout());
         let maxv = f32::from(max_code(raw.format()));
         if raw.format() == PixelFormat::Mono8 {
@@ -230,15 +202,8 @@ impl PolarPipeline {
         let round = self.cfg.rounding;
         match method {
             Method::Superpixel => {
-                let o = self
-                    .sp
-                    .as_mut()
-                    .ok_or(PolarError::NotConfigured("superpixel"))?;
-                let mut bands = split_bands(
-                    &mut o.products,
-                    o.angles.as_mut(),
-                    rows_per_band(h / 2, threads),
-                );
+                let o = self.sp.as_mut().ok_or(PolarError::NotConfigured("superpixel"))?;
+                let mut bands = split_bands(&mut o.products, o.angles.as_mut(), rows_per_band(h / 2, threads));
                 self.pool.for_each(&mut bands, &|b: &mut Option<Band<'_>>| {
                     if let Some(b) = b.as_mut() {
                         superpixel_band(src, w, cells, v, b);
@@ -246,15 +211,8 @@ impl PolarPipeline {
                 });
             }
             Method::Bilinear => {
-                let o = self
-                    .bil
-                    .as_mut()
-                    .ok_or(PolarError::NotConfigured("bilinear"))?;
-                let mut bands = split_bands(
-                    &mut o.products,
-                    o.angles.as_mut(),
-                    rows_per_band(h, threads),
-                );
+                let o = self.bil.as_mut().ok_or(PolarError::NotConfigured("bilinear"))?;
+                let mut bands = split_bands(&mut o.products, o.angles.as_mut(), rows_per_band(h, threads));
                 self.pool.for_each(&mut bands, &|b: &mut Option<Band<'_>>| {
                     if let Some(b) = b.as_mut() {
                         bilinear_band(src, w, h, cells, round, v, b);
@@ -262,10 +220,7 @@ impl PolarPipeline {
                 });
             }
             Method::Newton => {
-                let o = self
-                    .nt
-                    .as_mut()
-                    .ok_or(PolarError::NotConfigured("newton"))?;
+                let o = self.nt.as_mut().ok_or(PolarError::NotConfigured("newton"))?;
                 let (pw, ph) = (w + 2 * PAD, h + 2 * PAD);
                 let rpb = rows_per_band(ph, threads);
                 let mut jobs: [Option<(usize, &mut [f32])>; MAX_BANDS] = {
@@ -291,11 +246,7 @@ impl PolarPipeline {
                     }
                 });
                 let orth = &self.orth;
-                let mut bands = split_bands(
-                    &mut o.products,
-                    o.angles.as_mut(),
-                    rows_per_band(h, threads),
-                );
+                let mut bands = split_bands(&mut o.products, o.angles.as_mut(), rows_per_band(h, threads));
                 self.pool.for_each(&mut bands, &|b: &mut Option<Band<'_>>| {
                     if let Some(b) = b.as_mut() {
                         newton_band(pad, orth, w, cells, eps, maxv, v, b);

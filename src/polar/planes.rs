@@ -26,10 +26,7 @@ impl Validity {
     /// make DoP noise exceed ~0.1 (FIELD-NOTES §3: σ_DoP ≈ σ_I/(√2·I)).
     pub fn for_bits(bits: u32) -> Self {
         let max = ((1u64 << bits.min(16)) - 1) as f32;
-        Validity {
-            saturated: max - (max / 256.0).floor(),
-            dark: max / 64.0,
-        }
+        Validity { saturated: max - (max / 256.0).floor(), dark: max / 64.0 }
     }
 }
 
@@ -53,14 +50,7 @@ pub struct Products {
 impl Products {
     pub fn new(width: usize, height: usize) -> Self {
         let n = width * height;
-        Products {
-            width,
-            height,
-            intensity: vec![0.0; n],
-            dop: vec![0.0; n],
-            aop: vec![0.0; n],
-            mask: vec![0; n],
-        }
+        Products { width, height, intensity: vec![0.0; n], dop: vec![0.0; n], aop: vec![0.0; n], mask: vec![0; n] }
     }
     /// Bytes the planes occupy (written once per frame).
     pub fn bytes(&self) -> usize {
@@ -79,11 +69,7 @@ pub struct AnglePlanes {
 impl AnglePlanes {
     pub fn new(width: usize, height: usize) -> Self {
         let n = width * height;
-        AnglePlanes {
-            width,
-            height,
-            planes: std::array::from_fn(|_| vec![0.0; n]),
-        }
+        AnglePlanes { width, height, planes: std::array::from_fn(|_| vec![0.0; n]) }
     }
     pub fn bytes(&self) -> usize {
         self.width * self.height * 16

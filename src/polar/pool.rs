@@ -50,9 +50,7 @@ pub struct BandPool {
 
 impl std::fmt::Debug for BandPool {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("BandPool")
-            .field("threads", &self.threads)
-            .finish()
+        f.debug_struct("BandPool").field("threads", &self.threads).finish()
     }
 }
 
@@ -68,12 +66,7 @@ impl BandPool {
             return Err(PolarError::NoThreads);
         }
         let shared = Arc::new(Shared {
-            state: Mutex::new(State {
-                generation: 0,
-                job: None,
-                busy: 0,
-                shutdown: false,
-            }),
+            state: Mutex::new(State { generation: 0, job: None, busy: 0, shutdown: false }),
             start: Condvar::new(),
             done: Condvar::new(),
             next: AtomicUsize::new(0),
@@ -88,11 +81,7 @@ impl BandPool {
                 .map_err(|e| PolarError::Spawn(e.to_string()))?;
             workers.push(h);
         }
-        Ok(BandPool {
-            shared,
-            workers,
-            threads,
-        })
+        Ok(BandPool { shared, workers, threads })
     }
 
     pub fn threads(&self) -> usize {
@@ -130,9 +119,8 @@ impl BandPool {
             let mut st = lock(&sh.state);
             // SAFETY: erases the borrow's lifetime; the guard below waits for
             // all workers before `job` goes out of scope, even on panic.
-            let erased: *const Job = unsafe {
-                std::mem::transmute::<&'a (dyn Fn(usize) + Sync + 'a), &'static Job>(job)
-            };
+            let erased: *const Job =
+                unsafe { std::mem::transmute::<&'a (dyn Fn(usize) + Sync + 'a), &'static Job>(job) };
             st.job = Some(JobPtr(erased));
             st.busy = self.workers.len();
             st.generation = st.generation.wrapping_add(1);

@@ -37,33 +37,13 @@ impl<'a> RawView<'a> {
             return Err(PolarError::UnsupportedFormat(format));
         }
         if w < 4 || h < 4 || w % 2 != 0 || h % 2 != 0 {
-            return Err(PolarError::BadDimensions {
-                width: w,
-                height: h,
-            });
+            return Err(PolarError::BadDimensions { width: w, height: h });
         }
-        let expected = format
-            .payload_len(width, height)
-            .ok_or(PolarError::BadDimensions {
-                width: w,
-                height: h,
-            })?;
+        let expected = format.payload_len(width, height).ok_or(PolarError::BadDimensions { width: w, height: h })?;
         if data.len() != expected {
-            return Err(PolarError::PayloadSize {
-                width: w,
-                height: h,
-                format,
-                expected,
-                got: data.len(),
-            });
+            return Err(PolarError::PayloadSize { width: w, height: h, format, expected, got: data.len() });
         }
-        Ok(RawView {
-            data,
-            width: w,
-            height: h,
-            format,
-            layout,
-        })
+        Ok(RawView { data, width: w, height: h, format, layout })
     }
 
     /// A view of a driver frame; the layout comes from the frame's metadata.
@@ -111,12 +91,6 @@ pub struct RawImage {
 impl RawImage {
     /// Validates and borrows.
     pub fn view(&self) -> Result<RawView<'_>, PolarError> {
-        RawView::new(
-            &self.data,
-            self.width,
-            self.height,
-            self.format,
-            self.layout,
-        )
+        RawView::new(&self.data, self.width, self.height, self.format, self.layout)
     }
 }

@@ -15,12 +15,7 @@ pub fn stokes(i: [f32; 4]) -> [f32; 3] {
 /// I(α) = (s0 + s1 cos 2α + s2 sin 2α)/2.
 pub fn intensities(s: [f32; 3]) -> [f32; 4] {
     let [s0, s1, s2] = s;
-    [
-        (s0 + s1) * 0.5,
-        (s0 + s2) * 0.5,
-        (s0 - s1) * 0.5,
-        (s0 - s2) * 0.5,
-    ]
+    [(s0 + s1) * 0.5, (s0 + s2) * 0.5, (s0 - s1) * 0.5, (s0 - s2) * 0.5]
 }
 
 /// Per-pixel products of one pixel, as the chains compute them:

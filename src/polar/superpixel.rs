@@ -13,20 +13,12 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn band_generic<P: Px, const ISA: u8>(
-    src: &[P],
-    w: usize,
-    cells: [usize; 4],
-    v: &Validity,
-    band: &mut Band<'_>,
-) {
+fn band_generic<P: Px, const ISA: u8>(src: &[P], w: usize, cells: [usize; 4], v: &Validity, band: &mut Band<'_>) {
     let ow = w / 2;
     for r in 0..band.rows(ow) {
         let y = band.y0 + r;
-        let (Some(r0), Some(r1)) = (
-            src.get(2 * y * w..(2 * y + 1) * w),
-            src.get((2 * y + 1) * w..(2 * y + 2) * w),
-        ) else {
+        let (Some(r0), Some(r1)) = (src.get(2 * y * w..(2 * y + 1) * w), src.get((2 * y + 1) * w..(2 * y + 2) * w))
+        else {
             return;
         };
         let mut out = band.row(r, ow);
@@ -35,14 +27,7 @@ fn band_generic<P: Px, const ISA: u8>(
 }
 
 #[inline(always)]
-fn row<P: Px, const ISA: u8>(
-    r0: &[P],
-    r1: &[P],
-    ow: usize,
-    cells: [usize; 4],
-    v: &Validity,
-    out: &mut RowOut<'_>,
-) {
+fn row<P: Px, const ISA: u8>(r0: &[P], r1: &[P], ow: usize, cells: [usize; 4], v: &Validity, out: &mut RowOut<'_>) {
     let mut x = 0;
     while x + LANES <= ow {
         chunk::<P, LANES, ISA>(r0, r1, x, cells, v, out);
@@ -76,12 +61,7 @@ fn chunk<P: Px, const N: usize, const ISA: u8>(
         arr!(N, |j| b[2 * j].f()),
         arr!(N, |j| b[2 * j + 1].f()),
     ];
-    let i = [
-        c[cells[0] & 3],
-        c[cells[1] & 3],
-        c[cells[2] & 3],
-        c[cells[3] & 3],
-    ];
+    let i = [c[cells[0] & 3], c[cells[1] & 3], c[cells[2] & 3], c[cells[3] & 3]];
     let peak = max4(&c[0], &c[1], &c[2], &c[3]);
     out.put::<N, ISA>(x, &i, &peak, v);
 }

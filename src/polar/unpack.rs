@@ -10,10 +10,7 @@ use super::raw::{max_code, RawView};
 pub fn unpack(raw: &RawView<'_>, out: &mut [u16]) -> Result<(), PolarError> {
     let n = raw.width() * raw.height();
     if out.len() != n {
-        return Err(PolarError::OutputSize {
-            expected: n,
-            got: out.len(),
-        });
+        return Err(PolarError::OutputSize { expected: n, got: out.len() });
     }
     unpack_rows(raw, 0, out);
     Ok(())
@@ -45,10 +42,7 @@ pub fn unpack_row(format: PixelFormat, src: &[u8], dst: &mut [u16], mask: u16) {
                 *d = u16::from(*s);
             }
         }
-        PixelFormat::Mono10
-        | PixelFormat::Mono12
-        | PixelFormat::Mono16
-        | PixelFormat::Coord3dC16 => {
+        PixelFormat::Mono10 | PixelFormat::Mono12 | PixelFormat::Mono16 | PixelFormat::Coord3dC16 => {
             for (d, s) in dst.iter_mut().zip(src.chunks_exact(2)) {
                 *d = u16::from_le_bytes([s[0], s[1]]) & mask;
             }
@@ -106,9 +100,7 @@ mod tests {
     }
 
     fn pattern(n: usize, bits: u32) -> Vec<u16> {
-        (0..n)
-            .map(|i| ((i * 2654435761usize) >> 7) as u16 & ((1u32 << bits) - 1) as u16)
-            .collect()
+        (0..n).map(|i| ((i * 2654435761usize) >> 7) as u16 & ((1u32 << bits) - 1) as u16).collect()
     }
 
     #[test]
@@ -121,11 +113,7 @@ mod tests {
 
     #[test]
     fn mono10_mono12_le() {
-        for (f, bits) in [
-            (PixelFormat::Mono10, 10),
-            (PixelFormat::Mono12, 12),
-            (PixelFormat::Mono16, 16),
-        ] {
+        for (f, bits) in [(PixelFormat::Mono10, 10), (PixelFormat::Mono12, 12), (PixelFormat::Mono16, 16)] {
             let px = pattern(32, bits);
             let data: Vec<u8> = px.iter().flat_map(|p| p.to_le_bytes()).collect();
             let mut out = vec![0u16; 32];
@@ -133,10 +121,7 @@ mod tests {
             assert_eq!(out, px, "{f}");
         }
         // Garbage above bit 11 is masked off.
-        let data: Vec<u8> = [0xFFFFu16; 16]
-            .iter()
-            .flat_map(|p| p.to_le_bytes())
-            .collect();
+        let data: Vec<u8> = [0xFFFFu16; 16].iter().flat_map(|p| p.to_le_bytes()).collect();
         let mut out = vec![0u16; 16];
         unpack(&view(&data, 4, 4, PixelFormat::Mono12).unwrap(), &mut out).unwrap();
         assert!(out.iter().all(|&v| v == 4095));
@@ -150,20 +135,12 @@ mod tests {
             data.extend_from_slice(&[0xAB, 0x3C, 0x12]);
         }
         let mut out = vec![0u16; 16];
-        unpack(
-            &view(&data, 4, 4, PixelFormat::Mono12Packed).unwrap(),
-            &mut out,
-        )
-        .unwrap();
+        unpack(&view(&data, 4, 4, PixelFormat::Mono12Packed).unwrap(), &mut out).unwrap();
         assert!(out.chunks(2).all(|p| p == [0xABC, 0x123]));
         let px = pattern(64, 12);
         let mut out = vec![0u16; 64];
         let packed = pack_mono12packed(&px);
-        unpack(
-            &view(&packed, 8, 8, PixelFormat::Mono12Packed).unwrap(),
-            &mut out,
-        )
-        .unwrap();
+        unpack(&view(&packed, 8, 8, PixelFormat::Mono12Packed).unwrap(), &mut out).unwrap();
         assert_eq!(out, px);
     }
 
@@ -180,11 +157,7 @@ mod tests {
         let px = pattern(64, 12);
         let mut out = vec![0u16; 64];
         let packed = pack_mono12p(&px);
-        unpack(
-            &view(&packed, 8, 8, PixelFormat::Mono12p).unwrap(),
-            &mut out,
-        )
-        .unwrap();
+        unpack(&view(&packed, 8, 8, PixelFormat::Mono12p).unwrap(), &mut out).unwrap();
         assert_eq!(out, px);
     }
 
@@ -193,54 +166,23 @@ mod tests {
         let d = vec![0u8; 16];
         assert!(matches!(
             view(&d[..15], 4, 4, PixelFormat::Mono8),
-            Err(PolarError::PayloadSize {
-                expected: 16,
-                got: 15,
-                ..
-            })
+            Err(PolarError::PayloadSize { expected: 16, got: 15, .. })
         ));
         let long = vec![0u8; 17];
-        assert!(matches!(
-            view(&long, 4, 4, PixelFormat::Mono8),
-            Err(PolarError::PayloadSize { .. })
-        ));
-        assert!(matches!(
-            view(&d, 5, 4, PixelFormat::Mono8),
-            Err(PolarError::BadDimensions { .. })
-        ));
-        assert!(matches!(
-            view(&d, 4, 3, PixelFormat::Mono8),
-            Err(PolarError::BadDimensions { .. })
-        ));
-        assert!(matches!(
-            view(&d, 2, 2, PixelFormat::Mono8),
-            Err(PolarError::BadDimensions { .. })
-        ));
-        assert!(matches!(
-            view(&d, 0, 0, PixelFormat::Mono8),
-            Err(PolarError::BadDimensions { .. })
-        ));
-        assert!(matches!(
-            view(&[0u8; 32], 4, 4, PixelFormat::Coord3dC16),
-            Err(PolarError::UnsupportedFormat(_))
-        ));
+        assert!(matches!(view(&long, 4, 4, PixelFormat::Mono8), Err(PolarError::PayloadSize { .. })));
+        assert!(matches!(view(&d, 5, 4, PixelFormat::Mono8), Err(PolarError::BadDimensions { .. })));
+        assert!(matches!(view(&d, 4, 3, PixelFormat::Mono8), Err(PolarError::BadDimensions { .. })));
+        assert!(matches!(view(&d, 2, 2, PixelFormat::Mono8), Err(PolarError::BadDimensions { .. })));
+        assert!(matches!(view(&d, 0, 0, PixelFormat::Mono8), Err(PolarError::BadDimensions { .. })));
+        assert!(matches!(view(&[0u8; 32], 4, 4, PixelFormat::Coord3dC16), Err(PolarError::UnsupportedFormat(_))));
         assert!(matches!(
             view(&[0u8; 23], 4, 4, PixelFormat::Mono12p),
             Err(PolarError::PayloadSize { expected: 24, .. })
         ));
-        assert!(matches!(
-            view(&[0u8; 25], 4, 4, PixelFormat::Mono12Packed),
-            Err(PolarError::PayloadSize { .. })
-        ));
-        assert!(matches!(
-            view(&[0u8; 31], 4, 4, PixelFormat::Mono12),
-            Err(PolarError::PayloadSize { .. })
-        ));
+        assert!(matches!(view(&[0u8; 25], 4, 4, PixelFormat::Mono12Packed), Err(PolarError::PayloadSize { .. })));
+        assert!(matches!(view(&[0u8; 31], 4, 4, PixelFormat::Mono12), Err(PolarError::PayloadSize { .. })));
         let v = view(&d, 4, 4, PixelFormat::Mono8).unwrap();
-        assert!(matches!(
-            unpack(&v, &mut [0u16; 15]),
-            Err(PolarError::OutputSize { .. })
-        ));
+        assert!(matches!(unpack(&v, &mut [0u16; 15]), Err(PolarError::OutputSize { .. })));
         // Huge declared sizes do not overflow.
         assert!(view(&d, u32::MAX - 1, u32::MAX - 1, PixelFormat::Mono16).is_err());
     }

@@ -18,8 +18,7 @@ use super::planes::MASK_SPECULAR;
 pub fn diffuse_dop(theta: f64, n: f64) -> f64 {
     let s2 = theta.sin().powi(2);
     let a = (n - 1.0 / n).powi(2) * s2;
-    let b = 2.0 + 2.0 * n * n - (n + 1.0 / n).powi(2) * s2
-        + 4.0 * theta.cos() * (n * n - s2).max(0.0).sqrt();
+    let b = 2.0 + 2.0 * n * n - (n + 1.0 / n).powi(2) * s2 + 4.0 * theta.cos() * (n * n - s2).max(0.0).sqrt();
     a / b
 }
 
@@ -47,11 +46,7 @@ pub fn zenith_closed_form(dop: f64, n: f64) -> f64 {
     let a1 = -2.0 * rho * k * (ab - 4.0 * rho);
     let a0 = 4.0 * rho * rho * (n * n - 1.0).powi(2);
     let disc = (a1 * a1 - 4.0 * a2 * a0).max(0.0);
-    let x = if a2 > 0.0 {
-        (-a1 + disc.sqrt()) / (2.0 * a2)
-    } else {
-        0.0
-    };
+    let x = if a2 > 0.0 { (-a1 + disc.sqrt()) / (2.0 * a2) } else { 0.0 };
     x.clamp(0.0, 1.0).sqrt().asin()
 }
 
@@ -87,11 +82,7 @@ impl ZenithModel {
                 zenith_closed_form(u * u * dmax, nd) as f32
             })
             .collect();
-        Ok(ZenithModel {
-            n,
-            dop_max: dmax as f32,
-            lut,
-        })
+        Ok(ZenithModel { n, dop_max: dmax as f32, lut })
     }
 
     pub fn refractive_index(&self) -> f32 {
@@ -115,17 +106,9 @@ impl ZenithModel {
 
     /// θ for every pixel; sets `MASK_SPECULAR` where DoP exceeds ρ_max (the
     /// zenith there is clamped to π/2 and should not be trusted).
-    pub fn zenith_plane(
-        &self,
-        dop: &[f32],
-        zenith: &mut [f32],
-        mask: &mut [u8],
-    ) -> Result<(), PolarError> {
+    pub fn zenith_plane(&self, dop: &[f32], zenith: &mut [f32], mask: &mut [u8]) -> Result<(), PolarError> {
         if zenith.len() != dop.len() || mask.len() != dop.len() {
-            return Err(PolarError::OutputSize {
-                expected: dop.len(),
-                got: zenith.len().min(mask.len()),
-            });
+            return Err(PolarError::OutputSize { expected: dop.len(), got: zenith.len().min(mask.len()) });
         }
         for ((d, z), m) in dop.iter().zip(zenith.iter_mut()).zip(mask.iter_mut()) {
             *z = self.zenith(*d);
@@ -174,8 +157,7 @@ mod tests {
             let mut worst = 0.0f32;
             for i in 0..=20000 {
                 let dop = m.dop_max() * i as f32 / 20000.0;
-                let e =
-                    (m.zenith(dop) - zenith_closed_form(f64::from(dop), f64::from(n)) as f32).abs();
+                let e = (m.zenith(dop) - zenith_closed_form(f64::from(dop), f64::from(n)) as f32).abs();
                 worst = worst.max(e);
             }
             assert!(worst < ZENITH_LUT_MAX_ERR, "n {n}: {worst}");
