@@ -192,10 +192,12 @@ proptest! {
 /// made mcap's linear reader underflow. It must be a typed error.
 #[test]
 fn overrunning_uncompressed_chunk_is_corrupt_not_a_panic() {
-    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/chunk-overrun.mcap")).unwrap();
-    let e = DumpReader::from_bytes(Path::new("overrun.mcap"), bytes).err().unwrap();
-    assert!(matches!(e, DumpError::Corrupt { .. }), "{e}");
-    assert!(e.to_string().contains("overruns the chunk"), "{e}");
+    for name in ["chunk-overrun.mcap", "chunk-overrun-truncated.mcap"] {
+        let bytes = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)).unwrap();
+        let e = DumpReader::from_bytes(Path::new("overrun.mcap"), bytes).err().unwrap();
+        assert!(matches!(e, DumpError::Corrupt { .. }), "{e}");
+        assert!(e.to_string().contains("overruns the chunk"), "{e}");
+    }
 }
 
 /// Found by the fuzzer: a malformed attachment made mcap's record parser panic.

@@ -201,9 +201,13 @@ fn check_chunk_framing(bytes: &[u8]) -> Result<(), (u64, u64, String)> {
     while let (Some(&opcode), Some(len)) = (bytes.get(at), rd_u64(at + 1)) {
         let body = at + 9;
         let Some(end) = usize::try_from(len).ok().and_then(|l| body.checked_add(l)) else { return Ok(()) };
-        if end > bytes.len() || opcode == FOOTER {
+        if opcode == FOOTER {
             return Ok(());
         }
+        // A truncated file still gets its last chunk's available records checked:
+        // the linear reader streams them before it notices the truncation.
+        let truncated = end > bytes.len();
+        let end = end.min(bytes.len());
         if opcode == CHUNK {
             // message_start_time, message_end_time, uncompressed_size, uncompressed_crc, compression, records_len
             let Some(comp_len) = rd_u32(body + 28) else { return Ok(()) };
@@ -212,11 +216,13 @@ fn check_chunk_framing(bytes: &[u8]) -> Result<(), (u64, u64, String)> {
             if comp_len == 0 {
                 let Some(records_len) = rd_u64(records_at) else { return Ok(()) };
                 let start = records_at + 8;
-                let Some(stop) = usize::try_from(records_len).ok().and_then(|l| start.checked_add(l)).filter(|s| *s <= end) else {
+                let Some(stop) = usize::try_from(records_len).ok().and_then(|l| start.checked_add(l)).filter(|s| *s <= end || truncated) else {
                     return Err((index, at as u64, format!("chunk claims {records_len} bytes of records, more than it holds")));
                 };
                 let mut inner = start;
-                while inner < stop {
+                // Stop where the file ends (truncation is reported later), but
+                // any record header we can read must fit the chunk.
+                while inner < stop && inner + 9 <= end {
                     let inner_len = rd_u64(inner + 1).and_then(|l| usize::try_from(l).ok());
                     match inner_len.and_then(|l| (inner + 9).checked_add(l)) {
                         Some(next) if next <= stop => inner = next,
@@ -226,6 +232,9 @@ fn check_chunk_framing(bytes: &[u8]) -> Result<(), (u64, u64, String)> {
                     }
                 }
             }
+        }
+        if truncated {
+            return Ok(());
         }
         at = end;
         index += 1;
