@@ -2,7 +2,7 @@
 //! plus `--dump DIR` to write the bilinear/newton/superpixel planes as .npy
 //! for scripts/polar_compare.py.
 //!
-//! cargo run --release --example polar_bench -- FILE [--json] [--iters N] [--threads N] [--dump DIR] [--no-newton]
+//! cargo run --release --example polar_bench -- FILE [--json] [--iters N] [--threads N] [--dump DIR] [--no-newton] [--isa avx512|avx2|base]
 
 use std::path::PathBuf;
 
@@ -23,6 +23,12 @@ fn main() -> anyhow::Result<()> {
             "--iters" => opts.iterations = args.next().unwrap_or_default().parse()?,
             "--threads" => opts.threads = args.next().unwrap_or_default().parse()?,
             "--dump" => dump = args.next().map(PathBuf::from),
+            // Cap the kernels' instruction set (A/B timing of the clones).
+            "--isa" => match args.next().as_deref() {
+                Some("avx2") => stairsense::polar::limit_isa(stairsense::polar::Isa::Avx2),
+                Some("base") => stairsense::polar::limit_isa(stairsense::polar::Isa::Base),
+                _ => stairsense::polar::limit_isa(stairsense::polar::Isa::Avx512),
+            },
             _ => file = PathBuf::from(a),
         }
     }
@@ -35,20 +41,10 @@ fn main() -> anyhow::Result<()> {
             let a = p.demosaic(&raw, m)?;
             let (w, h) = (a.width, a.height);
             for (k, deg) in [0, 45, 90, 135].iter().enumerate() {
-                write_npy_f32(
-                    &dir.join(format!("{}_i{deg}.npy", m.name())),
-                    h,
-                    w,
-                    &a.planes[k],
-                )?;
+                write_npy_f32(&dir.join(format!("{}_i{deg}.npy", m.name())), h, w, &a.planes[k])?;
             }
             if let Some((pr, _)) = p.last(m) {
-                write_npy_f32(
-                    &dir.join(format!("{}_intensity.npy", m.name())),
-                    h,
-                    w,
-                    &pr.intensity,
-                )?;
+                write_npy_f32(&dir.join(format!("{}_intensity.npy", m.name())), h, w, &pr.intensity)?;
                 write_npy_f32(&dir.join(format!("{}_dop.npy", m.name())), h, w, &pr.dop)?;
                 write_npy_f32(&dir.join(format!("{}_aop.npy", m.name())), h, w, &pr.aop)?;
             }

@@ -5,7 +5,7 @@ a numpy memcpy of the same bytes, and the Rust chains (stairsense bench polar,
 or examples/polar_bench until the CLI has it). Then checks numerically that
 the Rust bilinear output equals polanalyser's.
 
-usage: scripts/polar_compare.py [FRAME.png] [--iters N] [--threads N]
+usage: scripts/polar_compare.py [FRAME.png] [--iters N] [--threads N] [--rounds N]
 default frame: ../shared/data/imx250mzr/camera_IMX250MZR.png relative to the repo root.
 """
 import argparse
@@ -38,23 +38,31 @@ def polanalyser_chain(pa, raw):
     return imgs, st, pa.cvtStokesToDoLP(st), pa.cvtStokesToAoLP(st), pa.cvtStokesToIntensity(st)
 
 
-def run_rust(frame, threads, iters, dump):
-    """Rust bench JSON: the CLI if it knows `bench polar`, else the example. Planes
-    for the numerical check always come from the example's --dump."""
-    common = ["--release", "-q"]
-    extra = ["--iters", str(iters)] + (["--threads", str(threads)] if threads else [])
-    ex = ["cargo", "run"] + common + ["--example", "polar_bench", "--", frame, "--json", "--dump", dump] + extra
-    out = subprocess.run(ex, cwd=REPO, capture_output=True, text=True)
+def cargo(args, what):
+    out = subprocess.run(["cargo", "run", "--release", "-q"] + args, cwd=REPO, capture_output=True, text=True)
     if out.returncode != 0:
-        sys.exit(f"examples/polar_bench failed:\n{out.stderr}")
-    report, source = json.loads(out.stdout.strip().splitlines()[-1]), "examples/polar_bench"
-    cli = subprocess.run(["cargo", "run"] + common + ["--", "bench", "polar", frame, "--json"], cwd=REPO, capture_output=True, text=True)
-    if cli.returncode == 0:
+        return None, out.stderr
+    text = out.stdout.strip()
+    # The CLI pretty-prints; the example prints one line after other output.
+    for cand in (text, text[text.find("{"):] if "{" in text else "", (text.splitlines() or [""])[-1]):
         try:
-            report, source = json.loads(cli.stdout.strip().splitlines()[-1]), "stairsense bench polar"
-        except (ValueError, IndexError):
-            pass
-    return report, source
+            return json.loads(cand), None
+        except ValueError:
+            continue
+    return None, f"{what}: no JSON report in its output"
+
+
+def rust_bench(frame, iters, threads):
+    """The CLI (`stairsense bench polar FILE --json`) when it has the command,
+    else examples/polar_bench. Both call stairsense::polar::run_polar_bench."""
+    rep, err = cargo(["--", "bench", "polar", frame, "--json", "--iterations", str(iters)], "CLI")
+    if rep is not None and threads == 0:
+        return rep, "stairsense bench polar"
+    extra = ["--threads", str(threads)] if threads else []
+    rep, err2 = cargo(["--example", "polar_bench", "--", frame, "--json", "--iters", str(iters)] + extra, "example")
+    if rep is None:
+        sys.exit(f"Rust bench failed:\n{err}\n{err2}")
+    return rep, "examples/polar_bench"
 
 
 def main():
@@ -62,6 +70,7 @@ def main():
     ap.add_argument("frame", nargs="?", default=DEFAULT)
     ap.add_argument("--iters", type=int, default=10)
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--rounds", type=int, default=3)
     a = ap.parse_args()
     import cv2
     import polanalyser as pa
@@ -73,17 +82,26 @@ def main():
     h, w = raw.shape
     print(f"frame {frame}: {w}x{h} {raw.dtype}")
 
-    pa_ms, pa_min = timeit(lambda: polanalyser_chain(pa, raw), a.iters)
+    # Interleaved rounds (polanalyser, Rust, ...) so both see the same machine
+    # state; the round with the median speed-up is reported, all are listed.
     dem_ms, _ = timeit(lambda: pa.demosaicing(raw, pa.COLOR_PolarMono), a.iters)
+    rounds = []
+    for _ in range(a.rounds):
+        pa_ms, _ = timeit(lambda: polanalyser_chain(pa, raw), a.iters)
+        rep, source = rust_bench(frame, max(a.iters, 20), a.threads)
+        bil = [c for c in rep["chains"] if c["chain"] == "bilinear" and c["threads"] == 1]
+        rounds.append((pa_ms / bil[0]["ms_median"] if bil else 0.0, pa_ms, rep, source))
+    rounds.sort(key=lambda r: r[0])
+    speedup, pa_ms, rep, source = rounds[len(rounds) // 2]
 
     with tempfile.TemporaryDirectory() as tmp:
-        rep, source = run_rust(frame, a.threads, max(a.iters, 20), tmp)
-        # polanalyser again after the Rust run, so both see the same machine state.
-        pa_ms2, _ = timeit(lambda: polanalyser_chain(pa, raw), a.iters)
-        pa_ms = min(pa_ms, pa_ms2)
+        dump, err = cargo(["--example", "polar_bench", "--", frame, "--json", "--iters", "1", "--no-newton", "--dump", tmp], "dump")
+        if dump is None:
+            sys.exit(f"examples/polar_bench --dump failed:\n{err}")
 
-        print(f"\nRust timings from {source} (SIMD {rep['simd']}), polanalyser median of {a.iters}")
-        print(f"polanalyser full chain: {pa_ms:8.2f} ms (min {pa_min:.2f}); its demosaicing alone {dem_ms:.2f} ms")
+        print(f"\nRust timings from {source} (SIMD {rep['simd']}); polanalyser median of {a.iters} per round")
+        print("bilinear 1-thread speed-up per round: " + ", ".join(f"{r[0]:.1f}x (pa {r[1]:.0f} ms)" for r in rounds))
+        print(f"median round: polanalyser full chain {pa_ms:.2f} ms; its demosaicing alone {dem_ms:.2f} ms")
         print(f"{'chain':<11} {'thr':>3} {'rust ms':>9} {'x faster':>9} {'floor ms':>9} {'np copy':>9} {'x floor':>8} {'x np':>6}")
         for c in rep["chains"]:
             nbytes = (c["bytes_read"] + c["bytes_written"] + 1) // 2
@@ -92,10 +110,7 @@ def main():
             np_ms, _ = timeit(lambda: np.copyto(dst, src), a.iters)
             print(f"{c['chain']:<11} {c['threads']:>3} {c['ms_median']:9.3f} {pa_ms / c['ms_median']:9.1f} "
                   f"{c['floor_ms']:9.3f} {np_ms:9.3f} {c['ratio_to_floor']:8.2f} {c['ms_median'] / np_ms:6.2f}")
-        bil1 = [c for c in rep["chains"] if c["chain"] == "bilinear" and c["threads"] == 1]
-        if bil1:
-            s = pa_ms / bil1[0]["ms_median"]
-            print(f"\nbilinear, 1 thread, vs polanalyser: {s:.1f}x faster (target >= 25x): {'PASS' if s >= 25 else 'MISS'}")
+        print(f"\nbilinear, 1 thread, vs polanalyser: {speedup:.1f}x faster (target >= 25x): {'PASS' if speedup >= 25 else 'MISS'}")
         sp1 = [c for c in rep["chains"] if c["chain"] == "superpixel" and c["threads"] == 1]
         if sp1:
             print(f"superpixel, 1 thread: {sp1[0]['ms_median']:.3f} ms (target <= 3 ms): {'PASS' if sp1[0]['ms_median'] <= 3 else 'MISS'}")

@@ -37,22 +37,8 @@ fn no_allocation_per_frame() {
     let px: Vec<u16> = (0..w * h).map(|i| ((i * 37) % 4096) as u16).collect();
     let mono8: Vec<u8> = px.iter().map(|&p| (p >> 4) as u8).collect();
     let mono12p = pack_mono12p(&px);
-    let raw8 = RawView::new(
-        &mono8,
-        w as u32,
-        h as u32,
-        PixelFormat::Mono8,
-        MosaicLayout::IMX250MZR,
-    )
-    .unwrap();
-    let raw12 = RawView::new(
-        &mono12p,
-        w as u32,
-        h as u32,
-        PixelFormat::Mono12p,
-        MosaicLayout::IMX250MZR,
-    )
-    .unwrap();
+    let raw8 = RawView::new(&mono8, w as u32, h as u32, PixelFormat::Mono8, MosaicLayout::IMX250MZR).unwrap();
+    let raw12 = RawView::new(&mono12p, w as u32, h as u32, PixelFormat::Mono12p, MosaicLayout::IMX250MZR).unwrap();
     let zen = ZenithModel::new(1.5).unwrap();
     let mut zenith = vec![0.0f32; w * h];
     let mut mask = vec![0u8; w * h];
@@ -78,11 +64,6 @@ fn no_allocation_per_frame() {
             }
         }
         let after = ALLOCS.load(Ordering::SeqCst);
-        assert_eq!(
-            after - before,
-            0,
-            "{threads} threads: {} allocations in the frame loop",
-            after - before
-        );
+        assert_eq!(after - before, 0, "{threads} threads: {} allocations in the frame loop", after - before);
     }
 }

@@ -12,8 +12,7 @@ fn all_isas_agree() {
     let (w, h) = (70usize, 20usize);
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let data: Vec<u8> = (0..w * h).map(|_| rng.gen()).collect();
-    let raw = RawView::new(&data, w as u32, h as u32, PixelFormat::Mono8, MosaicLayout::IMX250MZR)
-        .unwrap();
+    let raw = RawView::new(&data, w as u32, h as u32, PixelFormat::Mono8, MosaicLayout::IMX250MZR).unwrap();
     let mut runs = Vec::new();
     for isa in [Isa::Avx512, Isa::Avx2, Isa::Base] {
         limit_isa(isa);

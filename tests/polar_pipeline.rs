@@ -9,9 +9,7 @@ use stairsense_drivers::{MosaicLayout, PixelFormat};
 
 fn random_px(w: usize, h: usize, bits: u32, seed: u64) -> Vec<u16> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..w * h)
-        .map(|_| rng.gen_range(0..(1u32 << bits)) as u16)
-        .collect()
+    (0..w * h).map(|_| rng.gen_range(0..(1u32 << bits)) as u16).collect()
 }
 
 /// OpenCV's Bayer bilinear rule applied per angle (see bilinear.rs).
@@ -39,10 +37,7 @@ fn ref_bilinear(px: &[u16], w: usize, h: usize, l: MosaicLayout, opencv: bool) -
                         s / 2.0
                     }
                 } else {
-                    let s = r(yc - 1, xc - 1)
-                        + r(yc - 1, xc + 1)
-                        + r(yc + 1, xc - 1)
-                        + r(yc + 1, xc + 1);
+                    let s = r(yc - 1, xc - 1) + r(yc - 1, xc + 1) + r(yc + 1, xc - 1) + r(yc + 1, xc + 1);
                     if opencv {
                         ((s + 2.0) / 4.0).floor()
                     } else {
@@ -89,24 +84,13 @@ fn check_products(p: &stairsense::polar::Products, ang: &[Vec<f32>; 4]) {
         let s0 = (i[0] + i[1] + i[2] + i[3]) / 2.0;
         let (s1, s2) = (i[0] - i[2], i[1] - i[3]);
         let hyp = (s1 * s1 + s2 * s2).sqrt();
-        assert!(
-            (f64::from(p.intensity[k]) - s0 / 2.0).abs() < 1e-3,
-            "intensity at {k}"
-        );
+        assert!((f64::from(p.intensity[k]) - s0 / 2.0).abs() < 1e-3, "intensity at {k}");
         let dop = if s0 > 0.0 { (hyp / s0).min(1.0) } else { 0.0 };
-        assert!(
-            (f64::from(p.dop[k]) - dop).abs() < 2e-6,
-            "dop at {k}: {} vs {dop}",
-            p.dop[k]
-        );
+        assert!((f64::from(p.dop[k]) - dop).abs() < 2e-6, "dop at {k}: {} vs {dop}", p.dop[k]);
         assert!((0.0..std::f32::consts::PI).contains(&p.aop[k]));
         if hyp > 1e-3 {
             let aop = (0.5 * s2.atan2(s1)).rem_euclid(std::f64::consts::PI) as f32;
-            assert!(
-                aop_diff(p.aop[k], aop) < 5e-6,
-                "aop at {k}: {} vs {aop}",
-                p.aop[k]
-            );
+            assert!(aop_diff(p.aop[k], aop) < 5e-6, "aop at {k}: {} vs {aop}", p.aop[k]);
         }
     }
 }
@@ -129,10 +113,7 @@ fn bilinear_and_superpixel_match_reference_for_all_layouts_sizes_threads() {
                     let mut p = PolarPipeline::new(cfg).unwrap();
                     let got = p.demosaic(&raw, Method::Bilinear).unwrap().clone();
                     for a in 0..4 {
-                        assert!(
-                            got.planes[a] == want[a],
-                            "{w}x{h} layout {l} angle {a} {round:?}"
-                        );
+                        assert!(got.planes[a] == want[a], "{w}x{h} layout {l} angle {a} {round:?}");
                     }
                     let (prod, _) = p.last(Method::Bilinear).unwrap();
                     check_products(prod, &want);
@@ -140,10 +121,7 @@ fn bilinear_and_superpixel_match_reference_for_all_layouts_sizes_threads() {
                     let sp = p.demosaic(&raw, Method::Superpixel).unwrap().clone();
                     let want_sp = ref_superpixel(&px, w, h, l);
                     for a in 0..4 {
-                        assert!(
-                            sp.planes[a] == want_sp[a],
-                            "superpixel {w}x{h} layout {l} angle {a}"
-                        );
+                        assert!(sp.planes[a] == want_sp[a], "superpixel {w}x{h} layout {l} angle {a}");
                     }
                     check_products(p.last(Method::Superpixel).unwrap().0, &want_sp);
                 }
@@ -158,12 +136,7 @@ fn all_formats_give_identical_results() {
     let (w, h) = (40, 12);
     let px = random_px(w, h, 12, 7);
     let mut results = Vec::new();
-    for f in [
-        PixelFormat::Mono12,
-        PixelFormat::Mono12p,
-        PixelFormat::Mono12Packed,
-        PixelFormat::Mono16,
-    ] {
+    for f in [PixelFormat::Mono12, PixelFormat::Mono12p, PixelFormat::Mono12Packed, PixelFormat::Mono16] {
         let data = encode(&px, f);
         let raw = RawView::new(&data, w as u32, h as u32, f, MosaicLayout::IMX250MZR).unwrap();
         let mut cfg = PolarConfig::all(w, h, 2);
@@ -197,24 +170,13 @@ fn mask_flags_saturated_and_dark() {
         *v = 1;
     }
     let data = encode(&px, PixelFormat::Mono8);
-    let raw = RawView::new(
-        &data,
-        w as u32,
-        h as u32,
-        PixelFormat::Mono8,
-        MosaicLayout::IMX250MZR,
-    )
-    .unwrap();
+    let raw = RawView::new(&data, w as u32, h as u32, PixelFormat::Mono8, MosaicLayout::IMX250MZR).unwrap();
     let mut p = PolarPipeline::new(PolarConfig::all(w, h, 1)).unwrap();
     let m = p.process(&raw, Method::Bilinear).unwrap().mask.clone();
     // The 3x3 neighbourhood of (3,3) saw the saturated sample.
     for y in 2..=4 {
         for x in 2..=4 {
-            assert_ne!(
-                m[y * w + x] & stairsense::polar::MASK_SATURATED,
-                0,
-                "({y},{x})"
-            );
+            assert_ne!(m[y * w + x] & stairsense::polar::MASK_SATURATED, 0, "({y},{x})");
         }
     }
     assert_eq!(m[6 * w + 6], 0);
@@ -228,31 +190,16 @@ fn pipeline_errors_are_typed() {
     let data = vec![0u8; 16 * 8];
     let raw = RawView::new(&data, 16, 8, PixelFormat::Mono8, MosaicLayout::IMX250MZR).unwrap();
     let mut p = PolarPipeline::new(PolarConfig::all(8, 8, 1)).unwrap();
-    assert!(matches!(
-        p.process(&raw, Method::Bilinear),
-        Err(PolarError::SizeMismatch { .. })
-    ));
+    assert!(matches!(p.process(&raw, Method::Bilinear), Err(PolarError::SizeMismatch { .. })));
     let mut cfg = PolarConfig::all(16, 8, 1);
     cfg.newton = false;
     cfg.keep_angles = false;
     let mut p = PolarPipeline::new(cfg).unwrap();
-    assert!(matches!(
-        p.process(&raw, Method::Newton),
-        Err(PolarError::NotConfigured(_))
-    ));
-    assert!(matches!(
-        p.demosaic(&raw, Method::Bilinear),
-        Err(PolarError::NotConfigured(_))
-    ));
+    assert!(matches!(p.process(&raw, Method::Newton), Err(PolarError::NotConfigured(_))));
+    assert!(matches!(p.demosaic(&raw, Method::Bilinear), Err(PolarError::NotConfigured(_))));
     assert!(p.process(&raw, Method::Bilinear).is_ok());
-    assert!(matches!(
-        PolarPipeline::new(PolarConfig::all(7, 8, 1)),
-        Err(PolarError::BadDimensions { .. })
-    ));
-    assert!(matches!(
-        PolarPipeline::new(PolarConfig::all(8, 8, 0)),
-        Err(PolarError::NoThreads)
-    ));
+    assert!(matches!(PolarPipeline::new(PolarConfig::all(7, 8, 1)), Err(PolarError::BadDimensions { .. })));
+    assert!(matches!(PolarPipeline::new(PolarConfig::all(8, 8, 0)), Err(PolarError::NoThreads)));
 }
 
 /// A procedural polarized scene: shaded smooth background, a disk with
@@ -263,15 +210,8 @@ fn procedural_truth(w: usize, h: usize, peak: f32) -> [Vec<f32>; 4] {
         for x in 0..w {
             let (fx, fy) = (x as f32, y as f32);
             let inside = (fx - w as f32 * 0.5).hypot(fy - h as f32 * 0.5) < w.min(h) as f32 * 0.3;
-            let s0 = peak
-                * (0.45
-                    + 0.25 * (fx / 9.0).sin() * (fy / 13.0).cos()
-                    + if inside { 0.2 } else { 0.0 });
-            let dop = if inside {
-                0.3
-            } else {
-                0.05 + 0.05 * (fx / 31.0).sin()
-            };
+            let s0 = peak * (0.45 + 0.25 * (fx / 9.0).sin() * (fy / 13.0).cos() + if inside { 0.2 } else { 0.0 });
+            let dop = if inside { 0.3 } else { 0.05 + 0.05 * (fx / 31.0).sin() };
             let aop = (fx * 0.01 + fy * 0.02) % std::f32::consts::PI;
             let (s1, s2) = (s0 * dop * (2.0 * aop).cos(), s0 * dop * (2.0 * aop).sin());
             let i = stairsense::polar::stokes::intensities([s0, s1, s2]);
@@ -290,10 +230,7 @@ fn newton_beats_bilinear_on_procedural_scene() {
     let tr: [&[f32]; 4] = std::array::from_fn(|a| truth[a].as_slice());
     let raw = mosaic_from_truth(&tr, w, h, MosaicLayout::IMX250MZR, PixelFormat::Mono12).unwrap();
     let view = raw.view().unwrap();
-    let q: Vec<_> = Method::ALL
-        .iter()
-        .map(|&m| measure_demosaic(&tr, &view, m, 4).unwrap())
-        .collect();
+    let q: Vec<_> = Method::ALL.iter().map(|&m| measure_demosaic(&tr, &view, m, 4).unwrap()).collect();
     for (m, q) in Method::ALL.iter().zip(&q) {
         println!(
             "{m:?}: PSNR {:.2} dB, DoP RMSE {:.4}, AoP MAE {:.2} deg, false DoP {:.4}",
@@ -302,12 +239,7 @@ fn newton_beats_bilinear_on_procedural_scene() {
     }
     let (sp, bil, nt) = (&q[0], &q[1], &q[2]);
     assert!(bil.psnr_mean_db > sp.psnr_mean_db);
-    assert!(
-        nt.psnr_mean_db > bil.psnr_mean_db,
-        "newton {} vs bilinear {}",
-        nt.psnr_mean_db,
-        bil.psnr_mean_db
-    );
+    assert!(nt.psnr_mean_db > bil.psnr_mean_db, "newton {} vs bilinear {}", nt.psnr_mean_db, bil.psnr_mean_db);
     assert!(nt.dop_rmse < bil.dop_rmse);
 }
 
@@ -315,14 +247,7 @@ fn newton_beats_bilinear_on_procedural_scene() {
 fn newton_is_exact_on_flat_frames() {
     let (w, h) = (36, 10);
     let data = vec![77u8; w * h];
-    let raw = RawView::new(
-        &data,
-        w as u32,
-        h as u32,
-        PixelFormat::Mono8,
-        MosaicLayout::IMX250MZR,
-    )
-    .unwrap();
+    let raw = RawView::new(&data, w as u32, h as u32, PixelFormat::Mono8, MosaicLayout::IMX250MZR).unwrap();
     let mut p = PolarPipeline::new(PolarConfig::all(w, h, 2)).unwrap();
     let a = p.demosaic(&raw, Method::Newton).unwrap();
     for pl in &a.planes {

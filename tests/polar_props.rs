@@ -3,9 +3,7 @@
 use proptest::prelude::*;
 use stairsense::polar::fastmath::{aop_exact, fast_aop, fast_atan2, ATAN2_MAX_ERR};
 use stairsense::polar::stokes::{intensities, pixel_products, stokes};
-use stairsense::polar::zenith::{
-    diffuse_dop, diffuse_dop_max, zenith_closed_form, ZenithModel, ZENITH_LUT_MAX_ERR,
-};
+use stairsense::polar::zenith::{diffuse_dop, diffuse_dop_max, zenith_closed_form, ZenithModel, ZENITH_LUT_MAX_ERR};
 use stairsense::polar::Validity;
 use std::f32::consts::PI;
 

@@ -13,16 +13,11 @@ use stairsense_drivers::MosaicLayout;
 fn data_dir() -> Option<PathBuf> {
     let d = std::env::var_os("STAIRSENSE_IMX250MZR_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/imx250mzr")
-        });
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/imx250mzr"));
     if d.join("camera_IMX250MZR.png").exists() {
         Some(d)
     } else {
-        println!(
-            "SKIP: real IMX250MZR frames not found in {} (set STAIRSENSE_IMX250MZR_DIR)",
-            d.display()
-        );
+        println!("SKIP: real IMX250MZR frames not found in {} (set STAIRSENSE_IMX250MZR_DIR)", d.display());
         None
     }
 }
@@ -33,23 +28,14 @@ fn frames() -> Vec<(String, RawImage)> {
     };
     ["camera_IMX250MZR.png", "polarizer_IMX250MZR.png"]
         .iter()
-        .map(|n| {
-            (
-                n.to_string(),
-                load_png(&d.join(n), MosaicLayout::IMX250MZR)
-                    .unwrap_or_else(|e| panic!("{n}: {e}")),
-            )
-        })
+        .map(|n| (n.to_string(), load_png(&d.join(n), MosaicLayout::IMX250MZR).unwrap_or_else(|e| panic!("{n}: {e}"))))
         .collect()
 }
 
 /// Crops `dx` columns and `dy` rows off the top-left: an odd ROI offset.
 fn crop(img: &RawImage, dx: usize, dy: usize) -> RawImage {
     let (w, h) = (img.width as usize, img.height as usize);
-    let (nw, nh) = (
-        w - 2 * dx.div_ceil(2).max(dx),
-        h - 2 * dy.div_ceil(2).max(dy),
-    );
+    let (nw, nh) = (w - 2 * dx.div_ceil(2).max(dx), h - 2 * dy.div_ceil(2).max(dy));
     let (nw, nh) = (nw - nw % 2, nh - nh % 2);
     let mut data = Vec::with_capacity(nw * nh);
     for y in dy..dy + nh {
@@ -79,26 +65,16 @@ fn layout_self_check_on_real_frames() {
             println!("  edge score {l}: {s:+.4}");
         }
         // The real mosaic has its orthogonal pairs on the diagonals.
-        assert!(
-            r.residual_diag < r.residual_rows.min(r.residual_cols),
-            "{name}"
-        );
+        assert!(r.residual_diag < r.residual_rows.min(r.residual_cols), "{name}");
         assert_ne!(r.verdict, LayoutVerdict::NotOrthogonalDiagonals, "{name}");
         // A one-column ROI offset swaps the superpixel's columns: the check
         // must not call the old layout consistent.
         let shifted = crop(&img, 1, 0);
         let rs = check_layout(&shifted.view().unwrap(), MosaicLayout::IMX250MZR).unwrap();
-        println!(
-            "  shifted by one column: {:?}, best {}",
-            rs.verdict, rs.best
-        );
+        println!("  shifted by one column: {:?}, best {}", rs.verdict, rs.best);
         assert_ne!(rs.verdict, LayoutVerdict::NotOrthogonalDiagonals);
         if r.verdict == LayoutVerdict::Consistent {
-            assert_ne!(
-                rs.verdict,
-                LayoutVerdict::Consistent,
-                "{name}: shift not detected"
-            );
+            assert_ne!(rs.verdict, LayoutVerdict::Consistent, "{name}: shift not detected");
         }
     }
 }

@@ -59,7 +59,6 @@ pub(crate) fn fmin(a: f32, b: f32) -> f32 {
 macro_rules! simd_dispatch {
     ($(#[$m:meta])* fn $name:ident <$($gp:ident : $gb:path),*> ($($a:ident : $t:ty),* $(,)?) => $generic:ident) => {
         $(#[$m])*
-        #[allow(clippy::incompatible_msrv)]
         pub(crate) fn $name<$($gp: $gb),*>($($a: $t),*) {
             #[cfg(target_arch = "x86_64")]
             {
@@ -100,7 +99,6 @@ macro_rules! simd_dispatch {
 pub(crate) use simd_dispatch;
 
 /// The vector ISA the kernels dispatch to on this CPU.
-#[allow(clippy::incompatible_msrv)]
 pub fn simd_name() -> &'static str {
     #[cfg(target_arch = "x86_64")]
     {
@@ -163,7 +161,6 @@ pub(crate) fn isa_limit() -> u8 {
 /// (≤ ~2^-22 relative), much cheaper than a vector divide; elsewhere an
 /// exact divide.
 #[inline(always)]
-#[allow(clippy::incompatible_msrv)]
 pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
     #[cfg(target_arch = "x86_64")]
     {
@@ -203,11 +200,11 @@ pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
     arr!(N, |j| 1.0 / x[j])
 }
 
-/// √q for q ≥ 0. SIMD clones: reciprocal-sqrt estimate of q + MIN_POSITIVE
-/// (finite even at q = 0, so no mask is needed) plus one Newton step folded
-/// into q·rsqrt(q); ≤ ~2^-21 relative error.
+/// √q for q > 0 (callers add MIN_POSITIVE, so the reciprocal-sqrt estimate
+/// stays finite and q·rsqrt(q) is 0 at q ≈ 0 without a mask). SIMD clones:
+/// the estimate plus one Newton step folded into q·rsqrt(q), ≤ ~2^-21
+/// relative error.
 #[inline(always)]
-#[allow(clippy::incompatible_msrv)]
 pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] {
     #[cfg(target_arch = "x86_64")]
     {
@@ -219,7 +216,7 @@ pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] 
                 // SAFETY: as in `recip`.
                 unsafe {
                     let v = _mm512_loadu_ps(q.as_ptr().add(c));
-                    let y = _mm512_rsqrt14_ps(_mm512_add_ps(v, _mm512_set1_ps(f32::MIN_POSITIVE)));
+                    let y = _mm512_rsqrt14_ps(v);
                     let hy = _mm512_mul_ps(v, y);
                     let f = _mm512_fnmadd_ps(_mm512_set1_ps(0.5), _mm512_mul_ps(hy, y), _mm512_set1_ps(1.5));
                     _mm512_storeu_ps(out.as_mut_ptr().add(c), _mm512_mul_ps(hy, f));
@@ -235,7 +232,7 @@ pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] 
                 // SAFETY: as in `recip`.
                 unsafe {
                     let v = _mm256_loadu_ps(q.as_ptr().add(c));
-                    let y = _mm256_rsqrt_ps(_mm256_add_ps(v, _mm256_set1_ps(f32::MIN_POSITIVE)));
+                    let y = _mm256_rsqrt_ps(v);
                     let hy = _mm256_mul_ps(v, y);
                     let f = _mm256_fnmadd_ps(_mm256_set1_ps(0.5), _mm256_mul_ps(hy, y), _mm256_set1_ps(1.5));
                     _mm256_storeu_ps(out.as_mut_ptr().add(c), _mm256_mul_ps(hy, f));
@@ -413,8 +410,17 @@ impl RowOut<'_> {
         let s0 = arr!(N, |j| (k[0][j] + k[1][j] + k[2][j] + k[3][j]) * 0.5);
         let d1 = arr!(N, |j| k[0][j] - k[3][j]);
         let d2 = arr!(N, |j| k[1][j] - k[2][j]);
-        let s1 = arr!(N, |j| pat[0][j] * d1[j] + pat[1][j] * d2[j]);
-        let s2 = arr!(N, |j| pat[2][j] * d1[j] + pat[3][j] * d2[j]);
+        let fma = ISA != ISA_BASE;
+        let s1 = arr!(N, |j| if fma {
+            madd::<true>(pat[0][j], d1[j], pat[1][j] * d2[j])
+        } else {
+            pat[0][j] * d1[j] + pat[1][j] * d2[j]
+        });
+        let s2 = arr!(N, |j| if fma {
+            madd::<true>(pat[2][j], d1[j], pat[3][j] * d2[j])
+        } else {
+            pat[2][j] * d1[j] + pat[3][j] * d2[j]
+        });
         let (int, dop, aop, mask) = products_s::<N, ISA>(&s0, &s1, &s2, peak, v);
         self.int[x..x + N].copy_from_slice(&int);
         self.dop[x..x + N].copy_from_slice(&dop);
@@ -470,23 +476,28 @@ pub(crate) fn products_s<const N: usize, const ISA: u8>(
     const { assert!(ISA <= ISA_AVX512) };
     let fma = ISA != ISA_BASE;
     let hyp = if fma {
-        sqrt_arr::<N, ISA>(&arr!(N, |j| madd::<true>(s1[j], s1[j], s2[j] * s2[j])))
+        sqrt_arr::<N, ISA>(&arr!(N, |j| madd::<true>(s1[j], s1[j], madd::<true>(s2[j], s2[j], f32::MIN_POSITIVE))))
     } else {
-        sqrt_arr::<N, ISA>(&arr!(N, |j| s1[j] * s1[j] + s2[j] * s2[j]))
+        sqrt_arr::<N, ISA>(&arr!(N, |j| s1[j] * s1[j] + s2[j] * s2[j] + f32::MIN_POSITIVE))
     };
     let mn = arr!(N, |j| fmin(s1[j].abs(), s2[j].abs()));
     let mx = arr!(N, |j| fmax(s1[j].abs(), s2[j].abs()));
     // One reciprocal for both DoP = hyp/s0 and the atan ratio mn/mx. The
     // MIN_POSITIVE keeps it finite where s0·mx = 0 (then hyp = mn = 0 and
-    // both products are 0), so no lane masking is needed. s0 ≥ 0 for
-    // non-negative intensities; the clamps keep DoP in [0, 1] regardless.
-    let r = recip::<N, ISA>(&arr!(N, |j| s0[j] * mx[j] + f32::MIN_POSITIVE));
+    // both products are 0), so no lane masking is needed. Intensities are
+    // non-negative in every chain (raw codes, their means, Newton clamps at
+    // 0), so s0 ≥ 0 and DoP ≥ 0; the min keeps it ≤ 1.
+    let r = if fma {
+        recip::<N, ISA>(&arr!(N, |j| madd::<true>(s0[j], mx[j], f32::MIN_POSITIVE)))
+    } else {
+        recip::<N, ISA>(&arr!(N, |j| s0[j] * mx[j] + f32::MIN_POSITIVE))
+    };
     let mut int = [0.0f32; N];
     let mut dop = [0.0f32; N];
     let mut aop = [0.0f32; N];
     let mut mask = [0u8; N];
     for j in 0..N {
-        dop[j] = fmin(fmax(hyp[j] * mx[j] * r[j], 0.0), 1.0);
+        dop[j] = fmin(hyp[j] * mx[j] * r[j], 1.0);
         let ratio = mn[j] * s0[j] * r[j];
         aop[j] = if fma {
             aop_from_ratio_fma::<true>(s2[j], s1[j], ratio)

@@ -95,10 +95,13 @@ impl LayoutReport {
 /// Minimum flat-region DoP for check 1 to mean anything.
 const MIN_FLAT_DOP: f64 = 0.01;
 /// Edge-prior score and margin over the runner-up needed to name a layout.
-/// On the two real frames in shared/data (a glossy camera body; a polarizer
-/// sheet whose AoP is unrelated to its edges) the best scores are 0.09 and
-/// 0.20 with margins of 0.04 and 0.05, and the prior picks the wrong layout
-/// both times, so only a much stronger signal may decide.
+/// Measured: on the synthetic Upstairs scene the prior picks the true layout
+/// (scores below these thresholds, though). On the two real frames in
+/// shared/data it does not: the glossy camera body scores the true layout at
+/// −0.093 and its 180° twin at +0.093 (specular edges flip the sign, as the
+/// module docs predict), and the polarizer sheet, whose AoP has nothing to do
+/// with its edges, scores a mirrored layout best (+0.199, true −0.128). So
+/// only a much stronger signal may decide.
 const MIN_SCORE: f64 = 0.3;
 const MIN_MARGIN: f64 = 0.15;
 

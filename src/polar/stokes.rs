@@ -19,8 +19,9 @@ pub fn intensities(s: [f32; 3]) -> [f32; 4] {
 }
 
 /// Per-pixel products of one pixel, as the chains compute them:
-/// (intensity = s0/2, DoP ∈ [0, 1], AoP ∈ [0, π), mask bits). `peak` is the
-/// largest raw sample used (for the saturation flag).
+/// (intensity = s0/2, DoP ∈ [0, 1], AoP ∈ [0, π), mask bits) for
+/// non-negative intensities. `peak` is the largest raw sample used (for the
+/// saturation flag).
 pub fn pixel_products(i: [f32; 4], peak: f32, v: &Validity) -> (f32, f32, f32, u8) {
     let a: [[f32; 1]; 4] = i.map(|x| [x]);
     let (int, dop, aop, mask) = products::<1, ISA_BASE>(&a, &[peak], v);
