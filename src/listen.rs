@@ -18,14 +18,20 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as pubsub_factory};
+use iceoryx2::waitset::WaitSetRunResult;
 use serde_json::json;
 use stairsense_msgs::{
     monotonic_ns, sensor_state_name, HealthMsg, PolarHeader, StairsMsg, EVENT_PUBLISHER_DEAD, EVENT_PUBLISHER_GONE,
-    PLANE_AOP, PLANE_DOP, PLANE_INTENSITY, SENSOR_NAMES, SERVICE_EVENTS, SERVICE_HEALTH, SERVICE_POLAR,
-    SERVICE_STAIRS,
+    PLANE_AOP, PLANE_DOP, PLANE_INTENSITY, SENSOR_NAMES, SERVICE_EVENTS, SERVICE_HEALTH, SERVICE_POLAR, SERVICE_STAIRS,
 };
+
+/// Longest single WaitSet wait. iceoryx2 records SIGINT/SIGTERM in a flag that
+/// the WaitSet checks before each wait; the signal interrupts the wait itself
+/// only on the thread that takes it. When `run` is not on that thread (a
+/// library caller, a test harness), the next slice sees the flag: a stop
+/// within 200 ms, at 5 wake-ups a second while idle (no polling of data).
+const SIGNAL_SLICE: Duration = Duration::from_millis(200);
 
 /// Which service(s) to subscribe to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
@@ -363,7 +369,14 @@ impl Printer<'_> {
             write!(
                 self.out,
                 "polar  seq {:>6} {}x{} planes {} latency {:>8.1} us  mean I {:.2} DoP {:.4} AoP {:.3} rad",
-                h.seq, h.width, h.height, h.planes, latency as f64 / 1e3, mi, md, ma
+                h.seq,
+                h.width,
+                h.height,
+                h.planes,
+                latency as f64 / 1e3,
+                mi,
+                md,
+                ma
             )?;
             if let Some(c) = crc {
                 write!(self.out, "  crc32 {c:08x}")?;
@@ -415,7 +428,11 @@ impl Printer<'_> {
                 latency as f64 / 1e3
             )?;
             if let Some(s) = m.steps().first() {
-                write!(self.out, "  first: riser {:.0} mm tread {:.0} mm at {:.0} mm", s.riser_mm, s.tread_mm, s.edge_distance_horizontal_mm)?;
+                write!(
+                    self.out,
+                    "  first: riser {:.0} mm tread {:.0} mm at {:.0} mm",
+                    s.riser_mm, s.tread_mm, s.edge_distance_horizontal_mm
+                )?;
             }
             if missing > 0 {
                 write!(self.out, "  GAP {missing}")?;
@@ -536,7 +553,8 @@ pub fn run(opts: &ListenOptions, out: &mut dyn Write) -> Result<ListenSummary, L
                 break;
             }
             opts.timeout - waited
-        };
+        }
+        .min(SIGNAL_SLICE);
         let mut events: [u64; 2] = [0; 2];
         let mut listener_err = None;
         let result = waitset
@@ -588,7 +606,9 @@ fn drain(
     last_data: &mut Instant,
 ) -> Result<(), ListenError> {
     let full = |s: &ListenSummary| count.is_some_and(|c| s.received >= c);
-    let recv_err = |service: &'static str| move |e: iceoryx2::port::ReceiveError| ListenError::Receive { service, reason: format!("{e:?}") };
+    let recv_err = |service: &'static str| {
+        move |e: iceoryx2::port::ReceiveError| ListenError::Receive { service, reason: format!("{e:?}") }
+    };
     let mut progress = true;
     // Round-robin over the services so that one busy service cannot starve the others.
     while progress && !full(summary) {

@@ -6,6 +6,8 @@
 //! `examples/python/listen.py` runs from the repository's `.venv`.
 //! Every test uses its own service prefix, so parallel tests never share services.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -64,13 +66,7 @@ fn expected_polar(seq: u64) -> (u32, [f64; 3]) {
 }
 
 fn polar_header(seq: u64) -> PolarHeader {
-    PolarHeader {
-        seq,
-        capture_ns: monotonic_ns(),
-        layout_deg: [90, 45, 135, 0],
-        stream: 0,
-        ..PolarHeader::ZERO
-    }
+    PolarHeader { seq, capture_ns: monotonic_ns(), layout_deg: [90, 45, 135, 0], stream: 0, ..PolarHeader::ZERO }
 }
 
 fn stairs_msg(seq: u64) -> StairsMsg {
@@ -183,7 +179,7 @@ impl Proc {
             let left = deadline.saturating_duration_since(Instant::now());
             assert!(!left.is_zero(), "timed out waiting for {what}; got {:#?}", self.seen);
             if let Ok(line) = self.lines.recv_timeout(left.min(Duration::from_millis(100))) {
-                if let Ok(v) = serde_json::from_str::<Value>(&line) {
+                if let Some(v) = parse_line(&line) {
                     self.seen.push(v);
                 }
             }
@@ -205,7 +201,7 @@ impl Proc {
         };
         // The reader thread ends at EOF.
         while let Ok(line) = self.lines.recv_timeout(Duration::from_secs(5)) {
-            if let Ok(v) = serde_json::from_str::<Value>(&line) {
+            if let Some(v) = parse_line(&line) {
                 self.seen.push(v);
             }
         }
@@ -231,6 +227,13 @@ impl Drop for Proc {
             let _ = self.child.wait();
         }
     }
+}
+
+/// A JSON line of a child. libtest prints "test child_entry ... " without a
+/// newline before the child's first line, so the object may start mid-line.
+fn parse_line(line: &str) -> Option<Value> {
+    let start = line.find('{')?;
+    serde_json::from_str(&line[start..]).ok()
 }
 
 fn samples<'a>(lines: &'a [Value], service: &str) -> Vec<&'a Value> {
@@ -338,7 +341,8 @@ fn roundtrip_to_rust_and_python_subscribers() {
         assert_eq!(*code, 0, "{who} subscriber exit status; output {lines:#?}");
         let polar = samples(lines, "polar");
         let stairs = samples(lines, "stairs");
-        assert_eq!(polar.len() as u64, N, "{who}: polar samples in {lines:#?}");
+        let seqs = |v: &[&Value]| v.iter().map(|x| x["seq"].as_u64().unwrap_or(u64::MAX)).collect::<Vec<_>>();
+        assert_eq!(polar.len() as u64, N, "{who}: polar samples {:?}, stairs {:?}", seqs(&polar), seqs(&stairs));
         assert_eq!(stairs.len() as u64, N, "{who}: stairs samples");
         for (seq, v) in polar.iter().enumerate() {
             check_polar_line(v, seq as u64);
@@ -378,12 +382,60 @@ fn python_mirrors_match_rust_layout() {
             assert_eq!(e["offsets"].as_object().unwrap().len(), n, "{} field count", $name);
         }};
     }
-    check!(PolarHeader, TYPE_NAME_POLAR_HEADER, [version, planes, seq, capture_ns, publish_ns, width, height, layout_deg, stream, _reserved0, stage_start_ns, stage_end_ns]);
-    check!(StairStep, "stairsense/v1/StairStep", [riser_mm, tread_mm, edge_distance_horizontal_mm, edge_distance_vertical_mm, edge_left_mm, edge_right_mm]);
-    check!(StairsMsg, TYPE_NAME_STAIRS_MSG, [version, verdict, step_count, _reserved0, seq, capture_ns, publish_ns, verdict_confidence, stable_frames, yaw_deg, width_mm, confidence, flags, steps]);
-    check!(SensorHealth, "stairsense/v1/SensorHealth", [present, state, _reserved0, fps, delivered, dropped, incomplete, timeouts, reconnects]);
+    check!(
+        PolarHeader,
+        TYPE_NAME_POLAR_HEADER,
+        [
+            version,
+            planes,
+            seq,
+            capture_ns,
+            publish_ns,
+            width,
+            height,
+            layout_deg,
+            stream,
+            _reserved0,
+            stage_start_ns,
+            stage_end_ns
+        ]
+    );
+    check!(
+        StairStep,
+        "stairsense/v1/StairStep",
+        [riser_mm, tread_mm, edge_distance_horizontal_mm, edge_distance_vertical_mm, edge_left_mm, edge_right_mm]
+    );
+    check!(
+        StairsMsg,
+        TYPE_NAME_STAIRS_MSG,
+        [
+            version,
+            verdict,
+            step_count,
+            _reserved0,
+            seq,
+            capture_ns,
+            publish_ns,
+            verdict_confidence,
+            stable_frames,
+            yaw_deg,
+            width_mm,
+            confidence,
+            flags,
+            steps
+        ]
+    );
+    check!(
+        SensorHealth,
+        "stairsense/v1/SensorHealth",
+        [present, state, _reserved0, fps, delivered, dropped, incomplete, timeouts, reconnects]
+    );
     check!(StageHealth, "stairsense/v1/StageHealth", [name, p50_us, p99_us, max_us, _reserved0, frames, drops]);
-    check!(HealthMsg, TYPE_NAME_HEALTH_MSG, [version, stage_count, seq, uptime_ns, publish_ns, last_error_ns, sensors, stages, last_error]);
+    check!(
+        HealthMsg,
+        TYPE_NAME_HEALTH_MSG,
+        [version, stage_count, seq, uptime_ns, publish_ns, last_error_ns, sensors, stages, last_error]
+    );
 }
 
 /// A subscriber SIGKILLed mid-stream: the publisher keeps publishing without
@@ -463,11 +515,8 @@ fn publisher_killed_and_replaced() {
     sub.signal("-TERM");
     let (code, lines) = sub.finish(LONG);
     assert_eq!(code, 0, "{lines:#?}");
-    let new: Vec<u64> = samples(&lines, "stairs")
-        .iter()
-        .map(|v| v["seq"].as_u64().unwrap())
-        .filter(|&s| s >= 1000)
-        .collect();
+    let new: Vec<u64> =
+        samples(&lines, "stairs").iter().map(|v| v["seq"].as_u64().unwrap()).filter(|&s| s >= 1000).collect();
     assert_eq!(new, (1000..1010).collect::<Vec<_>>());
     let polar_new = samples(&lines, "polar").iter().filter(|v| v["seq"].as_u64().unwrap() >= 1000).count();
     assert_eq!(polar_new, 10);
@@ -493,4 +542,82 @@ fn listen_without_daemon_times_out() {
     let err = listen::run(&opts, &mut out).unwrap_err();
     assert!(matches!(err, listen::ListenError::NoService { .. }), "{err}");
     assert!(t.elapsed() < Duration::from_secs(5));
+}
+
+/// Text output, and `health` end to end (listener on another thread of this process).
+#[test]
+fn listen_text_output_all_services() {
+    let prefix = unique_prefix("text");
+    let pubs = IpcPublishers::new(&test_config(&prefix)).unwrap();
+    let p = prefix.clone();
+    let listener = std::thread::spawn(move || {
+        let opts = ListenOptions {
+            prefix: p,
+            service: Service::All,
+            count: Some(3),
+            json: false,
+            timeout: LONG,
+            checksum: true,
+        };
+        let mut out = Vec::new();
+        let summary = listen::run(&opts, &mut out).unwrap();
+        (summary, String::from_utf8(out).unwrap())
+    });
+    wait_until("listener", LONG, || {
+        let c = pubs.connections();
+        c.polar_subscribers == 1 && c.health_subscribers == 1 && c.listeners == 1
+    });
+    let mut health = HealthMsg { seq: 7, uptime_ns: 2_500_000_000, ..HealthMsg::ZERO };
+    health.sensors[SENSOR_POL_LEFT].present = 1;
+    health.sensors[SENSOR_POL_LEFT].state = SENSOR_STREAMING;
+    health.sensors[SENSOR_POL_LEFT].fps = 30.0;
+    health.sensors[SENSOR_TOF_DEPTH].present = 1;
+    health.sensors[SENSOR_TOF_DEPTH].state = SENSOR_RECONNECTING;
+    health.set_last_error("tof_depth: device disconnected", 5);
+    pubs.publish_health(&health).unwrap();
+    pubs.publish_stairs(&stairs_msg(3)).unwrap();
+    pubs.publish_polar(&polar_header(9), &products(9)).unwrap();
+    let (summary, text) = listener.join().unwrap();
+    assert_eq!(summary.stop, listen::StopReason::Count);
+    assert_eq!((summary.polar.received, summary.stairs.received, summary.health.received), (1, 1, 1));
+    let line = |prefix: &str| text.lines().find(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("{text}"));
+    let h = line("health");
+    assert!(h.contains("seq      7") && h.contains("pol_left streaming 30.0 fps"), "{h}");
+    assert!(h.contains("tof_depth reconnecting") && h.contains("last error: tof_depth: device disconnected"), "{h}");
+    let s = line("stairs");
+    assert!(s.contains("upstairs") && s.contains("steps  3") && s.contains("riser 170 mm"), "{s}");
+    let p = line("polar");
+    assert!(p.contains("64x48 planes 3"), "{p}");
+    assert!(p.contains(&format!("crc32 {:08x}", expected_polar(9).0)), "{p}");
+}
+
+/// `ThreadsafePublishers` (ipc_threadsafe) moves to another thread and reaches
+/// an `ipc` subscriber: the variant is per process, not per service.
+#[test]
+fn threadsafe_publishers_move_between_threads() {
+    let prefix = unique_prefix("threadsafe");
+    let pubs = stairsense::ipc::ThreadsafePublishers::new(&test_config(&prefix)).unwrap();
+    let p = prefix.clone();
+    let listener = std::thread::spawn(move || {
+        let opts = ListenOptions {
+            prefix: p,
+            service: Service::Stairs,
+            count: Some(3),
+            json: true,
+            timeout: LONG,
+            checksum: false,
+        };
+        let mut out = Vec::new();
+        listen::run(&opts, &mut out).unwrap()
+    });
+    let publisher = std::thread::spawn(move || {
+        wait_until("listener", LONG, || pubs.connections().stairs_subscribers == 1);
+        for seq in 0..3 {
+            assert_eq!(pubs.publish_stairs(&stairs_msg(seq)).unwrap().subscribers, 1);
+        }
+    });
+    publisher.join().unwrap();
+    let summary = listener.join().unwrap();
+    assert_eq!(summary.stairs.received, 3);
+    assert_eq!((summary.stairs.first_seq, summary.stairs.last_seq, summary.stairs.gaps), (Some(0), Some(2), 0));
 }

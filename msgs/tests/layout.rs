@@ -3,6 +3,8 @@
 //! C side); this test parses those lines and checks them against the Rust
 //! types, so both sides agree on one set of numbers.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::collections::BTreeMap;
 use std::mem::{align_of, offset_of, size_of};
 
@@ -61,26 +63,76 @@ macro_rules! check_type {
 fn header_matches_rust_layout() {
     let st = parse_header();
     let mut seen = Vec::new();
-    check_type!(st, seen, "stairsense_polar_header_t", PolarHeader, [
-        version, planes, seq, capture_ns, publish_ns, width, height, layout_deg, stream, _reserved0,
-        stage_start_ns, stage_end_ns,
-    ]);
-    check_type!(st, seen, "stairsense_stair_step_t", StairStep, [
-        riser_mm, tread_mm, edge_distance_horizontal_mm, edge_distance_vertical_mm, edge_left_mm, edge_right_mm,
-    ]);
-    check_type!(st, seen, "stairsense_stairs_msg_t", StairsMsg, [
-        version, verdict, step_count, _reserved0, seq, capture_ns, publish_ns, verdict_confidence,
-        stable_frames, yaw_deg, width_mm, confidence, flags, steps,
-    ]);
-    check_type!(st, seen, "stairsense_sensor_health_t", SensorHealth, [
-        present, state, _reserved0, fps, delivered, dropped, incomplete, timeouts, reconnects,
-    ]);
-    check_type!(st, seen, "stairsense_stage_health_t", StageHealth, [
-        name, p50_us, p99_us, max_us, _reserved0, frames, drops,
-    ]);
-    check_type!(st, seen, "stairsense_health_msg_t", HealthMsg, [
-        version, stage_count, seq, uptime_ns, publish_ns, last_error_ns, sensors, stages, last_error,
-    ]);
+    check_type!(
+        st,
+        seen,
+        "stairsense_polar_header_t",
+        PolarHeader,
+        [
+            version,
+            planes,
+            seq,
+            capture_ns,
+            publish_ns,
+            width,
+            height,
+            layout_deg,
+            stream,
+            _reserved0,
+            stage_start_ns,
+            stage_end_ns,
+        ]
+    );
+    check_type!(
+        st,
+        seen,
+        "stairsense_stair_step_t",
+        StairStep,
+        [riser_mm, tread_mm, edge_distance_horizontal_mm, edge_distance_vertical_mm, edge_left_mm, edge_right_mm,]
+    );
+    check_type!(
+        st,
+        seen,
+        "stairsense_stairs_msg_t",
+        StairsMsg,
+        [
+            version,
+            verdict,
+            step_count,
+            _reserved0,
+            seq,
+            capture_ns,
+            publish_ns,
+            verdict_confidence,
+            stable_frames,
+            yaw_deg,
+            width_mm,
+            confidence,
+            flags,
+            steps,
+        ]
+    );
+    check_type!(
+        st,
+        seen,
+        "stairsense_sensor_health_t",
+        SensorHealth,
+        [present, state, _reserved0, fps, delivered, dropped, incomplete, timeouts, reconnects,]
+    );
+    check_type!(
+        st,
+        seen,
+        "stairsense_stage_health_t",
+        StageHealth,
+        [name, p50_us, p99_us, max_us, _reserved0, frames, drops,]
+    );
+    check_type!(
+        st,
+        seen,
+        "stairsense_health_msg_t",
+        HealthMsg,
+        [version, stage_count, seq, uptime_ns, publish_ns, last_error_ns, sensors, stages, last_error,]
+    );
     assert_eq!(seen.len(), st.offsets.len(), "every offset the header states is checked");
     assert_eq!(st.sizes.len(), 6);
 }
@@ -153,9 +205,10 @@ fn header_constants_match_rust_constants() {
 /// Where a C compiler exists, the header's own static asserts must hold too.
 #[test]
 fn header_compiles_with_its_static_asserts() {
-    let Some(cc) = ["cc", "gcc", "clang"].into_iter().find(|c| {
-        std::process::Command::new(c).arg("--version").output().map(|o| o.status.success()).unwrap_or(false)
-    }) else {
+    let Some(cc) = ["cc", "gcc", "clang"]
+        .into_iter()
+        .find(|c| std::process::Command::new(c).arg("--version").output().map(|o| o.status.success()).unwrap_or(false))
+    else {
         println!("skipped: no C compiler on PATH");
         return;
     };

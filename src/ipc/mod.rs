@@ -197,7 +197,9 @@ impl<S: Service> Publishers<S> {
             return Err(IpcError::InvalidConfig("max_width and max_height must be > 0".into()));
         }
         if cfg.max_subscribers == 0 || cfg.polar_max_subscribers == 0 || cfg.max_publishers == 0 {
-            return Err(IpcError::InvalidConfig("max_subscribers, polar_max_subscribers and max_publishers must be > 0".into()));
+            return Err(IpcError::InvalidConfig(
+                "max_subscribers, polar_max_subscribers and max_publishers must be > 0".into(),
+            ));
         }
         if cfg.subscriber_buffer == 0 || cfg.polar_buffer == 0 {
             return Err(IpcError::InvalidConfig("subscriber_buffer and polar_buffer must be > 0".into()));
@@ -342,7 +344,12 @@ impl<S: Service> Publishers<S> {
             });
         }
         if w > self.max_width || h > self.max_height || n * POLAR_PLANES as usize > self.max_polar_len {
-            return Err(IpcError::FrameTooLarge { width: w, height: h, max_width: self.max_width, max_height: self.max_height });
+            return Err(IpcError::FrameTooLarge {
+                width: w,
+                height: h,
+                max_width: self.max_width,
+                max_height: self.max_height,
+            });
         }
         let mut sample = self
             .polar
@@ -384,17 +391,16 @@ impl<S: Service> Publishers<S> {
         out.version = MSG_VERSION;
         out._reserved0 = [0; 2];
         out.publish_ns = publish_ns;
-        let subscribers = sample
-            .write_payload(out)
-            .send()
-            .map_err(|source| IpcError::Send { service: SERVICE_STAIRS, source })?;
+        let subscribers =
+            sample.write_payload(out).send().map_err(|source| IpcError::Send { service: SERVICE_STAIRS, source })?;
         let listeners = self.notify(EVENT_STAIRS)?;
         Ok(Published { publish_ns, subscribers, listeners })
     }
 
     /// Publishes `msg` on `health` (with `version` and `publish_ns` set).
     pub fn publish_health(&self, msg: &HealthMsg) -> Result<Published, IpcError> {
-        let mut sample = self.health.loan_uninit().map_err(|source| IpcError::Loan { service: SERVICE_HEALTH, source })?;
+        let mut sample =
+            self.health.loan_uninit().map_err(|source| IpcError::Loan { service: SERVICE_HEALTH, source })?;
         let publish_ns = stairsense_msgs::monotonic_ns();
         // Written in place: HealthMsg is 744 bytes, no need for a stack copy.
         let out = sample.payload_mut().write(*msg);
@@ -419,9 +425,30 @@ impl<S: Service> Publishers<S> {
     }
 }
 
+/// A `PolarHeader` for the frame `meta` as sequence number `seq`: capture
+/// time, mosaic layout and stream from the frame; the acquisition stage runs
+/// from host receive (`host_rx_ns`) to this call. The caller fills the
+/// pairing and polar stage times; `publish_polar` fills the rest.
+pub fn polar_header(meta: &stairsense_drivers::FrameMeta, seq: u64) -> PolarHeader {
+    let mut h = PolarHeader::ZERO;
+    h.seq = seq;
+    h.capture_ns = meta.host_rx_ns;
+    h.layout_deg = meta.layout.map(|l| l.degrees()).unwrap_or([0; 4]);
+    h.stream = meta.stream.index() as u32;
+    h.stage_start_ns[stairsense_msgs::STAGE_ACQUISITION] = meta.host_rx_ns;
+    h.stage_end_ns[stairsense_msgs::STAGE_ACQUISITION] = stairsense_msgs::monotonic_ns();
+    h
+}
+
 #[inline]
 fn copy_into(dst: &mut [MaybeUninit<f32>], src: &[f32]) {
     for (d, s) in dst.iter_mut().zip(src) {
         d.write(*s);
     }
 }
+
+// `ThreadsafePublishers` may move to the publishing thread.
+const _: () = {
+    fn assert_send<T: Send>() {}
+    let _ = assert_send::<ThreadsafePublishers>;
+};
