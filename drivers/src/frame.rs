@@ -92,7 +92,7 @@ impl FrameMeta {
     pub fn check_payload(&self, payload_len: usize) -> Result<(), FrameError> {
         let bad_dims = self.width == 0
             || self.height == 0
-            || (self.layout.is_some() && (self.width % 2 != 0 || self.height % 2 != 0));
+            || (self.layout.is_some() && (!self.width.is_multiple_of(2) || !self.height.is_multiple_of(2)));
         let expected = match self.pixel_format.payload_len(self.width, self.height) {
             Some(n) if !bad_dims => n,
             _ => {

@@ -163,7 +163,7 @@ impl FrameSource for PatternSource {
                 gain_db: 0.0,
             };
             self.pol_seq += 1;
-            self.tof_due = self.opts.tof_every > 0 && self.pol_seq % self.opts.tof_every == 0;
+            self.tof_due = self.opts.tof_every > 0 && self.pol_seq.is_multiple_of(self.opts.tof_every);
             Frame { meta, payload: buf }
         };
         self.stats.delivered += 1;

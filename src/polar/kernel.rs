@@ -165,7 +165,7 @@ pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::*;
-        if ISA == ISA_AVX512 && N % 16 == 0 {
+        if ISA == ISA_AVX512 && N.is_multiple_of(16) {
             let mut out = [0.0f32; N];
             let mut c = 0;
             while c + 16 <= N {
@@ -181,7 +181,7 @@ pub(crate) fn recip<const N: usize, const ISA: u8>(x: &[f32; N]) -> [f32; N] {
             }
             return out;
         }
-        if ISA == ISA_AVX2 && N % 8 == 0 {
+        if ISA == ISA_AVX2 && N.is_multiple_of(8) {
             let mut out = [0.0f32; N];
             let mut c = 0;
             while c + 8 <= N {
@@ -209,7 +209,7 @@ pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] 
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::*;
-        if ISA == ISA_AVX512 && N % 16 == 0 {
+        if ISA == ISA_AVX512 && N.is_multiple_of(16) {
             let mut out = [0.0f32; N];
             let mut c = 0;
             while c + 16 <= N {
@@ -225,7 +225,7 @@ pub(crate) fn sqrt_arr<const N: usize, const ISA: u8>(q: &[f32; N]) -> [f32; N] 
             }
             return out;
         }
-        if ISA == ISA_AVX2 && N % 8 == 0 {
+        if ISA == ISA_AVX2 && N.is_multiple_of(8) {
             let mut out = [0.0f32; N];
             let mut c = 0;
             while c + 8 <= N {

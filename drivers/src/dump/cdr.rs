@@ -20,7 +20,7 @@ impl<'a> CdrWriter<'a> {
 
     fn align(&mut self, n: usize) {
         // Alignment is relative to the end of the 4-byte encapsulation header.
-        while (self.out.len() - 4) % n != 0 {
+        while !(self.out.len() - 4).is_multiple_of(n) {
             self.out.push(0);
         }
     }

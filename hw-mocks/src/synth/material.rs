@@ -50,7 +50,7 @@ impl Material {
                 let i = fast_floor(x / square_mm);
                 let j = fast_floor(y / square_mm);
                 if i >= 0.0 && j >= 0.0 && i < nx as f32 && j < ny as f32 {
-                    if ((i as u32) + (j as u32)) % 2 == 0 {
+                    if ((i as u32) + (j as u32)).is_multiple_of(2) {
                         dark
                     } else {
                         light
