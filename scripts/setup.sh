@@ -26,6 +26,12 @@ fi
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
-if ! .venv/bin/python -c "import mcap, mcap_ros2, numpy" >/dev/null 2>&1; then
+if ! .venv/bin/python -c "import mcap, mcap_ros2, numpy, iceoryx2, polanalyser, cv2" >/dev/null 2>&1; then
   .venv/bin/pip install -q --disable-pip-version-check -r scripts/requirements.txt
+fi
+
+# --- Packaging (packaging/check-deb.sh): cargo-deb, built from crates.io source.
+# check-deb.sh installs it too when missing; kept here so a fresh machine has it.
+if ! cargo deb --version >/dev/null 2>&1; then
+  cargo install cargo-deb --locked
 fi

@@ -8,3 +8,4 @@ pub mod pipeline;
 pub mod ipc;
 pub mod listen;
 pub mod daemon;
+pub mod publish;

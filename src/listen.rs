@@ -291,29 +291,9 @@ fn open_ports(node: &Node<ipc::Service>, opts: &ListenOptions) -> Result<OpenOut
     }
 }
 
-/// Zlib's CRC-32 (IEEE 802.3, reflected, init and xorout 0xFFFFFFFF): what
-/// Python's `zlib.crc32` returns.
+/// Zlib's CRC-32 (IEEE 802.3): what Python's `zlib.crc32` returns.
 pub fn crc32(bytes: &[u8]) -> u32 {
-    const TABLE: [u32; 256] = {
-        let mut t = [0u32; 256];
-        let mut i = 0;
-        while i < 256 {
-            let mut c = i as u32;
-            let mut k = 0;
-            while k < 8 {
-                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
-                k += 1;
-            }
-            t[i] = c;
-            i += 1;
-        }
-        t
-    };
-    let mut c = 0xFFFF_FFFFu32;
-    for &b in bytes {
-        c = TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
-    }
-    c ^ 0xFFFF_FFFF
+    crc32fast::hash(bytes)
 }
 
 /// CRC-32 of f32 values as their little-endian bytes (the shared-memory bytes on x86/ARM).

@@ -32,9 +32,31 @@ enum Cmd {
     Inspect(InspectArgs),
     /// Replay a dump through the pipeline (recorded timing, or --fast).
     Replay(ReplayArgs),
+    /// Subscribe to the daemon's services and print what arrives (zero-copy).
+    Listen(ListenArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCmd),
+}
+
+#[derive(clap::Args)]
+struct ListenArgs {
+    #[arg(long, default_value = stairsense_msgs::DEFAULT_PREFIX)]
+    prefix: String,
+    #[arg(long, value_enum, default_value = "all")]
+    service: stairsense::listen::Service,
+    /// Stop after this many samples.
+    #[arg(long)]
+    count: Option<u64>,
+    /// JSON lines.
+    #[arg(long)]
+    json: bool,
+    /// Stop after this many seconds without a sample (0: never).
+    #[arg(long, default_value_t = 5.0)]
+    timeout_s: f64,
+    /// Print a CRC-32 of each polar payload.
+    #[arg(long)]
+    checksum: bool,
 }
 
 #[derive(clap::Args)]
@@ -102,6 +124,9 @@ struct ReplayArgs {
     /// As fast as possible instead of the recorded timing.
     #[arg(long)]
     fast: bool,
+    /// Playback speed of the recorded timing (0.5 = half speed).
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
     /// Start again at the end (use with --max-frames).
     #[arg(long = "loop")]
     looping: bool,
@@ -117,6 +142,12 @@ struct ReplayArgs {
     /// Write the per-frame report (records, stage times, truth) as JSON.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Do not publish on iceoryx2.
+    #[arg(long)]
+    no_publish: bool,
+    /// iceoryx2 service prefix (overrides the config).
+    #[arg(long)]
+    prefix: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -163,12 +194,45 @@ fn main() -> ExitCode {
 fn dispatch(cmd: Cmd) -> Result<()> {
     match cmd {
         Cmd::Run(a) => run_cmd(a),
+        Cmd::Listen(a) => listen_cmd(a),
         Cmd::Synth(a) => synth_cmd(a),
         Cmd::Inspect(a) => inspect_cmd(a),
         Cmd::Replay(a) => replay_cmd(a),
         Cmd::Bench(BenchCmd::Polar { file, json, iterations }) => bench_polar(file, json, iterations),
         Cmd::Bench(BenchCmd::Pipeline { dump, seconds, json }) => bench_pipeline(dump, seconds, json),
     }
+}
+
+fn listen_cmd(a: ListenArgs) -> Result<()> {
+    let opts = stairsense::listen::ListenOptions {
+        prefix: a.prefix,
+        service: a.service,
+        count: a.count,
+        json: a.json,
+        timeout: std::time::Duration::from_secs_f64(a.timeout_s.max(0.0)),
+        checksum: a.checksum,
+    };
+    let summary = stairsense::listen::run(&opts, &mut std::io::stdout().lock())?;
+    tracing::info!(?summary, "listen finished");
+    Ok(())
+}
+
+/// The sinks: iceoryx2 services when publishing, nothing otherwise.
+fn sinks(cfg: &Config, publish: bool) -> Result<(stairsense::pipeline::PolarSinkFactory, stairsense::pipeline::OutputSinkFactory)> {
+    if !publish || !cfg.publish.enabled {
+        return Ok((
+            Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)),
+            Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)),
+        ));
+    }
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    let ipc_cfg = stairsense::ipc::IpcConfig { prefix: cfg.publish.prefix.clone(), ..Default::default() };
+    let pubs = stairsense::publish::open(&ipc_cfg).with_context(|| format!("opening iceoryx2 services under {:?}", ipc_cfg.prefix))?;
+    let p2 = pubs.clone();
+    Ok((
+        Box::new(move || Ok(Box::new(stairsense::publish::IpcPolarSink::new(pubs)) as Box<dyn PolarSink>)),
+        Box::new(move || Ok(Box::new(stairsense::publish::IpcOutputSink::new(p2)) as Box<dyn OutputSink>)),
+    ))
 }
 
 fn synth_cmd(a: SynthArgs) -> Result<()> {
@@ -244,12 +308,8 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     let opts = ReplayOptions { timing: ReplayTiming::Recorded, buffers: cfg.pipeline.frame_buffers, ..ReplayOptions::default() };
     let source = ReplaySource::open(&dump, opts)?;
     tracing::info!(source = source.name(), "starting");
-    let pipeline = Pipeline::start(
-        vec![Box::new(source)],
-        pipeline_options(&cfg),
-        Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)),
-        Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)),
-    )?;
+    let (polar_sink, output_sink) = sinks(&cfg, true)?;
+    let pipeline = Pipeline::start(vec![Box::new(source)], pipeline_options(&cfg), polar_sink, output_sink)?;
     let summary = daemon::supervise(pipeline, None)?;
     tracing::info!(frames = summary.frames, "stopped");
     Ok(())
@@ -260,8 +320,12 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
         timing: if a.fast { ReplayTiming::Fast } else { ReplayTiming::Recorded },
         looping: a.looping,
         buffers: 16,
+        speed: a.speed,
         ..ReplayOptions::default()
     };
+    if !(a.speed > 0.0 && a.speed <= 100.0) {
+        anyhow::bail!("--speed {}: allowed: > 0 and ≤ 100", a.speed);
+    }
     let replay = ReplaySource::open(&a.dump, opts)?;
     let scene = replay.reader().info().scene.clone();
     let truths = replay.reader().truths()?;
@@ -276,8 +340,13 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
+    let mut cfg = cfg;
+    if let Some(prefix) = &a.prefix {
+        cfg.publish.prefix = prefix.clone();
+    }
     let popts = PipelineOptions { lossless: a.fast, keep_records: true, ..pipeline_options(&cfg) };
-    let pipeline = Pipeline::start(vec![source], popts, Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)), Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)))?;
+    let (polar_sink, output_sink) = sinks(&cfg, !a.no_publish)?;
+    let pipeline = Pipeline::start(vec![source], popts, polar_sink, output_sink)?;
     let summary = daemon::supervise(pipeline, None)?;
     let report = ReplayReport::new(a.dump.display().to_string(), scene, &truths, summary);
     if let Some(path) = &a.report {
@@ -345,13 +414,10 @@ impl FrameSource for Limit {
 fn bench_pipeline(dump: PathBuf, seconds: f64, json: bool) -> Result<()> {
     let opts = ReplayOptions { timing: ReplayTiming::Recorded, looping: true, buffers: 16, ..ReplayOptions::default() };
     let source = ReplaySource::open(&dump, opts)?;
-    let cfg = Config::default();
-    let pipeline = Pipeline::start(
-        vec![Box::new(source)],
-        pipeline_options(&cfg),
-        Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)),
-        Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)),
-    )?;
+    let mut cfg = Config::default();
+    cfg.publish.prefix = format!("stairsense-bench-{}/", std::process::id());
+    let (polar_sink, output_sink) = sinks(&cfg, true)?;
+    let pipeline = Pipeline::start(vec![Box::new(source)], pipeline_options(&cfg), polar_sink, output_sink)?;
     let summary = daemon::supervise(pipeline, Some(std::time::Duration::from_secs_f64(seconds)))?;
     let h = &summary.health;
     if json {

@@ -38,11 +38,13 @@ pub struct ReplayOptions {
     pub streams: Vec<StreamId>,
     /// Pooled buffers; the reader waits when all are held by consumers.
     pub buffers: usize,
+    /// Playback speed for recorded timing (1.0 = as recorded, 0.5 = half speed).
+    pub speed: f64,
 }
 
 impl Default for ReplayOptions {
     fn default() -> Self {
-        ReplayOptions { timing: ReplayTiming::Recorded, looping: false, streams: Vec::new(), buffers: 8 }
+        ReplayOptions { timing: ReplayTiming::Recorded, looping: false, streams: Vec::new(), buffers: 8, speed: 1.0 }
     }
 }
 
@@ -156,7 +158,8 @@ impl ReplaySource {
             ReplayTiming::Step => self.step_rx.recv_timeout(timeout).is_ok(),
             ReplayTiming::Recorded => {
                 let (t0, c0) = *self.clock.get_or_insert((Instant::now(), capture_ns));
-                let due = t0 + Duration::from_nanos(capture_ns.saturating_sub(c0));
+                let speed = if self.opts.speed > 0.0 { self.opts.speed } else { 1.0 };
+                let due = t0 + Duration::from_secs_f64(capture_ns.saturating_sub(c0) as f64 / 1e9 / speed);
                 let now = Instant::now();
                 if due <= now {
                     return true;

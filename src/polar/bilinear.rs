@@ -10,7 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::kernel::{arr, fmax, pattern, simd_dispatch, Band, Px, RowOut, LANES};
+use super::kernel::{arr, fmax, pattern, simd_dispatch, Band, Px, RowOut, ISA_AVX512, LANES};
 use super::planes::Validity;
 
 /// How neighbour means are rounded.
@@ -42,6 +42,27 @@ fn band_generic<P: Px, const ISA: u8>(
 ) {
     if w < 4 || h < 4 {
         return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if ISA == ISA_AVX512 && round == Rounding::OpenCv && w >= avx512_u8::STEP + 2 {
+        if let Some(src) = P::as_u8(src) {
+            for r in 0..band.rows(w) {
+                let yc = (band.y0 + r).clamp(1, h - 2);
+                let (Some(u), Some(m), Some(d)) =
+                    (src.get((yc - 1) * w..yc * w), src.get(yc * w..(yc + 1) * w), src.get((yc + 1) * w..(yc + 2) * w))
+                else {
+                    return;
+                };
+                let p = (yc & 1) << 1;
+                let kinds = cells.map(|c| (c ^ p) & 3);
+                let c = avx512_u8::RowConsts::new(kinds, v);
+                let mut out = band.row(r, w);
+                // SAFETY: ISA_AVX512 is only instantiated inside the AVX-512
+                // F/BW/VL + FMA clone of `simd_dispatch`.
+                unsafe { avx512_u8::row(u, m, d, w, kinds, &c, &mut out) };
+            }
+            return;
+        }
     }
     for r in 0..band.rows(w) {
         let y = band.y0 + r;
@@ -179,4 +200,243 @@ fn chunk<P: Px, const N: usize, const PHASE: usize, const CV: bool, const ISA: u
     let d = &d[x - 1..x + N + 1];
     let (k, peak) = if CV { kinds_opencv::<P, N>(u, m, d) } else { kinds_exact::<P, N>(u, m, d) };
     out.put_kinds::<N, PHASE, ISA>(x, k, pat, kinds, &peak, v);
+}
+
+/// The Mono8 + OpenCV-rounding row kernel for AVX-512, 32 pixels a step.
+///
+/// The neighbour means are integer ops on u16 lanes (bytes widened once per
+/// load): `vpavgw` is exactly OpenCV's (a+b+1)>>1, the diagonal mean is
+/// (a+b+c+d+2)>>2, and s0·2 = C+H+V+D, s1, s2 (±(C−D) or ±(H−V) by the
+/// row's lane pattern) and the 3×3 peak are exact small integers too. Only
+/// those three values are converted to f32; the float products then follow
+/// `products_s` operation for operation, so the output is bit-identical to
+/// the generic AVX-512 clone (and the angle images to OpenCV).
+#[cfg(target_arch = "x86_64")]
+mod avx512_u8 {
+    use std::arch::x86_64::*;
+
+    use super::super::fastmath::PI_BELOW;
+    use super::super::kernel::{coef, RowOut};
+    use super::super::planes::{Validity, MASK_DARK, MASK_SATURATED};
+
+    /// Pixels per step.
+    pub(super) const STEP: usize = 32;
+
+    /// Per-row constants: lane masks of the (s1, s2) pattern for a step
+    /// starting at an odd column (lane j has column parity (1 + j) & 1).
+    pub(super) struct RowConsts {
+        sel1: u32,
+        neg1: u32,
+        sel2: u32,
+        neg2: u32,
+        /// Peak threshold: a pixel is saturated when its peak code ≥ this
+        /// (≡ peak ≥ `v.saturated` for integer peaks in 0..=255).
+        thr: u16,
+        dark: f32,
+    }
+
+    impl RowConsts {
+        pub(super) fn new(kinds: [usize; 4], v: &Validity) -> Self {
+            let (mut sel1, mut neg1, mut sel2, mut neg2) = (0u32, 0u32, 0u32, 0u32);
+            let even = coef(kinds);
+            let odd = coef(kinds.map(|k| k ^ 1));
+            for j in 0..STEP {
+                let c = if (1 + j) & 1 == 0 { even } else { odd };
+                let bit = 1u32 << j;
+                if c[1] != 0.0 {
+                    sel1 |= bit;
+                }
+                if c[0] + c[1] < 0.0 {
+                    neg1 |= bit;
+                }
+                if c[3] != 0.0 {
+                    sel2 |= bit;
+                }
+                if c[2] + c[3] < 0.0 {
+                    neg2 |= bit;
+                }
+            }
+            let s = v.saturated;
+            let thr = if !(s <= 255.0) {
+                256
+            } else if s <= 0.0 {
+                0
+            } else {
+                s.ceil() as u16
+            };
+            RowConsts { sel1, neg1, sel2, neg2, thr, dark: v.dark }
+        }
+    }
+
+    /// 32 bytes from `p`, widened to u16 lanes.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+    unsafe fn ld(p: *const u8) -> __m512i {
+        // SAFETY: the caller guarantees 32 readable bytes at p.
+        unsafe { _mm512_cvtepu8_epi16(_mm256_loadu_si256(p as *const __m256i)) }
+    }
+
+    /// Lanes 16·H.. of u16 (or i16 when `SIGNED`) lanes as f32.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+    fn half_f32<const H: i32, const SIGNED: bool>(v: __m512i) -> __m512 {
+        let x = if H == 0 { _mm512_castsi512_si256(v) } else { _mm512_extracti64x4_epi64::<1>(v) };
+        let x = if SIGNED { _mm512_cvtepi16_epi32(x) } else { _mm512_cvtepu16_epi32(x) };
+        _mm512_cvtepi32_ps(x)
+    }
+
+    /// Products of 16 pixels from s0·2, s1, s2 (f32), as `products_s`.
+    /// Returns (intensity, dop, aop, dark mask).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+    fn products16(sum: __m512, s1: __m512, s2: __m512, dark: f32) -> (__m512, __m512, __m512, u16) {
+        let half = _mm512_set1_ps(0.5);
+        let tiny = _mm512_set1_ps(f32::MIN_POSITIVE);
+        let s0 = _mm512_mul_ps(sum, half);
+        // sqrt_arr
+        let q = _mm512_fmadd_ps(s1, s1, _mm512_fmadd_ps(s2, s2, tiny));
+        let y = _mm512_rsqrt14_ps(q);
+        let hy = _mm512_mul_ps(q, y);
+        let f = _mm512_fnmadd_ps(half, _mm512_mul_ps(hy, y), _mm512_set1_ps(1.5));
+        let hyp = _mm512_mul_ps(hy, f);
+        let ax = _mm512_abs_ps(s1);
+        let ay = _mm512_abs_ps(s2);
+        let mn = _mm512_min_ps(ax, ay);
+        let mx = _mm512_max_ps(ax, ay);
+        // recip
+        let rv = _mm512_fmadd_ps(s0, mx, tiny);
+        let rr = _mm512_rcp14_ps(rv);
+        let r = _mm512_mul_ps(rr, _mm512_fnmadd_ps(rv, rr, _mm512_set1_ps(2.0)));
+        let dop = _mm512_min_ps(_mm512_mul_ps(_mm512_mul_ps(hyp, mx), r), _mm512_set1_ps(1.0));
+        let a = _mm512_mul_ps(_mm512_mul_ps(mn, s0), r);
+        // aop_from_ratio_fma::<true>(s2, s1, a)
+        let s = _mm512_mul_ps(a, a);
+        let p = _mm512_set1_ps(-0.011_721_2);
+        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.052_653_32));
+        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(-0.116_432_87));
+        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.193_543_46));
+        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(-0.332_623_47));
+        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.999_977_26));
+        let r = _mm512_mul_ps(p, a);
+        let zero = _mm512_setzero_ps();
+        let r = _mm512_mask_sub_ps(r, _mm512_cmp_ps_mask::<_CMP_GT_OQ>(ay, ax), _mm512_set1_ps(std::f32::consts::FRAC_PI_2), r);
+        let r = _mm512_mask_sub_ps(r, _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s1, zero), _mm512_set1_ps(std::f32::consts::PI), r);
+        // −r by flipping the sign bit (as `-r` does, −0 included).
+        let neg = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s2, zero);
+        let r = _mm512_castsi512_ps(_mm512_mask_xor_epi32(
+            _mm512_castps_si512(r),
+            neg,
+            _mm512_castps_si512(r),
+            _mm512_set1_epi32(i32::MIN),
+        ));
+        let h = _mm512_mul_ps(half, r);
+        let h = _mm512_mask_add_ps(h, _mm512_cmp_ps_mask::<_CMP_LT_OQ>(h, zero), h, _mm512_set1_ps(std::f32::consts::PI));
+        let aop = _mm512_min_ps(h, _mm512_set1_ps(PI_BELOW));
+        let int = _mm512_mul_ps(s0, half);
+        let kd = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(int, _mm512_set1_ps(dark));
+        (int, dop, aop, kd)
+    }
+
+    /// One step at interior column x (odd): pixels x..x+32.
+    ///
+    /// # Safety
+    /// `u`, `m`, `d` have ≥ x+33 readable bytes and the output planes ≥ x+32
+    /// elements; x ≥ 1.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+    unsafe fn step(
+        u: *const u8,
+        m: *const u8,
+        d: *const u8,
+        x: usize,
+        c: &RowConsts,
+        kinds: [usize; 4],
+        out: &mut RowOut<'_>,
+    ) {
+        // SAFETY: bounds as documented (checked by `row`).
+        unsafe {
+            let (ul, uc, ur) = (ld(u.add(x - 1)), ld(u.add(x)), ld(u.add(x + 1)));
+            let (ml, mc, mr) = (ld(m.add(x - 1)), ld(m.add(x)), ld(m.add(x + 1)));
+            let (dl, dc, dr) = (ld(d.add(x - 1)), ld(d.add(x)), ld(d.add(x + 1)));
+            let hh = _mm512_avg_epu16(ml, mr);
+            let vv = _mm512_avg_epu16(uc, dc);
+            let dsum = _mm512_add_epi16(_mm512_add_epi16(ul, ur), _mm512_add_epi16(dl, dr));
+            let dd = _mm512_srli_epi16::<2>(_mm512_add_epi16(dsum, _mm512_set1_epi16(2)));
+            let sum = _mm512_add_epi16(_mm512_add_epi16(mc, hh), _mm512_add_epi16(vv, dd));
+            let d1 = _mm512_sub_epi16(mc, dd);
+            let d2 = _mm512_sub_epi16(hh, vv);
+            let zi = _mm512_setzero_si512();
+            let s1 = _mm512_mask_blend_epi16(c.sel1, d1, d2);
+            let s1 = _mm512_mask_sub_epi16(s1, c.neg1, zi, s1);
+            let s2 = _mm512_mask_blend_epi16(c.sel2, d1, d2);
+            let s2 = _mm512_mask_sub_epi16(s2, c.neg2, zi, s2);
+            let pu = _mm512_max_epu16(_mm512_max_epu16(ul, uc), ur);
+            let pm = _mm512_max_epu16(_mm512_max_epu16(ml, mc), mr);
+            let pd = _mm512_max_epu16(_mm512_max_epu16(dl, dc), dr);
+            let peak = _mm512_max_epu16(_mm512_max_epu16(pu, pm), pd);
+            let ksat = _mm512_cmpge_epu16_mask(peak, _mm512_set1_epi16(c.thr as i16));
+
+            let (i0, p0, a0, k0) =
+                products16(half_f32::<0, false>(sum), half_f32::<0, true>(s1), half_f32::<0, true>(s2), c.dark);
+            let (i1, p1, a1, k1) =
+                products16(half_f32::<1, false>(sum), half_f32::<1, true>(s1), half_f32::<1, true>(s2), c.dark);
+            let o = out.int.as_mut_ptr().add(x);
+            _mm512_storeu_ps(o, i0);
+            _mm512_storeu_ps(o.add(16), i1);
+            let o = out.dop.as_mut_ptr().add(x);
+            _mm512_storeu_ps(o, p0);
+            _mm512_storeu_ps(o.add(16), p1);
+            let o = out.aop.as_mut_ptr().add(x);
+            _mm512_storeu_ps(o, a0);
+            _mm512_storeu_ps(o.add(16), a1);
+            let kdark = u32::from(k0) | (u32::from(k1) << 16);
+            let mb = _mm256_or_si256(
+                _mm256_maskz_mov_epi8(ksat, _mm256_set1_epi8(MASK_SATURATED as i8)),
+                _mm256_maskz_mov_epi8(kdark, _mm256_set1_epi8(MASK_DARK as i8)),
+            );
+            _mm256_storeu_si256(out.mask.as_mut_ptr().add(x) as *mut __m256i, mb);
+            if let Some(planes) = out.angles.as_mut() {
+                let k = [mc, hh, vv, dd];
+                for (a, plane) in planes.iter_mut().enumerate() {
+                    // Lane j even ↔ odd column ↔ kind flipped.
+                    let ia = _mm512_mask_blend_epi16(0x5555_5555, k[kinds[a] & 3], k[(kinds[a] ^ 1) & 3]);
+                    let o = plane.as_mut_ptr().add(x);
+                    _mm512_storeu_ps(o, half_f32::<0, false>(ia));
+                    _mm512_storeu_ps(o.add(16), half_f32::<1, false>(ia));
+                }
+            }
+        }
+    }
+
+    /// Interior columns 1..w−1 of one output row from the rows above, at and
+    /// below (`kinds` as in `band_generic`); then the border columns.
+    ///
+    /// # Safety
+    /// Only call on a CPU with AVX-512 F/BW/VL and FMA.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+    pub(super) unsafe fn row(u: &[u8], m: &[u8], d: &[u8], w: usize, kinds: [usize; 4], c: &RowConsts, out: &mut RowOut<'_>) {
+        assert!(w >= STEP + 2 && w % 2 == 0);
+        assert!(u.len() >= w && m.len() >= w && d.len() >= w);
+        assert!(out.int.len() >= w && out.dop.len() >= w && out.aop.len() >= w && out.mask.len() >= w);
+        if let Some(a) = out.angles.as_ref() {
+            assert!(a.iter().all(|p| p.len() >= w));
+        }
+        let (up, mp, dp) = (u.as_ptr(), m.as_ptr(), d.as_ptr());
+        let mut x = 1;
+        // SAFETY: every step has 1 ≤ x ≤ w−1−STEP, so it reads bytes
+        // x−1..x+STEP+1 ≤ w and writes x..x+STEP ≤ w−1 (asserted lengths).
+        unsafe {
+            while x + STEP < w {
+                step(up, mp, dp, x, c, kinds, out);
+                x += STEP;
+            }
+            // One overlapping step ending at w−2 (same results), its start
+            // w−1−STEP odd like every step's.
+            if x < w - 1 {
+                step(up, mp, dp, w - 1 - STEP, c, kinds, out);
+            }
+        }
+        out.copy_col(1, 0);
+        out.copy_col(w - 2, w - 1);
+    }
 }

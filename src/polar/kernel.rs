@@ -317,11 +317,21 @@ pub(crate) fn pattern<const N: usize, const PHASE: usize>(kinds: [usize; 4]) -> 
 /// An input sample: raw bytes (Mono8) or unpacked u16.
 pub(crate) trait Px: Copy + Send + Sync + 'static {
     fn f(self) -> f32;
+    /// The samples as bytes when they are raw Mono8 (kernels with a
+    /// byte-lane fast path use it), else `None`.
+    #[inline(always)]
+    fn as_u8(_s: &[Self]) -> Option<&[u8]> {
+        None
+    }
 }
 impl Px for u8 {
     #[inline(always)]
     fn f(self) -> f32 {
         f32::from(self)
+    }
+    #[inline(always)]
+    fn as_u8(s: &[Self]) -> Option<&[u8]> {
+        Some(s)
     }
 }
 impl Px for u16 {
