@@ -180,7 +180,8 @@ pub enum ConfigError {
 
 impl Config {
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_path_buf(), source })?;
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_path_buf(), source })?;
         Config::parse(path, &text)
     }
 
@@ -191,20 +192,31 @@ impl Config {
             let key = e.path().to_string();
             // toml's message carries the line and the allowed values.
             let reason = e.into_inner().message().trim().to_string();
-            ConfigError::Invalid { path: path.to_path_buf(), key: if key == "." { "(top level)".into() } else { key }, reason }
+            ConfigError::Invalid {
+                path: path.to_path_buf(),
+                key: if key == "." { "(top level)".into() } else { key },
+                reason,
+            }
         })?;
         cfg.validate(path)?;
         Ok(cfg)
     }
 
     fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |key: &str, reason: String| ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), reason };
+        let bad =
+            |key: &str, reason: String| ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), reason };
         let p = &self.pipeline;
         if !(p.pair_tolerance_ms > 0.0 && p.pair_tolerance_ms <= 500.0) {
-            return Err(bad("pipeline.pair_tolerance_ms", format!("{} is out of range; allowed: > 0 and ≤ 500 ms", p.pair_tolerance_ms)));
+            return Err(bad(
+                "pipeline.pair_tolerance_ms",
+                format!("{} is out of range; allowed: > 0 and ≤ 500 ms", p.pair_tolerance_ms),
+            ));
         }
         if !(p.pair_wait_ms >= 0.0 && p.pair_wait_ms <= 100.0) {
-            return Err(bad("pipeline.pair_wait_ms", format!("{} is out of range; allowed: 0 to 100 ms", p.pair_wait_ms)));
+            return Err(bad(
+                "pipeline.pair_wait_ms",
+                format!("{} is out of range; allowed: 0 to 100 ms", p.pair_wait_ms),
+            ));
         }
         for (key, v, lo, hi) in [
             ("pipeline.edge_queue_depth", p.edge_queue_depth, 1, 64),
@@ -217,11 +229,20 @@ impl Config {
             }
         }
         if !(self.publish.health_hz > 0.0 && self.publish.health_hz <= 100.0) {
-            return Err(bad("publish.health_hz", format!("{} is out of range; allowed: > 0 and ≤ 100", self.publish.health_hz)));
+            return Err(bad(
+                "publish.health_hz",
+                format!("{} is out of range; allowed: > 0 and ≤ 100", self.publish.health_hz),
+            ));
         }
         let prefix = &self.publish.prefix;
-        if prefix.is_empty() || prefix.len() > 64 || !prefix.chars().all(|c| c.is_ascii_alphanumeric() || "/_-".contains(c)) {
-            return Err(bad("publish.prefix", format!("{prefix:?}: allowed: 1–64 characters of A–Z, a–z, 0–9, '/', '_', '-'")));
+        if prefix.is_empty()
+            || prefix.len() > 64
+            || !prefix.chars().all(|c| c.is_ascii_alphanumeric() || "/_-".contains(c))
+        {
+            return Err(bad(
+                "publish.prefix",
+                format!("{prefix:?}: allowed: 1–64 characters of A–Z, a–z, 0–9, '/', '_', '-'"),
+            ));
         }
         Ok(())
     }
@@ -246,7 +267,11 @@ mod tests {
             ("[pipeline]\npair_tolerance = 3\n", "pipeline.pair_tolerance", "unknown field `pair_tolerance`"),
             ("[pipeline]\nedge_queue_depth = 0\n", "pipeline.edge_queue_depth", "allowed: 1..=64"),
             ("[sensors.polarization]\npixel_format = \"rgb8\"\n", "sensors.polarization.pixel_format", "mono12p"),
-            ("[sensors.polarization]\nlayout = [90, 90, 0, 0]\n", "sensors.polarization.layout", "invalid mosaic layout"),
+            (
+                "[sensors.polarization]\nlayout = [90, 90, 0, 0]\n",
+                "sensors.polarization.layout",
+                "invalid mosaic layout",
+            ),
             ("[publish]\nprefix = \"a b\"\n", "publish.prefix", "allowed"),
             ("[bogus]\n", "bogus", "unknown field `bogus`"),
         ] {

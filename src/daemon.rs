@@ -23,7 +23,8 @@ pub fn supervise(pipeline: Pipeline, run_for: Option<Duration>) -> Result<Pipeli
     let started = Instant::now();
     let term = Arc::new(AtomicBool::new(false));
     for (sig, name) in [(signal_hook::consts::SIGTERM, "SIGTERM"), (signal_hook::consts::SIGINT, "SIGINT")] {
-        signal_hook::flag::register(sig, term.clone()).map_err(|source| DaemonError::Signal { signal: name, source })?;
+        signal_hook::flag::register(sig, term.clone())
+            .map_err(|source| DaemonError::Signal { signal: name, source })?;
     }
     let handle = pipeline.handle();
     let watchdog = sd_notify::watchdog_enabled();

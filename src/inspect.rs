@@ -118,7 +118,11 @@ impl fmt::Display for InspectSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "{}  ({:.1} MB, stairsense dump format {})", self.file, self.file_mbytes, self.format_version)?;
         writeln!(f, "\nstreams:")?;
-        writeln!(f, "  {:<10} {:>6} {:>11} {:<12} {:>7} {:>8} {:>8} {:>9} {:>10}", "stream", "frames", "size", "format", "fps", "dur s", "missing", "max gap", "ts anom.")?;
+        writeln!(
+            f,
+            "  {:<10} {:>6} {:>11} {:<12} {:>7} {:>8} {:>8} {:>9} {:>10}",
+            "stream", "frames", "size", "format", "fps", "dur s", "missing", "max gap", "ts anom."
+        )?;
         for (id, s) in &self.streams {
             writeln!(
                 f,
@@ -137,7 +141,11 @@ impl fmt::Display for InspectSummary {
         if let Some(rig) = &self.rig {
             writeln!(f, "\nrig:")?;
             let cam = |name: &str, c: &stairsense_drivers::CameraModel, f: &mut fmt::Formatter<'_>| {
-                writeln!(f, "  {name:<10} {}x{}  fx {:.2} fy {:.2} cx {:.2} cy {:.2}  dist {:?}", c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.distortion)
+                writeln!(
+                    f,
+                    "  {name:<10} {}x{}  fx {:.2} fy {:.2} cx {:.2} cy {:.2}  dist {:?}",
+                    c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.distortion
+                )
             };
             cam("pol_left", &rig.pol_left, f)?;
             if let Some(r) = &rig.pol_right {
@@ -155,7 +163,14 @@ impl fmt::Display for InspectSummary {
             None => writeln!(f, "\ntruth: none (not a synthetic dump)")?,
             Some(t) => {
                 let s = &t.scene;
-                writeln!(f, "\ntruth: scene `{}`, label {}, seed {}, n = {}", s.scene, s.label.name(), s.seed, s.refractive_index)?;
+                writeln!(
+                    f,
+                    "\ntruth: scene `{}`, label {}, seed {}, n = {}",
+                    s.scene,
+                    s.label.name(),
+                    s.seed,
+                    s.refractive_index
+                )?;
                 if let Some(st) = &s.stairs {
                     let r: Vec<f64> = st.steps.iter().map(|x| x.riser_mm).collect();
                     let g: Vec<f64> = st.steps.iter().map(|x| x.tread_mm).collect();
@@ -188,7 +203,8 @@ impl fmt::Display for InspectSummary {
 
 /// Writes the pictures of pol_left frame `frame` into `out_dir`; returns their paths.
 pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<Vec<PathBuf>, InspectError> {
-    std::fs::create_dir_all(out_dir).map_err(|e| InspectError::Io { path: out_dir.to_path_buf(), detail: e.to_string() })?;
+    std::fs::create_dir_all(out_dir)
+        .map_err(|e| InspectError::Io { path: out_dir.to_path_buf(), detail: e.to_string() })?;
     let available = reader.info().streams.get(&StreamId::PolLeft).map_or(0, |s| s.frames);
     // The pol frame, the TOF frames nearest in capture time, and the truth.
     let mut pol: Option<(FrameMeta, Vec<u8>)> = None;
@@ -207,7 +223,9 @@ pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<V
             DumpRecord::Frame { meta, data } if matches!(meta.stream, StreamId::TofDepth | StreamId::TofIr) => {
                 let better = match (&pol, tof.get(&meta.stream)) {
                     (_, None) => true,
-                    (Some((p, _)), Some((old, _))) => meta.host_rx_ns.abs_diff(p.host_rx_ns) < old.host_rx_ns.abs_diff(p.host_rx_ns),
+                    (Some((p, _)), Some((old, _))) => {
+                        meta.host_rx_ns.abs_diff(p.host_rx_ns) < old.host_rx_ns.abs_diff(p.host_rx_ns)
+                    }
                     (None, Some(_)) => true,
                 };
                 if better {
@@ -291,7 +309,13 @@ pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<V
     if let Some((m, d)) = tof.get(&StreamId::TofIr) {
         let ir: Vec<f32> = d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]) as f32).collect();
         let p = name("tof_ir");
-        viz::write_png(&p, m.width as usize, m.height as usize, png::ColorType::Grayscale, &viz::normalize_to_u8(&ir, 0.01, 0.99))?;
+        viz::write_png(
+            &p,
+            m.width as usize,
+            m.height as usize,
+            png::ColorType::Grayscale,
+            &viz::normalize_to_u8(&ir, 0.01, 0.99),
+        )?;
         written.push(p);
     }
     Ok(written)

@@ -1,11 +1,11 @@
 //! stairsense: algorithms.
-pub mod polar;
-pub mod inspect;
-pub mod viz;
-pub mod replay_report;
 pub mod config;
-pub mod pipeline;
+pub mod daemon;
+pub mod inspect;
 pub mod ipc;
 pub mod listen;
-pub mod daemon;
+pub mod pipeline;
+pub mod polar;
 pub mod publish;
+pub mod replay_report;
+pub mod viz;

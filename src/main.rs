@@ -5,9 +5,11 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use stairsense::pipeline::{FrameRecord, HealthSnapshot, OutputSink, Pipeline, PipelineOptions, PolarSink, SinkError, StageTimes};
-use stairsense::replay_report::ReplayReport;
 use stairsense::config::{Config, ConfigError};
+use stairsense::pipeline::{
+    FrameRecord, HealthSnapshot, OutputSink, Pipeline, PipelineOptions, PolarSink, SinkError, StageTimes,
+};
+use stairsense::replay_report::ReplayReport;
 use stairsense::{daemon, inspect, polar};
 use stairsense_drivers::dump::DumpReader;
 use stairsense_drivers::{FrameSource, PixelFormat, SourceError};
@@ -218,7 +220,10 @@ fn listen_cmd(a: ListenArgs) -> Result<()> {
 }
 
 /// The sinks: iceoryx2 services when publishing, nothing otherwise.
-fn sinks(cfg: &Config, publish: bool) -> Result<(stairsense::pipeline::PolarSinkFactory, stairsense::pipeline::OutputSinkFactory)> {
+fn sinks(
+    cfg: &Config,
+    publish: bool,
+) -> Result<(stairsense::pipeline::PolarSinkFactory, stairsense::pipeline::OutputSinkFactory)> {
     if !publish || !cfg.publish.enabled {
         return Ok((
             Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)),
@@ -227,7 +232,8 @@ fn sinks(cfg: &Config, publish: bool) -> Result<(stairsense::pipeline::PolarSink
     }
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let ipc_cfg = stairsense::ipc::IpcConfig { prefix: cfg.publish.prefix.clone(), ..Default::default() };
-    let pubs = stairsense::publish::open(&ipc_cfg).with_context(|| format!("opening iceoryx2 services under {:?}", ipc_cfg.prefix))?;
+    let pubs = stairsense::publish::open(&ipc_cfg)
+        .with_context(|| format!("opening iceoryx2 services under {:?}", ipc_cfg.prefix))?;
     let p2 = pubs.clone();
     Ok((
         Box::new(move || Ok(Box::new(stairsense::publish::IpcPolarSink::new(pubs)) as Box<dyn PolarSink>)),
@@ -305,7 +311,11 @@ fn run_cmd(a: RunArgs) -> Result<()> {
             a.config.display()
         );
     };
-    let opts = ReplayOptions { timing: ReplayTiming::Recorded, buffers: cfg.pipeline.frame_buffers, ..ReplayOptions::default() };
+    let opts = ReplayOptions {
+        timing: ReplayTiming::Recorded,
+        buffers: cfg.pipeline.frame_buffers,
+        ..ReplayOptions::default()
+    };
     let source = ReplaySource::open(&dump, opts)?;
     tracing::info!(source = source.name(), "starting");
     let (polar_sink, output_sink) = sinks(&cfg, true)?;
@@ -365,7 +375,12 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
 struct NullSink;
 
 impl PolarSink for NullSink {
-    fn publish(&mut self, _: &stairsense_drivers::FrameMeta, _: &StageTimes, _: &stairsense::polar::Products) -> Result<(), SinkError> {
+    fn publish(
+        &mut self,
+        _: &stairsense_drivers::FrameMeta,
+        _: &StageTimes,
+        _: &stairsense::polar::Products,
+    ) -> Result<(), SinkError> {
         Ok(())
     }
 }
@@ -427,7 +442,10 @@ fn bench_pipeline(dump: PathBuf, seconds: f64, json: bool) -> Result<()> {
     let drops: u64 = h.edge_drops.iter().sum();
     println!("pipeline bench: {} for {seconds:.0} s at the recorded rate", dump.display());
     println!("  frames published {}, edge drops {drops}, bad frames {}", summary.frames, h.bad_frames);
-    println!("  pairing: {} paired, {} pol without TOF, {} TOF without pol", h.pairing.paired, h.pairing.unpaired_pol, h.pairing.unpaired_tof);
+    println!(
+        "  pairing: {} paired, {} pol without TOF, {} TOF without pol",
+        h.pairing.paired, h.pairing.unpaired_pol, h.pairing.unpaired_tof
+    );
     for (stage, l) in &h.stages {
         println!("  {:<11} p50 {:>8.0} µs  p99 {:>8.0} µs  max {:>8.0} µs", stage.name(), l.p50_us, l.p99_us, l.max_us);
     }
@@ -458,7 +476,13 @@ fn first_pol_frame(path: &std::path::Path) -> Result<polar::RawImage> {
     while let Some(rec) = cur.next() {
         if let DumpRecord::Frame { meta, data } = rec? {
             if let (true, Some(layout)) = (meta.stream.is_polarization(), meta.layout) {
-                return Ok(polar::RawImage { data: data.to_vec(), width: meta.width, height: meta.height, format: meta.pixel_format, layout });
+                return Ok(polar::RawImage {
+                    data: data.to_vec(),
+                    width: meta.width,
+                    height: meta.height,
+                    format: meta.pixel_format,
+                    layout,
+                });
             }
         }
     }

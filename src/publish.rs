@@ -6,7 +6,9 @@
 use std::sync::Arc;
 
 use stairsense_drivers::{FrameMeta, SourceState, StreamId};
-use stairsense_msgs::{HealthMsg, StairsMsg, MAX_STAGES, STAGE_ACQUISITION, STAGE_PAIRING, STAGE_POLAR, VERDICT_UNKNOWN};
+use stairsense_msgs::{
+    HealthMsg, StairsMsg, MAX_STAGES, STAGE_ACQUISITION, STAGE_PAIRING, STAGE_POLAR, VERDICT_UNKNOWN,
+};
 
 use crate::ipc::{self, IpcConfig, IpcError, ThreadsafePublishers};
 use crate::pipeline::clock::monotonic_ns;
@@ -59,7 +61,13 @@ pub struct IpcOutputSink {
 
 impl IpcOutputSink {
     pub fn new(pubs: Arc<ThreadsafePublishers>) -> Self {
-        IpcOutputSink { pubs, stairs: StairsMsg::ZERO, health: HealthMsg::ZERO, last_edge_frames: [0; 4], last_health_ns: 0 }
+        IpcOutputSink {
+            pubs,
+            stairs: StairsMsg::ZERO,
+            health: HealthMsg::ZERO,
+            last_edge_frames: [0; 4],
+            last_health_ns: 0,
+        }
     }
 }
 
@@ -104,7 +112,11 @@ impl OutputSink for IpcOutputSink {
             sensor.state = if sensor.present == 1 { state_code(state) } else { stairsense_msgs::SENSOR_IDLE };
             sensor.delivered = s.edge_frames[i];
             sensor.dropped = s.edge_drops[i];
-            sensor.fps = if dt_s > 0.0 { ((s.edge_frames[i] - self.last_edge_frames[i].min(s.edge_frames[i])) as f64 / dt_s) as f32 } else { 0.0 };
+            sensor.fps = if dt_s > 0.0 {
+                ((s.edge_frames[i] - self.last_edge_frames[i].min(s.edge_frames[i])) as f64 / dt_s) as f32
+            } else {
+                0.0
+            };
             sensor.timeouts = timeouts;
             sensor.reconnects = reconnects;
             self.last_edge_frames[i] = s.edge_frames[i];

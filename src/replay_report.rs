@@ -52,7 +52,11 @@ impl fmt::Display for ReplayReport {
             writeln!(f, "  scene (truth): {} — {}", s.scene, s.label.name())?;
         }
         for s in &h.sources {
-            writeln!(f, "  source {}: {:?}, {} delivered, {} dropped, {} reconnects", s.name, s.state, s.delivered, s.dropped, s.reconnects)?;
+            writeln!(
+                f,
+                "  source {}: {:?}, {} delivered, {} dropped, {} reconnects",
+                s.name, s.state, s.delivered, s.dropped, s.reconnects
+            )?;
         }
         let names = ["pol_left", "pol_right", "tof_depth", "tof_ir"];
         for (i, n) in names.iter().enumerate() {
@@ -70,7 +74,14 @@ impl fmt::Display for ReplayReport {
         }
         for (stage, l) in &h.stages {
             if l.frames > 0 {
-                writeln!(f, "  latency {:<11} p50 {:>8.0} µs  p99 {:>8.0} µs  max {:>8.0} µs", stage.name(), l.p50_us, l.p99_us, l.max_us)?;
+                writeln!(
+                    f,
+                    "  latency {:<11} p50 {:>8.0} µs  p99 {:>8.0} µs  max {:>8.0} µs",
+                    stage.name(),
+                    l.p50_us,
+                    l.p99_us,
+                    l.max_us
+                )?;
             }
         }
         let dops: Vec<f32> = self.frames.iter().filter(|r| !r.record.polar_error).map(|r| r.record.mean_dop).collect();
@@ -80,7 +91,11 @@ impl fmt::Display for ReplayReport {
         }
         let depths: Vec<f64> = self.frames.iter().filter_map(|r| r.record.tof_median_mm).map(f64::from).collect();
         if !depths.is_empty() {
-            writeln!(f, "  depth: median of paired TOF frames {:.0} mm", depths.iter().sum::<f64>() / depths.len() as f64)?;
+            writeln!(
+                f,
+                "  depth: median of paired TOF frames {:.0} mm",
+                depths.iter().sum::<f64>() / depths.len() as f64
+            )?;
         }
         writeln!(f, "  stairs verdict: not computed yet (the depth-stairs stage is not built)")?;
         if let Some(e) = &h.last_error {

@@ -77,9 +77,11 @@ pub fn write_png(path: &Path, width: usize, height: usize, color: png::ColorType
 /// The Turbo colour map (Mikhailov 2019), by its published polynomial fit.
 pub fn turbo(t: f64) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0);
-    let r = 0.13572138 + t * (4.61539260 + t * (-42.66032258 + t * (132.13108234 + t * (-152.94239396 + t * 59.28637943))));
+    let r =
+        0.13572138 + t * (4.61539260 + t * (-42.66032258 + t * (132.13108234 + t * (-152.94239396 + t * 59.28637943))));
     let g = 0.09140261 + t * (2.19418839 + t * (4.84296658 + t * (-14.18503333 + t * (4.27729857 + t * 2.82956604))));
-    let b = 0.10667330 + t * (12.64194608 + t * (-60.58204836 + t * (110.36276771 + t * (-89.90310912 + t * 27.34824973))));
+    let b =
+        0.10667330 + t * (12.64194608 + t * (-60.58204836 + t * (110.36276771 + t * (-89.90310912 + t * 27.34824973))));
     [r, g, b].map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
 }
 
@@ -104,7 +106,10 @@ pub fn normalize_to_u8(values: &[f32], lo_pct: f64, hi_pct: f64) -> Vec<u8> {
     let at = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
     let (lo, hi) = (at(lo_pct), at(hi_pct));
     let span = (hi - lo).max(f32::EPSILON);
-    values.iter().map(|x| if x.is_finite() { (((x - lo) / span).clamp(0.0, 1.0) * 255.0).round() as u8 } else { 0 }).collect()
+    values
+        .iter()
+        .map(|x| if x.is_finite() { (((x - lo) / span).clamp(0.0, 1.0) * 255.0).round() as u8 } else { 0 })
+        .collect()
 }
 
 #[cfg(test)]

@@ -67,7 +67,12 @@ fn sigterm_exits_0_within_a_second() {
 #[test]
 fn replay_report_has_every_frame_with_truth() {
     let report = tmp("report.json");
-    let out = bin().args(["replay", "--fast", "--report"]).arg(&report).arg(repo("hw-mocks/dumps/downstairs.mcap")).output().unwrap();
+    let out = bin()
+        .args(["replay", "--fast", "--report"])
+        .arg(&report)
+        .arg(repo("hw-mocks/dumps/downstairs.mcap"))
+        .output()
+        .unwrap();
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     let frames = v["frames"].as_array().unwrap();
@@ -86,7 +91,11 @@ fn synth_is_byte_deterministic_from_the_cli() {
     use sha2::Digest;
     let (a, b) = (tmp("a.mcap"), tmp("b.mcap"));
     for p in [&a, &b] {
-        let st = bin().args(["synth", "--scene", "curb", "--frames", "2", "--seed", "5", "--pixel-format", "mono12", "-o"]).arg(p).status().unwrap();
+        let st = bin()
+            .args(["synth", "--scene", "curb", "--frames", "2", "--seed", "5", "--pixel-format", "mono12", "-o"])
+            .arg(p)
+            .status()
+            .unwrap();
         assert!(st.success());
     }
     let h = |p: &PathBuf| sha2::Sha256::digest(std::fs::read(p).unwrap());
@@ -103,7 +112,11 @@ fn bad_inputs_are_clear_errors() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains("junk.mcap") && !err.contains("panicked"), "{err}");
     }
-    let out = bin().args(["replay", "--fast", "--faults", "explode@3"]).arg(repo("hw-mocks/dumps/flat.mcap")).output().unwrap();
+    let out = bin()
+        .args(["replay", "--fast", "--faults", "explode@3"])
+        .arg(repo("hw-mocks/dumps/flat.mcap"))
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown fault kind"));
     let out = bin().args(["synth", "--scene", "spiral", "-o"]).arg(tmp("x.mcap")).output().unwrap();
     assert!(!out.status.success());

@@ -50,7 +50,12 @@ fn expected_crcs(dump: &Path) -> Vec<u32> {
 fn python() -> Option<PathBuf> {
     let py = repo(".venv/bin/python");
     let ok = py.exists()
-        && Command::new(&py).args(["-c", "import iceoryx2"]).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success());
+        && Command::new(&py)
+            .args(["-c", "import iceoryx2"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
     ok.then_some(py)
 }
 
@@ -86,7 +91,19 @@ fn rust_and_python_subscribers_get_every_frame_with_the_core_values() {
     let mut subs = vec![(
         "rust",
         Command::new(env!("CARGO_BIN_EXE_stairsense"))
-            .args(["listen", "--service", "polar", "--json", "--checksum", "--timeout-s", "20", "--count", count, "--prefix", &prefix])
+            .args([
+                "listen",
+                "--service",
+                "polar",
+                "--json",
+                "--checksum",
+                "--timeout-s",
+                "20",
+                "--count",
+                count,
+                "--prefix",
+                &prefix,
+            ])
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
@@ -97,13 +114,26 @@ fn rust_and_python_subscribers_get_every_frame_with_the_core_values() {
             "python",
             Command::new(py)
                 .arg(repo("examples/python/listen.py"))
-                .args(["--service", "polar", "--json", "--checksum", "--timeout", "20", "--count", count, "--prefix", &prefix])
+                .args([
+                    "--service",
+                    "polar",
+                    "--json",
+                    "--checksum",
+                    "--timeout",
+                    "20",
+                    "--count",
+                    count,
+                    "--prefix",
+                    &prefix,
+                ])
                 .stdout(Stdio::piped())
                 .stderr(Stdio::null())
                 .spawn()
                 .unwrap(),
         )),
-        None if std::env::var_os("CI").is_some() => panic!("CI must have .venv with the iceoryx2 binding (scripts/setup.sh)"),
+        None if std::env::var_os("CI").is_some() => {
+            panic!("CI must have .venv with the iceoryx2 binding (scripts/setup.sh)")
+        }
         None => eprintln!("skipping the Python subscriber: no .venv with iceoryx2 (run scripts/setup.sh)"),
     }
     // The daemon, looping the dump until told to stop, at a fifth of the recorded

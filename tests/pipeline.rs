@@ -3,7 +3,9 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use stairsense::pipeline::{FrameRecord, HealthSnapshot, OutputSink, Pipeline, PipelineOptions, PolarSink, SinkError, StageTimes};
+use stairsense::pipeline::{
+    FrameRecord, HealthSnapshot, OutputSink, Pipeline, PipelineOptions, PolarSink, SinkError, StageTimes,
+};
 use stairsense::polar::Products;
 use stairsense_drivers::{FrameMeta, FrameSource, SourceState};
 use stairsense_hw_mocks::conformance::{self, Expectations};
@@ -42,7 +44,11 @@ impl OutputSink for Recorder {
     }
 }
 
-fn run(source: Box<dyn FrameSource>, opts: PipelineOptions, polar_delay: Duration) -> (stairsense::pipeline::PipelineSummary, Arc<Mutex<Seen>>) {
+fn run(
+    source: Box<dyn FrameSource>,
+    opts: PipelineOptions,
+    polar_delay: Duration,
+) -> (stairsense::pipeline::PipelineSummary, Arc<Mutex<Seen>>) {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let (a, b) = (seen.clone(), seen.clone());
     let p = Pipeline::start(
@@ -58,13 +64,20 @@ fn run(source: Box<dyn FrameSource>, opts: PipelineOptions, polar_delay: Duratio
 
 #[test]
 fn pattern_source_passes_conformance() {
-    conformance::run(|| PatternSource::new(PatternOptions { frames: Some(20), ..PatternOptions::default() }), &Expectations::default()).unwrap();
+    conformance::run(
+        || PatternSource::new(PatternOptions { frames: Some(20), ..PatternOptions::default() }),
+        &Expectations::default(),
+    )
+    .unwrap();
 }
 
 #[test]
 fn lossless_replay_processes_every_frame_in_order_and_is_deterministic() {
     let opts = || PipelineOptions { lossless: true, keep_records: true, ..PipelineOptions::default() };
-    let src = || Box::new(PatternSource::new(PatternOptions { frames: Some(40), ..PatternOptions::default() })) as Box<dyn FrameSource>;
+    let src = || {
+        Box::new(PatternSource::new(PatternOptions { frames: Some(40), ..PatternOptions::default() }))
+            as Box<dyn FrameSource>
+    };
     let (s1, seen1) = run(src(), opts(), Duration::ZERO);
     let (s2, _) = run(src(), opts(), Duration::ZERO);
     assert_eq!(s1.frames, 40);
@@ -80,7 +93,11 @@ fn lossless_replay_processes_every_frame_in_order_and_is_deterministic() {
     // Every stage time is ordered and present.
     for r in &s1.records {
         let t = r.times;
-        assert!(t.acquired_ns <= t.pairing_end_ns && t.pairing_end_ns <= t.polar_start_ns && t.polar_start_ns <= t.polar_end_ns);
+        assert!(
+            t.acquired_ns <= t.pairing_end_ns
+                && t.pairing_end_ns <= t.polar_start_ns
+                && t.polar_start_ns <= t.polar_end_ns
+        );
         assert!(t.polar_end_ns <= t.publish_start_ns && t.publish_start_ns <= t.publish_end_ns, "{t:?}");
     }
     assert_eq!(seen1.lock().unwrap().polar.len(), 40);
@@ -91,7 +108,11 @@ fn a_stalled_stage_drops_at_the_edge_and_never_blocks_acquisition() {
     // 30 fps real-time source, polar stage takes 100 ms per frame.
     let src = PatternSource::new(PatternOptions { frames: Some(30), realtime: true, ..PatternOptions::default() });
     let t0 = Instant::now();
-    let (s, _) = run(Box::new(src), PipelineOptions { keep_records: true, ..PipelineOptions::default() }, Duration::from_millis(100));
+    let (s, _) = run(
+        Box::new(src),
+        PipelineOptions { keep_records: true, ..PipelineOptions::default() },
+        Duration::from_millis(100),
+    );
     let elapsed = t0.elapsed();
     let h = &s.health;
     // The source delivered everything at its own pace: acquisition was never held up.
@@ -109,11 +130,13 @@ fn a_stalled_stage_drops_at_the_edge_and_never_blocks_acquisition() {
 fn health_reports_a_disconnect_and_the_reconnect() {
     let src = PatternSource::new(PatternOptions { frames: Some(60), realtime: true, ..PatternOptions::default() });
     let faulty = FaultySource::new(src, FaultPlan::parse("disconnect@20:600ms", 1).unwrap());
-    let opts = PipelineOptions { health_period: Duration::from_millis(50), keep_records: true, ..PipelineOptions::default() };
+    let opts =
+        PipelineOptions { health_period: Duration::from_millis(50), keep_records: true, ..PipelineOptions::default() };
     let (s, seen) = run(Box::new(faulty), opts, Duration::ZERO);
     let seen = seen.lock().unwrap();
     let states: Vec<SourceState> = seen.health.iter().map(|h| h.sources[0].state).collect();
-    let first_disc = states.iter().position(|s| *s == SourceState::Disconnected).expect("health never said disconnected");
+    let first_disc =
+        states.iter().position(|s| *s == SourceState::Disconnected).expect("health never said disconnected");
     assert!(states[first_disc..].contains(&SourceState::Streaming), "never streamed again: {states:?}");
     assert_eq!(s.health.sources[0].reconnects, 1);
     assert!(s.health.last_error.as_deref().unwrap_or("").contains("disconnect"));

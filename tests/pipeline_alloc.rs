@@ -5,7 +5,9 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use stairsense::pipeline::{FrameRecord, HealthSnapshot, OutputSink, Pipeline, PipelineOptions, PolarSink, SinkError, StageTimes};
+use stairsense::pipeline::{
+    FrameRecord, HealthSnapshot, OutputSink, Pipeline, PipelineOptions, PolarSink, SinkError, StageTimes,
+};
 use stairsense::polar::Products;
 use stairsense_drivers::FrameMeta;
 use stairsense_hw_mocks::pattern::{PatternOptions, PatternSource};
@@ -55,8 +57,14 @@ static DONE: AtomicU64 = AtomicU64::new(0);
 #[test]
 fn steady_state_allocates_nothing_per_frame() {
     // 400 frames at 200 fps in real time, health at 20 Hz (health is periodic, and must not allocate either).
-    let src = PatternSource::new(PatternOptions { frames: Some(400), realtime: true, period: Duration::from_millis(5), ..PatternOptions::default() });
-    let opts = PipelineOptions { health_period: Duration::from_millis(50), lossless: true, ..PipelineOptions::default() };
+    let src = PatternSource::new(PatternOptions {
+        frames: Some(400),
+        realtime: true,
+        period: Duration::from_millis(5),
+        ..PatternOptions::default()
+    });
+    let opts =
+        PipelineOptions { health_period: Duration::from_millis(50), lossless: true, ..PipelineOptions::default() };
     let p = Pipeline::start(
         vec![Box::new(src)],
         opts,

@@ -71,7 +71,9 @@ pub struct FrameMeta {
 /// What is wrong with a frame's payload.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
-    #[error("{stream} frame {seq}: payload is {got_bytes} bytes, but {width}x{height} {format} needs {expected_bytes}")]
+    #[error(
+        "{stream} frame {seq}: payload is {got_bytes} bytes, but {width}x{height} {format} needs {expected_bytes}"
+    )]
     PayloadSize {
         stream: StreamId,
         seq: u64,
@@ -81,7 +83,9 @@ pub enum FrameError {
         expected_bytes: usize,
         got_bytes: usize,
     },
-    #[error("{stream} frame {seq}: {width}x{height} is not a valid size for {format} (need even, non-zero dimensions)")]
+    #[error(
+        "{stream} frame {seq}: {width}x{height} is not a valid size for {format} (need even, non-zero dimensions)"
+    )]
     BadDimensions { stream: StreamId, seq: u64, width: u32, height: u32, format: PixelFormat },
     #[error("{stream} frame {seq}: pixel format {got} where {expected} was configured")]
     UnexpectedFormat { stream: StreamId, seq: u64, expected: PixelFormat, got: PixelFormat },

@@ -64,19 +64,17 @@ pub struct MosaicLayout {
 
 /// A layout that is not a permutation of 0/45/90/135 with orthogonal diagonals.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("invalid mosaic layout {0:?}: need each of 0, 45, 90, 135 once, row-major, with orthogonal angles on the diagonals")]
+#[error(
+    "invalid mosaic layout {0:?}: need each of 0, 45, 90, 135 once, row-major, with orthogonal angles on the diagonals"
+)]
 pub struct InvalidLayout(pub [u16; 4]);
 
 impl MosaicLayout {
     /// Sony IMX250MZR as polanalyser, FLIR, JAI, Lucid and Stemmer decode it.
-    pub const IMX250MZR: MosaicLayout = MosaicLayout {
-        cells: [Angle::A90, Angle::A45, Angle::A135, Angle::A0],
-    };
+    pub const IMX250MZR: MosaicLayout = MosaicLayout { cells: [Angle::A90, Angle::A45, Angle::A135, Angle::A0] };
 
     /// The same sensor read rotated by 180° (seen in one Daheng project).
-    pub const IMX250MZR_ROT180: MosaicLayout = MosaicLayout {
-        cells: [Angle::A0, Angle::A135, Angle::A45, Angle::A90],
-    };
+    pub const IMX250MZR_ROT180: MosaicLayout = MosaicLayout { cells: [Angle::A0, Angle::A135, Angle::A45, Angle::A90] };
 
     /// Builds a layout from row-major angles in degrees.
     pub fn from_degrees(deg: [u16; 4]) -> Result<Self, InvalidLayout> {

@@ -24,7 +24,9 @@ pub enum PixelFormat {
 
 /// Why a PFNC code was not accepted.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unsupported pixel format 0x{0:08X} (supported: Mono8, Mono10, Mono12, Mono16, Mono12Packed, Mono12p, Coord3D_C16)")]
+#[error(
+    "unsupported pixel format 0x{0:08X} (supported: Mono8, Mono10, Mono12, Mono16, Mono12Packed, Mono12p, Coord3D_C16)"
+)]
 pub struct UnsupportedPixelFormat(pub u32);
 
 impl PixelFormat {
@@ -52,10 +54,7 @@ impl PixelFormat {
     }
 
     pub fn from_pfnc(code: u32) -> Result<Self, UnsupportedPixelFormat> {
-        Self::ALL
-            .into_iter()
-            .find(|f| f.pfnc() == code)
-            .ok_or(UnsupportedPixelFormat(code))
+        Self::ALL.into_iter().find(|f| f.pfnc() == code).ok_or(UnsupportedPixelFormat(code))
     }
 
     /// Significant bits per pixel value.

@@ -35,9 +35,7 @@ impl BufferPool {
             // The queue has room for exactly `count` buffers.
             let _ = free.push(vec![0u8; capacity_bytes].into_boxed_slice());
         }
-        BufferPool {
-            inner: Arc::new(PoolInner { free, capacity_bytes, exhausted: AtomicU64::new(0) }),
-        }
+        BufferPool { inner: Arc::new(PoolInner { free, capacity_bytes, exhausted: AtomicU64::new(0) }) }
     }
 
     /// Takes a free buffer, or `None` (counted) when every buffer is in use.

@@ -25,7 +25,9 @@ fn bench(c: &mut Criterion) {
     let dir = std::env::temp_dir().join(format!("stairsense-synth-bench-{}", std::process::id()));
     if std::fs::create_dir_all(&dir).is_ok() {
         let path = dir.join("bench.mcap");
-        g.bench_function("dump_30_frames_upstairs_mono8", |b| b.iter(|| synthesize(&cfg, &path).map(|r| r.bytes).unwrap_or(0)));
+        g.bench_function("dump_30_frames_upstairs_mono8", |b| {
+            b.iter(|| synthesize(&cfg, &path).map(|r| r.bytes).unwrap_or(0))
+        });
         std::fs::remove_dir_all(&dir).ok();
     }
     g.finish();

@@ -50,7 +50,10 @@ fn fail(check: &'static str, detail: impl Into<String>) -> ConformanceError {
 }
 
 /// Runs every check against a fresh source from `make`.
-pub fn run<S: FrameSource, F: FnMut() -> S>(mut make: F, exp: &Expectations) -> Result<ConformanceReport, ConformanceError> {
+pub fn run<S: FrameSource, F: FnMut() -> S>(
+    mut make: F,
+    exp: &Expectations,
+) -> Result<ConformanceReport, ConformanceError> {
     // 1. Before start: an error, not a frame, and no panic.
     let mut s = make();
     if s.state() != SourceState::Idle {
@@ -98,7 +101,10 @@ pub fn run<S: FrameSource, F: FnMut() -> S>(mut make: F, exp: &Expectations) -> 
                 return Err(fail("seq rises", format!("{} seq {} after {}", f.meta.stream, f.meta.seq, seq)));
             }
             if f.meta.host_rx_ns < *rx {
-                return Err(fail("capture time rises", format!("{} host_rx_ns {} after {}", f.meta.stream, f.meta.host_rx_ns, rx)));
+                return Err(fail(
+                    "capture time rises",
+                    format!("{} host_rx_ns {} after {}", f.meta.stream, f.meta.host_rx_ns, rx),
+                ));
             }
         }
         last.insert(f.meta.stream, (f.meta.seq, f.meta.host_rx_ns));
@@ -128,7 +134,10 @@ pub fn run<S: FrameSource, F: FnMut() -> S>(mut make: F, exp: &Expectations) -> 
     }
     let stats = s.stats();
     if stats.delivered < report.frames as u64 {
-        return Err(fail("stats count deliveries", format!("stats.delivered {} < {} frames", stats.delivered, report.frames)));
+        return Err(fail(
+            "stats count deliveries",
+            format!("stats.delivered {} < {} frames", stats.delivered, report.frames),
+        ));
     }
     // 4. Frames handed out stay valid after stop.
     s.stop().map_err(|source| ConformanceError::Source { check: "stop", source })?;

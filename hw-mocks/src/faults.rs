@@ -99,7 +99,9 @@ impl FromStr for FaultRule {
             },
         };
         let num = |what: &str| -> Result<usize, FaultSpecError> {
-            arg.ok_or_else(|| err(&format!("needs :{what}")))?.parse().map_err(|_| err(&format!("{what} must be a whole number")))
+            arg.ok_or_else(|| err(&format!("needs :{what}")))?
+                .parse()
+                .map_err(|_| err(&format!("{what} must be a whole number")))
         };
         let dur = || -> Result<u64, FaultSpecError> {
             arg.and_then(parse_duration_ms).ok_or_else(|| err("needs a duration such as :250ms or :2s"))
@@ -131,7 +133,8 @@ impl FromStr for FaultRule {
 impl FaultPlan {
     /// Parses a comma-separated spec. An empty spec is an empty plan.
     pub fn parse(spec: &str, seed: u64) -> Result<Self, FaultSpecError> {
-        let rules = spec.split(',').map(str::trim).filter(|s| !s.is_empty()).map(str::parse).collect::<Result<_, _>>()?;
+        let rules =
+            spec.split(',').map(str::trim).filter(|s| !s.is_empty()).map(str::parse).collect::<Result<_, _>>()?;
         Ok(FaultPlan { rules, seed })
     }
 }
@@ -331,7 +334,10 @@ impl<S: FrameSource> FrameSource for FaultySource<S> {
                 if until > now + timeout {
                     std::thread::sleep(timeout);
                     self.hold = Hold::Stall { frame, until };
-                    return Err(SourceError::Timeout { source_name: self.name.clone(), waited_ms: timeout.as_millis() as u64 });
+                    return Err(SourceError::Timeout {
+                        source_name: self.name.clone(),
+                        waited_ms: timeout.as_millis() as u64,
+                    });
                 }
                 std::thread::sleep(until.saturating_duration_since(now));
                 self.state_override = None;
@@ -384,7 +390,11 @@ mod tests {
 
     #[test]
     fn parses_specs_and_rejects_bad_ones() {
-        let p = FaultPlan::parse("drop@5, truncate%3:100, stall~0.5:250ms, disconnect@9:2s, format@1:mono12, ts-jump@2:10ms", 1).unwrap();
+        let p = FaultPlan::parse(
+            "drop@5, truncate%3:100, stall~0.5:250ms, disconnect@9:2s, format@1:mono12, ts-jump@2:10ms",
+            1,
+        )
+        .unwrap();
         assert_eq!(p.rules.len(), 6);
         assert_eq!(p.rules[0], FaultRule { fault: Fault::Drop, trigger: Trigger::At(5) });
         assert_eq!(p.rules[1].fault, Fault::Truncate { bytes: 100 });

@@ -5,7 +5,9 @@
 use std::time::{Duration, Instant};
 
 use stairsense_drivers::source::SourceStats;
-use stairsense_drivers::{BufferPool, Frame, FrameMeta, FrameSource, MosaicLayout, PixelFormat, SourceError, SourceState, StreamId};
+use stairsense_drivers::{
+    BufferPool, Frame, FrameMeta, FrameSource, MosaicLayout, PixelFormat, SourceError, SourceState, StreamId,
+};
 
 /// Settings of the pattern device.
 #[derive(Debug, Clone)]
@@ -24,7 +26,15 @@ pub struct PatternOptions {
 
 impl Default for PatternOptions {
     fn default() -> Self {
-        PatternOptions { frames: Some(100), pol_width: 256, pol_height: 192, tof_every: 2, period: Duration::from_millis(33), realtime: false, buffers: 16 }
+        PatternOptions {
+            frames: Some(100),
+            pol_width: 256,
+            pol_height: 192,
+            tof_every: 2,
+            period: Duration::from_millis(33),
+            realtime: false,
+            buffers: 16,
+        }
     }
 }
 
@@ -99,14 +109,21 @@ impl FrameSource for PatternSource {
             return Err(SourceError::EndOfStream { source_name: "pattern".into() });
         }
         let period_ns = self.opts.period.as_nanos() as u64;
-        let t_ns = if self.tof_due { self.pol_seq.saturating_sub(1) * period_ns + 1_000_000 } else { self.pol_seq * period_ns };
+        let t_ns = if self.tof_due {
+            self.pol_seq.saturating_sub(1) * period_ns + 1_000_000
+        } else {
+            self.pol_seq * period_ns
+        };
         if self.opts.realtime {
             let due = t0 + Duration::from_nanos(t_ns);
             let now = Instant::now();
             if due > now + timeout {
                 std::thread::sleep(timeout);
                 self.stats.timeouts += 1;
-                return Err(SourceError::Timeout { source_name: "pattern".into(), waited_ms: timeout.as_millis() as u64 });
+                return Err(SourceError::Timeout {
+                    source_name: "pattern".into(),
+                    waited_ms: timeout.as_millis() as u64,
+                });
             }
             std::thread::sleep(due.saturating_duration_since(now));
         }

@@ -146,7 +146,11 @@ impl ReplaySource {
         let thread = std::thread::Builder::new()
             .name("replay-reader".into())
             .spawn(move || read_loop(&reader, &pool, &opts, &tx, &stop2, &name))
-            .map_err(|e| SourceError::Device { source_name: self.name.clone(), operation: "spawn reader thread", detail: e.to_string() })?;
+            .map_err(|e| SourceError::Device {
+                source_name: self.name.clone(),
+                operation: "spawn reader thread",
+                detail: e.to_string(),
+            })?;
         Ok(Running { rx, stop, thread: Some(thread) })
     }
 
@@ -176,7 +180,14 @@ impl ReplaySource {
 }
 
 /// The reader thread: decode, copy into pooled buffers, send.
-fn read_loop(reader: &DumpReader, pool: &BufferPool, opts: &ReplayOptions, tx: &Sender<Item>, stop: &AtomicBool, name: &str) {
+fn read_loop(
+    reader: &DumpReader,
+    pool: &BufferPool,
+    opts: &ReplayOptions,
+    tx: &Sender<Item>,
+    stop: &AtomicBool,
+    name: &str,
+) {
     let span_ns = reader
         .info()
         .streams
@@ -263,7 +274,10 @@ impl FrameSource for ReplaySource {
                 }
                 Err(RecvTimeoutError::Timeout) => {
                     self.stats.timeouts += 1;
-                    return Err(SourceError::Timeout { source_name: self.name.clone(), waited_ms: timeout.as_millis() as u64 });
+                    return Err(SourceError::Timeout {
+                        source_name: self.name.clone(),
+                        waited_ms: timeout.as_millis() as u64,
+                    });
                 }
                 Err(RecvTimeoutError::Disconnected) => {
                     self.state = SourceState::Ended;

@@ -6,7 +6,9 @@ use std::time::{Duration, Instant};
 
 use stairsense_drivers::dump::{DumpReader, DumpRecord, DumpWriter};
 use stairsense_drivers::monitor::{Anomaly, StreamMonitor};
-use stairsense_drivers::{Frame, FrameError, FrameMeta, FrameSource, MosaicLayout, PixelFormat, Rig, SourceError, SourceState, StreamId};
+use stairsense_drivers::{
+    Frame, FrameError, FrameMeta, FrameSource, MosaicLayout, PixelFormat, Rig, SourceError, SourceState, StreamId,
+};
 use stairsense_hw_mocks::conformance::{self, Expectations};
 use stairsense_hw_mocks::faults::{FaultPlan, FaultySource};
 use stairsense_hw_mocks::replay::{ReplayOptions, ReplaySource, ReplayTiming};
@@ -21,9 +23,10 @@ fn sample_dump(name: &str) -> PathBuf {
     let path = dir.join(name);
     let mut w = DumpWriter::create(&path, &Rig::paper_default(false), None).unwrap();
     for seq in 0..FRAMES {
-        for (stream, fmt, width, height, off) in
-            [(StreamId::PolLeft, PixelFormat::Mono8, 64, 48, 0), (StreamId::TofDepth, PixelFormat::Coord3dC16, 32, 24, 1_000_000)]
-        {
+        for (stream, fmt, width, height, off) in [
+            (StreamId::PolLeft, PixelFormat::Mono8, 64, 48, 0),
+            (StreamId::TofDepth, PixelFormat::Coord3dC16, 32, 24, 1_000_000),
+        ] {
             let meta = FrameMeta {
                 stream,
                 seq,
@@ -117,7 +120,8 @@ fn recorded_timing_follows_the_dump_and_step_waits() {
     assert_eq!(frames.len(), 2 * FRAMES as usize);
     assert!(elapsed >= span, "recorded timing took {elapsed:?}, the dump spans {span:?}");
 
-    let mut s = ReplaySource::open(&path, ReplayOptions { timing: ReplayTiming::Step, ..ReplayOptions::default() }).unwrap();
+    let mut s =
+        ReplaySource::open(&path, ReplayOptions { timing: ReplayTiming::Step, ..ReplayOptions::default() }).unwrap();
     let step = s.step_handle();
     s.start().unwrap();
     assert!(matches!(s.next_frame(Duration::from_millis(50)), Err(SourceError::Timeout { .. })));
@@ -130,7 +134,8 @@ fn recorded_timing_follows_the_dump_and_step_waits() {
 #[test]
 fn looping_keeps_seq_and_time_rising() {
     let path = sample_dump("loop.mcap");
-    let mut s = ReplaySource::open(&path, ReplayOptions { looping: true, streams: vec![StreamId::TofDepth], ..fast() }).unwrap();
+    let mut s = ReplaySource::open(&path, ReplayOptions { looping: true, streams: vec![StreamId::TofDepth], ..fast() })
+        .unwrap();
     s.start().unwrap();
     let mut mon = StreamMonitor::default();
     for i in 0..(3 * FRAMES) {
@@ -164,13 +169,17 @@ fn buffers_go_back_only_when_the_last_consumer_drops() {
 }
 
 fn faulty(path: &std::path::Path, spec: &str) -> FaultySource<ReplaySource> {
-    FaultySource::new(ReplaySource::open(path, ReplayOptions { streams: vec![StreamId::PolLeft], ..fast() }).unwrap(), FaultPlan::parse(spec, 9).unwrap())
+    FaultySource::new(
+        ReplaySource::open(path, ReplayOptions { streams: vec![StreamId::PolLeft], ..fast() }).unwrap(),
+        FaultPlan::parse(spec, 9).unwrap(),
+    )
 }
 
 #[test]
 fn each_fault_is_observable() {
     let path = sample_dump("faults.mcap");
-    let (clean, _) = drain(&mut ReplaySource::open(&path, ReplayOptions { streams: vec![StreamId::PolLeft], ..fast() }).unwrap());
+    let (clean, _) =
+        drain(&mut ReplaySource::open(&path, ReplayOptions { streams: vec![StreamId::PolLeft], ..fast() }).unwrap());
     let full = clean[0].data().len();
 
     // Drop: one frame fewer, and the monitor sees the sequence gap.
@@ -183,7 +192,9 @@ fn each_fault_is_observable() {
     assert_eq!(s.stats().dropped, 1);
 
     // Truncated and oversized payloads fail the size check, naming the frame.
-    for (spec, got) in [("truncate@2:100", full - 100), ("oversize@2:64", full + 64), ("oversize@2:100000", full + 100_000)] {
+    for (spec, got) in
+        [("truncate@2:100", full - 100), ("oversize@2:64", full + 64), ("oversize@2:100000", full + 100_000)]
+    {
         let (frames, _) = drain(&mut faulty(&path, spec));
         assert_eq!(frames.len(), FRAMES as usize);
         match frames[2].check() {
@@ -203,10 +214,14 @@ fn each_fault_is_observable() {
     assert_eq!(frames[4].data(), clean[4].data());
 
     // Timestamp jump and reversal: one anomaly each, at the right frame.
-    for (spec, want) in [("ts-jump@5:500ms", Anomaly::TimestampJump { delta_ns: PERIOD_NS + 500_000_000 }), ("ts-reverse@5:100ms", Anomaly::TimestampReversal)] {
+    for (spec, want) in [
+        ("ts-jump@5:500ms", Anomaly::TimestampJump { delta_ns: PERIOD_NS + 500_000_000 }),
+        ("ts-reverse@5:100ms", Anomaly::TimestampReversal),
+    ] {
         let (frames, _) = drain(&mut faulty(&path, spec));
         let mut mon = StreamMonitor::default();
-        let seen: Vec<_> = frames.iter().map(|f| (f.meta.seq, mon.observe(&f.meta))).filter(|(_, a)| a.is_some()).collect();
+        let seen: Vec<_> =
+            frames.iter().map(|f| (f.meta.seq, mon.observe(&f.meta))).filter(|(_, a)| a.is_some()).collect();
         assert_eq!(seen, vec![(5, Some(want))], "{spec}");
     }
 
@@ -245,5 +260,7 @@ fn each_fault_is_observable() {
     // Wrong pixel format: the frame claims Mono12 but carries Mono8 bytes.
     let (frames, _) = drain(&mut faulty(&path, "format@1:mono12"));
     assert_eq!(frames[1].meta.pixel_format, PixelFormat::Mono12);
-    assert!(matches!(frames[1].check(), Err(FrameError::PayloadSize { expected_bytes, .. }) if expected_bytes == 2 * full));
+    assert!(
+        matches!(frames[1].check(), Err(FrameError::PayloadSize { expected_bytes, .. }) if expected_bytes == 2 * full)
+    );
 }

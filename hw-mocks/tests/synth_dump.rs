@@ -85,7 +85,10 @@ fn dump_streams_timestamps_and_truth() {
     for (k, t) in truths.iter().enumerate() {
         assert_eq!(t.frame, k as u64);
         let b = t.bbox_px.unwrap();
-        assert!(b[0] >= -0.5 && b[1] >= -0.5 && b[2] <= 2447.5 && b[3] <= 2047.5 && b[0] < b[2] && b[1] < b[3], "{b:?}");
+        assert!(
+            b[0] >= -0.5 && b[1] >= -0.5 && b[2] <= 2447.5 && b[3] <= 2047.5 && b[0] < b[2] && b[1] < b[3],
+            "{b:?}"
+        );
         assert!(!t.edges_px.is_empty());
         assert_eq!(t.dense, k % 5 == 0);
     }
@@ -116,7 +119,8 @@ fn bad_configs_are_typed_errors() {
     assert!(matches!(e, SynthError::BadParameter { name: "distance_m", .. }), "{e}");
     let e = synthesize(&SynthConfig { frames: 0, ..SynthConfig::default() }, &p).unwrap_err();
     assert!(matches!(e, SynthError::BadParameter { name: "frames", .. }), "{e}");
-    let e = synthesize(&SynthConfig { frames: 1, ..SynthConfig::default() }, &dir.join("no/such/dir.mcap")).unwrap_err();
+    let e =
+        synthesize(&SynthConfig { frames: 1, ..SynthConfig::default() }, &dir.join("no/such/dir.mcap")).unwrap_err();
     assert!(matches!(e, SynthError::Dump(_)), "{e}");
     assert!("stairs".parse::<Scene>().is_err());
     for s in Scene::ALL {

@@ -6,7 +6,14 @@ use stairsense_drivers::PixelFormat;
 use stairsense_hw_mocks::synth::{PolEye, PolRenderer, Scene, SceneModel, SynthConfig};
 
 fn render(fmt: PixelFormat, noise: bool) -> Vec<u8> {
-    let cfg = SynthConfig { scene: Scene::Downstairs, seed: 8, pixel_format: fmt, noise, frames: 3, ..SynthConfig::default() };
+    let cfg = SynthConfig {
+        scene: Scene::Downstairs,
+        seed: 8,
+        pixel_format: fmt,
+        noise,
+        frames: 3,
+        ..SynthConfig::default()
+    };
     let model = SceneModel::build(&cfg).unwrap();
     let pol = PolRenderer::new(&model, PolEye::Left).unwrap();
     let mut raw = vec![0u8; pol.raw_len()];

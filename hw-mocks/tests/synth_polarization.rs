@@ -113,26 +113,42 @@ fn check_noise_free(scene: Scene, seed: u64, format: PixelFormat, layout: Mosaic
             // The truth planes agree with each other at p*.
             let ideal = Decode::from(ref_i);
             let dop_obs = f.truth.dop[p] as f64 * c;
-            assert!((ideal.dop() - dop_obs).abs() < 2e-5 + 1e-4 * dop_obs, "truth planes disagree: {} vs {dop_obs}", ideal.dop());
+            assert!(
+                (ideal.dop() - dop_obs).abs() < 2e-5 + 1e-4 * dop_obs,
+                "truth planes disagree: {} vs {dop_obs}",
+                ideal.dop()
+            );
             assert!((ideal.s0 - f.truth.s0[p] as f64).abs() < 1e-3 * ideal.s0.max(1.0));
             let dec = Decode::from(q);
             let eps = 0.5 + delta;
             let dop_bound = ((8f64.sqrt() + 2.0 * dop_obs) * eps / (ideal.s0 - 2.0 * eps)) * 1.0001 + 1e-7;
             let dop_err = (dec.dop() - dop_obs).abs();
-            assert!(dop_err <= dop_bound, "{scene} {format} cell ({ci},{cj}): DoP {} vs truth {dop_obs}, bound {dop_bound}", dec.dop());
+            assert!(
+                dop_err <= dop_bound,
+                "{scene} {format} cell ({ci},{cj}): DoP {} vs truth {dop_obs}, bound {dop_bound}",
+                dec.dop()
+            );
             worst.0 = worst.0.max(dop_err / dop_bound);
             dop_cells += 1;
             let pol = ideal.pol();
             if pol > 8.0 * 8f64.sqrt() * eps {
                 let aop_bound = 0.5 * (8f64.sqrt() * eps / pol).asin() * 1.0001 + 1e-6;
                 let err = aop_diff(dec.aop(), f.truth.aop[p] as f64);
-                assert!(err <= aop_bound, "{scene} {format} cell ({ci},{cj}): AoP {} vs truth {}, bound {aop_bound}", dec.aop(), f.truth.aop[p]);
+                assert!(
+                    err <= aop_bound,
+                    "{scene} {format} cell ({ci},{cj}): AoP {} vs truth {}, bound {aop_bound}",
+                    dec.aop(),
+                    f.truth.aop[p]
+                );
                 worst.1 = worst.1.max(err / aop_bound);
                 aop_cells += 1;
             }
         }
     }
-    println!("{scene} {format}: {dop_cells} uniform cells, {aop_cells} with AoP; worst error/bound DoP {:.2}, AoP {:.2}", worst.0, worst.1);
+    println!(
+        "{scene} {format}: {dop_cells} uniform cells, {aop_cells} with AoP; worst error/bound DoP {:.2}, AoP {:.2}",
+        worst.0, worst.1
+    );
     (dop_cells, aop_cells)
 }
 
@@ -214,9 +230,10 @@ fn noise_statistics_match_the_model() {
             }
             let (c, s) = (ideal.s1 / pol, ideal.s2 / pol);
             let rho = ideal.dop();
-            let vd = (c * c * (var[0] + var[2]) + s * s * (var[1] + var[3]) + rho * rho * 0.25 * var.iter().sum::<f64>()
-                - rho * (c * (var[0] - var[2]) + s * (var[1] - var[3])))
-                / (ideal.s0 * ideal.s0);
+            let vd =
+                (c * c * (var[0] + var[2]) + s * s * (var[1] + var[3]) + rho * rho * 0.25 * var.iter().sum::<f64>()
+                    - rho * (c * (var[0] - var[2]) + s * (var[1] - var[3])))
+                    / (ideal.s0 * ideal.s0);
             let va = 0.25 * (s * s * (var[0] + var[2]) + c * c * (var[1] + var[3])) / (pol * pol);
             let dec = Decode::from(q);
             let ed = dec.dop() - rho;

@@ -32,7 +32,8 @@ fn replayed_frames_equal_the_renderer_output() {
     let n = (model.rig().tof.width * model.rig().tof.height) as usize;
     let (mut depth, mut ir) = (vec![0u16; n], vec![0u16; n]);
 
-    let mut src = ReplaySource::open(&path, ReplayOptions { timing: ReplayTiming::Fast, ..ReplayOptions::default() }).unwrap();
+    let mut src =
+        ReplaySource::open(&path, ReplayOptions { timing: ReplayTiming::Fast, ..ReplayOptions::default() }).unwrap();
     src.start().unwrap();
     let mut counts = [0u32; 4];
     loop {

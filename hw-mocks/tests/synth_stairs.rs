@@ -16,7 +16,8 @@ fn stair_truth_within_ranges_and_consistent() {
             assert!((3..=8).contains(&n), "{n} steps");
             assert!((750.0..=1500.0).contains(&st.width_mm));
             assert!(st.yaw_deg.abs() <= 10.0);
-            let (rmin, rmax) = st.steps.iter().fold((f64::MAX, f64::MIN), |a, s| (a.0.min(s.riser_mm), a.1.max(s.riser_mm)));
+            let (rmin, rmax) =
+                st.steps.iter().fold((f64::MAX, f64::MIN), |a, s| (a.0.min(s.riser_mm), a.1.max(s.riser_mm)));
             assert!(rmin >= 100.0 && rmax <= 200.0 && rmax - rmin <= 10.0 + 1e-9, "risers {rmin}..{rmax}");
             // Treads between edges (the landing tread excluded).
             let goings: Vec<f64> = match scene {
@@ -67,14 +68,20 @@ fn upstairs_bbox_inside_image_in_every_frame() {
     for k in [0u32, 14, 29] {
         let st = pol.render(k, &mut raw, None, None).unwrap();
         let b = st.stair_bbox_px.unwrap();
-        assert!(b[0] >= -0.5 && b[1] >= -0.5 && b[2] <= w - 0.5 && b[3] <= h - 0.5 && b[0] < b[2] && b[1] < b[3], "frame {k}: {b:?}");
+        assert!(
+            b[0] >= -0.5 && b[1] >= -0.5 && b[2] <= w - 0.5 && b[3] <= h - 0.5 && b[0] < b[2] && b[1] < b[3],
+            "frame {k}: {b:?}"
+        );
         assert!(st.stair_pixels > 100_000, "frame {k}: {} stair pixels", st.stair_pixels);
         let edges = pol.visible_edges(k);
         assert!(!edges.is_empty(), "frame {k}: no visible edge");
         for e in &edges {
             for p in e {
                 // Visible edges lie in the image and inside the stair box (± a pixel).
-                assert!(p[0] >= b[0] - 1.0 && p[0] <= b[2] + 1.0 && p[1] >= b[1] - 1.0 && p[1] <= b[3] + 1.0, "{p:?} outside {b:?}");
+                assert!(
+                    p[0] >= b[0] - 1.0 && p[0] <= b[2] + 1.0 && p[1] >= b[1] - 1.0 && p[1] <= b[3] + 1.0,
+                    "{p:?} outside {b:?}"
+                );
             }
         }
         assert_eq!(st.world_from_cam, model.world_from_pol(k));
@@ -88,7 +95,8 @@ fn upstairs_bbox_inside_image_in_every_frame() {
 fn walking_away_moves_back_from_the_stairs() {
     use stairsense_hw_mocks::synth::{Scene, SceneModel, SynthConfig};
     for away in [false, true] {
-        let cfg = SynthConfig { scene: Scene::Upstairs, frames: 20, seed: 4, walk_away: away, ..SynthConfig::default() };
+        let cfg =
+            SynthConfig { scene: Scene::Upstairs, frames: 20, seed: 4, walk_away: away, ..SynthConfig::default() };
         let model = SceneModel::build(&cfg).unwrap();
         let x: Vec<f64> = (0..20).map(|k| model.world_from_pol(k).translation_mm[0]).collect();
         let moved = x[19] - x[0];

@@ -9,7 +9,15 @@ use stairsense_hw_mocks::synth::{PolEye, PolRenderer, PolTruth, Scene, SceneMode
 
 #[test]
 fn right_camera_disparity_matches_baseline() {
-    let cfg = SynthConfig { scene: Scene::Upstairs, seed: 12, right: true, noise: false, pixel_format: PixelFormat::Mono12, frames: 2, ..SynthConfig::default() };
+    let cfg = SynthConfig {
+        scene: Scene::Upstairs,
+        seed: 12,
+        right: true,
+        noise: false,
+        pixel_format: PixelFormat::Mono12,
+        frames: 2,
+        ..SynthConfig::default()
+    };
     let model = SceneModel::build(&cfg).unwrap();
     let left = PolRenderer::new(&model, PolEye::Left).unwrap();
     let right = PolRenderer::new(&model, PolEye::Right).unwrap();
@@ -55,7 +63,11 @@ fn right_camera_disparity_matches_baseline() {
             // Skip textureless blocks (flat SAD curve).
             let curve: Vec<f64> = (0..200).map(sad).collect();
             let min = curve[best];
-            let med = { let mut c = curve.clone(); c.sort_by(f64::total_cmp); c[100] };
+            let med = {
+                let mut c = curve.clone();
+                c.sort_by(f64::total_cmp);
+                c[100]
+            };
             if med < 3.0 * min + 50.0 {
                 continue;
             }

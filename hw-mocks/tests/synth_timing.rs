@@ -8,7 +8,9 @@ use std::io::Write;
 use std::time::Instant;
 
 use stairsense_drivers::PixelFormat;
-use stairsense_hw_mocks::synth::{synthesize, PolEye, PolRenderer, PolTruth, Scene, SceneModel, SynthConfig, TofRenderer};
+use stairsense_hw_mocks::synth::{
+    synthesize, PolEye, PolRenderer, PolTruth, Scene, SceneModel, SynthConfig, TofRenderer,
+};
 
 /// Process CPU time (user + system), seconds, from /proc/self/stat.
 fn cpu_s() -> f64 {
@@ -113,7 +115,12 @@ fn previews() {
         }
         pgm(&dir.join(format!("{scene}_raw.pgm")), w / 2, h / 2, &img);
         pgm(&dir.join(format!("{scene}_dop.pgm")), w / 2, h / 2, &half(&|i| truth.dop[i] * 255.0 * 4.0));
-        pgm(&dir.join(format!("{scene}_aop.pgm")), w / 2, h / 2, &half(&|i| truth.aop[i] / std::f32::consts::PI * 255.0));
+        pgm(
+            &dir.join(format!("{scene}_aop.pgm")),
+            w / 2,
+            h / 2,
+            &half(&|i| truth.aop[i] / std::f32::consts::PI * 255.0),
+        );
         let tof = TofRenderer::new(&model);
         let (mut d, mut ir) = (vec![0u16; tof.pixels()], vec![0u16; tof.pixels()]);
         tof.render(7.min(model.tof_frames() - 1), &mut d, &mut ir, None).unwrap();
@@ -121,7 +128,13 @@ fn previews() {
         let ii: Vec<u8> = ir.iter().map(|&v| (v as f32 / 4.0).min(255.0) as u8).collect();
         pgm(&dir.join(format!("{scene}_tofdepth.pgm")), 640, 480, &dd);
         pgm(&dir.join(format!("{scene}_tofir.pgm")), 640, 480, &ii);
-        println!("{scene}: bbox {:?} stair px {} sat {} edges {:?}", st.stair_bbox_px, st.stair_pixels, st.saturated_pixels, pol.visible_edges(k));
+        println!(
+            "{scene}: bbox {:?} stair px {} sat {} edges {:?}",
+            st.stair_bbox_px,
+            st.stair_pixels,
+            st.saturated_pixels,
+            pol.visible_edges(k)
+        );
     }
 }
 
@@ -145,7 +158,11 @@ fn writer_only_timing() {
             w.write_frame(&model.pol_meta(StreamId::PolLeft, k), &raw).unwrap();
         }
         w.finish().unwrap();
-        println!("{fmt}: writer only {:.2} s, {} bytes", t.elapsed().as_secs_f64(), std::fs::metadata(&path).unwrap().len());
+        println!(
+            "{fmt}: writer only {:.2} s, {} bytes",
+            t.elapsed().as_secs_f64(),
+            std::fs::metadata(&path).unwrap().len()
+        );
     }
     std::fs::remove_dir_all(&dir).ok();
 }

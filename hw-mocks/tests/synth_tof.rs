@@ -92,7 +92,9 @@ fn wall_depth_errors_match_noise_model() {
                         continue; // multipath bias there is not noise
                     }
                     let sigma = (m.sigma_mm(amp).powi(2) + 1.0 / 12.0).sqrt();
-                    let Some(b) = edges_m.windows(2).position(|w| z >= w[0] * 1000.0 && z < w[1] * 1000.0) else { continue };
+                    let Some(b) = edges_m.windows(2).position(|w| z >= w[0] * 1000.0 && z < w[1] * 1000.0) else {
+                        continue;
+                    };
                     let acc = &mut bins[b];
                     let zs = err / sigma;
                     acc.n += 1.0;
@@ -118,7 +120,9 @@ fn wall_depth_errors_match_noise_model() {
         let rms_sigma = (acc.sigma_sum2 / acc.n).sqrt();
         println!(
             "{}–{} m: {} px, z-score mean {mean:.3} std {std:.3}; rms error {rms_err:.2} mm vs model {rms_sigma:.2} mm",
-            edges_m[b], edges_m[b + 1], acc.n
+            edges_m[b],
+            edges_m[b + 1],
+            acc.n
         );
         assert!(mean.abs() < 0.05, "bin {b}: mean error {mean} σ");
         assert!((0.93..1.07).contains(&std), "bin {b}: error std {std} σ");
@@ -131,7 +135,10 @@ fn wall_depth_errors_match_noise_model() {
     assert!(corner.2 > 500, "too few corner pixels: {}", corner.2);
     let (measured, model_bias) = (corner.0 / corner.2 as f64, corner.1 / corner.2 as f64);
     println!("corner: {} px, mean bias {measured:.2} mm, model {model_bias:.2} mm", corner.2);
-    assert!(model_bias > 2.0 && (measured - model_bias).abs() < 0.15 * model_bias + 0.5, "corner bias {measured} vs {model_bias}");
+    assert!(
+        model_bias > 2.0 && (measured - model_bias).abs() < 0.15 * model_bias + 0.5,
+        "corner bias {measured} vs {model_bias}"
+    );
 }
 
 #[test]

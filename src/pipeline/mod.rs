@@ -151,8 +151,14 @@ struct SourceCell {
     reconnects: AtomicU64,
 }
 
-const STATES: [SourceState; 6] =
-    [SourceState::Idle, SourceState::Streaming, SourceState::Stalled, SourceState::Disconnected, SourceState::Reconnecting, SourceState::Ended];
+const STATES: [SourceState; 6] = [
+    SourceState::Idle,
+    SourceState::Streaming,
+    SourceState::Stalled,
+    SourceState::Disconnected,
+    SourceState::Reconnecting,
+    SourceState::Ended,
+];
 
 fn state_code(s: SourceState) -> u8 {
     STATES.iter().position(|x| *x == s).unwrap_or(0) as u8
@@ -219,8 +225,14 @@ impl PipelineHandle {
     }
 }
 
-fn spawn<T: Send + 'static>(name: &str, f: impl FnOnce() -> T + Send + 'static) -> Result<JoinHandle<T>, PipelineError> {
-    std::thread::Builder::new().name(name.to_string()).spawn(f).map_err(|source| PipelineError::Spawn { name: name.to_string(), source })
+fn spawn<T: Send + 'static>(
+    name: &str,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> Result<JoinHandle<T>, PipelineError> {
+    std::thread::Builder::new()
+        .name(name.to_string())
+        .spawn(f)
+        .map_err(|source| PipelineError::Spawn { name: name.to_string(), source })
 }
 
 impl Pipeline {
@@ -308,7 +320,14 @@ impl Pipeline {
 }
 
 /// Acquisition: pull frames, stamp them, push them over the edge.
-fn acquire(src: &mut dyn FrameSource, index: usize, tx: &Sender<(Frame, u64)>, rx: &Receiver<(Frame, u64)>, sh: &Shared, lossless: bool) {
+fn acquire(
+    src: &mut dyn FrameSource,
+    index: usize,
+    tx: &Sender<(Frame, u64)>,
+    rx: &Receiver<(Frame, u64)>,
+    sh: &Shared,
+    lossless: bool,
+) {
     let cell = &sh.sources[index];
     let mut warned_transient = false;
     loop {
@@ -373,7 +392,13 @@ fn acquire(src: &mut dyn FrameSource, index: usize, tx: &Sender<(Frame, u64)>, r
     let _ = src.stop();
 }
 
-fn pair_stage(rx: &Receiver<(Frame, u64)>, tx: &Sender<(Pair, StageTimes)>, sh: &Shared, tolerance_ns: u64, wait_ns: u64) {
+fn pair_stage(
+    rx: &Receiver<(Frame, u64)>,
+    tx: &Sender<(Pair, StageTimes)>,
+    sh: &Shared,
+    tolerance_ns: u64,
+    wait_ns: u64,
+) {
     let mut pairer = Pairer::new(tolerance_ns);
     // Acquisition times of pending frames, by stream and seq (bounded by the pairer).
     let mut acquired: [(u64, u64); pairing::PENDING * 2] = [(u64::MAX, 0); pairing::PENDING * 2];
@@ -381,7 +406,8 @@ fn pair_stage(rx: &Receiver<(Frame, u64)>, tx: &Sender<(Pair, StageTimes)>, sh: 
     let forward = |pair: Pair, acquired: &[(u64, u64)]| {
         let start = monotonic_ns();
         let acq = acquired.iter().find(|(seq, _)| *seq == pair.pol.meta.seq).map_or(start, |(_, t)| *t);
-        let times = StageTimes { acquired_ns: acq, pairing_start_ns: start, pairing_end_ns: start, ..StageTimes::default() };
+        let times =
+            StageTimes { acquired_ns: acq, pairing_start_ns: start, pairing_end_ns: start, ..StageTimes::default() };
         let _ = tx.send((pair, times));
     };
     // Reused every frame: at most PENDING + 1 pairs per push and PENDING per expiry.
@@ -436,7 +462,13 @@ fn waited(acquired: &[(u64, u64)], f: &Frame, now: u64, wait_ns: u64) -> bool {
     acq + wait_ns <= now
 }
 
-fn polar_stage(rx: &Receiver<(Pair, StageTimes)>, tx: &Sender<(FrameRecord, Option<Frame>)>, sh: &Shared, threads: usize, sink: PolarSinkFactory) {
+fn polar_stage(
+    rx: &Receiver<(Pair, StageTimes)>,
+    tx: &Sender<(FrameRecord, Option<Frame>)>,
+    sh: &Shared,
+    threads: usize,
+    sink: PolarSinkFactory,
+) {
     let mut sink = match sink() {
         Ok(s) => s,
         Err(e) => {
@@ -465,7 +497,8 @@ fn polar_stage(rx: &Receiver<(Pair, StageTimes)>, tx: &Sender<(FrameRecord, Opti
             polar_error: false,
         };
         let result = RawView::from_frame(&meta, pair.pol.data()).and_then(|raw| {
-            let fits = pipe.as_ref().is_some_and(|p| p.config().width == raw.width() && p.config().height == raw.height());
+            let fits =
+                pipe.as_ref().is_some_and(|p| p.config().width == raw.width() && p.config().height == raw.height());
             if !fits {
                 let mut cfg = PolarConfig::all(raw.width(), raw.height(), threads);
                 cfg.bilinear = false;
@@ -551,7 +584,14 @@ fn fill_snapshot(h: &mut HealthSnapshot, sh: &Shared, latencies: &StageLatencies
         h.sources = sh
             .sources
             .iter()
-            .map(|c| SourceHealth { name: c.name.clone(), state: SourceState::Idle, delivered: 0, dropped: 0, timeouts: 0, reconnects: 0 })
+            .map(|c| SourceHealth {
+                name: c.name.clone(),
+                state: SourceState::Idle,
+                delivered: 0,
+                dropped: 0,
+                timeouts: 0,
+                reconnects: 0,
+            })
             .collect();
     }
     for (dst, c) in h.sources.iter_mut().zip(&sh.sources) {
@@ -564,9 +604,14 @@ fn fill_snapshot(h: &mut HealthSnapshot, sh: &Shared, latencies: &StageLatencies
     h.edge_frames = std::array::from_fn(|i| load(&sh.edge_frames[i]));
     h.edge_drops = std::array::from_fn(|i| load(&sh.edge_drops[i]));
     h.bad_frames = load(&sh.bad_frames);
-    h.pairing = PairingStats { paired: load(&sh.paired), unpaired_pol: load(&sh.unpaired_pol), unpaired_tof: load(&sh.unpaired_tof) };
+    h.pairing = PairingStats {
+        paired: load(&sh.paired),
+        unpaired_pol: load(&sh.unpaired_pol),
+        unpaired_tof: load(&sh.unpaired_tof),
+    };
     if h.stages.is_empty() {
-        h.stages = Stage::ALL.iter().filter(|s| **s != Stage::Acquisition).map(|s| (*s, LatencySummary::default())).collect();
+        h.stages =
+            Stage::ALL.iter().filter(|s| **s != Stage::Acquisition).map(|s| (*s, LatencySummary::default())).collect();
     }
     for (stage, summary) in h.stages.iter_mut() {
         *summary = latencies.summary(*stage);

@@ -39,7 +39,12 @@ pub struct Pairer {
 
 impl Pairer {
     pub fn new(tolerance_ns: u64) -> Self {
-        Pairer { tolerance_ns, pol: VecDeque::with_capacity(PENDING), tof: VecDeque::with_capacity(PENDING), stats: PairingStats::default() }
+        Pairer {
+            tolerance_ns,
+            pol: VecDeque::with_capacity(PENDING),
+            tof: VecDeque::with_capacity(PENDING),
+            stats: PairingStats::default(),
+        }
     }
 
     pub fn push_pol(&mut self, f: Frame, out: &mut impl FnMut(Pair)) {

@@ -10,7 +10,10 @@ use serde::Serialize;
 
 use super::schema::{self, FRAME_META_NAME, IMAGE_NAME};
 use super::truth::{DenseTruth, FrameTruth, SceneTruth};
-use super::{DumpError, FORMAT_VERSION, META_FORMAT, META_RIG, META_SCENE, TOPIC_TRUTH_DEPTH, TOPIC_TRUTH_FRAME, TOPIC_TRUTH_NORMALS};
+use super::{
+    DumpError, FORMAT_VERSION, META_FORMAT, META_RIG, META_SCENE, TOPIC_TRUTH_DEPTH, TOPIC_TRUTH_FRAME,
+    TOPIC_TRUTH_NORMALS,
+};
 use crate::frame::{FrameMeta, StreamId};
 use crate::monitor::StreamMonitor;
 use crate::pixel::PixelFormat;
@@ -33,11 +36,24 @@ enum ChannelKind {
 #[derive(Debug)]
 pub enum DumpRecord<'a> {
     /// A raw frame, its bytes borrowed from the reader until the next call.
-    Frame { meta: FrameMeta, data: &'a [u8] },
+    Frame {
+        meta: FrameMeta,
+        data: &'a [u8],
+    },
     Truth(FrameTruth),
     /// Dense truth images: float32 little-endian, depth (1 channel) or normals (3).
-    DenseDepth { frame: u64, width: u32, height: u32, data: &'a [u8] },
-    DenseNormals { frame: u64, width: u32, height: u32, data: &'a [u8] },
+    DenseDepth {
+        frame: u64,
+        width: u32,
+        height: u32,
+        data: &'a [u8],
+    },
+    DenseNormals {
+        frame: u64,
+        width: u32,
+        height: u32,
+        data: &'a [u8],
+    },
 }
 
 /// Per-stream summary gathered by the validating pass at open.
@@ -216,8 +232,16 @@ fn check_chunk_framing(bytes: &[u8]) -> Result<(), (u64, u64, String)> {
             if comp_len == 0 {
                 let Some(records_len) = rd_u64(records_at) else { return Ok(()) };
                 let start = records_at + 8;
-                let Some(stop) = usize::try_from(records_len).ok().and_then(|l| start.checked_add(l)).filter(|s| *s <= end || truncated) else {
-                    return Err((index, at as u64, format!("chunk claims {records_len} bytes of records, more than it holds")));
+                let Some(stop) = usize::try_from(records_len)
+                    .ok()
+                    .and_then(|l| start.checked_add(l))
+                    .filter(|s| *s <= end || truncated)
+                else {
+                    return Err((
+                        index,
+                        at as u64,
+                        format!("chunk claims {records_len} bytes of records, more than it holds"),
+                    ));
                 };
                 let mut inner = start;
                 // Stop where the file ends (truncation is reported later), but
@@ -227,7 +251,11 @@ fn check_chunk_framing(bytes: &[u8]) -> Result<(), (u64, u64, String)> {
                     match inner_len.and_then(|l| (inner + 9).checked_add(l)) {
                         Some(next) if next <= stop => inner = next,
                         _ => {
-                            return Err((index, inner as u64, format!("a record inside the uncompressed chunk at byte {at} overruns the chunk")));
+                            return Err((
+                                index,
+                                inner as u64,
+                                format!("a record inside the uncompressed chunk at byte {at} overruns the chunk"),
+                            ));
                         }
                     }
                 }
@@ -346,7 +374,13 @@ impl<'a> RecordCursor<'a> {
             // Parse only the record types a dump's content lives in. The rest
             // (indexes, statistics, attachments…) is the linear reader's to check,
             // and mcap 0.26 can panic parsing a malformed attachment (found by fuzzing).
-            if !matches!(opcode, mcap::records::op::SCHEMA | mcap::records::op::CHANNEL | mcap::records::op::MESSAGE | mcap::records::op::METADATA) {
+            if !matches!(
+                opcode,
+                mcap::records::op::SCHEMA
+                    | mcap::records::op::CHANNEL
+                    | mcap::records::op::MESSAGE
+                    | mcap::records::op::METADATA
+            ) {
                 continue;
             }
             let rec = match mcap::parse_record(opcode, body) {
@@ -392,7 +426,9 @@ impl<'a> RecordCursor<'a> {
                         })));
                     }
                     let Some(kind) = self.channels.get(&header.channel_id).copied() else {
-                        return Some(Err(self.fail(self.corrupt(format!("message on unknown channel {}", header.channel_id)))));
+                        return Some(Err(
+                            self.fail(self.corrupt(format!("message on unknown channel {}", header.channel_id)))
+                        ));
                     };
                     match kind {
                         ChannelKind::Other => continue,
@@ -404,14 +440,10 @@ impl<'a> RecordCursor<'a> {
                             Err(e) => return Some(Err(self.fail(self.corrupt(format!("{s} frame_meta: {e}"))))),
                         },
                         ChannelKind::TruthFrame => {
-                            return Some(
-                                serde_json::from_slice(&data)
-                                    .map(DumpRecord::Truth)
-                                    .map_err(|e| {
-                                        let e = self.corrupt(format!("/truth/frame: {e}"));
-                                        self.fail(e)
-                                    }),
-                            )
+                            return Some(serde_json::from_slice(&data).map(DumpRecord::Truth).map_err(|e| {
+                                let e = self.corrupt(format!("/truth/frame: {e}"));
+                                self.fail(e)
+                            }))
                         }
                         ChannelKind::Image(_) | ChannelKind::TruthDepth | ChannelKind::TruthNormals => {
                             // Copy into the cursor's reused buffer so the record can outlive
@@ -420,12 +452,12 @@ impl<'a> RecordCursor<'a> {
                             self.scratch.extend_from_slice(&data);
                             let (path, record, offset) = (self.path, self.records, self.fed as u64);
                             let failed = &mut self.failed;
-                            return Some(
-                                decode_payload(kind, &self.scratch, &mut self.pending_meta).map_err(|detail| {
+                            return Some(decode_payload(kind, &self.scratch, &mut self.pending_meta).map_err(
+                                |detail| {
                                     *failed = true;
                                     DumpError::Corrupt { path: path.to_path_buf(), record, offset, detail }
-                                }),
-                            );
+                                },
+                            ));
                         }
                     }
                 }

@@ -10,7 +10,10 @@ use mcap::{Compression, WriteOptions};
 
 use super::schema::{self, CAMERA_INFO_NAME, FRAME_META_NAME, IMAGE_NAME};
 use super::truth::{DenseTruth, FrameTruth, SceneTruth};
-use super::{DumpError, FORMAT_VERSION, META_FORMAT, META_RIG, META_SCENE, TOPIC_TRUTH_DEPTH, TOPIC_TRUTH_FRAME, TOPIC_TRUTH_NORMALS};
+use super::{
+    DumpError, FORMAT_VERSION, META_FORMAT, META_RIG, META_SCENE, TOPIC_TRUTH_DEPTH, TOPIC_TRUTH_FRAME,
+    TOPIC_TRUTH_NORMALS,
+};
 use crate::frame::{FrameMeta, StreamId};
 use crate::rig::{CameraModel, Rig};
 
@@ -57,19 +60,28 @@ impl DumpWriter {
         format.insert("format_version".to_string(), format!("{}.{}", FORMAT_VERSION.0, FORMAT_VERSION.1));
         format.insert("writer".to_string(), "stairsense".to_string());
         mcap.write_metadata(&Metadata { name: META_FORMAT.into(), metadata: format }).map_err(wr)?;
-        let rig_toml = rig.to_toml().map_err(|e| DumpError::Write { path: path.to_path_buf(), detail: e.to_string() })?;
-        mcap.write_metadata(&Metadata { name: META_RIG.into(), metadata: BTreeMap::from([("toml".to_string(), rig_toml)]) })
-            .map_err(wr)?;
+        let rig_toml =
+            rig.to_toml().map_err(|e| DumpError::Write { path: path.to_path_buf(), detail: e.to_string() })?;
+        mcap.write_metadata(&Metadata {
+            name: META_RIG.into(),
+            metadata: BTreeMap::from([("toml".to_string(), rig_toml)]),
+        })
+        .map_err(wr)?;
         if let Some(scene) = scene {
             let json = serde_json::to_string(scene)
                 .map_err(|e| DumpError::Write { path: path.to_path_buf(), detail: e.to_string() })?;
-            mcap.write_metadata(&Metadata { name: META_SCENE.into(), metadata: BTreeMap::from([("json".to_string(), json)]) })
-                .map_err(wr)?;
+            mcap.write_metadata(&Metadata {
+                name: META_SCENE.into(),
+                metadata: BTreeMap::from([("json".to_string(), json)]),
+            })
+            .map_err(wr)?;
         }
         let schemas = Schemas {
             image: mcap.add_schema(IMAGE_NAME, "ros2msg", schema::image_schema().as_bytes()).map_err(wr)?,
             meta: mcap.add_schema(FRAME_META_NAME, "ros2msg", schema::FRAME_META_SCHEMA.as_bytes()).map_err(wr)?,
-            camera_info: mcap.add_schema(CAMERA_INFO_NAME, "ros2msg", schema::camera_info_schema().as_bytes()).map_err(wr)?,
+            camera_info: mcap
+                .add_schema(CAMERA_INFO_NAME, "ros2msg", schema::camera_info_schema().as_bytes())
+                .map_err(wr)?,
         };
         Ok(DumpWriter {
             path: path.to_path_buf(),
@@ -113,8 +125,14 @@ impl DumpWriter {
         }
         let name = stream.name();
         let md = BTreeMap::new();
-        let image = self.mcap.add_channel(self.schemas.image, &format!("/{name}/image_raw"), "cdr", &md).map_err(|e| self.err(e))?;
-        let meta = self.mcap.add_channel(self.schemas.meta, &format!("/{name}/frame_meta"), "cdr", &md).map_err(|e| self.err(e))?;
+        let image = self
+            .mcap
+            .add_channel(self.schemas.image, &format!("/{name}/image_raw"), "cdr", &md)
+            .map_err(|e| self.err(e))?;
+        let meta = self
+            .mcap
+            .add_channel(self.schemas.meta, &format!("/{name}/frame_meta"), "cdr", &md)
+            .map_err(|e| self.err(e))?;
         if let Some(cam) = self.raw_camera(stream) {
             let info = self
                 .mcap
@@ -164,7 +182,10 @@ impl DumpWriter {
                     .mcap
                     .add_schema("stairsense/FrameTruth", "jsonschema", br#"{"type":"object"}"#)
                     .map_err(|e| self.err(e))?;
-                let id = self.mcap.add_channel(schema, TOPIC_TRUTH_FRAME, "json", &BTreeMap::new()).map_err(|e| self.err(e))?;
+                let id = self
+                    .mcap
+                    .add_channel(schema, TOPIC_TRUTH_FRAME, "json", &BTreeMap::new())
+                    .map_err(|e| self.err(e))?;
                 self.truth_frame = Some(id);
                 id
             }
@@ -181,18 +202,42 @@ impl DumpWriter {
             Some(ids) => ids,
             None => {
                 let md = BTreeMap::new();
-                let d = self.mcap.add_channel(self.schemas.image, TOPIC_TRUTH_DEPTH, "cdr", &md).map_err(|e| self.err(e))?;
-                let n = self.mcap.add_channel(self.schemas.image, TOPIC_TRUTH_NORMALS, "cdr", &md).map_err(|e| self.err(e))?;
+                let d = self
+                    .mcap
+                    .add_channel(self.schemas.image, TOPIC_TRUTH_DEPTH, "cdr", &md)
+                    .map_err(|e| self.err(e))?;
+                let n = self
+                    .mcap
+                    .add_channel(self.schemas.image, TOPIC_TRUTH_NORMALS, "cdr", &md)
+                    .map_err(|e| self.err(e))?;
                 self.truth_dense = Some((d, n));
                 (d, n)
             }
         };
         let frame_id = format!("frame:{}", dense.frame);
         let bytes: Vec<u8> = dense.depth_mm.iter().flat_map(|v| v.to_le_bytes()).collect();
-        schema::encode_image(&mut self.scratch, stamp_ns, &frame_id, dense.width, dense.height, "32FC1", dense.width * 4, &bytes);
+        schema::encode_image(
+            &mut self.scratch,
+            stamp_ns,
+            &frame_id,
+            dense.width,
+            dense.height,
+            "32FC1",
+            dense.width * 4,
+            &bytes,
+        );
         self.put(depth, stamp_ns)?;
         let bytes: Vec<u8> = dense.normals.iter().flat_map(|v| v.to_le_bytes()).collect();
-        schema::encode_image(&mut self.scratch, stamp_ns, &frame_id, dense.width, dense.height, "32FC3", dense.width * 12, &bytes);
+        schema::encode_image(
+            &mut self.scratch,
+            stamp_ns,
+            &frame_id,
+            dense.width,
+            dense.height,
+            "32FC3",
+            dense.width * 12,
+            &bytes,
+        );
         self.put(normals, stamp_ns)
     }
 

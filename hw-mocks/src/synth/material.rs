@@ -39,7 +39,12 @@ impl Material {
                 let mut norm = 0.0;
                 let mut f = 1.0 / scale_mm;
                 for o in 0..octaves {
-                    sum += amp * (value_noise(x * f, y * f, seed.wrapping_add(o.wrapping_mul(0x9E37_79B9)).rotate_left(o * 7)) - 0.5);
+                    sum += amp
+                        * (value_noise(
+                            x * f,
+                            y * f,
+                            seed.wrapping_add(o.wrapping_mul(0x9E37_79B9)).rotate_left(o * 7),
+                        ) - 0.5);
                     norm += amp;
                     amp *= 0.55;
                     f *= 3.1;

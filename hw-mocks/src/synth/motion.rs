@@ -142,6 +142,9 @@ impl Timing {
     }
 
     pub fn host_ns(&self, t_s: f64, latency: u64, jitter: u64) -> u64 {
-        self.host_base_ns.saturating_add((t_s * 1e9).round().max(0.0) as u64).saturating_add(latency).saturating_add(jitter)
+        self.host_base_ns
+            .saturating_add((t_s * 1e9).round().max(0.0) as u64)
+            .saturating_add(latency)
+            .saturating_add(jitter)
     }
 }

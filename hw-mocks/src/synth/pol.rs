@@ -217,7 +217,12 @@ impl Ctx<'_> {
                     mu[i] = self.ke * (s.s0 + self.contrast * (s.s1 * ca + s.s2 * sa));
                     if s.stair {
                         stats.stair += 1;
-                        stats.bbox = [stats.bbox[0].min(col), stats.bbox[1].min(row), stats.bbox[2].max(col), stats.bbox[3].max(row)];
+                        stats.bbox = [
+                            stats.bbox[0].min(col),
+                            stats.bbox[1].min(row),
+                            stats.bbox[2].max(col),
+                            stats.bbox[3].max(row),
+                        ];
                     }
                     if let Some(tb) = truth.as_mut() {
                         let scale = self.ke * self.inv_k;
@@ -248,7 +253,8 @@ impl Ctx<'_> {
         }
         // Sensor: shot + read noise, quantisation, packing; row-major so the
         // noise stream does not depend on the tiling.
-        let mut rng = self.noise.then(|| stream(self.seed, Purpose::PolNoise, self.stream, self.frame, out_band_key(row0)));
+        let mut rng =
+            self.noise.then(|| stream(self.seed, Purpose::PolNoise, self.stream, self.frame, out_band_key(row0)));
         let row_bytes = self.format.row_bytes(w as u32) as usize;
         let mut dn = vec![0u16; w];
         for r in 0..rows {

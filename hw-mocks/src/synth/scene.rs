@@ -112,11 +112,8 @@ fn materials(rng: &mut ChaCha8Rng, scene: Scene) -> Vec<Material> {
     let riser = Material::matte("riser", noise(0.8, 0.03, 150.0, 1, seed()), n);
     let wall = Material::matte("wall", noise(0.72, 0.04, 200.0, 2, seed()), n);
     let plate = Material::matte("plate", noise(0.65, 0.08, 80.0, 2, seed()), n);
-    let board = Material::matte(
-        "board",
-        Albedo::Checker { square_mm: 10.0, nx: 12, ny: 9, dark: 0.06, light: 0.85 },
-        n,
-    );
+    let board =
+        Material::matte("board", Albedo::Checker { square_mm: 10.0, nx: 12, ny: 9, dark: 0.06, light: 0.85 }, n);
     let board_side = Material::matte("board_side", noise(0.5, 0.05, 100.0, 1, seed()), n);
     let ramp = Material::matte("ramp", noise(0.5, 0.2, 50.0, 3, seed()), n);
     let curb = Material::matte("curb", noise(0.62, 0.15, 40.0, 3, seed()), n);
@@ -239,7 +236,8 @@ fn build_upstairs(rng: &mut ChaCha8Rng, dist_mm: f64) -> Built {
         b.materials[1] = M_RISER;
         boxes.push(b);
         if f.nosings[k] > 0.5 {
-            let mut nb = BoxPrim::new([edges[k], -hw, zs[k] - NOSE_THICK_MM], [riser_s, hw, zs[k]], M_TREAD, M_TREAD, true);
+            let mut nb =
+                BoxPrim::new([edges[k], -hw, zs[k] - NOSE_THICK_MM], [riser_s, hw, zs[k]], M_TREAD, M_TREAD, true);
             nb.materials[4] = M_RISER;
             boxes.push(nb);
         }
@@ -254,7 +252,13 @@ fn build_upstairs(rng: &mut ChaCha8Rng, dist_mm: f64) -> Built {
     let land_end = e_last + landing;
     boxes.push(BoxPrim::new([e_last + f.nominal[1], -hw, -50.0], [land_end, hw, top], M_RISER, M_FLOOR, false));
     let wall_hw = hw + 1500.0;
-    boxes.push(BoxPrim::new([land_end, -wall_hw, -50.0], [land_end + 200.0, wall_hw, top + 2600.0], M_WALL, M_WALL, false));
+    boxes.push(BoxPrim::new(
+        [land_end, -wall_hw, -50.0],
+        [land_end + 200.0, wall_hw, top + 2600.0],
+        M_WALL,
+        M_WALL,
+        false,
+    ));
     concave.push(concave_line(&flight, land_end, hw, top, half_pi));
     if walls {
         for side in [-1.0, 1.0] {
@@ -305,11 +309,23 @@ fn build_downstairs(rng: &mut ChaCha8Rng, dist_mm: f64) -> Built {
     for k in 0..f.n {
         // The tread at z_k runs from the riser above (or the landing) to riser k.
         let start = if k == 0 { -behind } else { rs[k - 1] };
-        let mut b = BoxPrim::new([start, -hw, deep], [rs[k], hw, zs[k]], M_RISER, if k == 0 { M_FLOOR } else { M_TREAD }, k > 0);
+        let mut b = BoxPrim::new(
+            [start, -hw, deep],
+            [rs[k], hw, zs[k]],
+            M_RISER,
+            if k == 0 { M_FLOOR } else { M_TREAD },
+            k > 0,
+        );
         b.materials[0] = M_RISER;
         boxes.push(b);
         if f.nosings[k] > 0.5 {
-            let mut nb = BoxPrim::new([rs[k], -hw, zs[k] - NOSE_THICK_MM], [es[k], hw, zs[k]], M_TREAD, if k == 0 { M_FLOOR } else { M_TREAD }, true);
+            let mut nb = BoxPrim::new(
+                [rs[k], -hw, zs[k] - NOSE_THICK_MM],
+                [es[k], hw, zs[k]],
+                M_TREAD,
+                if k == 0 { M_FLOOR } else { M_TREAD },
+                true,
+            );
             nb.materials[4] = M_RISER;
             boxes.push(nb);
         }
@@ -322,8 +338,20 @@ fn build_downstairs(rng: &mut ChaCha8Rng, dist_mm: f64) -> Built {
     let last = rs[f.n - 1];
     let far_wall = last + 2500.0;
     // Lower floor, the wall at its far end, and the stairwell's side walls.
-    boxes.push(BoxPrim::new([last, -hw - 1500.0, bottom - 1000.0], [far_wall, hw + 1500.0, bottom], M_FLOOR, M_FLOOR, false));
-    boxes.push(BoxPrim::new([far_wall, -hw - 1500.0, bottom - 50.0], [far_wall + 200.0, hw + 1500.0, 2600.0], M_WALL, M_WALL, false));
+    boxes.push(BoxPrim::new(
+        [last, -hw - 1500.0, bottom - 1000.0],
+        [far_wall, hw + 1500.0, bottom],
+        M_FLOOR,
+        M_FLOOR,
+        false,
+    ));
+    boxes.push(BoxPrim::new(
+        [far_wall, -hw - 1500.0, bottom - 50.0],
+        [far_wall + 200.0, hw + 1500.0, 2600.0],
+        M_WALL,
+        M_WALL,
+        false,
+    ));
     for side in [-1.0, 1.0] {
         let (y0, y1) = if side > 0.0 { (hw, hw + 150.0) } else { (-hw - 150.0, -hw) };
         boxes.push(BoxPrim::new([-behind, y0, bottom - 50.0], [far_wall, y1, 2600.0], M_WALL, M_WALL, false));
@@ -352,7 +380,13 @@ fn build_curb(rng: &mut ChaCha8Rng, dist_mm: f64) -> Built {
     let t = yaw_transform(yaw_deg.to_radians(), [0.0, 0.0, 0.0]);
     let boxes = vec![
         BoxPrim::new([dist_mm, -hw, -50.0], [dist_mm + depth, hw, riser], M_CURB, M_SIDEWALK, true),
-        BoxPrim::new([dist_mm + depth, -hw - 2000.0, -50.0], [dist_mm + depth + 200.0, hw + 2000.0, riser + 2600.0], M_WALL, M_WALL, false),
+        BoxPrim::new(
+            [dist_mm + depth, -hw - 2000.0, -50.0],
+            [dist_mm + depth + 200.0, hw + 2000.0, riser + 2600.0],
+            M_WALL,
+            M_WALL,
+            false,
+        ),
     ];
     let concave = vec![
         concave_line(&t, dist_mm, hw, 0.0, std::f64::consts::FRAC_PI_2),
@@ -405,7 +439,8 @@ fn build_ramp(rng: &mut ChaCha8Rng, dist_mm: f64) -> Built {
     let flight = yaw_transform(yaw_deg.to_radians(), [0.0, 0.0, 0.0]);
     // The ramp's own frame: x up the slope from the foot line, z its surface normal.
     let (s, c) = a.sin_cos();
-    let tilt = Transform { rotation: [[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]], translation_mm: [dist_mm, 0.0, 0.0] };
+    let tilt =
+        Transform { rotation: [[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]], translation_mm: [dist_mm, 0.0, 0.0] };
     let ramp_frame = flight.compose(&tilt);
     let slope = run / c;
     let mut geometry = Geometry::default();
@@ -416,7 +451,13 @@ fn build_ramp(rng: &mut ChaCha8Rng, dist_mm: f64) -> Built {
         flight,
         vec![
             BoxPrim::new([dist_mm + run, -hw, -50.0], [top_end, hw, rise], M_RAMP, M_FLOOR, false),
-            BoxPrim::new([top_end, -hw - 2000.0, -50.0], [top_end + 200.0, hw + 2000.0, rise + 2600.0], M_WALL, M_WALL, false),
+            BoxPrim::new(
+                [top_end, -hw - 2000.0, -50.0],
+                [top_end + 200.0, hw + 2000.0, rise + 2600.0],
+                M_WALL,
+                M_WALL,
+                false,
+            ),
         ],
     );
     let concave = vec![concave_line(&flight, dist_mm, hw, 0.0, std::f64::consts::PI - a)];
@@ -447,7 +488,8 @@ fn build_vplate(rng: &mut ChaCha8Rng, seed: u64, dist_mm: f64) -> Built {
         let uz = super::motion::cross(ux, uy);
         let rot = [[ux[0], uy[0], uz[0]], [ux[1], uy[1], uz[1]], [ux[2], uy[2], uz[2]]];
         let t = Transform { rotation: rot, translation_mm: apex };
-        let mut b = BoxPrim::new([0.0, 0.0, -plate_h / 2.0], [plate_len, thick, plate_h / 2.0], M_PLATE, M_PLATE, false);
+        let mut b =
+            BoxPrim::new([0.0, 0.0, -plate_h / 2.0], [plate_len, thick, plate_h / 2.0], M_PLATE, M_PLATE, false);
         b.materials = [M_PLATE; 6];
         geometry.add(t, vec![b]);
         normals.push(inner);
@@ -506,7 +548,10 @@ fn build_checkerboard(seed: u64, frames: u32, dist_mm: f64, cam: &CameraModel) -
         let d = u(&mut rng, 0.8, 1.3) * dist_mm;
         let rot = mat_mul(
             &cam_pose.rotation,
-            &mat_mul(&mat_mul(&rot_x(u(&mut rng, -30.0, 30.0).to_radians()), &rot_y(u(&mut rng, -30.0, 30.0).to_radians())), &rot_z(u(&mut rng, -20.0, 20.0).to_radians())),
+            &mat_mul(
+                &mat_mul(&rot_x(u(&mut rng, -30.0, 30.0).to_radians()), &rot_y(u(&mut rng, -30.0, 30.0).to_radians())),
+                &rot_z(u(&mut rng, -20.0, 20.0).to_radians()),
+            ),
         );
         let half_w = d * (cam.width as f64 / 2.0) / cam.fx;
         let half_h = d * (cam.height as f64 / 2.0) / cam.fy;
@@ -529,9 +574,16 @@ fn build_checkerboard(seed: u64, frames: u32, dist_mm: f64, cam: &CameraModel) -
     geometry.add(Transform::IDENTITY, vec![floor_box(0.0)]);
     geometry.add(
         Transform::IDENTITY,
-        vec![BoxPrim::new([dist_mm * 1.3 + 800.0, -4000.0, -50.0], [dist_mm * 1.3 + 1000.0, 4000.0, 2800.0], M_WALL, M_WALL, false)],
+        vec![BoxPrim::new(
+            [dist_mm * 1.3 + 800.0, -4000.0, -50.0],
+            [dist_mm * 1.3 + 1000.0, 4000.0, 2800.0],
+            M_WALL,
+            M_WALL,
+            false,
+        )],
     );
-    let mut b = BoxPrim::new([-margin, -margin, 0.0], [bw + margin, bh + margin, thick], M_BOARD_SIDE, M_BOARD_SIDE, false);
+    let mut b =
+        BoxPrim::new([-margin, -margin, 0.0], [bw + margin, bh + margin, thick], M_BOARD_SIDE, M_BOARD_SIDE, false);
     b.materials[4] = M_BOARD;
     let g = geometry.add(poses.first().copied().unwrap_or(Transform::IDENTITY), vec![b]);
     geometry.moving = Some((g, poses));

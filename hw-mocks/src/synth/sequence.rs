@@ -148,7 +148,9 @@ pub fn synthesize(cfg: &SynthConfig, out: &Path) -> Result<SynthReport, SynthErr
     });
     result?;
     let bytes = std::fs::metadata(out)
-        .map_err(|source| SynthError::Dump(stairsense_drivers::dump::DumpError::Io { path: out.to_path_buf(), source }))?
+        .map_err(|source| {
+            SynthError::Dump(stairsense_drivers::dump::DumpError::Io { path: out.to_path_buf(), source })
+        })?
         .len();
     Ok(SynthReport {
         frames: cfg.frames,

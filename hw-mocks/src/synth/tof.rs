@@ -93,7 +93,13 @@ impl<'m> TofRenderer<'m> {
 
     /// Renders TOF frame `j` into `depth` and `ir` (640×480 each, row-major)
     /// and, when given, its truth. Returns the TOF pose used.
-    pub fn render(&self, j: u32, depth: &mut [u16], ir: &mut [u16], truth: Option<&mut TofTruth>) -> Result<Transform, SynthError> {
+    pub fn render(
+        &self,
+        j: u32,
+        depth: &mut [u16],
+        ir: &mut [u16],
+        truth: Option<&mut TofTruth>,
+    ) -> Result<Transform, SynthError> {
         let n = self.pixels();
         for (name, len) in [("depth", depth.len()), ("ir", ir.len())] {
             if len != n {
@@ -170,12 +176,8 @@ impl<'m> TofRenderer<'m> {
                 .collect(),
             None => (0..h.div_ceil(TOF_BAND_ROWS)).map(|_| None).collect(),
         };
-        depth
-            .par_chunks_mut(band)
-            .zip(ir.par_chunks_mut(band))
-            .zip(tchunks.par_iter_mut())
-            .enumerate()
-            .for_each(|(bi, ((dch, ich), tch))| {
+        depth.par_chunks_mut(band).zip(ir.par_chunks_mut(band)).zip(tchunks.par_iter_mut()).enumerate().for_each(
+            |(bi, ((dch, ich), tch))| {
                 let mut rng = stream(seed, Purpose::TofNoise, j as u64, bi as u64, 0);
                 for (k, (dout, iout)) in dch.iter_mut().zip(ich.iter_mut()).enumerate() {
                     let idx = bi * band + k;
@@ -255,7 +257,8 @@ impl<'m> TofRenderer<'m> {
                         t.5[k] = flags;
                     }
                 }
-            });
+            },
+        );
         Ok(pose)
     }
 }
