@@ -26,3 +26,7 @@ done
 "$bin" inspect --json "$tmp/right.mcap" > "$tmp/right.json"
 .venv/bin/python tests/python/read_dump.py "$tmp/right.mcap" "$tmp/right.json"
 echo "python reader: passed"
+
+# The service: unit hardening (systemd-analyze), udev rules, and the Debian package.
+bash scripts/check-service.sh
+STAIRSENSE_DEB_PROFILE=ci bash packaging/check-deb.sh

@@ -306,10 +306,13 @@ fn pipeline_options(cfg: &Config) -> PipelineOptions {
 fn run_cmd(a: RunArgs) -> Result<()> {
     let cfg = Config::load(&a.config)?;
     let Some(dump) = cfg.sensors.replay.clone() else {
-        anyhow::bail!(
-            "{}: no frame source: this build has no camera drivers yet; set `sensors.replay` to a dump",
-            a.config.display()
-        );
+        // A config without a usable source is a config error (exit 2: systemd does not restart).
+        return Err(ConfigError::Invalid {
+            path: a.config.clone(),
+            key: "sensors.replay".into(),
+            reason: "no frame source: this build has no camera drivers yet; allowed: a path to a dump".into(),
+        }
+        .into());
     };
     let opts = ReplayOptions {
         timing: ReplayTiming::Recorded,
