@@ -479,6 +479,7 @@ fn polar_stage(
     };
     let mut pipe: Option<PolarPipeline> = None;
     let mut warned_sink = false;
+    let mut layout_checked = false;
     let mut tof_scratch: Vec<u16> = Vec::new();
     while let Ok((pair, mut times)) = rx.recv() {
         times.polar_start_ns = monotonic_ns();
@@ -497,6 +498,20 @@ fn polar_stage(
             polar_error: false,
         };
         let result = RawView::from_frame(&meta, pair.pol.data()).and_then(|raw| {
+            if !layout_checked {
+                // Once, on the first good frame: does the data agree with the configured layout?
+                layout_checked = true;
+                match crate::polar::check_layout(&raw, raw.layout()) {
+                    Ok(report) => match report.warning() {
+                        Some(w) => {
+                            tracing::warn!(stream = %meta.stream, "{w}");
+                            sh.error(w);
+                        }
+                        None => tracing::info!(stream = %meta.stream, verdict = ?report.verdict, "mosaic layout self-check"),
+                    },
+                    Err(e) => tracing::warn!(stream = %meta.stream, error = %e, "mosaic layout self-check failed"),
+                }
+            }
             let fits =
                 pipe.as_ref().is_some_and(|p| p.config().width == raw.width() && p.config().height == raw.height());
             if !fits {
