@@ -282,7 +282,10 @@ impl Pipeline {
         drop(edge_tx);
         let mut stages = Vec::new();
         {
-            let (sh, tol, wait) = (shared.clone(), opts.pair_tolerance_ns, opts.pair_wait_ns);
+            // Lossless (deterministic) replay pairs by capture time alone: a wall-clock
+            // expiry would make the pairing depend on machine load.
+            let wait = if opts.lossless { u64::MAX / 4 } else { opts.pair_wait_ns };
+            let (sh, tol) = (shared.clone(), opts.pair_tolerance_ns);
             stages.push(spawn("pairing", move || pair_stage(&edge_rx, &polar_tx, &sh, tol, wait))?);
         }
         {
@@ -414,7 +417,7 @@ fn pair_stage(
     let mut out: Vec<Pair> = Vec::with_capacity(2 * pairing::PENDING + 2);
     loop {
         // Wake when the oldest pending frame has waited long enough, or for the next frame.
-        let received = rx.recv_timeout(Duration::from_nanos(wait_ns.max(1_000_000)));
+        let received = rx.recv_timeout(Duration::from_nanos(wait_ns.clamp(1_000_000, 50_000_000)));
         let now = monotonic_ns();
         let mut emit = |p: Pair| out.push(p);
         let (frame, acquired_ns) = match received {
@@ -459,7 +462,7 @@ fn pair_stage(
 /// Whether a pending polarization frame has waited `wait_ns` since acquisition.
 fn waited(acquired: &[(u64, u64)], f: &Frame, now: u64, wait_ns: u64) -> bool {
     let acq = acquired.iter().find(|(seq, _)| *seq == f.meta.seq).map_or(0, |(_, t)| *t);
-    acq + wait_ns <= now
+    acq.saturating_add(wait_ns) <= now
 }
 
 fn polar_stage(

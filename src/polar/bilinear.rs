@@ -319,8 +319,14 @@ mod avx512_u8 {
         let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.999_977_26));
         let r = _mm512_mul_ps(p, a);
         let zero = _mm512_setzero_ps();
-        let r = _mm512_mask_sub_ps(r, _mm512_cmp_ps_mask::<_CMP_GT_OQ>(ay, ax), _mm512_set1_ps(std::f32::consts::FRAC_PI_2), r);
-        let r = _mm512_mask_sub_ps(r, _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s1, zero), _mm512_set1_ps(std::f32::consts::PI), r);
+        let r = _mm512_mask_sub_ps(
+            r,
+            _mm512_cmp_ps_mask::<_CMP_GT_OQ>(ay, ax),
+            _mm512_set1_ps(std::f32::consts::FRAC_PI_2),
+            r,
+        );
+        let r =
+            _mm512_mask_sub_ps(r, _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s1, zero), _mm512_set1_ps(std::f32::consts::PI), r);
         // −r by flipping the sign bit (as `-r` does, −0 included).
         let neg = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s2, zero);
         let r = _mm512_castsi512_ps(_mm512_mask_xor_epi32(
@@ -330,7 +336,8 @@ mod avx512_u8 {
             _mm512_set1_epi32(i32::MIN),
         ));
         let h = _mm512_mul_ps(half, r);
-        let h = _mm512_mask_add_ps(h, _mm512_cmp_ps_mask::<_CMP_LT_OQ>(h, zero), h, _mm512_set1_ps(std::f32::consts::PI));
+        let h =
+            _mm512_mask_add_ps(h, _mm512_cmp_ps_mask::<_CMP_LT_OQ>(h, zero), h, _mm512_set1_ps(std::f32::consts::PI));
         let aop = _mm512_min_ps(h, _mm512_set1_ps(PI_BELOW));
         let int = _mm512_mul_ps(s0, half);
         let kd = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(int, _mm512_set1_ps(dark));
@@ -414,7 +421,15 @@ mod avx512_u8 {
     /// # Safety
     /// Only call on a CPU with AVX-512 F/BW/VL and FMA.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
-    pub(super) unsafe fn row(u: &[u8], m: &[u8], d: &[u8], w: usize, kinds: [usize; 4], c: &RowConsts, out: &mut RowOut<'_>) {
+    pub(super) unsafe fn row(
+        u: &[u8],
+        m: &[u8],
+        d: &[u8],
+        w: usize,
+        kinds: [usize; 4],
+        c: &RowConsts,
+        out: &mut RowOut<'_>,
+    ) {
         assert!(w >= STEP + 2 && w % 2 == 0);
         assert!(u.len() >= w && m.len() >= w && d.len() >= w);
         assert!(out.int.len() >= w && out.dop.len() >= w && out.aop.len() >= w && out.mask.len() >= w);
