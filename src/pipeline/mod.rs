@@ -510,7 +510,9 @@ fn polar_stage(
                             tracing::warn!(stream = %meta.stream, "{w}");
                             sh.error(w);
                         }
-                        None => tracing::info!(stream = %meta.stream, verdict = ?report.verdict, "mosaic layout self-check"),
+                        None => {
+                            tracing::info!(stream = %meta.stream, verdict = ?report.verdict, "mosaic layout self-check")
+                        }
                     },
                     Err(e) => tracing::warn!(stream = %meta.stream, error = %e, "mosaic layout self-check failed"),
                 }
