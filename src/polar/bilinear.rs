@@ -257,7 +257,7 @@ mod avx512_u8 {
                 }
             }
             let s = v.saturated;
-            let thr = if !(s <= 255.0) {
+            let thr = if s.is_nan() || s > 255.0 {
                 256
             } else if s <= 0.0 {
                 0
@@ -430,7 +430,7 @@ mod avx512_u8 {
         c: &RowConsts,
         out: &mut RowOut<'_>,
     ) {
-        assert!(w >= STEP + 2 && w % 2 == 0);
+        assert!(w >= STEP + 2 && w.is_multiple_of(2));
         assert!(u.len() >= w && m.len() >= w && d.len() >= w);
         assert!(out.int.len() >= w && out.dop.len() >= w && out.aop.len() >= w && out.mask.len() >= w);
         if let Some(a) = out.angles.as_ref() {
