@@ -10,7 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::kernel::{arr, fmax, pattern, simd_dispatch, Band, Px, RowOut, ISA_AVX512, LANES};
+use super::kernel::{arr, fmax, pattern, simd_dispatch, Band, Px, RowOut, LANES};
 use super::planes::Validity;
 
 /// How neighbour means are rounded.
@@ -44,7 +44,7 @@ fn band_generic<P: Px, const ISA: u8>(
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if ISA == ISA_AVX512 && round == Rounding::OpenCv && w >= avx512_u8::STEP + 2 {
+    if ISA == super::kernel::ISA_AVX512 && round == Rounding::OpenCv && w >= avx512_u8::STEP + 2 {
         if let Some(src) = P::as_u8(src) {
             for r in 0..band.rows(w) {
                 let yc = (band.y0 + r).clamp(1, h - 2);
@@ -59,7 +59,7 @@ fn band_generic<P: Px, const ISA: u8>(
                 let mut out = band.row(r, w);
                 // SAFETY: ISA_AVX512 is only instantiated inside the AVX-512
                 // F/BW/VL + FMA clone of `simd_dispatch`.
-                unsafe { avx512_u8::row(u, m, d, w, kinds, &c, &mut out) };
+                unsafe { avx512_u8::row(u, m, d, w, &c, &mut out) };
             }
             return;
         }
@@ -133,8 +133,9 @@ fn row<P: Px, const CV: bool, const ISA: u8>(
 
 /// Neighbour kinds [C, H, V, D] and the 3×3 peak of N pixels with OpenCV
 /// rounding: floor of the rounded-up mean, exact in f32 for integer codes
-/// (an integer-lane version measured 2.6× slower: the u32→f32 conversions
-/// and widening cost more than the float rounding).
+/// (an integer-lane version on u32 lanes measured 2.6× slower: the u32→f32
+/// conversions and widening cost more than the float rounding; Mono8 on
+/// AVX-512 takes `avx512_u8` instead, u16 lanes, 32 pixels a step).
 /// `u`, `m`, `d` are the rows above, at and below, from column x−1.
 #[inline(always)]
 fn kinds_opencv<P: Px, const N: usize>(u: &[P], m: &[P], d: &[P]) -> ([[f32; N]; 4], [f32; N]) {
@@ -211,6 +212,10 @@ fn chunk<P: Px, const N: usize, const PHASE: usize, const CV: bool, const ISA: u
 /// those three values are converted to f32; the float products then follow
 /// `products_s` operation for operation, so the output is bit-identical to
 /// the generic AVX-512 clone (and the angle images to OpenCV).
+///
+/// Non-temporal stores (steps aligned to the planes, no read for ownership)
+/// measured slower on one thread (5.8 vs 5.1 ms on the 2448×2048 frame) and
+/// no faster on two, so the stores are plain.
 #[cfg(target_arch = "x86_64")]
 mod avx512_u8 {
     use std::arch::x86_64::*;
@@ -222,40 +227,57 @@ mod avx512_u8 {
     /// Pixels per step.
     pub(super) const STEP: usize = 32;
 
-    /// Per-row constants: lane masks of the (s1, s2) pattern for a step
-    /// starting at an odd column (lane j has column parity (1 + j) & 1).
-    pub(super) struct RowConsts {
+    /// Lane masks of a step starting at an odd column (lane j has column
+    /// parity (1 + j) & 1): the (s1, s2) pattern and the lanes at odd columns.
+    #[derive(Clone, Copy)]
+    struct Lanes {
         sel1: u32,
         neg1: u32,
         sel2: u32,
         neg2: u32,
-        /// Peak threshold: a pixel is saturated when its peak code ≥ this
-        /// (≡ peak ≥ `v.saturated` for integer peaks in 0..=255).
+        odd: u32,
+    }
+
+    impl Lanes {
+        fn new(kinds: [usize; 4]) -> Self {
+            let mut l = Lanes { sel1: 0, neg1: 0, sel2: 0, neg2: 0, odd: 0 };
+            let even = coef(kinds);
+            let odd = coef(kinds.map(|k| k ^ 1));
+            for j in 0..STEP {
+                let parity = (1 + j) & 1;
+                let c = if parity == 0 { even } else { odd };
+                let bit = 1u32 << j;
+                let set = |m: &mut u32, b: bool| {
+                    if b {
+                        *m |= bit;
+                    }
+                };
+                set(&mut l.sel1, c[1] != 0.0);
+                set(&mut l.neg1, c[0] + c[1] < 0.0);
+                set(&mut l.sel2, c[3] != 0.0);
+                set(&mut l.neg2, c[2] + c[3] < 0.0);
+                set(&mut l.odd, parity == 1);
+            }
+            l
+        }
+    }
+
+    /// Per-row constants.
+    pub(super) struct RowConsts {
+        /// `kinds` as in `band_generic`.
+        kinds: [usize; 4],
+        lanes: Lanes,
+        /// A pixel is saturated when its peak code ≥ this (≡ peak ≥
+        /// `v.saturated` for integer peaks in 0..=255).
         thr: u16,
-        dark: f32,
+        /// A pixel is dark when s0·2 = C+H+V+D (an integer in 0..=1020) is
+        /// < this: intensity = (C+H+V+D)/4 < `v.dark` exactly (scalings by 4
+        /// are exact in f32; NaN never, +inf always).
+        dark: u16,
     }
 
     impl RowConsts {
         pub(super) fn new(kinds: [usize; 4], v: &Validity) -> Self {
-            let (mut sel1, mut neg1, mut sel2, mut neg2) = (0u32, 0u32, 0u32, 0u32);
-            let even = coef(kinds);
-            let odd = coef(kinds.map(|k| k ^ 1));
-            for j in 0..STEP {
-                let c = if (1 + j) & 1 == 0 { even } else { odd };
-                let bit = 1u32 << j;
-                if c[1] != 0.0 {
-                    sel1 |= bit;
-                }
-                if c[0] + c[1] < 0.0 {
-                    neg1 |= bit;
-                }
-                if c[3] != 0.0 {
-                    sel2 |= bit;
-                }
-                if c[2] + c[3] < 0.0 {
-                    neg2 |= bit;
-                }
-            }
             let s = v.saturated;
             let thr = if s.is_nan() || s > 255.0 {
                 256
@@ -264,7 +286,15 @@ mod avx512_u8 {
             } else {
                 s.ceil() as u16
             };
-            RowConsts { sel1, neg1, sel2, neg2, thr, dark: v.dark }
+            let d4 = 4.0 * v.dark;
+            let dark = if d4.is_nan() || d4 <= 0.0 {
+                0
+            } else if d4 > 1020.0 {
+                1021
+            } else {
+                d4.ceil() as u16
+            };
+            RowConsts { kinds, lanes: Lanes::new(kinds), thr, dark }
         }
     }
 
@@ -285,11 +315,25 @@ mod avx512_u8 {
         _mm512_cvtepi32_ps(x)
     }
 
-    /// Products of 16 pixels from s0·2, s1, s2 (f32), as `products_s`.
-    /// Returns (intensity, dop, aop, dark mask).
+    /// 16 floats to `p`.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
-    fn products16(sum: __m512, s1: __m512, s2: __m512, dark: f32) -> (__m512, __m512, __m512, u16) {
+    unsafe fn st(p: *mut f32, v: __m512) {
+        // SAFETY: the caller guarantees 16 writable floats at p.
+        unsafe { _mm512_storeu_ps(p, v) }
+    }
+
+    /// Products of 16 pixels from s0·2, s1, s2 (f32), bit-identical to
+    /// `products_s`. Returns (intensity, dop, aop).
+    ///
+    /// The AoP tail is `aop_from_ratio_fma` with its final ½ folded in: the
+    /// polynomial's coefficients and the π/2, π offsets are halved (scaling
+    /// by 2 is exact, so every intermediate is exactly half the original),
+    /// and h = −r/2 < 0 → h + π becomes π − r/2 directly (for y < 0 the
+    /// octant-reduced angle r is > 0, as then x ≠ 0 or |y| > |x|).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+    fn products16(sum: __m512, s1: __m512, s2: __m512) -> (__m512, __m512, __m512) {
         let half = _mm512_set1_ps(0.5);
         let tiny = _mm512_set1_ps(f32::MIN_POSITIVE);
         let s0 = _mm512_mul_ps(sum, half);
@@ -309,57 +353,48 @@ mod avx512_u8 {
         let r = _mm512_mul_ps(rr, _mm512_fnmadd_ps(rv, rr, _mm512_set1_ps(2.0)));
         let dop = _mm512_min_ps(_mm512_mul_ps(_mm512_mul_ps(hyp, mx), r), _mm512_set1_ps(1.0));
         let a = _mm512_mul_ps(_mm512_mul_ps(mn, s0), r);
-        // aop_from_ratio_fma::<true>(s2, s1, a)
+        // ½·aop_from_ratio_fma::<true>(s2, s1, a), see above.
         let s = _mm512_mul_ps(a, a);
-        let p = _mm512_set1_ps(-0.011_721_2);
-        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.052_653_32));
-        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(-0.116_432_87));
-        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.193_543_46));
-        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(-0.332_623_47));
-        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.999_977_26));
+        let p = _mm512_set1_ps(0.5 * -0.011_721_2);
+        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.5 * 0.052_653_32));
+        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.5 * -0.116_432_87));
+        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.5 * 0.193_543_46));
+        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.5 * -0.332_623_47));
+        let p = _mm512_fmadd_ps(p, s, _mm512_set1_ps(0.5 * 0.999_977_26));
         let r = _mm512_mul_ps(p, a);
         let zero = _mm512_setzero_ps();
+        let pi = std::f32::consts::PI;
         let r = _mm512_mask_sub_ps(
             r,
             _mm512_cmp_ps_mask::<_CMP_GT_OQ>(ay, ax),
-            _mm512_set1_ps(std::f32::consts::FRAC_PI_2),
+            _mm512_set1_ps(0.5 * std::f32::consts::FRAC_PI_2),
             r,
         );
-        let r =
-            _mm512_mask_sub_ps(r, _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s1, zero), _mm512_set1_ps(std::f32::consts::PI), r);
-        // −r by flipping the sign bit (as `-r` does, −0 included).
-        let neg = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s2, zero);
-        let r = _mm512_castsi512_ps(_mm512_mask_xor_epi32(
-            _mm512_castps_si512(r),
-            neg,
-            _mm512_castps_si512(r),
-            _mm512_set1_epi32(i32::MIN),
-        ));
-        let h = _mm512_mul_ps(half, r);
-        let h =
-            _mm512_mask_add_ps(h, _mm512_cmp_ps_mask::<_CMP_LT_OQ>(h, zero), h, _mm512_set1_ps(std::f32::consts::PI));
+        let r = _mm512_mask_sub_ps(r, _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s1, zero), _mm512_set1_ps(0.5 * pi), r);
+        let h = _mm512_mask_sub_ps(r, _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s2, zero), _mm512_set1_ps(pi), r);
         let aop = _mm512_min_ps(h, _mm512_set1_ps(PI_BELOW));
         let int = _mm512_mul_ps(s0, half);
-        let kd = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(int, _mm512_set1_ps(dark));
-        (int, dop, aop, kd)
+        (int, dop, aop)
     }
 
-    /// One step at interior column x (odd): pixels x..x+32.
+    /// Output rows as raw pointers (column 0), for the steps.
+    struct Dst {
+        int: *mut f32,
+        dop: *mut f32,
+        aop: *mut f32,
+        mask: *mut u8,
+        angles: Option<[*mut f32; 4]>,
+    }
+
+    /// One step: pixels x..x+32 of the row, x ≥ 1 odd.
     ///
     /// # Safety
-    /// `u`, `m`, `d` have ≥ x+33 readable bytes and the output planes ≥ x+32
-    /// elements; x ≥ 1.
+    /// `u`, `m`, `d` have ≥ x+33 readable bytes and every plane of `o` has
+    /// ≥ x+32 writable elements.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
-    unsafe fn step(
-        u: *const u8,
-        m: *const u8,
-        d: *const u8,
-        x: usize,
-        c: &RowConsts,
-        kinds: [usize; 4],
-        out: &mut RowOut<'_>,
-    ) {
+    unsafe fn step(u: *const u8, m: *const u8, d: *const u8, x: usize, c: &RowConsts, o: &Dst) {
+        let l = &c.lanes;
         // SAFETY: bounds as documented (checked by `row`).
         unsafe {
             let (ul, uc, ur) = (ld(u.add(x - 1)), ld(u.add(x)), ld(u.add(x + 1)));
@@ -373,82 +408,75 @@ mod avx512_u8 {
             let d1 = _mm512_sub_epi16(mc, dd);
             let d2 = _mm512_sub_epi16(hh, vv);
             let zi = _mm512_setzero_si512();
-            let s1 = _mm512_mask_blend_epi16(c.sel1, d1, d2);
-            let s1 = _mm512_mask_sub_epi16(s1, c.neg1, zi, s1);
-            let s2 = _mm512_mask_blend_epi16(c.sel2, d1, d2);
-            let s2 = _mm512_mask_sub_epi16(s2, c.neg2, zi, s2);
+            let s1 = _mm512_mask_blend_epi16(l.sel1, d1, d2);
+            let s1 = _mm512_mask_sub_epi16(s1, l.neg1, zi, s1);
+            let s2 = _mm512_mask_blend_epi16(l.sel2, d1, d2);
+            let s2 = _mm512_mask_sub_epi16(s2, l.neg2, zi, s2);
             let pu = _mm512_max_epu16(_mm512_max_epu16(ul, uc), ur);
             let pm = _mm512_max_epu16(_mm512_max_epu16(ml, mc), mr);
             let pd = _mm512_max_epu16(_mm512_max_epu16(dl, dc), dr);
             let peak = _mm512_max_epu16(_mm512_max_epu16(pu, pm), pd);
             let ksat = _mm512_cmpge_epu16_mask(peak, _mm512_set1_epi16(c.thr as i16));
 
-            let (i0, p0, a0, k0) =
-                products16(half_f32::<0, false>(sum), half_f32::<0, true>(s1), half_f32::<0, true>(s2), c.dark);
-            let (i1, p1, a1, k1) =
-                products16(half_f32::<1, false>(sum), half_f32::<1, true>(s1), half_f32::<1, true>(s2), c.dark);
-            let o = out.int.as_mut_ptr().add(x);
-            _mm512_storeu_ps(o, i0);
-            _mm512_storeu_ps(o.add(16), i1);
-            let o = out.dop.as_mut_ptr().add(x);
-            _mm512_storeu_ps(o, p0);
-            _mm512_storeu_ps(o.add(16), p1);
-            let o = out.aop.as_mut_ptr().add(x);
-            _mm512_storeu_ps(o, a0);
-            _mm512_storeu_ps(o.add(16), a1);
-            let kdark = u32::from(k0) | (u32::from(k1) << 16);
+            let kdark = _mm512_cmplt_epu16_mask(sum, _mm512_set1_epi16(c.dark as i16));
+            let (i0, p0, a0) = products16(half_f32::<0, false>(sum), half_f32::<0, true>(s1), half_f32::<0, true>(s2));
+            let (i1, p1, a1) = products16(half_f32::<1, false>(sum), half_f32::<1, true>(s1), half_f32::<1, true>(s2));
+            st(o.int.add(x), i0);
+            st(o.int.add(x + 16), i1);
+            st(o.dop.add(x), p0);
+            st(o.dop.add(x + 16), p1);
+            st(o.aop.add(x), a0);
+            st(o.aop.add(x + 16), a1);
             let mb = _mm256_or_si256(
                 _mm256_maskz_mov_epi8(ksat, _mm256_set1_epi8(MASK_SATURATED as i8)),
                 _mm256_maskz_mov_epi8(kdark, _mm256_set1_epi8(MASK_DARK as i8)),
             );
-            _mm256_storeu_si256(out.mask.as_mut_ptr().add(x) as *mut __m256i, mb);
-            if let Some(planes) = out.angles.as_mut() {
+            _mm256_storeu_si256(o.mask.add(x) as *mut __m256i, mb);
+            if let Some(planes) = o.angles {
                 let k = [mc, hh, vv, dd];
-                for (a, plane) in planes.iter_mut().enumerate() {
-                    // Lane j even ↔ odd column ↔ kind flipped.
-                    let ia = _mm512_mask_blend_epi16(0x5555_5555, k[kinds[a] & 3], k[(kinds[a] ^ 1) & 3]);
-                    let o = plane.as_mut_ptr().add(x);
-                    _mm512_storeu_ps(o, half_f32::<0, false>(ia));
-                    _mm512_storeu_ps(o.add(16), half_f32::<1, false>(ia));
+                for (a, plane) in planes.into_iter().enumerate() {
+                    let ka = c.kinds[a];
+                    let ia = _mm512_mask_blend_epi16(l.odd, k[ka & 3], k[(ka ^ 1) & 3]);
+                    st(plane.add(x), half_f32::<0, false>(ia));
+                    st(plane.add(x + 16), half_f32::<1, false>(ia));
                 }
             }
         }
     }
 
     /// Interior columns 1..w−1 of one output row from the rows above, at and
-    /// below (`kinds` as in `band_generic`); then the border columns.
+    /// below; then the border columns.
     ///
     /// # Safety
     /// Only call on a CPU with AVX-512 F/BW/VL and FMA.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
-    pub(super) unsafe fn row(
-        u: &[u8],
-        m: &[u8],
-        d: &[u8],
-        w: usize,
-        kinds: [usize; 4],
-        c: &RowConsts,
-        out: &mut RowOut<'_>,
-    ) {
+    pub(super) unsafe fn row(u: &[u8], m: &[u8], d: &[u8], w: usize, c: &RowConsts, out: &mut RowOut<'_>) {
         assert!(w >= STEP + 2 && w.is_multiple_of(2));
         assert!(u.len() >= w && m.len() >= w && d.len() >= w);
         assert!(out.int.len() >= w && out.dop.len() >= w && out.aop.len() >= w && out.mask.len() >= w);
         if let Some(a) = out.angles.as_ref() {
             assert!(a.iter().all(|p| p.len() >= w));
         }
+        let o = Dst {
+            int: out.int.as_mut_ptr(),
+            dop: out.dop.as_mut_ptr(),
+            aop: out.aop.as_mut_ptr(),
+            mask: out.mask.as_mut_ptr(),
+            angles: out.angles.as_mut().map(|a| a.each_mut().map(|p| p.as_mut_ptr())),
+        };
         let (up, mp, dp) = (u.as_ptr(), m.as_ptr(), d.as_ptr());
-        let mut x = 1;
         // SAFETY: every step has 1 ≤ x ≤ w−1−STEP, so it reads bytes
         // x−1..x+STEP+1 ≤ w and writes x..x+STEP ≤ w−1 (asserted lengths).
         unsafe {
+            let mut x = 1;
             while x + STEP < w {
-                step(up, mp, dp, x, c, kinds, out);
+                step(up, mp, dp, x, c, &o);
                 x += STEP;
             }
             // One overlapping step ending at w−2 (same results), its start
-            // w−1−STEP odd like every step's.
+            // w−1−STEP odd like every other step's.
             if x < w - 1 {
-                step(up, mp, dp, w - 1 - STEP, c, kinds, out);
+                step(up, mp, dp, w - 1 - STEP, c, &o);
             }
         }
         out.copy_col(1, 0);
