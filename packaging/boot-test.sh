@@ -132,11 +132,18 @@ check "daemon exited 0" test "$(show stairsense ExecMainStatus)/$(show stairsens
 journalctl -u stairsense --no-pager -o cat > /test/out/daemon.log
 check "journal: all sensors streaming" grep -q "all sensors streaming" /test/out/daemon.log
 
-# -- no frame source: exit 1, restarted --
+# -- a runtime failure (the dump is missing): exit 1, restarted --
+printf '[sensors]\nreplay = "/nonexistent/missing.mcap"\n' > $conf
+systemctl start stairsense
+sleep 3
+check "missing dump: exit 1 and restarted" test "$(show stairsense ExecMainStatus)" = 1 -a "$(show stairsense NRestarts)" -ge 1
+systemctl stop stairsense; systemctl reset-failed stairsense
+
+# -- no frame source at all is a config error: exit 2, not restarted --
 cp /test/out/orig.toml $conf
 systemctl start stairsense
 sleep 3
-check "no replay: exit 1 and restarted" test "$(show stairsense ExecMainStatus)" = 1 -a "$(show stairsense NRestarts)" -ge 1
+check "no frame source: exit 2, no restart" test "$(show stairsense ExecMainStatus)/$(show stairsense NRestarts)" = "2/0"
 systemctl stop stairsense; systemctl reset-failed stairsense
 
 # -- config error: exit 2, not restarted --

@@ -26,7 +26,7 @@ fi
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
-if ! .venv/bin/python -c "import mcap, mcap_ros2, numpy, iceoryx2, polanalyser, cv2" >/dev/null 2>&1; then
+if ! .venv/bin/python -c "import mcap, mcap_ros2, numpy, iceoryx2, polanalyser, cv2, matplotlib" >/dev/null 2>&1; then
   .venv/bin/pip install -q --disable-pip-version-check -r scripts/requirements.txt
 fi
 
