@@ -45,6 +45,20 @@ pub struct Rig {
 }
 
 impl CameraModel {
+    /// The model of the full-resolution mosaic, from the model of the angle
+    /// image (one superpixel per 2×2 cell): u = 2·u_sp + 0.5.
+    pub fn mosaic_from_angle_image(&self) -> CameraModel {
+        CameraModel {
+            width: self.width * 2,
+            height: self.height * 2,
+            fx: self.fx * 2.0,
+            fy: self.fy * 2.0,
+            cx: self.cx * 2.0 + 0.5,
+            cy: self.cy * 2.0 + 0.5,
+            distortion: self.distortion,
+        }
+    }
+
     /// Projects a camera-frame point (no distortion) to pixel coordinates.
     pub fn project(&self, p: [f64; 3]) -> Option<[f64; 2]> {
         if p[2] <= 0.0 {

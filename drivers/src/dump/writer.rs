@@ -107,16 +107,7 @@ impl DumpWriter {
             StreamId::PolRight => self.rig.pol_right,
             StreamId::TofDepth | StreamId::TofIr => return Some(self.rig.tof),
         }?;
-        // Angle-image model to full-resolution mosaic pixels: u = 2·u_sp + 0.5.
-        Some(CameraModel {
-            width: sp.width * 2,
-            height: sp.height * 2,
-            fx: sp.fx * 2.0,
-            fy: sp.fy * 2.0,
-            cx: sp.cx * 2.0 + 0.5,
-            cy: sp.cy * 2.0 + 0.5,
-            distortion: sp.distortion,
-        })
+        Some(sp.mosaic_from_angle_image())
     }
 
     fn channels(&mut self, stream: StreamId, stamp_ns: u64) -> Result<StreamChannels, DumpError> {

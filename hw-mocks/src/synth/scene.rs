@@ -601,15 +601,7 @@ fn build_checkerboard(seed: u64, frames: u32, dist_mm: f64, cam: &CameraModel) -
 
 /// The full-resolution model of a polarization camera from its angle-image model.
 pub(crate) fn full_res(sp: &CameraModel) -> CameraModel {
-    CameraModel {
-        width: sp.width * 2,
-        height: sp.height * 2,
-        fx: sp.fx * 2.0,
-        fy: sp.fy * 2.0,
-        cx: sp.cx * 2.0 + 0.5,
-        cy: sp.cy * 2.0 + 0.5,
-        distortion: sp.distortion,
-    }
+    sp.mosaic_from_angle_image()
 }
 
 impl SceneModel {
