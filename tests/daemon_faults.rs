@@ -4,7 +4,6 @@
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 fn bin() -> Command {
@@ -26,7 +25,7 @@ fn daemon(prefix: &str) -> Child {
 }
 
 /// A `listen` process on `stairs`; its JSON lines arrive on the channel.
-fn listener(prefix: &str, count: u64) -> (Child, mpsc::Receiver<serde_json::Value>) {
+fn listener(prefix: &str, count: u64) -> (Child, crossbeam_channel::Receiver<serde_json::Value>) {
     let mut c = bin()
         .args(["listen", "--service", "stairs", "--json", "--timeout-s", "15", "--prefix", prefix, "--count"])
         .arg(count.to_string())
@@ -35,7 +34,7 @@ fn listener(prefix: &str, count: u64) -> (Child, mpsc::Receiver<serde_json::Valu
         .spawn()
         .unwrap();
     let out = c.stdout.take().unwrap();
-    let (tx, rx) = mpsc::channel();
+    let (tx, rx) = crossbeam_channel::bounded(4096);
     std::thread::spawn(move || {
         for line in BufReader::new(out).lines().map_while(Result::ok) {
             if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) {
@@ -52,7 +51,7 @@ fn kill(c: &Child, sig: &str) {
     assert!(Command::new("kill").args([sig, &c.id().to_string()]).status().unwrap().success());
 }
 
-fn recv_n(rx: &mpsc::Receiver<serde_json::Value>, n: usize, limit: Duration) -> Vec<serde_json::Value> {
+fn recv_n(rx: &crossbeam_channel::Receiver<serde_json::Value>, n: usize, limit: Duration) -> Vec<serde_json::Value> {
     let t0 = Instant::now();
     let mut v = Vec::new();
     while v.len() < n {
