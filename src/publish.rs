@@ -11,7 +11,7 @@ use stairsense_msgs::{
 };
 
 use crate::ipc::{self, IpcConfig, IpcError, ThreadsafePublishers};
-use crate::pipeline::clock::monotonic_ns;
+use crate::pipeline::monotonic_ns;
 use crate::pipeline::{FrameRecord, HealthSnapshot, OutputSink, PolarSink, SinkError, StageTimes};
 use crate::polar::Products;
 

@@ -5,6 +5,7 @@ use std::fmt;
 
 use serde::Serialize;
 use stairsense_drivers::dump::{FrameTruth, SceneTruth};
+use stairsense_drivers::StreamId;
 
 use crate::pipeline::{FrameRecord, PipelineSummary, Stage};
 
@@ -58,8 +59,8 @@ impl fmt::Display for ReplayReport {
                 s.name, s.state, s.delivered, s.dropped, s.reconnects
             )?;
         }
-        let names = ["pol_left", "pol_right", "tof_depth", "tof_ir"];
-        for (i, n) in names.iter().enumerate() {
+        for id in StreamId::ALL {
+            let (i, n) = (id.index(), id.name());
             if h.edge_frames[i] > 0 {
                 writeln!(f, "  {n:<10} {} frames at the edge, {} dropped there", h.edge_frames[i], h.edge_drops[i])?;
             }

@@ -212,8 +212,8 @@ impl<S: FrameSource> FaultySource<S> {
 
     /// Applies the faults due for this frame; an error means it was consumed.
     fn apply(&mut self, mut frame: Frame, index: u64) -> Result<Frame, SourceError> {
-        let rules = self.plan.rules.clone();
-        for rule in rules {
+        for i in 0..self.plan.rules.len() {
+            let rule = self.plan.rules[i];
             if !self.fires(rule.trigger, index) {
                 continue;
             }

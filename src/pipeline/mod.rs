@@ -9,7 +9,6 @@
 //! - Each result carries its capture time and every stage's start and end.
 //! - Sinks are built inside the thread that uses them (iceoryx2 ports are not `Send`).
 
-pub mod clock;
 pub mod pairing;
 pub mod stats;
 
@@ -23,8 +22,8 @@ use serde::Serialize;
 use stairsense_drivers::{Frame, FrameMeta, FrameSource, SourceError, SourceState, StreamId};
 
 use crate::polar::{Method, PolarConfig, PolarPipeline, Products, RawView, MASK_DARK, MASK_SATURATED};
-use clock::monotonic_ns;
 use pairing::{Pair, Pairer, PairingStats};
+pub use stairsense_msgs::monotonic_ns;
 pub use stats::{LatencySummary, Stage, StageLatencies, StageTimes};
 
 /// Pipeline settings (from the config's `[pipeline]`).
@@ -169,6 +168,12 @@ impl Shared {
         if let Ok(mut g) = self.last_error.lock() {
             *g = Some(msg);
         }
+    }
+
+    fn set_pairing(&self, p: &PairingStats) {
+        self.paired.store(p.paired, Ordering::Relaxed);
+        self.unpaired_pol.store(p.unpaired_pol, Ordering::Relaxed);
+        self.unpaired_tof.store(p.unpaired_tof, Ordering::Relaxed);
     }
 
     fn progress(&self) -> u64 {
@@ -446,17 +451,13 @@ fn pair_stage(
         for p in out.drain(..) {
             forward(p, &acquired);
         }
-        sh.paired.store(pairer.stats.paired, Ordering::Relaxed);
-        sh.unpaired_pol.store(pairer.stats.unpaired_pol, Ordering::Relaxed);
-        sh.unpaired_tof.store(pairer.stats.unpaired_tof, Ordering::Relaxed);
+        sh.set_pairing(&pairer.stats);
     }
     pairer.flush(&mut |p| out.push(p));
     for p in out.drain(..) {
         forward(p, &acquired);
     }
-    sh.paired.store(pairer.stats.paired, Ordering::Relaxed);
-    sh.unpaired_pol.store(pairer.stats.unpaired_pol, Ordering::Relaxed);
-    sh.unpaired_tof.store(pairer.stats.unpaired_tof, Ordering::Relaxed);
+    sh.set_pairing(&pairer.stats);
 }
 
 /// Whether a pending polarization frame has waited `wait_ns` since acquisition.
