@@ -2,9 +2,11 @@
 //! pixel formats and mosaic layouts, the rig model, and the MCAP dump format
 //! (the recorder and the player are devices too, so the format lives here).
 
+pub mod clock;
 pub mod dump;
 pub mod frame;
 pub mod layout;
+pub mod mer502;
 pub mod monitor;
 pub mod pixel;
 pub mod pool;
