@@ -1,5 +1,8 @@
 //! The dump format: round trip, version checks, and corruption never panics.
 
+// Helpers outside #[test] fns are test code too (clippy's allow-unwrap-in-tests misses them).
+#![allow(clippy::unwrap_used)]
+
 use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
