@@ -2,6 +2,7 @@
 //! pixel formats and mosaic layouts, the rig model, and the MCAP dump format
 //! (the recorder and the player are devices too, so the format lives here).
 
+pub mod clock;
 pub mod dump;
 pub mod frame;
 pub mod layout;
@@ -10,6 +11,9 @@ pub mod pixel;
 pub mod pool;
 pub mod rig;
 pub mod source;
+#[cfg(feature = "v4l2")]
+pub mod v4l2;
+pub mod vzense;
 
 pub use frame::{Frame, FrameError, FrameMeta, StreamId};
 pub use layout::MosaicLayout;
