@@ -35,8 +35,15 @@ pub const DEFAULT_SERIAL: &str = "FAKE550U0001";
 /// Firmware version the fake reports.
 pub const FIRMWARE: &str = "DCAM550_fake_fw_1.0.0";
 /// TOF intrinsics when the dump has no rig (the seed paper's DCAM550).
-const FALLBACK_TOF: CameraModel =
-    CameraModel { width: 640, height: 480, fx: 456.4448, fy: 457.1441, cx: 336.2882, cy: 252.9748, distortion: [0.0; 5] };
+const FALLBACK_TOF: CameraModel = CameraModel {
+    width: 640,
+    height: 480,
+    fx: 456.4448,
+    fy: 457.1441,
+    cx: 336.2882,
+    cy: 252.9748,
+    distortion: [0.0; 5],
+};
 
 /// One decoded frame, its buffer reused from frame to frame.
 #[derive(Default)]
