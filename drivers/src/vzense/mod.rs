@@ -76,17 +76,8 @@ pub enum VzenseDepthRange {
 }
 
 impl VzenseDepthRange {
-    pub const ALL: [VzenseDepthRange; 9] = [
-        Self::Near,
-        Self::Mid,
-        Self::Far,
-        Self::XNear,
-        Self::XMid,
-        Self::XFar,
-        Self::XXNear,
-        Self::XXMid,
-        Self::XXFar,
-    ];
+    pub const ALL: [VzenseDepthRange; 9] =
+        [Self::Near, Self::Mid, Self::Far, Self::XNear, Self::XMid, Self::XFar, Self::XXNear, Self::XXMid, Self::XXFar];
 
     /// The SDK's `PsDepthRange` value (0..=8 in declaration order).
     pub const fn sdk_value(self) -> i32 {
@@ -178,7 +169,10 @@ impl VzenseSdkOptions {
             }
         }
         if self.serial.is_some() && self.uri.is_some() {
-            return Err(VzenseError::InvalidOption { option: "serial/uri", detail: "set one of them, not both".into() });
+            return Err(VzenseError::InvalidOption {
+                option: "serial/uri",
+                detail: "set one of them, not both".into(),
+            });
         }
         if !(1..=u16::MAX as u32).contains(&self.read_timeout_ms) {
             return Err(VzenseError::InvalidOption {
@@ -202,7 +196,10 @@ impl VzenseSdkOptions {
             });
         }
         if self.hardware_timestamp_tick_ns == 0 {
-            return Err(VzenseError::InvalidOption { option: "hardware_timestamp_tick_ns", detail: "must be > 0".into() });
+            return Err(VzenseError::InvalidOption {
+                option: "hardware_timestamp_tick_ns",
+                detail: "must be > 0".into(),
+            });
         }
         Ok(())
     }
@@ -420,7 +417,9 @@ fps = 15"#,
     #[test]
     fn missing_library_names_the_path() {
         let e = list_devices(Path::new("/nonexistent/libvzense_api.so")).unwrap_err();
-        assert!(matches!(&e, VzenseError::LibraryNotFound { path } if path == Path::new("/nonexistent/libvzense_api.so")));
+        assert!(
+            matches!(&e, VzenseError::LibraryNotFound { path } if path == Path::new("/nonexistent/libvzense_api.so"))
+        );
         assert!(e.to_string().contains("/nonexistent/libvzense_api.so"));
     }
 }

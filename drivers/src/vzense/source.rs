@@ -270,8 +270,12 @@ impl VzenseSdkSource {
                 let next = (backoff.saturating_mul(2)).min(self.opts.reconnect_backoff_max_ms);
                 tracing::debug!(source = %self.name, tries, next_ms = next, error = %e, "reconnect failed");
                 let reason = format!("reconnect try {tries} failed: {e}");
-                self.link =
-                    Link::Down { reason: reason.clone(), next_try: Instant::now() + Duration::from_millis(next), backoff_ms: next, tries };
+                self.link = Link::Down {
+                    reason: reason.clone(),
+                    next_try: Instant::now() + Duration::from_millis(next),
+                    backoff_ms: next,
+                    tries,
+                };
                 Err(SourceError::Disconnected { source_name: self.name.clone(), reason })
             }
         }
@@ -308,7 +312,8 @@ impl VzenseSdkSource {
                 .into_source_error(&self.name));
         }
         let (ptr, len, width, height) = (f.p_frame_data, f.data_len as usize, f.width as u32, f.height as u32);
-        let (index, pixel_format, hw_ts, exposure_ms) = (f.frame_index, f.pixel_format, f.hardwaretimestamp, f.exposure_time);
+        let (index, pixel_format, hw_ts, exposure_ms) =
+            (f.frame_index, f.pixel_format, f.hardwaretimestamp, f.exposure_time);
         let expected_bytes = width as usize * height as usize * 2;
         if ptr.is_null() || width == 0 || height == 0 || len != expected_bytes || len > self.pool.capacity_bytes() {
             self.stats.incomplete += 1;
@@ -372,8 +377,12 @@ impl VzenseSdkSource {
                     return Err(self.go_down(format!("Ps2_ReadNextFrame: {} ({rc})", ffi::status_name(rc))))
                 }
                 rc => {
-                    return Err(VzenseError::Sdk { device: self.name.clone(), operation: "Ps2_ReadNextFrame", code: rc }
-                        .into_source_error(&self.name))
+                    return Err(VzenseError::Sdk {
+                        device: self.name.clone(),
+                        operation: "Ps2_ReadNextFrame",
+                        code: rc,
+                    }
+                    .into_source_error(&self.name))
                 }
             }
             let mut first: Option<Frame> = None;
