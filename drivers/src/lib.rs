@@ -12,6 +12,9 @@ pub mod pixel;
 pub mod pool;
 pub mod rig;
 pub mod source;
+#[cfg(feature = "v4l2")]
+pub mod v4l2;
+pub mod vzense;
 
 pub use frame::{Frame, FrameError, FrameMeta, StreamId};
 pub use layout::MosaicLayout;
