@@ -9,7 +9,7 @@
 
 use std::ffi::{c_void, CString};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, Once};
 
 use aravis::glib::object::ObjectExt;
@@ -41,6 +41,10 @@ struct FillPlayer {
     pfnc: u32,
     filled: AtomicU64,
     mismatched: AtomicU64,
+    /// The current device's fake camera, to act as its trigger logic.
+    camera: AtomicPtr<aravis_sys::ArvFakeCamera>,
+    /// TriggerSoftware commands seen and acknowledged.
+    triggers: AtomicU64,
 }
 
 /// Writes the next dump frame into the buffer the fake stream thread fills.
@@ -66,6 +70,13 @@ unsafe extern "C" fn fill_from_dump(
         };
         let bits = ((pixel_format >> 16) & 0xff) as usize;
         let need = (w.max(0) as usize * h.max(0) as usize * bits) / 8;
+        // The in-process fake stream ignores trigger mode; acknowledge the
+        // driver's TriggerSoftware commands here, as the camera would.
+        let cam = player.camera.load(Ordering::Acquire);
+        // SAFETY: the camera of the device whose stream is calling us.
+        if !cam.is_null() && unsafe { aravis_sys::arv_fake_camera_check_and_acknowledge_software_trigger(cam) } != 0 {
+            player.triggers.fetch_add(1, Ordering::Relaxed);
+        }
         let k = player.filled.fetch_add(1, Ordering::Relaxed) as usize;
         let frame = &player.frames[k % player.frames.len()];
         if ptr.is_null() || frame.len() != need || pixel_format != player.pfnc {
@@ -131,6 +142,8 @@ impl FakeMer502 {
                 pfnc: pixel_format.pfnc(),
                 filled: AtomicU64::new(0),
                 mismatched: AtomicU64::new(0),
+                camera: AtomicPtr::new(std::ptr::null_mut()),
+                triggers: AtomicU64::new(0),
             }),
             serial: serial.to_string(),
             width,
@@ -171,6 +184,17 @@ impl FakeMer502 {
         (self.player.filled.load(Ordering::Relaxed), self.player.mismatched.load(Ordering::Relaxed))
     }
 
+    /// TriggerSoftware commands the fake acknowledged.
+    pub fn triggers(&self) -> u64 {
+        self.player.triggers.load(Ordering::Relaxed)
+    }
+
+    /// A register of the current fake device (0x300 TriggerMode, 0x304 TriggerSource, ...).
+    pub fn register(&self, address: u32) -> Option<u32> {
+        let cur = self.current.lock().ok()?;
+        cur.as_ref()?.fake_camera()?.read_register(address)
+    }
+
     /// Successful opens (1 + reconnects).
     pub fn opens(&self) -> u64 {
         self.opens.load(Ordering::Relaxed)
@@ -200,6 +224,9 @@ impl FakeMer502 {
                     detail: "none".into(),
                 });
             };
+            // Poll for triggers well above any rate the driver is asked for.
+            fake.set_trigger_frequency(200.0);
+            player.camera.store(fake.to_glib_none().0, Ordering::Release);
             // SAFETY: the player outlives the device (Arc held by this closure and the harness).
             unsafe {
                 aravis_sys::arv_fake_camera_set_fill_pattern(

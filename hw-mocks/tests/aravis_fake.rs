@@ -5,8 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use stairsense_drivers::dump::{DumpReader, DumpRecord};
-use stairsense_drivers::mer502::Mer502Options;
+use stairsense_drivers::mer502::{Mer502Options, TriggerMode};
 use stairsense_drivers::{FrameSource, MosaicLayout, PixelFormat, SourceError, SourceState, StreamId};
 use stairsense_hw_mocks::aravis_fake::FakeMer502;
 use stairsense_hw_mocks::conformance::{self, Expectations};
@@ -72,4 +71,127 @@ fn tempdir() -> PathBuf {
     let d = std::env::temp_dir().join(format!("stairsense-aravis-{}-{}", std::process::id(), line!()));
     std::fs::create_dir_all(&d).unwrap();
     d
+}
+
+fn next_ok(src: &mut impl FrameSource, within: Duration) -> stairsense_drivers::Frame {
+    let end = Instant::now() + within;
+    loop {
+        match src.next_frame(Duration::from_millis(500)) {
+            Ok(f) => return f,
+            Err(e) if e.is_transient() && Instant::now() < end => continue,
+            Err(e) => panic!("no frame: {e}"),
+        }
+    }
+}
+
+#[test]
+fn unplug_is_reported_and_replug_streams_again_without_restart() {
+    let fake = FakeMer502::from_dump(&committed_dump(), StreamId::PolLeft, "PLUG502").unwrap();
+    let mut src = fake.source(fake.options(30.0), StreamId::PolLeft);
+    src.start().unwrap();
+    let before = next_ok(&mut src, Duration::from_secs(3));
+    fake.unplug();
+    // The driver reports the loss as a transient Disconnected error and state.
+    let t0 = Instant::now();
+    let mut saw_disconnect = false;
+    while t0.elapsed() < Duration::from_secs(3) {
+        match src.next_frame(Duration::from_millis(200)) {
+            Err(SourceError::Disconnected { .. }) => {
+                saw_disconnect = true;
+                break;
+            }
+            _ => continue,
+        }
+    }
+    assert!(saw_disconnect, "no Disconnected after unplug");
+    // While unplugged, opens fail with backoff: Reconnecting.
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(matches!(src.state(), SourceState::Reconnecting | SourceState::Disconnected), "{:?}", src.state());
+    assert_eq!(fake.opens(), 1);
+    fake.replug();
+    let after = next_ok(&mut src, Duration::from_secs(5));
+    assert_eq!(src.state(), SourceState::Streaming);
+    assert_eq!(src.stats().reconnects, 1);
+    assert_eq!(fake.opens(), 2);
+    assert!(after.meta.host_rx_ns > before.meta.host_rx_ns);
+    after.check().unwrap();
+    src.stop().unwrap();
+}
+
+#[test]
+fn conformance_suite_passes_on_the_fake() {
+    let fake = FakeMer502::from_dump(&committed_dump(), StreamId::PolLeft, "CONF502").unwrap();
+    let exp = Expectations { finite: false, min_frames: 12, max_frames: 12, hold: 3, ..Expectations::default() };
+    let report = conformance::run(|| fake.source(fake.options(30.0), StreamId::PolLeft), &exp).unwrap();
+    assert_eq!(report.per_stream.get(&StreamId::PolLeft), Some(&12));
+}
+
+#[test]
+fn reverse_x_and_odd_free_roi_go_into_the_layout() {
+    let fake = FakeMer502::from_dump(&committed_dump(), StreamId::PolLeft, "REV502").unwrap();
+    let opts = Mer502Options { reverse_x: Some(true), ..fake.options(30.0) };
+    let mut src = fake.source(opts, StreamId::PolLeft);
+    src.start().unwrap();
+    let applied = src.applied().unwrap().clone();
+    assert!(applied.reverse_x && !applied.reverse_y);
+    let f = next_ok(&mut src, Duration::from_secs(3));
+    assert_eq!(f.meta.layout, Some(MosaicLayout::IMX250MZR.adjusted(true, false, 0, 0)));
+    assert_ne!(f.meta.layout, Some(MosaicLayout::IMX250MZR));
+    src.stop().unwrap();
+}
+
+#[test]
+fn software_trigger_mode_is_set_and_fired_at_the_configured_rate() {
+    let fake = FakeMer502::from_dump(&committed_dump(), StreamId::PolLeft, "TRIG502").unwrap();
+    let opts = Mer502Options { trigger: TriggerMode::Software, ..fake.options(10.0) };
+    let mut src = fake.source(opts, StreamId::PolLeft);
+    src.start().unwrap();
+    assert_eq!(fake.register(0x300), Some(1), "TriggerMode = On");
+    assert_eq!(fake.register(0x304), Some(1), "TriggerSource = Software");
+    next_ok(&mut src, Duration::from_secs(3));
+    let (t0, n0) = (Instant::now(), fake.triggers());
+    std::thread::sleep(Duration::from_millis(1500));
+    let rate_hz = (fake.triggers() - n0) as f64 / t0.elapsed().as_secs_f64();
+    assert!((7.0..=13.0).contains(&rate_hz), "TriggerSoftware at {rate_hz:.1} Hz, configured 10 Hz");
+    src.stop().unwrap();
+}
+
+#[test]
+fn device_errors_are_typed() {
+    let fake = FakeMer502::from_dump(&committed_dump(), StreamId::PolLeft, "ERR502").unwrap();
+    // A format the device does not enumerate.
+    let opts = Mer502Options { pixel_format: PixelFormat::Mono10, ..fake.options(30.0) };
+    let mut src = fake.source(opts, StreamId::PolLeft);
+    let e = src.start().unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, SourceError::Device { .. }), "{e:?}");
+    assert!(msg.contains("Mono10") && msg.contains("Mono12p"), "names wanted and offered: {msg}");
+    // An ROI outside the 2448x2048 sensor.
+    let mut opts = fake.options(30.0);
+    opts.roi = Some(stairsense_drivers::mer502::Roi { offset_x: 2000, offset_y: 0, width: 1000, height: 100 });
+    let e = fake.source(opts, StreamId::PolLeft).start().unwrap_err().to_string();
+    assert!(e.contains("2448x2048"), "{e}");
+    // No such camera through the default opener.
+    let opts = Mer502Options { serial: Some("NO-SUCH-CAMERA".into()), ..Mer502Options::default() };
+    let e = stairsense_drivers::mer502::Mer502Source::new(opts, StreamId::PolLeft).unwrap().start().unwrap_err();
+    assert!(e.to_string().contains("NO-SUCH-CAMERA"), "{e}");
+}
+
+#[test]
+fn frames_held_by_consumers_are_never_overwritten() {
+    let fake = FakeMer502::from_dump(&committed_dump(), StreamId::PolLeft, "HOLD502").unwrap();
+    let opts = Mer502Options { buffers: 3, ..fake.options(60.0) };
+    let mut src = fake.source(opts, StreamId::PolLeft);
+    src.start().unwrap();
+    let held = next_ok(&mut src, Duration::from_secs(3));
+    let k = (held.meta.seq as usize - 1) % fake.frames().len();
+    // Keep reading while holding one frame: the driver runs on 2 buffers and
+    // must never queue the held one.
+    for _ in 0..10 {
+        let f = next_ok(&mut src, Duration::from_secs(3));
+        assert!(held.data() == fake.frames()[k].as_slice(), "held frame changed");
+        drop(f);
+    }
+    src.stop().unwrap();
+    assert!(held.data() == fake.frames()[k].as_slice());
 }

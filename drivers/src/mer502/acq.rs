@@ -27,6 +27,9 @@ use crate::source::{SourceError, SourceState};
 
 pub(crate) type Item = Result<Frame, SourceError>;
 
+/// Serialises camera opens within the process (see `AcqThread::open`).
+static OPEN_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// How long one wait on the stream lasts; bounds stop and requeue latency.
 const POLL_US: u64 = 5_000;
 
@@ -185,8 +188,14 @@ impl AcqThread {
     }
 
     fn open(&mut self, pool: &mut Option<BufferPool>) -> Result<(Session, AppliedSettings), Mer502Error> {
-        let cam = (self.opener)()?;
-        let applied = configure(&cam, &self.opts, &self.label)?;
+        // Opening parses GenICam XML; concurrent first opens in one process
+        // (a stereo pair) race inside libaravis/libxml2, so opens take turns.
+        let (cam, applied) = {
+            let _turn = OPEN_LOCK.lock().unwrap_or_else(|p| p.into_inner());
+            let cam = (self.opener)()?;
+            let applied = configure(&cam, &self.opts, &self.label)?;
+            (cam, applied)
+        };
         let frame_bytes = applied.pixel_format.payload_len(applied.width, applied.height).unwrap_or(0);
         let need = applied.payload_bytes.max(frame_bytes);
         let pool = match pool {

@@ -67,7 +67,7 @@ fn string_or_empty(cam: &Camera, feature: &str) -> String {
 
 /// The opener for real cameras: finds the device by serial, user id or
 /// Aravis id through the device list, then opens it.
-pub fn default_opener(opts: &Mer502Options) -> CameraOpener {
+pub(crate) fn default_opener(opts: &Mer502Options) -> CameraOpener {
     let opts = opts.clone();
     Box::new(move || open_selected(&opts))
 }
