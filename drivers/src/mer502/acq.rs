@@ -366,18 +366,25 @@ impl AcqThread {
             return None;
         };
         let status = buf.status();
-        let width = buf.image_width().max(0) as u32;
-        let height = buf.image_height().max(0) as u32;
-        let pfnc = buf.image_pixel_format().raw();
         let (frame_id, device_ts_ns) = (buf.frame_id(), buf.timestamp());
-        drop(buf);
         let requeue_now = |s: &mut Session, idx: usize| s.stream.push_buffer(s.slots[idx].arv.clone());
         if status != BufferStatus::Success {
+            drop(buf);
             self.shared.incomplete.fetch_add(1, Ordering::Relaxed);
+            // Its id is used up: frames missing before it are drops, it is not.
+            if frame_id != 0 {
+                let (_, missing) = seqx.push(frame_id);
+                self.shared.dropped.fetch_add(missing, Ordering::Relaxed);
+            }
             tracing::debug!(camera = %self.label, ?status, "incomplete frame skipped");
             requeue_now(s, idx);
             return None;
         }
+        // Geometry is only defined for a complete image buffer.
+        let width = buf.image_width().max(0) as u32;
+        let height = buf.image_height().max(0) as u32;
+        let pfnc = buf.image_pixel_format().raw();
+        drop(buf);
         // The in-process fake reports 0 received bytes with a custom fill
         // (FIELD-NOTES §2): then the declared geometry is the only size there is.
         let size = if received == 0 {
