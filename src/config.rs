@@ -4,7 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
-use stairsense_drivers::{MosaicLayout, PixelFormat};
+use stairsense_drivers::mer502::Mer502Options;
+use stairsense_drivers::v4l2::V4l2DepthOptions;
+use stairsense_drivers::vzense::VzenseSdkOptions;
 
 /// The whole configuration file.
 #[derive(Debug, Clone, Deserialize, PartialEq, Default)]
@@ -20,58 +22,36 @@ pub struct Config {
     pub publish: PublishConfig,
 }
 
-/// Where frames come from.
+/// Where frames come from: a dump to replay, or the cameras.
 #[derive(Debug, Clone, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields)]
 pub struct Sensors {
     /// A dump to replay instead of cameras (what `replay` sets).
     pub replay: Option<PathBuf>,
-    #[serde(default)]
-    pub polarization: PolarizationSensor,
+    /// The polarization camera (MER-502 through Aravis), the left one of a stereo pair.
+    pub polarization: Option<Mer502Options>,
+    /// The optional second polarization camera, 50 mm to the right.
+    pub polarization_right: Option<Mer502Options>,
+    /// The TOF camera (DCAM550).
+    pub tof: Option<TofSensor>,
 }
 
-/// The polarization camera as configured.
+/// Which DCAM550 backend, and its settings.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
-pub struct PolarizationSensor {
-    /// Expected pixel format; frames in another format are counted as bad.
-    pub pixel_format: Option<PixelFormatName>,
-    /// Mosaic layout before ReverseX/Y and ROI adjustments, row-major degrees.
-    #[serde(default = "default_layout")]
-    pub layout: MosaicLayout,
+pub struct TofSensor {
+    pub backend: TofBackend,
+    /// `[sensors.tof.sdk]`: the Vzense SDK backend.
+    pub sdk: Option<VzenseSdkOptions>,
+    /// `[sensors.tof.v4l2]`: a plain V4L2 depth node.
+    pub v4l2: Option<V4l2DepthOptions>,
 }
 
-impl Default for PolarizationSensor {
-    fn default() -> Self {
-        PolarizationSensor { pixel_format: None, layout: default_layout() }
-    }
-}
-
-fn default_layout() -> MosaicLayout {
-    MosaicLayout::IMX250MZR
-}
-
-/// Pixel formats a polarization camera may be configured for.
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
-pub enum PixelFormatName {
-    Mono8,
-    Mono10,
-    Mono12,
-    Mono12packed,
-    Mono12p,
-}
-
-impl From<PixelFormatName> for PixelFormat {
-    fn from(p: PixelFormatName) -> Self {
-        match p {
-            PixelFormatName::Mono8 => PixelFormat::Mono8,
-            PixelFormatName::Mono10 => PixelFormat::Mono10,
-            PixelFormatName::Mono12 => PixelFormat::Mono12,
-            PixelFormatName::Mono12packed => PixelFormat::Mono12Packed,
-            PixelFormatName::Mono12p => PixelFormat::Mono12p,
-        }
-    }
+pub enum TofBackend {
+    Sdk,
+    V4l2,
 }
 
 /// The rig calibration.
@@ -234,6 +214,40 @@ impl Config {
                 format!("{} is out of range; allowed: > 0 and ≤ 100", self.publish.health_hz),
             ));
         }
+        for (table, cam) in [
+            ("sensors.polarization", &self.sensors.polarization),
+            ("sensors.polarization_right", &self.sensors.polarization_right),
+        ] {
+            if let Some(Err(e)) = cam.as_ref().map(Mer502Options::validate) {
+                return Err(bad(&format!("{table}.{}", e.key()), e.to_string()));
+            }
+        }
+        if let Some(tof) = &self.sensors.tof {
+            match (tof.backend, &tof.sdk, &tof.v4l2) {
+                (TofBackend::Sdk, None, _) => {
+                    return Err(bad(
+                        "sensors.tof.sdk",
+                        "missing: backend = \"sdk\" needs a [sensors.tof.sdk] table with sdk_path".into(),
+                    ))
+                }
+                (TofBackend::V4l2, _, None) => {
+                    return Err(bad(
+                        "sensors.tof.v4l2",
+                        "missing: backend = \"v4l2\" needs a [sensors.tof.v4l2] table with device".into(),
+                    ))
+                }
+                (TofBackend::Sdk, Some(sdk), _) => {
+                    if let Err(e) = sdk.validate() {
+                        let key = match &e {
+                            stairsense_drivers::vzense::VzenseError::InvalidOption { option, .. } => *option,
+                            _ => "fps",
+                        };
+                        return Err(bad(&format!("sensors.tof.sdk.{key}"), e.to_string()));
+                    }
+                }
+                (TofBackend::V4l2, _, Some(_)) => {}
+            }
+        }
         let prefix = &self.publish.prefix;
         if prefix.is_empty()
             || prefix.len() > 64
@@ -260,9 +274,11 @@ mod tests {
     fn defaults_and_errors_name_the_key() {
         let c = parse("").unwrap();
         assert_eq!(c.pipeline.edge_queue_depth, 2);
-        assert_eq!(c.sensors.polarization.layout, MosaicLayout::IMX250MZR);
+        assert!(c.sensors.polarization.is_none());
         let c = parse("[sensors.polarization]\nlayout = [0, 135, 45, 90]\npixel_format = \"mono12p\"\n").unwrap();
-        assert_eq!(c.sensors.polarization.layout, MosaicLayout::IMX250MZR_ROT180);
+        let pol = c.sensors.polarization.unwrap();
+        assert_eq!(pol.layout, stairsense_drivers::MosaicLayout::IMX250MZR_ROT180);
+        assert_eq!(pol.pixel_format, stairsense_drivers::PixelFormat::Mono12p);
         for (text, key, needle) in [
             ("[pipeline]\npair_tolerance = 3\n", "pipeline.pair_tolerance", "unknown field `pair_tolerance`"),
             ("[pipeline]\nedge_queue_depth = 0\n", "pipeline.edge_queue_depth", "allowed: 1..=64"),
@@ -273,6 +289,20 @@ mod tests {
                 "invalid mosaic layout",
             ),
             ("[publish]\nprefix = \"a b\"\n", "publish.prefix", "allowed"),
+            ("[sensors.polarization]\nfps = 0\n", "sensors.polarization.fps", "0 < fps"),
+            (
+                "[sensors.polarization]\nroi = { offset_x = 1, offset_y = 0, width = 8, height = 8 }\n",
+                "sensors.polarization.roi",
+                "even",
+            ),
+            ("[sensors.polarization]\nexposure = 5\n", "sensors.polarization.exposure", "unknown field"),
+            ("[sensors.tof]\nbackend = \"sdk\"\n", "sensors.tof.sdk", "sdk_path"),
+            ("[sensors.tof]\nbackend = \"uvc\"\n", "sensors.tof.backend", "v4l2"),
+            (
+                "[sensors.tof]\nbackend = \"sdk\"\n[sensors.tof.sdk]\nsdk_path = \"/x\"\nfps = 25\n",
+                "sensors.tof.sdk.fps",
+                "25",
+            ),
             ("[bogus]\n", "bogus", "unknown field `bogus`"),
         ] {
             let e = parse(text).unwrap_err();

@@ -1,6 +1,7 @@
 //! stairsense: algorithms.
 pub mod config;
 pub mod daemon;
+pub mod devices;
 pub mod inspect;
 pub mod ipc;
 pub mod listen;
@@ -8,4 +9,5 @@ pub mod pipeline;
 pub mod polar;
 pub mod publish;
 pub mod replay_report;
+pub mod sources;
 pub mod viz;

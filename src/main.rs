@@ -11,7 +11,7 @@ use stairsense::pipeline::{
 };
 use stairsense::replay_report::ReplayReport;
 use stairsense::{daemon, inspect, polar};
-use stairsense_drivers::dump::DumpReader;
+use stairsense_drivers::dump::{DumpReader, Recorder, RecordingSource};
 use stairsense_drivers::{FrameSource, PixelFormat, SourceError};
 use stairsense_hw_mocks::faults::{FaultPlan, FaultySource};
 use stairsense_hw_mocks::replay::{ReplayOptions, ReplaySource, ReplayTiming};
@@ -36,6 +36,10 @@ enum Cmd {
     Replay(ReplayArgs),
     /// Subscribe to the daemon's services and print what arrives (zero-copy).
     Listen(ListenArgs),
+    /// Record the configured cameras into a dump (a new CI dump from a real capture).
+    Record(RecordArgs),
+    /// List the cameras the drivers can see (Aravis, the Vzense SDK, V4L2).
+    Devices(DevicesArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCmd),
@@ -65,6 +69,38 @@ struct ListenArgs {
 struct RunArgs {
     #[arg(long)]
     config: PathBuf,
+    /// Also record every frame the sources deliver into this dump.
+    #[arg(long)]
+    record: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct RecordArgs {
+    /// Daemon config; its `[sensors]` say what to record.
+    #[arg(long)]
+    config: PathBuf,
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Stop after this many seconds (default: at SIGINT/SIGTERM).
+    #[arg(long)]
+    seconds: Option<f64>,
+}
+
+#[derive(clap::Args)]
+struct DevicesArgs {
+    /// The Vzense SDK library (libvzense_api.so) to ask for DCAM550s.
+    #[arg(long, env = "STAIRSENSE_VZENSE_SDK")]
+    vzense_sdk: Option<PathBuf>,
+    /// Take the SDK path from this daemon config (sensors.tof.sdk.sdk_path).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Machine-readable output.
+    #[arg(long)]
+    json: bool,
+    /// Also show libaravis's in-process fake camera (demos and tests), with
+    /// this GenICam XML if given.
+    #[arg(long, hide = true)]
+    aravis_fake: Option<Option<PathBuf>>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -211,6 +247,8 @@ fn dispatch(cmd: Cmd) -> Result<()> {
     match cmd {
         Cmd::Run(a) => run_cmd(a),
         Cmd::Listen(a) => listen_cmd(a),
+        Cmd::Record(a) => record_cmd(a),
+        Cmd::Devices(a) => devices_cmd(a),
         Cmd::Synth(a) => synth_cmd(a),
         Cmd::Inspect(a) => inspect_cmd(a),
         Cmd::Replay(a) => replay_cmd(a),
@@ -319,26 +357,134 @@ fn pipeline_options(cfg: &Config) -> PipelineOptions {
 
 fn run_cmd(a: RunArgs) -> Result<()> {
     let cfg = Config::load(&a.config)?;
-    let Some(dump) = cfg.sensors.replay.clone() else {
-        // A config without a usable source is a config error (exit 2: systemd does not restart).
-        return Err(ConfigError::Invalid {
-            path: a.config.clone(),
-            key: "sensors.replay".into(),
-            reason: "no frame source: this build has no camera drivers yet; allowed: a path to a dump".into(),
+    let mut sources: Vec<Box<dyn FrameSource>> = match &cfg.sensors.replay {
+        Some(dump) => vec![Box::new(stairsense::sources::open_replay(dump, &cfg)?)],
+        None => stairsense::sources::open_cameras(&cfg, &a.config)?.sources,
+    };
+    let recorder = match &a.record {
+        Some(path) => {
+            let rig = stairsense::sources::recording_rig(&cfg, None)?;
+            let rec = Recorder::create(path, &rig, 4 * sources.len(), RECORD_FRAME_BYTES)
+                .with_context(|| format!("--record {}", path.display()))?;
+            sources = sources
+                .into_iter()
+                .map(|s| Box::new(RecordingSource::new(s, rec.clone())) as Box<dyn FrameSource>)
+                .collect();
+            Some(rec)
         }
-        .into());
+        None => None,
     };
-    let opts = ReplayOptions {
-        timing: ReplayTiming::Recorded,
-        buffers: cfg.pipeline.frame_buffers,
-        ..ReplayOptions::default()
-    };
-    let source = ReplaySource::open(&dump, opts)?;
-    tracing::info!(source = source.name(), "starting");
+    for s in &sources {
+        tracing::info!(source = s.name(), "starting");
+    }
     let (polar_sink, output_sink) = sinks(&cfg, true)?;
-    let pipeline = Pipeline::start(vec![Box::new(source)], pipeline_options(&cfg), polar_sink, output_sink)?;
+    let pipeline = Pipeline::start(sources, pipeline_options(&cfg), polar_sink, output_sink)?;
     let summary = daemon::supervise(pipeline, None)?;
     tracing::info!(frames = summary.frames, "stopped");
+    if let Some(rec) = recorder {
+        let stats = rec.finish()?;
+        tracing::info!(path = %rec.path().display(), written = stats.written, skipped = stats.skipped, "recording closed");
+    }
+    Ok(())
+}
+
+/// Largest raw frame a recording buffer holds: a full 2448×2048 sensor in 16-bit.
+const RECORD_FRAME_BYTES: usize = 2448 * 2048 * 2;
+
+fn record_cmd(a: RecordArgs) -> Result<()> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let cfg = Config::load(&a.config)?;
+    let (sources, tof_camera): (Vec<Box<dyn FrameSource>>, _) = match &cfg.sensors.replay {
+        Some(dump) => (vec![Box::new(stairsense::sources::open_replay(dump, &cfg)?)], None),
+        None => {
+            let s = stairsense::sources::open_cameras(&cfg, &a.config)?;
+            (s.sources, s.tof_camera)
+        }
+    };
+    let rig = stairsense::sources::recording_rig(&cfg, tof_camera)?;
+    let rec = Recorder::create(&a.output, &rig, 4 * sources.len(), RECORD_FRAME_BYTES)
+        .with_context(|| format!("creating {}", a.output.display()))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).context("installing signal handlers")?;
+    }
+    let mut drains = Vec::new();
+    for src in sources {
+        let mut src = RecordingSource::new(src, rec.clone());
+        src.start().with_context(|| format!("starting {}", src.name()))?;
+        let stop = stop.clone();
+        let name = src.name().to_string();
+        let handle = std::thread::Builder::new()
+            .name(format!("rec-{}", name.split(':').next().unwrap_or("src")))
+            .spawn(move || {
+                let mut frames = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    match src.next_frame(std::time::Duration::from_millis(200)) {
+                        Ok(_) => frames += 1,
+                        Err(SourceError::EndOfStream { .. }) => break,
+                        Err(e) if e.is_transient() => tracing::debug!(source = %src.name(), error = %e, "waiting"),
+                        Err(e) => {
+                            tracing::error!(source = %src.name(), error = %e, "source failed; stopping its recording");
+                            break;
+                        }
+                    }
+                }
+                let stats = src.stats();
+                let _ = src.stop();
+                (name, frames, stats)
+            })
+            .context("spawning a recording thread")?;
+        drains.push(handle);
+    }
+    tracing::info!(path = %a.output.display(), "recording; stop with Ctrl-C");
+    let t0 = std::time::Instant::now();
+    while !stop.load(Ordering::Relaxed) && !drains.iter().all(|d| d.is_finished()) {
+        if a.seconds.is_some_and(|s| t0.elapsed().as_secs_f64() >= s) {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    stop.store(true, Ordering::Relaxed);
+    let mut per_source = Vec::new();
+    for d in drains {
+        match d.join() {
+            Ok(r) => per_source.push(r),
+            Err(_) => anyhow::bail!("a recording thread panicked"),
+        }
+    }
+    let stats = rec.finish().with_context(|| format!("finishing {}", a.output.display()))?;
+    println!(
+        "{}: {} frames written ({:.1} MB raw), {} not recorded (writer behind), {:.1} s",
+        a.output.display(),
+        stats.written,
+        stats.payload_bytes as f64 / 1e6,
+        stats.skipped,
+        t0.elapsed().as_secs_f64()
+    );
+    for (name, frames, s) in per_source {
+        println!(
+            "  {name}: {frames} frames, {} dropped, {} incomplete, {} timeouts, {} reconnects",
+            s.dropped, s.incomplete, s.timeouts, s.reconnects
+        );
+    }
+    Ok(())
+}
+
+fn devices_cmd(a: DevicesArgs) -> Result<()> {
+    let mut sdk = a.vzense_sdk.clone();
+    if sdk.is_none() {
+        if let Some(path) = &a.config {
+            let cfg = Config::load(path)?;
+            sdk = cfg.sensors.tof.and_then(|t| t.sdk).map(|s| s.sdk_path);
+        }
+    }
+    let report = stairsense::devices::scan(sdk, a.aravis_fake.clone());
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{report}");
+    }
     Ok(())
 }
 

@@ -45,7 +45,14 @@ impl ClockMapper {
     pub const WINDOW: usize = 128;
 
     pub fn new() -> Self {
-        ClockMapper { window: [0; Self::WINDOW], filled: 0, next: 0, last_device_ns: None, last_mapped_ns: 0, resets: 0 }
+        ClockMapper {
+            window: [0; Self::WINDOW],
+            filled: 0,
+            next: 0,
+            last_device_ns: None,
+            last_mapped_ns: 0,
+            resets: 0,
+        }
     }
 
     /// Feeds one frame and returns its capture time on the host clock, ns.

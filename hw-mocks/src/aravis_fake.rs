@@ -209,7 +209,10 @@ impl FakeMer502 {
         let opens = self.opens.clone();
         Box::new(move || {
             if unplugged.load(Ordering::Relaxed) {
-                return Err(Mer502Error::NotFound { wanted: format!("serial {serial:?}"), found: "none (unplugged)".into() });
+                return Err(Mer502Error::NotFound {
+                    wanted: format!("serial {serial:?}"),
+                    found: "none (unplugged)".into(),
+                });
             }
             let aravis_err = |op: &str, e: aravis::glib::Error| Mer502Error::Aravis {
                 device: format!("fake:{serial}"),

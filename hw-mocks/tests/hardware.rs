@@ -21,11 +21,9 @@ fn env(name: &str) -> String {
 fn mer502_conformance() {
     use stairsense_drivers::mer502::{Mer502Options, Mer502Source};
     let opts = Mer502Options { serial: Some(env("STAIRSENSE_MER502_SERIAL")), ..Mer502Options::default() };
-    let report = conformance::run(
-        || Mer502Source::new(opts.clone(), stairsense_drivers::StreamId::PolLeft).unwrap(),
-        &live(),
-    )
-    .unwrap();
+    let report =
+        conformance::run(|| Mer502Source::new(opts.clone(), stairsense_drivers::StreamId::PolLeft).unwrap(), &live())
+            .unwrap();
     assert_eq!(report.frames, 30);
 }
 

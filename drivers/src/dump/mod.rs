@@ -16,6 +16,7 @@
 mod cdr;
 pub use cdr::CdrError;
 pub mod reader;
+pub mod recorder;
 pub mod schema;
 pub mod truth;
 pub mod writer;
@@ -23,6 +24,7 @@ pub mod writer;
 use std::path::PathBuf;
 
 pub use reader::{DumpInfo, DumpReader, DumpRecord, RecordCursor, StreamSummary};
+pub use recorder::{RecordStats, Recorder, RecordingSource};
 pub use truth::{DenseTruth, FrameTruth, SceneLabel, SceneTruth, StairTruth, StepTruth};
 pub use writer::DumpWriter;
 

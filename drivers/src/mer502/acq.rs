@@ -78,7 +78,11 @@ impl Shared {
 
 /// Runs on the Aravis stream thread when it starts: raise its priority there,
 /// since only the thread itself can.
-unsafe extern "C" fn stream_callback(user: *mut c_void, kind: aravis_sys::ArvStreamCallbackType, _: *mut aravis_sys::ArvBuffer) {
+unsafe extern "C" fn stream_callback(
+    user: *mut c_void,
+    kind: aravis_sys::ArvStreamCallbackType,
+    _: *mut aravis_sys::ArvBuffer,
+) {
     if kind != aravis_sys::ARV_STREAM_CALLBACK_TYPE_INIT || user.is_null() {
         return;
     }
@@ -224,7 +228,9 @@ impl AcqThread {
         }
         self.shared.control_lost.store(false, Ordering::Relaxed);
         let lost_flag = self.shared.clone();
-        let handler = cam.device().map(|d| d.connect_control_lost(move |_| lost_flag.control_lost.store(true, Ordering::Relaxed)));
+        let handler = cam
+            .device()
+            .map(|d| d.connect_control_lost(move |_| lost_flag.control_lost.store(true, Ordering::Relaxed)));
         let mut error = std::ptr::null_mut();
         // SAFETY: the callback only reads `Shared`, which outlives the stream
         // (this thread holds an Arc and drops the session first).

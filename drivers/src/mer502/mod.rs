@@ -21,7 +21,7 @@ mod source;
 #[cfg(feature = "aravis")]
 pub use discovery::{list_cameras, CameraInfo};
 #[cfg(feature = "aravis")]
-pub use setup::{AppliedSettings, CameraOpener};
+pub use setup::{enable_fake_interface, AppliedSettings, CameraOpener};
 #[cfg(feature = "aravis")]
 pub use source::Mer502Source;
 

@@ -151,7 +151,9 @@ impl Default for Mer502Options {
 /// An option value the driver cannot use, with what is allowed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum OptionsError {
-    #[error("pixel_format {0} is not a polarization mosaic format (use Mono8, Mono10, Mono12, Mono12Packed or Mono12p)")]
+    #[error(
+        "pixel_format {0} is not a polarization mosaic format (use Mono8, Mono10, Mono12, Mono12Packed or Mono12p)"
+    )]
     PixelFormat(PixelFormat),
     #[error("fps {0} is out of range (0 < fps <= 200)")]
     Fps(f64),
@@ -167,6 +169,21 @@ pub enum OptionsError {
     Buffers(usize),
     #[error("give at most one of serial, user_id and device_id")]
     Selector,
+}
+
+impl OptionsError {
+    /// The option the error is about, as named in the config file.
+    pub fn key(&self) -> &'static str {
+        match self {
+            OptionsError::PixelFormat(_) => "pixel_format",
+            OptionsError::Fps(_) => "fps",
+            OptionsError::Exposure(_) => "exposure_us",
+            OptionsError::Gain(_) => "gain_db",
+            OptionsError::Roi { .. } => "roi",
+            OptionsError::Buffers(_) => "buffers",
+            OptionsError::Selector => "serial",
+        }
+    }
 }
 
 impl Mer502Options {
@@ -252,7 +269,8 @@ mod tests {
 
     #[test]
     fn toml_keys_are_checked() {
-        let o: Mer502Options = toml::from_str("serial = \"X1\"\npixel_format = \"mono12p\"\ntrigger = \"line2\"").unwrap();
+        let o: Mer502Options =
+            toml::from_str("serial = \"X1\"\npixel_format = \"mono12p\"\ntrigger = \"line2\"").unwrap();
         assert_eq!(o.serial.as_deref(), Some("X1"));
         assert_eq!(o.pixel_format, PixelFormat::Mono12p);
         assert_eq!(o.trigger, TriggerMode::Line2);

@@ -88,10 +88,10 @@ fn open_selected(opts: &Mer502Options) -> Result<Camera, Mer502Error> {
         (Some(serial), _) => pick(&|d| &d.serial == serial),
         (None, Some(user)) => {
             // Aravis's list has no user id: open each candidate and read DeviceUserID.
-            devices.iter().find(|d| {
-                Camera::new(Some(&d.device_id)).is_ok_and(|c| string_or_empty(&c, "DeviceUserID") == *user)
-            })
-            .cloned()
+            devices
+                .iter()
+                .find(|d| Camera::new(Some(&d.device_id)).is_ok_and(|c| string_or_empty(&c, "DeviceUserID") == *user))
+                .cloned()
         }
         (None, None) => devices.first().cloned(),
     };
@@ -131,14 +131,19 @@ pub fn configure(cam: &Camera, opts: &Mer502Options, label: &str) -> Result<Appl
     // A camera left streaming by a crashed process refuses most writes.
     let _ = cam.stop_acquisition();
 
-    let offered: Vec<String> =
-        cam.dup_available_pixel_formats_as_strings().map_err(err(label, "read PixelFormat entries"))?
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+    let offered: Vec<String> = cam
+        .dup_available_pixel_formats_as_strings()
+        .map_err(err(label, "read PixelFormat entries"))?
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
     let wanted = opts.pixel_format.name();
     if !offered.iter().any(|o| o == wanted) {
-        return Err(Mer502Error::PixelFormat { device: label.into(), wanted: wanted.into(), offered: offered.join(", ") });
+        return Err(Mer502Error::PixelFormat {
+            device: label.into(),
+            wanted: wanted.into(),
+            offered: offered.join(", "),
+        });
     }
     cam.set_pixel_format_from_string(wanted).map_err(err(label, format!("set PixelFormat = {wanted}")))?;
 
@@ -165,12 +170,18 @@ pub fn configure(cam: &Camera, opts: &Mer502Options, label: &str) -> Result<Appl
     let (sensor_w, sensor_h) = (sensor_w.max(0) as u32, sensor_h.max(0) as u32);
     let roi = opts.roi.unwrap_or(Roi { offset_x: 0, offset_y: 0, width: sensor_w, height: sensor_h });
     if roi.offset_x + roi.width > sensor_w || roi.offset_y + roi.height > sensor_h {
-        return Err(Mer502Error::RoiOutside { device: label.into(), roi, sensor_width: sensor_w, sensor_height: sensor_h });
+        return Err(Mer502Error::RoiOutside {
+            device: label.into(),
+            roi,
+            sensor_width: sensor_w,
+            sensor_height: sensor_h,
+        });
     }
     cam.set_region(roi.offset_x as i32, roi.offset_y as i32, roi.width as i32, roi.height as i32)
         .map_err(err(label, format!("set region {roi:?}")))?;
     let (x, y, w, h) = cam.region().map_err(err(label, "read region"))?;
-    let got = Roi { offset_x: x.max(0) as u32, offset_y: y.max(0) as u32, width: w.max(0) as u32, height: h.max(0) as u32 };
+    let got =
+        Roi { offset_x: x.max(0) as u32, offset_y: y.max(0) as u32, width: w.max(0) as u32, height: h.max(0) as u32 };
     if got != roi {
         return Err(Mer502Error::ReadBack {
             device: label.into(),
