@@ -68,6 +68,7 @@ field() { dpkg-deb -f "$deb" "$1"; }
 depends=$(field Depends)
 grep -q 'libc6' <<<"$depends" || die "Depends lacks libc6 (\$auto): $depends"
 grep -q 'systemd' <<<"$depends" || die "Depends lacks systemd (sysusers/tmpfiles): $depends"
+grep -q 'libaravis' <<<"$depends" || die "Depends lacks libaravis (\$auto, the MER-502 driver): $depends"
 ctl=$tmp/control
 dpkg-deb -e "$deb" "$ctl"
 grep -qx /etc/stairsense/stairsense.toml "$ctl/conffiles" 2>/dev/null || die "/etc/stairsense/stairsense.toml is not a conffile"
@@ -82,7 +83,7 @@ grep -q 'systemd-tmpfiles --create.*stairsense.conf' "$ctl/postinst" || die "pos
 grep -q 'udevadm control --reload-rules' "$ctl/postinst" || die "postinst does not reload udev rules"
 grep -q 'deb-systemd-helper' "$ctl/postinst" || die "postinst does not register the unit"
 if grep -qE 'deb-systemd-invoke (start|restart)|systemctl .*start' "$ctl/postinst"; then
-  die "postinst starts the service (it must stay disabled: no camera drivers yet)"
+  die "postinst starts the service (it must stay disabled until the cameras are configured)"
 fi
 
 # ---- file list ----

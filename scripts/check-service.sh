@@ -148,6 +148,42 @@ if [ -n "$bin" ] && command -v strace >/dev/null 2>&1; then
   # Publishing on (as the daemon does), under a prefix of its own.
   strace -f -qq -o "$tmp/strace.replay" "$exe" replay --fast --max-frames 5 --prefix "check-service/$$/" "$dump" >/dev/null 2>&1 ||
     die "stairsense replay failed under strace"
+  # The daemon on the camera drivers: the MER-502 driver on libaravis's fake
+  # camera and the DCAM550 SDK backend on the fake SDK (GLib threads, dlopen,
+  # the SDK's calls), then a recording from the GigE Vision simulator (UDP).
+  fakesdk=""
+  for f in "$(dirname "$exe")/deps/libvzense_api.so" "$(dirname "$exe")/libvzense_api.so"; do
+    [ -f "$f" ] && { fakesdk=$f; break; }
+  done
+  if [ -n "$fakesdk" ]; then
+    cat > "$tmp/fake.toml" <<EOF_CFG
+[sensors.polarization]
+device_id = "Fake_1"
+fake_genicam = "$repo/hw-mocks/data/fake-mer502.xml"
+[sensors.tof]
+backend = "sdk"
+[sensors.tof.sdk]
+sdk_path = "$fakesdk"
+[publish]
+prefix = "check-service-cam/$$/"
+EOF_CFG
+    STAIRSENSE_FAKE_VZENSE_DUMP=$repo/$dump timeout -s TERM 3 strace -f -qq -o "$tmp/strace.cameras" \
+      "$exe" run --config "$tmp/fake.toml" >/dev/null 2>&1 || true
+    grep -q 'libvzense_api.so' "$tmp/strace.cameras" || die "the traced daemon never loaded the fake SDK"
+    traced+=("run on fake cameras")
+  fi
+  if command -v arv-fake-gv-camera-0.8 >/dev/null 2>&1; then
+    arv-fake-gv-camera-0.8 -i 127.0.0.1 -s SECCOMP >/dev/null 2>&1 &
+    gv=$!
+    sleep 1
+    printf '[sensors.polarization]\ndevice_id = "127.0.0.1"\nfps = 5\n' > "$tmp/gige.toml"
+    strace -f -qq -o "$tmp/strace.gige" "$exe" record --config "$tmp/gige.toml" -o "$tmp/gige.mcap" --seconds 1 \
+      >/dev/null 2>&1 || true
+    grep -qE '^[0-9]+ +(recvmsg|recvfrom|recvmmsg)\(' "$tmp/strace.gige" || die "the traced GigE recording received nothing"
+    kill "$gv" 2>/dev/null || true
+    wait "$gv" 2>/dev/null || true
+    traced+=("GigE record")
+  fi
   # The iceoryx2 round trip (publisher and subscriber processes), when built.
   ipc=""
   for f in target/ci/deps/ipc_roundtrip-* target/debug/deps/ipc_roundtrip-*; do

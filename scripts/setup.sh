@@ -5,7 +5,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 need_apt=()
-for pkg in pkg-config python3-venv zstd; do
+# libaravis-dev (+ libusb-1.0-0-dev, which aravis-0.8.pc needs): the MER-502 driver.
+# aravis-tools: arv-fake-gv-camera-0.8 for the GigE loopback test; aravis-tools-cli: arv-tool-0.8.
+# libclang-dev + clang: bindgen in the v4l crate (the V4L2 DCAM550 backend).
+for pkg in pkg-config python3-venv zstd libaravis-dev libusb-1.0-0-dev aravis-tools aravis-tools-cli \
+    libclang-dev clang; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
 if [ ${#need_apt[@]} -gt 0 ]; then
