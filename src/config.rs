@@ -314,4 +314,33 @@ mod tests {
             assert!(msg.contains(needle) && msg.contains("test.toml"), "{msg}");
         }
     }
+
+    #[test]
+    fn the_packaged_config_parses_as_shipped_and_with_every_key_uncommented() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("packaging/stairsense.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(Config::parse(&path, &text).unwrap(), Config::default());
+        // Every commented key line (`#key = ...`) and table header (`#[...]`).
+        let uncommented: String = text
+            .lines()
+            .map(|l| {
+                let rest = l.strip_prefix('#').unwrap_or(l);
+                let is_key = rest.split_once(" = ").is_some_and(|(k, _)| {
+                    !k.is_empty() && k.chars().all(|c| c.is_ascii_lowercase() || c == '_' || c.is_ascii_digit())
+                });
+                if l.starts_with('#') && (is_key || rest.starts_with('[')) {
+                    format!("{rest}\n")
+                } else {
+                    format!("{l}\n")
+                }
+            })
+            .collect();
+        let cfg = Config::parse(&path, &uncommented).unwrap_or_else(|e| panic!("{e}\n{uncommented}"));
+        let pol = cfg.sensors.polarization.unwrap();
+        assert_eq!(pol.serial.as_deref(), Some("FCS22080123"));
+        assert!(cfg.sensors.polarization_right.is_some());
+        let tof = cfg.sensors.tof.unwrap();
+        assert_eq!(tof.backend, TofBackend::Sdk);
+        assert!(tof.sdk.is_some() && tof.v4l2.is_some());
+    }
 }
