@@ -65,7 +65,7 @@ unsafe extern "C" fn fill_from_dump(
         // SAFETY: a valid ArvBuffer passed by libaravis for the duration of the call.
         let (ptr, w, h) = unsafe {
             let mut size = 0usize;
-            let ptr = aravis_sys::arv_buffer_get_data(buffer, &mut size) as *mut u8;
+            let ptr = aravis_sys::arv_buffer_get_data(buffer, &mut size);
             (ptr, aravis_sys::arv_buffer_get_image_width(buffer), aravis_sys::arv_buffer_get_image_height(buffer))
         };
         let bits = ((pixel_format >> 16) & 0xff) as usize;

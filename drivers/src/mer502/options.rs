@@ -211,7 +211,7 @@ impl Mer502Options {
             }
         }
         if let Some(roi) = self.roi {
-            let even = |v: u32| v % 2 == 0;
+            let even = |v: u32| v.is_multiple_of(2);
             if !(even(roi.offset_x) && even(roi.offset_y) && even(roi.width) && even(roi.height))
                 || roi.width == 0
                 || roi.height == 0
