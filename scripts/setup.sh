@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what a fresh Debian 12 machine lacks for building and testing stairsense.
 # Idempotent: skips what is already there. Needs root (or sudo) for apt.
+# With --build: only the system packages the build needs (scripts/demo.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -21,6 +22,10 @@ fi
 if ! command -v cargo >/dev/null 2>&1; then
   echo "setup: cargo not found; install Rust (rustup) first" >&2
   exit 1
+fi
+# `setup.sh --build`: only what building and running the daemon needs (the demo).
+if [ "${1:-}" = "--build" ]; then
+  exit 0
 fi
 if ! cargo nextest --version >/dev/null 2>&1; then
   cargo install cargo-nextest --locked

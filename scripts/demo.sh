@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# The main job on a fresh machine: installs the build's system packages
+# (libaravis, libclang; scripts/setup.sh --build), then replays the committed
+# upstairs dump through the whole daemon (acquisition → pairing → polarization
+# → iceoryx2 publishing) and prints what it found. Extra arguments go to
+# `stairsense replay` (e.g. --fast, --report out.json).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh --build
+exec cargo run --release -- replay hw-mocks/dumps/upstairs.mcap "$@"
