@@ -222,6 +222,16 @@ impl Config {
                 return Err(bad(&format!("{table}.{}", e.key()), e.to_string()));
             }
         }
+        if let (Some(l), Some(r)) = (&self.sensors.polarization, &self.sensors.polarization_right) {
+            let sel = |o: &Mer502Options| (o.serial.clone(), o.user_id.clone(), o.device_id.clone());
+            if sel(l) == sel(r) {
+                return Err(bad(
+                    "sensors.polarization_right.serial",
+                    "the stereo pair needs two different cameras: give each table its own serial, user_id or device_id"
+                        .into(),
+                ));
+            }
+        }
         if let Some(tof) = &self.sensors.tof {
             match (tof.backend, &tof.sdk, &tof.v4l2) {
                 (TofBackend::Sdk, None, _) => {
@@ -297,6 +307,11 @@ mod tests {
             ),
             ("[sensors.polarization]\nexposure = 5\n", "sensors.polarization.exposure", "unknown field"),
             ("[sensors.tof]\nbackend = \"sdk\"\n", "sensors.tof.sdk", "sdk_path"),
+            (
+                "[sensors.polarization]\nfps = 30\n[sensors.polarization_right]\nfps = 30\n",
+                "sensors.polarization_right.serial",
+                "two different cameras",
+            ),
             ("[sensors.tof]\nbackend = \"uvc\"\n", "sensors.tof.backend", "v4l2"),
             (
                 "[sensors.tof]\nbackend = \"sdk\"\n[sensors.tof.sdk]\nsdk_path = \"/x\"\nfps = 25\n",

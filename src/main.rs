@@ -357,13 +357,17 @@ fn pipeline_options(cfg: &Config) -> PipelineOptions {
 
 fn run_cmd(a: RunArgs) -> Result<()> {
     let cfg = Config::load(&a.config)?;
-    let mut sources: Vec<Box<dyn FrameSource>> = match &cfg.sensors.replay {
-        Some(dump) => vec![Box::new(stairsense::sources::open_replay(dump, &cfg)?)],
-        None => stairsense::sources::open_cameras(&cfg, &a.config)?.sources,
+    let (mut sources, tof_camera): (Vec<Box<dyn FrameSource>>, _) = match &cfg.sensors.replay {
+        Some(dump) => (vec![Box::new(stairsense::sources::open_replay(dump, &cfg)?)], None),
+        None => {
+            let s = stairsense::sources::open_cameras(&cfg, &a.config)?;
+            (s.sources, s.tof_camera)
+        }
     };
+    // Dropped on every path (errors included), which closes the file.
     let recorder = match &a.record {
         Some(path) => {
-            let rig = stairsense::sources::recording_rig(&cfg, None)?;
+            let rig = stairsense::sources::recording_rig(&cfg, tof_camera)?;
             let rec = Recorder::create(path, &rig, 4 * sources.len(), RECORD_FRAME_BYTES)
                 .with_context(|| format!("--record {}", path.display()))?;
             sources = sources
@@ -409,51 +413,72 @@ fn record_cmd(a: RecordArgs) -> Result<()> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, stop.clone()).context("installing signal handlers")?;
     }
-    let mut drains = Vec::new();
+    // Start every source before any recording thread runs, so a failure
+    // leaves nothing running (the recorder closes the file when dropped).
+    let mut started = Vec::new();
     for src in sources {
         let mut src = RecordingSource::new(src, rec.clone());
-        src.start().with_context(|| format!("starting {}", src.name()))?;
-        let stop = stop.clone();
-        let name = src.name().to_string();
-        let handle = std::thread::Builder::new()
-            .name(format!("rec-{}", name.split(':').next().unwrap_or("src")))
-            .spawn(move || {
-                let mut frames = 0u64;
-                while !stop.load(Ordering::Relaxed) {
-                    match src.next_frame(std::time::Duration::from_millis(200)) {
-                        Ok(_) => frames += 1,
-                        Err(SourceError::EndOfStream { .. }) => break,
-                        Err(e) if e.is_transient() => tracing::debug!(source = %src.name(), error = %e, "waiting"),
-                        Err(e) => {
-                            tracing::error!(source = %src.name(), error = %e, "source failed; stopping its recording");
-                            break;
+        if let Err(e) = src.start() {
+            for s in started.iter_mut() {
+                let _ = FrameSource::stop(s);
+            }
+            return Err(e).with_context(|| format!("starting {}", src.name()));
+        }
+        started.push(src);
+    }
+    let drains: Vec<_> = started
+        .into_iter()
+        .map(|mut src| {
+            let stop = stop.clone();
+            let name = src.name().to_string();
+            std::thread::Builder::new().name(format!("rec-{}", name.split(':').next().unwrap_or("src"))).spawn(
+                move || {
+                    let mut frames = 0u64;
+                    while !stop.load(Ordering::Relaxed) {
+                        match src.next_frame(std::time::Duration::from_millis(200)) {
+                            Ok(_) => frames += 1,
+                            Err(SourceError::EndOfStream { .. }) => break,
+                            Err(e) if e.is_transient() => {
+                                tracing::debug!(source = %src.name(), error = %e, "waiting")
+                            }
+                            Err(e) => {
+                                tracing::error!(source = %src.name(), error = %e, "source failed; its recording stops");
+                                break;
+                            }
                         }
                     }
-                }
-                let stats = src.stats();
-                let _ = src.stop();
-                (name, frames, stats)
-            })
-            .context("spawning a recording thread")?;
-        drains.push(handle);
-    }
+                    let stats = src.stats();
+                    let _ = src.stop();
+                    (name, frames, stats)
+                },
+            )
+        })
+        .collect();
     tracing::info!(path = %a.output.display(), "recording; stop with Ctrl-C");
     let t0 = std::time::Instant::now();
-    while !stop.load(Ordering::Relaxed) && !drains.iter().all(|d| d.is_finished()) {
+    while !stop.load(Ordering::Relaxed) && !drains.iter().all(|d| d.as_ref().map_or(true, |h| h.is_finished())) {
         if a.seconds.is_some_and(|s| t0.elapsed().as_secs_f64() >= s) {
             break;
         }
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     stop.store(true, Ordering::Relaxed);
+    // Join every thread before closing the file, whatever happened to one of them.
     let mut per_source = Vec::new();
+    let mut failed = None;
     for d in drains {
-        match d.join() {
-            Ok(r) => per_source.push(r),
-            Err(_) => anyhow::bail!("a recording thread panicked"),
+        match d {
+            Ok(h) => match h.join() {
+                Ok(r) => per_source.push(r),
+                Err(_) => failed = Some("a recording thread panicked".to_string()),
+            },
+            Err(e) => failed = Some(format!("spawning a recording thread: {e}")),
         }
     }
     let stats = rec.finish().with_context(|| format!("finishing {}", a.output.display()))?;
+    if let Some(why) = failed {
+        anyhow::bail!("{why}; {} frames were recorded in {}", stats.written, a.output.display());
+    }
     println!(
         "{}: {} frames written ({:.1} MB raw), {} not recorded (writer behind), {:.1} s",
         a.output.display(),

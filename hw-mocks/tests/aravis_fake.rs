@@ -195,3 +195,20 @@ fn frames_held_by_consumers_are_never_overwritten() {
     src.stop().unwrap();
     assert!(held.data() == fake.frames()[k].as_slice());
 }
+
+#[test]
+fn a_slow_consumer_gets_recent_frames_and_drops_are_counted() {
+    let fake = FakeMer502::from_dump(&committed_dump(), StreamId::PolLeft, "SLOW502").unwrap();
+    let mut src = fake.source(fake.options(30.0), StreamId::PolLeft);
+    src.start().unwrap();
+    let first = next_ok(&mut src, Duration::from_secs(3));
+    drop(first);
+    std::thread::sleep(Duration::from_millis(600));
+    let f = next_ok(&mut src, Duration::from_secs(3));
+    let age_ms = (stairsense_drivers::clock::monotonic_ns() - f.meta.host_rx_ns) as f64 / 1e6;
+    // The queue keeps the newest two frames: at 30 fps the older is ≤ ~70 ms old.
+    assert!(age_ms < 150.0, "a frame {age_ms:.0} ms old after a 600 ms pause: stale frames queued");
+    let dropped = src.stats().dropped;
+    assert!(dropped >= 10, "~18 frames arrived during the pause, {dropped} counted as dropped");
+    src.stop().unwrap();
+}

@@ -48,8 +48,35 @@ struct RecorderInner {
     path: PathBuf,
     tx: Mutex<Option<Sender<(FrameMeta, PooledBuf)>>>,
     pool: BufferPool,
-    counters: Counters,
+    counters: Arc<Counters>,
     thread: Mutex<Option<JoinHandle<Result<(), DumpError>>>>,
+}
+
+impl RecorderInner {
+    /// Closes the queue and waits for the writer to write the index and summary.
+    fn close(&self) -> Result<(), DumpError> {
+        if let Ok(mut tx) = self.tx.lock() {
+            tx.take();
+        }
+        let thread = self.thread.lock().ok().and_then(|mut t| t.take());
+        match thread.map(JoinHandle::join) {
+            None | Some(Ok(Ok(()))) => Ok(()),
+            Some(Ok(Err(e))) => Err(e),
+            Some(Err(_)) => {
+                Err(DumpError::Write { path: self.path.clone(), detail: "the dump writer thread panicked".into() })
+            }
+        }
+    }
+}
+
+/// A recording dropped without `finish` (an error path) is still closed, so
+/// the file is a valid dump of what was recorded.
+impl Drop for RecorderInner {
+    fn drop(&mut self) {
+        if let Err(e) = self.close() {
+            tracing::error!(path = %self.path.display(), error = %e, "closing the recording failed");
+        }
+    }
 }
 
 impl Recorder {
@@ -59,21 +86,23 @@ impl Recorder {
         let mut writer = DumpWriter::create(path, rig, None)?;
         let buffers = buffers.max(2);
         let (tx, rx) = bounded::<(FrameMeta, PooledBuf)>(buffers);
+        let counters = Arc::new(Counters::default());
         let inner = Arc::new(RecorderInner {
             path: path.to_path_buf(),
             tx: Mutex::new(Some(tx)),
             pool: BufferPool::new(buffers, max_frame_bytes),
-            counters: Counters::default(),
+            counters: counters.clone(),
             thread: Mutex::new(None),
         });
-        let shared = inner.clone();
+        // The writer holds only the counters: the queue closes when the last
+        // Recorder goes (or at `finish`), and the writer then closes the file.
         let thread = std::thread::Builder::new()
             .name("record-writer".into())
             .spawn(move || {
                 for (meta, buf) in rx.iter() {
                     writer.write_frame(&meta, buf.as_slice())?;
-                    shared.counters.written.fetch_add(1, Ordering::Relaxed);
-                    shared.counters.payload_bytes.fetch_add(buf.len() as u64, Ordering::Relaxed);
+                    counters.written.fetch_add(1, Ordering::Relaxed);
+                    counters.payload_bytes.fetch_add(buf.len() as u64, Ordering::Relaxed);
                 }
                 writer.finish()
             })
@@ -126,21 +155,7 @@ impl Recorder {
     /// Writes what is queued, the index and the summary, and closes the file.
     /// Later `record` calls are counted as skipped.
     pub fn finish(&self) -> Result<RecordStats, DumpError> {
-        if let Ok(mut tx) = self.inner.tx.lock() {
-            tx.take();
-        }
-        let thread = self.inner.thread.lock().ok().and_then(|mut t| t.take());
-        if let Some(t) = thread {
-            match t.join() {
-                Ok(r) => r?,
-                Err(_) => {
-                    return Err(DumpError::Write {
-                        path: self.inner.path.clone(),
-                        detail: "the dump writer thread panicked".into(),
-                    })
-                }
-            }
-        }
+        self.inner.close()?;
         Ok(self.stats())
     }
 }

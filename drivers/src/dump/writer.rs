@@ -53,6 +53,7 @@ impl DumpWriter {
             .profile("ros2")
             .library(concat!("stairsense-drivers ", env!("CARGO_PKG_VERSION")))
             .compression(Some(Compression::Zstd))
+            .compression_level(1)
             .chunk_size(Some(4 << 20))
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(wr)?;

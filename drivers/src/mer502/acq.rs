@@ -30,6 +30,9 @@ pub(crate) type Item = Result<Frame, SourceError>;
 /// Serialises camera opens within the process (see `AcqThread::open`).
 static OPEN_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// Buffers kept queued in the stream (see the eviction in `AcqThread::stream`).
+const MIN_QUEUED: usize = 1;
+
 /// How long one wait on the stream lasts; bounds stop and requeue latency.
 const POLL_US: u64 = 5_000;
 
@@ -77,7 +80,9 @@ impl Shared {
 }
 
 /// Runs on the Aravis stream thread when it starts: raise its priority there,
-/// since only the thread itself can.
+/// since only the thread itself can. SCHED_FIFO directly (not
+/// `arv_make_thread_realtime`, which on EPERM lowers RLIMIT_RTTIME for the
+/// whole process and asks rtkit); a lower nice value where real-time is refused.
 unsafe extern "C" fn stream_callback(
     user: *mut c_void,
     kind: aravis_sys::ArvStreamCallbackType,
@@ -92,11 +97,14 @@ unsafe extern "C" fn stream_callback(
     if rt <= 0 {
         return;
     }
-    // SAFETY: plain libaravis calls on the current thread.
-    let outcome = unsafe {
-        if aravis_sys::arv_make_thread_realtime(rt) != 0 {
-            1
-        } else if aravis_sys::arv_make_thread_high_priority(-10) != 0 {
+    let param = libc::sched_param { sched_priority: rt };
+    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param.
+    let outcome = if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+        1
+    } else {
+        // SAFETY: plain syscalls on the calling thread.
+        let tid = unsafe { libc::syscall(libc::SYS_gettid) } as libc::id_t;
+        if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid, -10) } == 0 {
             2
         } else {
             -1
@@ -151,6 +159,7 @@ impl AcqThread {
         let mut pool: Option<BufferPool> = None;
         let mut first = true;
         let mut backoff_ms = self.opts.reconnect_ms.max(10);
+        let mut warned_outage = false;
         self.shared.rt_priority.store(self.opts.stream_priority, Ordering::Relaxed);
         while !self.shared.stop.load(Ordering::Relaxed) {
             match self.open(&mut pool) {
@@ -163,6 +172,7 @@ impl AcqThread {
                         tracing::info!(camera = %self.label, "reconnected");
                     }
                     backoff_ms = self.opts.reconnect_ms.max(10);
+                    warned_outage = false;
                     let Some(pool) = pool.as_ref() else { break };
                     match self.stream(session, &applied, pool) {
                         End::Stopped => break,
@@ -179,7 +189,12 @@ impl AcqThread {
                         return;
                     }
                     self.shared.set_state(SourceState::Reconnecting);
-                    tracing::debug!(camera = %self.label, error = %e, backoff_ms, "reconnect attempt failed");
+                    if !warned_outage {
+                        warned_outage = true;
+                        tracing::warn!(camera = %self.label, error = %e, "reconnect failed; retrying with backoff (warned once per outage)");
+                    } else {
+                        tracing::debug!(camera = %self.label, error = %e, backoff_ms, "reconnect attempt failed");
+                    }
                     let until = Instant::now() + Duration::from_millis(backoff_ms);
                     while Instant::now() < until && !self.shared.stop.load(Ordering::Relaxed) {
                         std::thread::sleep(Duration::from_millis(10));
@@ -219,7 +234,7 @@ impl AcqThread {
             }
         };
         if applied.is_usb3 {
-            check_usbfs(self.opts.buffers, need);
+            check_usbfs(need);
         }
         if applied.is_gige {
             // As root, the packet socket path receives nothing on loopback; the
@@ -290,7 +305,13 @@ impl AcqThread {
         let mut last_probe = Instant::now();
         let period = Duration::from_secs_f64(1.0 / applied.fps.max(0.1));
         let mut next_trigger = Instant::now();
+        // Drops: on U3V and GigE a frame without a buffer leaves a gap in the
+        // block ids (their underrun counters count leaders or even packets);
+        // the in-process fake only advances its frame id when it fills, so
+        // there the stream's underruns are the drops.
+        let count_underruns = !applied.is_usb3 && !applied.is_gige;
         let mut underruns_seen = s.stream.statistics().2;
+        let mut failed_since_good = 0u64;
         let end = loop {
             if self.shared.stop.load(Ordering::Relaxed) {
                 break End::Stopped;
@@ -299,6 +320,16 @@ impl AcqThread {
                 break End::Lost("control lost (unplugged or heartbeat timeout)".into());
             }
             requeue(pool, &mut s);
+            // Newest wins: when consumers and the queue hold every buffer, so the
+            // camera has none to fill, the oldest queued frame goes (only then:
+            // evicting earlier would take frames before the consumer wakes).
+            while s.slots.iter().filter(|slot| slot.held.is_some()).count() < MIN_QUEUED && !self.rx.is_empty() {
+                if let Ok(Ok(old)) = self.rx.try_recv() {
+                    self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                    drop(old);
+                }
+                requeue(pool, &mut s);
+            }
             if applied.trigger == TriggerMode::Software && Instant::now() >= next_trigger {
                 if let Err(e) = s.cam.software_trigger() {
                     break End::Lost(format!("TriggerSoftware: {}", e.message()));
@@ -327,12 +358,16 @@ impl AcqThread {
                 }
                 continue;
             };
-            let (_, _, underruns) = s.stream.statistics();
-            if underruns > underruns_seen {
-                self.shared.dropped.fetch_add(underruns - underruns_seen, Ordering::Relaxed);
-                underruns_seen = underruns;
+            if count_underruns {
+                let (_, _, underruns) = s.stream.statistics();
+                if underruns > underruns_seen {
+                    self.shared.dropped.fetch_add(underruns - underruns_seen, Ordering::Relaxed);
+                    underruns_seen = underruns;
+                }
             }
-            if let Some(frame) = self.take_frame(&mut s, buf, applied, expected_len, &mut clock, &mut seqx, &mut warn) {
+            let ids =
+                Ids { clock: &mut clock, seqx: &mut seqx, failed_since_good: &mut failed_since_good, count_underruns };
+            if let Some(frame) = self.take_frame(&mut s, buf, applied, expected_len, ids, &mut warn) {
                 last_frame = Instant::now();
                 if warn.stalled {
                     warn.stalled = false;
@@ -342,26 +377,27 @@ impl AcqThread {
                 self.push(Ok(frame));
             }
         };
-        let _ = s.cam.stop_acquisition();
-        // Drop order: stream (joins its thread) before the slots' buffers.
+        // Drop order: the stream first (joins its thread, so nothing spins on
+        // an unplugged device and nothing writes into the slots' buffers), then
+        // AcquisitionStop, then the buffers.
         let Session { stream, cam, slots, _lost_handler } = s;
         drop(stream);
+        let _ = cam.stop_acquisition();
         drop(cam);
         drop(slots);
         end
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn take_frame(
         &self,
         s: &mut Session,
         buf: Buffer,
         applied: &AppliedSettings,
         expected_len: usize,
-        clock: &mut ClockMapper,
-        seqx: &mut SeqExtender,
+        ids: Ids<'_>,
         warn: &mut WarnOnce,
     ) -> Option<Frame> {
+        let Ids { clock, seqx, failed_since_good, count_underruns } = ids;
         let host_rx_ns = monotonic_ns();
         let (ptr, received) = buf.data();
         let Some(idx) = s.slots.iter().position(|slot| slot.ptr == ptr as usize) else {
@@ -377,11 +413,9 @@ impl AcqThread {
         if status != BufferStatus::Success {
             drop(buf);
             self.shared.incomplete.fetch_add(1, Ordering::Relaxed);
-            // Its id is used up: frames missing before it are drops, it is not.
-            if frame_id != 0 {
-                let (_, missing) = seqx.push(frame_id);
-                self.shared.dropped.fetch_add(missing, Ordering::Relaxed);
-            }
+            // Its frame id may be stale (a lost leader leaves the previous one):
+            // not used; the next good frame's gap is reduced by the failures.
+            *failed_since_good += 1;
             tracing::debug!(camera = %self.label, ?status, "incomplete frame skipped");
             requeue_now(s, idx);
             return None;
@@ -392,12 +426,15 @@ impl AcqThread {
         let pfnc = buf.image_pixel_format().raw();
         drop(buf);
         // The in-process fake reports 0 received bytes with a custom fill
-        // (FIELD-NOTES §2): then the declared geometry is the only size there is.
+        // (FIELD-NOTES §2): then the declared geometry is the only size there
+        // is. More than the image (chunk data after it) is cut to the image.
         let size = if received == 0 {
             if !warn.zero_size {
                 warn.zero_size = true;
                 tracing::warn!(camera = %self.label, "transport reports 0 received bytes; using width x height x format");
             }
+            expected_len
+        } else if received > expected_len {
             expected_len
         } else {
             received
@@ -405,6 +442,7 @@ impl AcqThread {
         let geometry_ok = width == applied.width && height == applied.height && pfnc == applied.pixel_format.pfnc();
         if !geometry_ok || size != expected_len {
             self.shared.incomplete.fetch_add(1, Ordering::Relaxed);
+            *failed_since_good += 1;
             if !warn.mismatch {
                 warn.mismatch = true;
                 tracing::warn!(
@@ -417,8 +455,10 @@ impl AcqThread {
         }
         let mut payload = s.slots[idx].held.take()?;
         payload.set_len(size);
-        let (seq, missing) = seqx.push(frame_id);
-        if missing > 0 {
+        let (seq, gap) = seqx.push(frame_id);
+        // Ids skipped by frames that arrived incomplete are not drops.
+        let missing = gap.saturating_sub(std::mem::take(failed_since_good));
+        if missing > 0 && !count_underruns {
             self.shared.dropped.fetch_add(missing, Ordering::Relaxed);
         }
         let meta = FrameMeta {
@@ -435,6 +475,14 @@ impl AcqThread {
         };
         Some(Frame { meta, payload })
     }
+}
+
+/// The per-connection id and clock state `take_frame` updates.
+struct Ids<'a> {
+    clock: &'a mut ClockMapper,
+    seqx: &'a mut SeqExtender,
+    failed_since_good: &'a mut u64,
+    count_underruns: bool,
 }
 
 /// Queues every buffer that has come back to the pool.
@@ -460,12 +508,13 @@ fn requeue(pool: &BufferPool, s: &mut Session) {
     }
 }
 
-/// Reads the kernel's usbfs limit and warns when full frames will not fit.
-fn check_usbfs(buffers: usize, payload_bytes: usize) {
+/// Reads the kernel's usbfs limit and warns when this stream will not fit.
+/// (The limit is shared by every USB device; a stereo pair needs twice.)
+fn check_usbfs(payload_bytes: usize) {
     let path = "/sys/module/usbcore/parameters/usbfs_memory_mb";
     match std::fs::read_to_string(path).ok().and_then(|s| s.trim().parse::<u64>().ok()) {
         Some(mb) => {
-            if let Some(msg) = super::options::usbfs_warning(mb, buffers, payload_bytes) {
+            if let Some(msg) = super::options::usbfs_warning(mb, 1, payload_bytes) {
                 tracing::warn!(usbfs_memory_mb = mb, "{msg}");
             }
         }

@@ -165,10 +165,12 @@ pub enum OptionsError {
         "roi {roi:?}: offsets and sizes must be even (a 2x2 polarizer superpixel must not be split) and sizes non-zero"
     )]
     Roi { roi: Roi },
-    #[error("buffers {0} is out of range (2..=64)")]
+    #[error("buffers {0} is out of range (3..=64: two stay queued in the camera, one for the consumer)")]
     Buffers(usize),
     #[error("give at most one of serial, user_id and device_id")]
     Selector,
+    #[error("stream_priority {0} is out of range (0 = leave it, 1..=99 SCHED_FIFO)")]
+    Priority(i32),
 }
 
 impl OptionsError {
@@ -182,6 +184,7 @@ impl OptionsError {
             OptionsError::Roi { .. } => "roi",
             OptionsError::Buffers(_) => "buffers",
             OptionsError::Selector => "serial",
+            OptionsError::Priority(_) => "stream_priority",
         }
     }
 }
@@ -219,8 +222,11 @@ impl Mer502Options {
                 return Err(OptionsError::Roi { roi });
             }
         }
-        if !(2..=64).contains(&self.buffers) {
+        if !(3..=64).contains(&self.buffers) {
             return Err(OptionsError::Buffers(self.buffers));
+        }
+        if !(0..=99).contains(&self.stream_priority) {
+            return Err(OptionsError::Priority(self.stream_priority));
         }
         let selectors = [&self.serial, &self.user_id, &self.device_id];
         if selectors.iter().filter(|s| s.is_some()).count() > 1 {
@@ -230,22 +236,27 @@ impl Mer502Options {
     }
 }
 
-/// The usbfs limit needed to stream `buffers` frames of `payload_bytes`, MB.
-pub fn usbfs_needed_mb(buffers: usize, payload_bytes: usize) -> u64 {
-    ((buffers as u64).saturating_mul(payload_bytes as u64)).div_ceil(1 << 20)
+/// The usbfs memory one camera's stream needs, MB. Aravis 0.8's default
+/// (synchronous) USB3 Vision stream has one bulk transfer of at most 1 MiB in
+/// flight, its asynchronous mode at most 8 MiB; twice the larger of that and
+/// a frame (capped at 8 MiB) leaves room for the control channel.
+pub fn usbfs_needed_mb(payload_bytes: usize) -> u64 {
+    let in_flight = (payload_bytes as u64).min(8 << 20);
+    (2 * in_flight).div_ceil(1 << 20).max(1)
 }
 
-/// A clear warning when the kernel's usbfs buffer limit (MB, 0 = unlimited)
-/// is below what full-frame USB3 streaming needs; `None` when it is enough.
-pub fn usbfs_warning(current_mb: u64, buffers: usize, payload_bytes: usize) -> Option<String> {
-    let needed = usbfs_needed_mb(buffers, payload_bytes).max(1);
+/// A clear warning when the kernel's usbfs limit (MB, 0 = unlimited) is below
+/// what `cameras` USB3 streams of `payload_bytes` frames need; `None` when enough.
+pub fn usbfs_warning(current_mb: u64, cameras: usize, payload_bytes: usize) -> Option<String> {
+    let needed = usbfs_needed_mb(payload_bytes) * cameras.max(1) as u64;
     if current_mb == 0 || current_mb >= needed {
         return None;
     }
     Some(format!(
-        "usbfs_memory_mb is {current_mb} MB but {buffers} buffers of {payload_bytes} bytes need {needed} MB: \
-         USB3 frames will be lost. Raise it: echo 1000 > /sys/module/usbcore/parameters/usbfs_memory_mb \
-         (or boot with usbcore.usbfs_memory_mb=1000; the stairsense .deb does this through udev)"
+        "usbfs_memory_mb is {current_mb} MB but {cameras} USB3 camera stream(s) of {payload_bytes}-byte frames need \
+         {needed} MB: transfers will fail and frames will be lost. Raise it: \
+         echo 1000 > /sys/module/usbcore/parameters/usbfs_memory_mb (or boot with usbcore.usbfs_memory_mb=1000; \
+         the stairsense udev rule does this when a Daheng camera appears)"
     ))
 }
 
@@ -279,10 +290,19 @@ mod tests {
 
     #[test]
     fn usbfs_advice() {
-        let payload = 2448 * 2048;
-        assert!(usbfs_warning(16, 8, payload).is_some(), "Debian's default 16 MB is too small");
-        assert!(usbfs_warning(1000, 8, payload).is_none());
-        assert!(usbfs_warning(0, 8, payload).is_none(), "0 means unlimited");
-        assert_eq!(usbfs_needed_mb(8, payload), 39);
+        let mono12 = 2448 * 2048 * 2;
+        assert_eq!(usbfs_needed_mb(mono12), 16);
+        assert_eq!(usbfs_needed_mb(2448 * 2048), 10);
+        assert!(usbfs_warning(16, 2, mono12).is_some(), "the default 16 MB is too small for a Mono12 stereo pair");
+        assert!(usbfs_warning(16, 1, mono12).is_none());
+        assert!(usbfs_warning(8, 1, 2448 * 2048).is_some());
+        assert!(usbfs_warning(1000, 2, mono12).is_none());
+        assert!(usbfs_warning(0, 2, mono12).is_none(), "0 means unlimited");
+    }
+
+    #[test]
+    fn priority_range_is_checked() {
+        let o = Mer502Options { stream_priority: 120, ..Default::default() };
+        assert_eq!(o.validate(), Err(OptionsError::Priority(120)));
     }
 }

@@ -15,6 +15,9 @@ use super::Mer502Error;
 use crate::frame::{Frame, StreamId};
 use crate::source::{FrameSource, SourceError, SourceState, SourceStats};
 
+/// Frames waiting for the consumer.
+const FRAME_QUEUE: usize = 2;
+
 /// How long `start` waits for the camera to open and configure.
 const OPEN_TIMEOUT: Duration = Duration::from_secs(20);
 
@@ -101,7 +104,9 @@ impl FrameSource for Mer502Source {
                 detail: "a stopped MER-502 source cannot be restarted; create a new one".into(),
             });
         };
-        let (tx, rx) = bounded(self.opts.buffers.saturating_sub(1).max(1));
+        // Shallow: a deep queue would hand out stale frames; the thread drops
+        // the oldest when it is full (newest wins).
+        let (tx, rx) = bounded(FRAME_QUEUE);
         let (ready_tx, ready_rx) = bounded(1);
         self.shared.stop.store(false, Ordering::Relaxed);
         let worker = AcqThread {
@@ -170,9 +175,11 @@ impl FrameSource for Mer502Source {
                 self.timeouts += 1;
                 Err(SourceError::Timeout { source_name: self.name.clone(), waited_ms: timeout.as_millis() as u64 })
             }
-            Err(RecvTimeoutError::Disconnected) => Err(SourceError::Disconnected {
+            // The thread only ends on stop or a failed first open: final.
+            Err(RecvTimeoutError::Disconnected) => Err(SourceError::Device {
                 source_name: self.name.clone(),
-                reason: "acquisition thread ended".into(),
+                operation: "acquisition",
+                detail: "the acquisition thread ended".into(),
             }),
         }
     }
