@@ -190,9 +190,14 @@ struct ReplayArgs {
 
 #[derive(Subcommand)]
 enum BenchCmd {
-    /// The pipeline at the sensor rate: a dump looped with its recorded timing.
+    /// The pipeline at the sensor rate: a dump looped with its recorded timing,
+    /// or (with --config) the configured cameras.
     Pipeline {
-        dump: PathBuf,
+        #[arg(required_unless_present = "config")]
+        dump: Option<PathBuf>,
+        /// Run on the cameras of this daemon config instead of a dump.
+        #[arg(long)]
+        config: Option<PathBuf>,
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
         #[arg(long)]
@@ -253,7 +258,7 @@ fn dispatch(cmd: Cmd) -> Result<()> {
         Cmd::Inspect(a) => inspect_cmd(a),
         Cmd::Replay(a) => replay_cmd(a),
         Cmd::Bench(BenchCmd::Polar { file, json, iterations }) => bench_polar(file, json, iterations),
-        Cmd::Bench(BenchCmd::Pipeline { dump, seconds, json }) => bench_pipeline(dump, seconds, json),
+        Cmd::Bench(BenchCmd::Pipeline { dump, config, seconds, json }) => bench_pipeline(dump, config, seconds, json),
     }
 }
 
@@ -614,13 +619,23 @@ impl FrameSource for Limit {
     }
 }
 
-fn bench_pipeline(dump: PathBuf, seconds: f64, json: bool) -> Result<()> {
-    let opts = ReplayOptions { timing: ReplayTiming::Recorded, looping: true, buffers: 16, ..ReplayOptions::default() };
-    let source = ReplaySource::open(&dump, opts)?;
+fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, json: bool) -> Result<()> {
+    let (sources, what): (Vec<Box<dyn FrameSource>>, String) = match (&config, &dump) {
+        (Some(path), _) => {
+            let cfg = Config::load(path)?;
+            (stairsense::sources::open_cameras(&cfg, path)?.sources, format!("the cameras of {}", path.display()))
+        }
+        (None, Some(dump)) => {
+            let opts =
+                ReplayOptions { timing: ReplayTiming::Recorded, looping: true, buffers: 16, ..ReplayOptions::default() };
+            (vec![Box::new(ReplaySource::open(dump, opts)?)], dump.display().to_string())
+        }
+        (None, None) => anyhow::bail!("give a dump or --config"),
+    };
     let mut cfg = Config::default();
     cfg.publish.prefix = format!("stairsense-bench-{}/", std::process::id());
     let (polar_sink, output_sink) = sinks(&cfg, true)?;
-    let pipeline = Pipeline::start(vec![Box::new(source)], pipeline_options(&cfg), polar_sink, output_sink)?;
+    let pipeline = Pipeline::start(sources, pipeline_options(&cfg), polar_sink, output_sink)?;
     let summary = daemon::supervise(pipeline, Some(std::time::Duration::from_secs_f64(seconds)))?;
     let h = &summary.health;
     if json {
@@ -628,7 +643,7 @@ fn bench_pipeline(dump: PathBuf, seconds: f64, json: bool) -> Result<()> {
         return Ok(());
     }
     let drops: u64 = h.edge_drops.iter().sum();
-    println!("pipeline bench: {} for {seconds:.0} s at the recorded rate", dump.display());
+    println!("pipeline bench: {what} for {seconds:.0} s at the sensor rate");
     println!("  frames published {}, edge drops {drops}, bad frames {}", summary.frames, h.bad_frames);
     println!(
         "  pairing: {} paired, {} pol without TOF, {} TOF without pol",
