@@ -626,8 +626,12 @@ fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, 
             (stairsense::sources::open_cameras(&cfg, path)?.sources, format!("the cameras of {}", path.display()))
         }
         (None, Some(dump)) => {
-            let opts =
-                ReplayOptions { timing: ReplayTiming::Recorded, looping: true, buffers: 16, ..ReplayOptions::default() };
+            let opts = ReplayOptions {
+                timing: ReplayTiming::Recorded,
+                looping: true,
+                buffers: 16,
+                ..ReplayOptions::default()
+            };
             (vec![Box::new(ReplaySource::open(dump, opts)?)], dump.display().to_string())
         }
         (None, None) => anyhow::bail!("give a dump or --config"),

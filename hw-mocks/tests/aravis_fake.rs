@@ -212,3 +212,21 @@ fn a_slow_consumer_gets_recent_frames_and_drops_are_counted() {
     assert!(dropped >= 10, "~18 frames arrived during the pause, {dropped} counted as dropped");
     src.stop().unwrap();
 }
+
+#[test]
+fn the_default_opener_finds_a_camera_by_serial_in_the_device_list() {
+    // libaravis's "Fake" interface lists one camera, serial "1", with our XML.
+    stairsense_drivers::mer502::enable_fake_interface(Some(&stairsense_hw_mocks::aravis_fake::genicam_path()));
+    let listed = stairsense_drivers::mer502::list_cameras();
+    let fake = listed.iter().find(|c| c.protocol == "Fake").expect("the fake interface's camera is listed");
+    assert_eq!(fake.serial, "1");
+    assert_eq!(fake.pixel_format, "Mono8");
+    let opts = Mer502Options { serial: Some("1".into()), ..Mer502Options::default() };
+    let mut src = stairsense_drivers::mer502::Mer502Source::new(opts, StreamId::PolLeft).unwrap();
+    src.start().unwrap();
+    let applied = src.applied().unwrap().clone();
+    assert_eq!((applied.serial.as_str(), applied.width, applied.height), ("1", 2448, 2048), "full sensor by default");
+    let f = next_ok(&mut src, Duration::from_secs(3));
+    f.check().unwrap();
+    src.stop().unwrap();
+}
