@@ -10,6 +10,7 @@ use stairsense::pipeline::{
     FrameRecord, HealthSnapshot, OutputSink, Pipeline, PipelineOptions, PolarSink, SinkError, StageTimes,
 };
 use stairsense::replay_report::ReplayReport;
+use stairsense::sources::SourcesError;
 use stairsense::{daemon, inspect, polar};
 use stairsense_drivers::dump::{DumpReader, Recorder, RecordingSource};
 use stairsense_drivers::{FrameSource, PixelFormat, SourceError};
@@ -222,7 +223,11 @@ fn main() -> ExitCode {
         Err(e) => {
             // The one place errors are reported: the whole context chain, once.
             tracing::error!("{e:#}");
-            if e.chain().any(|c| c.is::<ConfigError>()) {
+            let is_config = |c: &(dyn std::error::Error + 'static)| {
+                c.is::<ConfigError>()
+                    || matches!(c.downcast_ref::<stairsense::sources::SourcesError>(), Some(SourcesError::Config(_)))
+            };
+            if e.chain().any(is_config) {
                 ExitCode::from(2)
             } else {
                 ExitCode::FAILURE

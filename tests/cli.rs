@@ -29,6 +29,16 @@ fn a_config_error_exits_2_naming_the_key() {
 }
 
 #[test]
+fn a_config_without_any_source_exits_2() {
+    let cfg = tmp("empty.toml");
+    std::fs::write(&cfg, "[pipeline]\npolar_threads = 1\n").unwrap();
+    let out = bin().args(["run", "--config"]).arg(&cfg).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("key `sensors`") && err.contains("no frame source"), "{err}");
+}
+
+#[test]
 fn the_main_job_replays_a_committed_dump() {
     let out = bin().args(["replay", "--fast"]).arg(repo("hw-mocks/dumps/upstairs.mcap")).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
