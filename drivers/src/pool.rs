@@ -3,15 +3,53 @@
 //! A buffer goes back to its pool only when the last holder drops it, so a
 //! driver can never re-queue memory that a consumer is still reading.
 
+use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use crossbeam_queue::ArrayQueue;
 
+/// One allocation, held as a raw pointer rather than a `Box`: drivers hand the
+/// memory to a device (an Aravis stream writes into it from its own thread),
+/// and a `Box` would assert unique access that the device breaks.
+struct RawBuf {
+    ptr: NonNull<u8>,
+    cap: usize,
+}
+
+// SAFETY: RawBuf owns its allocation; access is coordinated by PooledBuf
+// (shared `&[u8]` or exclusive `&mut`), like a Box<[u8]>.
+unsafe impl Send for RawBuf {}
+// SAFETY: as above; a shared RawBuf is only ever read.
+unsafe impl Sync for RawBuf {}
+
+impl RawBuf {
+    fn new(cap: usize) -> RawBuf {
+        let boxed = vec![0u8; cap].into_boxed_slice();
+        let ptr = NonNull::new(Box::into_raw(boxed) as *mut u8).unwrap_or(NonNull::dangling());
+        RawBuf { ptr, cap }
+    }
+
+    fn free(self) {
+        let slice = std::ptr::slice_from_raw_parts_mut(self.ptr.as_ptr(), self.cap);
+        // SAFETY: made by Box::into_raw in `new` with this length, freed once.
+        drop(unsafe { Box::from_raw(slice) });
+    }
+}
+
 struct PoolInner {
-    free: ArrayQueue<Box<[u8]>>,
+    free: ArrayQueue<RawBuf>,
     capacity_bytes: usize,
     exhausted: AtomicU64,
+}
+
+impl Drop for PoolInner {
+    /// Every buffer is back by now: each PooledBuf holds the pool alive.
+    fn drop(&mut self) {
+        while let Some(b) = self.free.pop() {
+            b.free();
+        }
+    }
 }
 
 /// A fixed set of equally sized byte buffers, allocated once.
@@ -22,7 +60,7 @@ pub struct BufferPool {
 
 /// One buffer out of a [`BufferPool`], with a valid length ≤ its capacity.
 pub struct PooledBuf {
-    storage: Option<Box<[u8]>>,
+    storage: Option<RawBuf>,
     len: usize,
     pool: Arc<PoolInner>,
 }
@@ -33,7 +71,9 @@ impl BufferPool {
         let free = ArrayQueue::new(count.max(1));
         for _ in 0..count {
             // The queue has room for exactly `count` buffers.
-            let _ = free.push(vec![0u8; capacity_bytes].into_boxed_slice());
+            if let Err(b) = free.push(RawBuf::new(capacity_bytes)) {
+                b.free();
+            }
         }
         BufferPool { inner: Arc::new(PoolInner { free, capacity_bytes, exhausted: AtomicU64::new(0) }) }
     }
@@ -73,7 +113,8 @@ impl PooledBuf {
     /// The valid bytes.
     pub fn as_slice(&self) -> &[u8] {
         match &self.storage {
-            Some(s) => &s[..self.len],
+            // SAFETY: len ≤ cap; shared access while no `&mut` exists (borrowck).
+            Some(s) => unsafe { std::slice::from_raw_parts(s.ptr.as_ptr(), self.len) },
             None => &[],
         }
     }
@@ -81,9 +122,16 @@ impl PooledBuf {
     /// The whole buffer, for a driver to fill; then call [`PooledBuf::set_len`].
     pub fn storage_mut(&mut self) -> &mut [u8] {
         match &mut self.storage {
-            Some(s) => s,
+            // SAFETY: exclusive access through `&mut self`.
+            Some(s) => unsafe { std::slice::from_raw_parts_mut(s.ptr.as_ptr(), s.cap) },
             None => &mut [],
         }
+    }
+
+    /// The buffer's address, for a device that writes into it (DMA, an
+    /// Aravis stream) while this `PooledBuf` is parked and untouched.
+    pub fn as_mut_ptr(&mut self) -> *mut u8 {
+        self.storage.as_ref().map_or(std::ptr::null_mut(), |s| s.ptr.as_ptr())
     }
 
     /// Sets the valid length, clamped to the capacity. Returns the new length.
@@ -101,7 +149,7 @@ impl PooledBuf {
     }
 
     pub fn capacity(&self) -> usize {
-        self.storage.as_ref().map_or(0, |s| s.len())
+        self.storage.as_ref().map_or(0, |s| s.cap)
     }
 
     /// Copies `src` in, truncating to the capacity. Returns the bytes copied.
@@ -122,7 +170,9 @@ impl Drop for PooledBuf {
     fn drop(&mut self) {
         if let Some(s) = self.storage.take() {
             // The queue was sized for every buffer, so this cannot overflow.
-            let _ = self.pool.free.push(s);
+            if let Err(s) = self.pool.free.push(s) {
+                s.free();
+            }
         }
     }
 }

@@ -489,7 +489,7 @@ struct Ids<'a> {
 fn requeue(pool: &BufferPool, s: &mut Session) {
     while pool.available() > 0 {
         let Some(mut buf) = pool.try_take() else { return };
-        let ptr = buf.storage_mut().as_mut_ptr() as usize;
+        let ptr = buf.as_mut_ptr() as usize;
         let idx = match s.slots.iter().position(|slot| slot.ptr == ptr) {
             Some(i) => i,
             None => {
