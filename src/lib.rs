@@ -1,6 +1,7 @@
 //! stairsense: algorithms.
 pub mod config;
 pub mod daemon;
+pub mod depth;
 pub mod devices;
 pub mod inspect;
 pub mod ipc;
