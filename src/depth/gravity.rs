@@ -13,16 +13,21 @@ pub struct Up {
     pub support: f32,
 }
 
+/// Every STRIDE-th normal is used: neighbouring normals are not independent
+/// (they share most of their window), so this loses nothing but time.
+const STRIDE: usize = 3;
+
 /// `prior` must be a unit vector; `normals` may contain NaNs (skipped).
 pub fn estimate_up(normals: &[V3], prior: V3) -> Up {
     let mut up = prior;
     let mut support = 0.0;
-    let total = normals.iter().filter(|n| n[0].is_finite()).count().max(1) as f32;
+    let sample = || normals.iter().step_by(STRIDE).filter(|n| n[0].is_finite());
+    let total = sample().count().max(1) as f32;
     for cone_deg in [45.0f32, 25.0, 12.0, 8.0] {
         let cos_min = cone_deg.to_radians().cos();
         let mut sum = [0.0f64; 3];
         let mut k = 0usize;
-        for n in normals.iter().filter(|n| n[0].is_finite()) {
+        for n in sample() {
             if dot(*n, up) >= cos_min {
                 sum[0] += n[0] as f64;
                 sum[1] += n[1] as f64;
@@ -30,7 +35,7 @@ pub fn estimate_up(normals: &[V3], prior: V3) -> Up {
                 k += 1;
             }
         }
-        if k < 16 {
+        if k < 16 / STRIDE + 1 {
             break;
         }
         match unit([sum[0] as f32, sum[1] as f32, sum[2] as f32]) {
@@ -55,7 +60,8 @@ mod tests {
         normals.extend(std::iter::repeat_n([f32::NAN; 3], 50));
         let up = estimate_up(&normals, [0.0, -1.0, 0.0]);
         assert!(dot(up.up, truth) > 0.9999, "{up:?}");
-        assert!((up.support - 0.6).abs() < 1e-3);
+        // Support is counted on every STRIDE-th normal: 200 of 334 samples here.
+        assert!((up.support - 200.0 / 334.0).abs() < 1e-4, "{}", up.support);
     }
 
     #[test]

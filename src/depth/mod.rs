@@ -10,12 +10,14 @@ pub mod cloud;
 pub mod gravity;
 pub mod normals;
 pub mod segment;
+pub mod steps;
 pub mod verdict;
 
 pub use cloud::{Cloud, CloudBuilder, CloudOptions, CloudStats};
 pub use gravity::{estimate_up, Up};
 pub use normals::{NormalEstimator, NormalOptions};
 pub use segment::{Plane, PlaneKind, SegmentOptions, Segmentation, Segmenter};
+pub use steps::{Level, LevelFinder, LevelOptions};
 pub use verdict::{eq3_verdict, fuse_algorithm1, Eq3Thresholds, StableVerdict, Verdict};
 
 /// A 3-vector, f32: the cloud's working precision (mm).

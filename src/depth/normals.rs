@@ -20,7 +20,7 @@ pub struct NormalOptions {
 
 impl Default for NormalOptions {
     fn default() -> Self {
-        NormalOptions { half_window: 4, max_depth_change: 0.04 }
+        NormalOptions { half_window: 6, max_depth_change: 0.04 }
     }
 }
 
