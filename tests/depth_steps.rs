@@ -86,3 +86,41 @@ fn downstairs_has_a_level_one_riser_below_the_floor() {
         assert!(drop > lo - 5.0 && drop < hi + 5.0, "frame {k}: first step down {drop:.1} mm, risers {lo}–{hi}");
     }
 }
+
+/// The chained analyser's verdict on every TOF frame of `name`, with eq. 3's.
+fn verdicts(name: &str) -> Vec<stairsense::depth::DepthResult> {
+    use stairsense::depth::{DepthAnalyzer, DepthOptions};
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("hw-mocks/dumps/{name}.mcap"));
+    let reader = DumpReader::open(&path).unwrap();
+    let rig = reader.info().rig.clone().unwrap();
+    let mut a = DepthAnalyzer::new(&rig.tof, &rig.pol_from_tof, DepthOptions::default());
+    let mut out = Vec::new();
+    let mut cur = reader.cursor();
+    while let Some(rec) = cur.next() {
+        if let DumpRecord::Frame { meta, data } = rec.unwrap() {
+            if meta.stream == StreamId::TofDepth {
+                let depth: Vec<u16> = data.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+                out.push(a.analyse(&depth).unwrap());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn the_level_rule_gives_the_scene_verdicts() {
+    use stairsense::depth::{NoStairs, Verdict};
+    for (name, want) in [("upstairs", Verdict::Upstairs), ("downstairs", Verdict::Downstairs), ("flat", Verdict::None)]
+    {
+        for (k, r) in verdicts(name).iter().enumerate() {
+            eprintln!(
+                "{name} frame {k}: verdict {:?} ({:?}), eq. 3 {:?}, risers {:?}",
+                r.verdict, r.reason, r.eq3, r.risers_mm
+            );
+            assert_eq!(r.verdict, want, "{name} frame {k}: {r:?}");
+            if want == Verdict::None {
+                assert_eq!(r.reason, NoStairs::SingleLevel);
+            }
+        }
+    }
+}

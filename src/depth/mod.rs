@@ -3,13 +3,15 @@
 //! horizontal/vertical segmentation with plane fits → the paper's verdict
 //! rules. No I/O, and no allocation per frame once the buffers are sized.
 //!
-//! Status: the building blocks and their tests. The step model, the pipeline
-//! stage and the accuracy measurements of issue 6 are not built yet.
+//! Status: the building blocks, chained in `stage`, with their tests. The
+//! step model, the pipeline stage and the accuracy measurements of issue 6
+//! are not built yet.
 
 pub mod cloud;
 pub mod gravity;
 pub mod normals;
 pub mod segment;
+pub mod stage;
 pub mod steps;
 pub mod verdict;
 
@@ -17,6 +19,7 @@ pub use cloud::{Cloud, CloudBuilder, CloudOptions, CloudStats};
 pub use gravity::{estimate_up, Up};
 pub use normals::{NormalEstimator, NormalOptions};
 pub use segment::{Plane, PlaneKind, SegmentOptions, Segmentation, Segmenter};
+pub use stage::{DepthAnalyzer, DepthOptions, DepthResult, NoStairs, RiserBounds};
 pub use steps::{Level, LevelFinder, LevelOptions};
 pub use verdict::{eq3_verdict, fuse_algorithm1, Eq3Thresholds, StableVerdict, Verdict};
 

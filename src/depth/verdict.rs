@@ -28,8 +28,9 @@ impl Default for Eq3Thresholds {
 
 /// Eq. 3: upstairs when both the vertical (L1) and the horizontal (L2)
 /// share of the L points exceed T1; downstairs when the horizontal share
-/// exceeds T2. Note that a flat floor also passes the downstairs test: eq. 3
-/// alone cannot tell them apart (the step model must).
+/// exceeds T2. A flat floor that is mostly segmented as one horizontal
+/// cluster passes the downstairs test too: eq. 3 alone cannot tell them
+/// apart, which is why `stage` decides by tread levels.
 pub fn eq3_verdict(vertical_l1: usize, horizontal_l2: usize, total_l: usize, th: &Eq3Thresholds) -> Verdict {
     if total_l == 0 {
         return Verdict::None;
