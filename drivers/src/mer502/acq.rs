@@ -270,7 +270,17 @@ impl AcqThread {
         // SAFETY: a new, owned ArvStream.
         let stream: Stream = unsafe { from_glib_full(raw) };
         let slots = Vec::with_capacity(pool.count());
-        Ok((Session { stream, cam, slots, _lost_handler: handler }, applied))
+        // Streaming before `start` returns (or a reconnect counts): buffers
+        // queued, AcquisitionStart sent. A failure drops the session, stream first.
+        let mut session = Session { stream, cam, slots, _lost_handler: handler };
+        requeue(&pool, &mut session);
+        session.cam.start_acquisition().map_err(|e| Mer502Error::Aravis {
+            device: self.label.clone(),
+            operation: "AcquisitionStart".into(),
+            detail: e.message().to_string(),
+        })?;
+        self.shared.set_state(SourceState::Streaming);
+        Ok((session, applied))
     }
 
     /// Sends a frame or error; when the consumer is behind, the oldest item
@@ -296,11 +306,6 @@ impl AcqThread {
         // GigE Vision block ids are 16 bits and skip 0; U3V's are 64 bits.
         let mut seqx = if applied.is_gige { SeqExtender::new(16, true) } else { SeqExtender::new(64, false) };
         let expected_len = applied.pixel_format.payload_len(applied.width, applied.height).unwrap_or(0);
-        requeue(pool, &mut s);
-        if let Err(e) = s.cam.start_acquisition() {
-            return End::Lost(format!("AcquisitionStart: {}", e.message()));
-        }
-        self.shared.set_state(SourceState::Streaming);
         let mut last_frame = Instant::now();
         let mut last_probe = Instant::now();
         let period = Duration::from_secs_f64(1.0 / applied.fps.max(0.1));
