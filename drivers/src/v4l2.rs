@@ -20,7 +20,7 @@ use v4l::video::capture::Parameters;
 use v4l::video::Capture;
 use v4l::{Device, Format, FourCC};
 
-use crate::clock::monotonic_ns;
+use crate::clock::{monotonic_ns, SeqExtender};
 use crate::source::SourceStats;
 use crate::{BufferPool, Frame, FrameMeta, FrameSource, PixelFormat, SourceError, SourceState, StreamId};
 
@@ -153,45 +153,6 @@ pub fn check_negotiated(
     Ok(())
 }
 
-/// Extends the 32-bit V4L2 sequence to 64 bits and counts the frames missing
-/// between consecutive buffers (the driver's drops).
-#[derive(Debug, Clone, Default)]
-pub struct SequenceTracker {
-    last: Option<u32>,
-    extended: u64,
-}
-
-impl SequenceTracker {
-    /// Returns (extended seq, frames missing before this one). A sequence that
-    /// goes backwards (stream restart) counts no gap and keeps the extended
-    /// sequence rising.
-    pub fn observe(&mut self, seq: u32) -> (u64, u64) {
-        let missing = match self.last {
-            None => {
-                self.extended = seq as u64;
-                0
-            }
-            Some(last) => {
-                let delta = seq.wrapping_sub(last);
-                if delta == 0 || delta > u32::MAX / 2 {
-                    // Repeat or restart: no gap, but stay monotonic.
-                    self.extended += 1;
-                    0
-                } else {
-                    self.extended += delta as u64;
-                    delta as u64 - 1
-                }
-            }
-        };
-        self.last = Some(seq);
-        (self.extended, missing)
-    }
-
-    pub fn reset(&mut self) {
-        self.last = None;
-    }
-}
-
 /// One node for `stairsense devices`.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct V4l2DeviceInfo {
@@ -255,7 +216,8 @@ pub struct V4l2DepthSource {
     stream: Option<Stream<'static>>,
     format: Negotiated,
     pool: BufferPool,
-    seq: SequenceTracker,
+    /// The 32-bit V4L2 sequence, extended to 64 bits; gaps are the driver's drops.
+    seq: SeqExtender,
     started: bool,
     state: SourceState,
     stats: SourceStats,
@@ -278,7 +240,7 @@ impl V4l2DepthSource {
             stream: None,
             format,
             pool,
-            seq: SequenceTracker::default(),
+            seq: SeqExtender::new(32, false),
             started: false,
             state: SourceState::Idle,
             stats: SourceStats::default(),
@@ -321,7 +283,7 @@ impl V4l2DepthSource {
     fn disconnected(&mut self, reason: String) -> SourceError {
         self.drop_stream();
         self.device = None;
-        self.seq.reset();
+        self.seq = SeqExtender::new(32, false);
         self.state = SourceState::Disconnected;
         tracing::warn!(source = %self.name, %reason, "V4L2 node gone; reopening");
         SourceError::Disconnected { source_name: self.name.clone(), reason }
@@ -437,7 +399,7 @@ impl FrameSource for V4l2DepthSource {
             };
             let host_rx_ns = monotonic_ns();
             let used = (meta.bytesused as usize).min(data.len());
-            let (seq, missing) = self.seq.observe(meta.sequence);
+            let (seq, missing) = self.seq.push(u64::from(meta.sequence));
             self.stats.dropped += missing;
             let device_ts_ns = (meta.timestamp.sec as u64)
                 .saturating_mul(1_000_000_000)
@@ -485,7 +447,7 @@ impl FrameSource for V4l2DepthSource {
 
     fn stop(&mut self) -> Result<(), SourceError> {
         self.drop_stream();
-        self.seq.reset();
+        self.seq = SeqExtender::new(32, false);
         self.started = false;
         self.state = SourceState::Idle;
         Ok(())
@@ -542,17 +504,17 @@ mod tests {
 
     #[test]
     fn sequence_gaps_are_counted_and_wraps_extended() {
-        let mut t = SequenceTracker::default();
-        assert_eq!(t.observe(10), (10, 0));
-        assert_eq!(t.observe(11), (11, 0));
-        assert_eq!(t.observe(14), (14, 2));
-        let mut t = SequenceTracker::default();
-        t.observe(u32::MAX - 1);
-        assert_eq!(t.observe(u32::MAX), (u32::MAX as u64, 0));
-        assert_eq!(t.observe(1), (u32::MAX as u64 + 2, 1), "wrap past 0, frame 0 missing");
+        let mut t = SeqExtender::new(32, false);
+        assert_eq!(t.push(10), (10, 0));
+        assert_eq!(t.push(11), (11, 0));
+        assert_eq!(t.push(14), (14, 2));
+        let mut t = SeqExtender::new(32, false);
+        t.push(u64::from(u32::MAX - 1));
+        assert_eq!(t.push(u64::from(u32::MAX)), (u32::MAX as u64, 0));
+        assert_eq!(t.push(1), (u32::MAX as u64 + 2, 1), "wrap past 0, frame 0 missing");
         // A restart (sequence back to 0) is no gap, and seq keeps rising.
-        let (before, _) = t.observe(100);
-        assert_eq!(t.observe(0), (before + 1, 0));
+        let (before, _) = t.push(100);
+        assert_eq!(t.push(0), (before + 1, 0));
     }
 
     #[test]
