@@ -1,10 +1,7 @@
 //! No heap allocation per frame in steady state: a counting global allocator
 //! over the whole process while the pipeline runs a zero-allocation source.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use stairsense::pipeline::{
@@ -12,57 +9,12 @@ use stairsense::pipeline::{
 };
 use stairsense::polar::Products;
 use stairsense_drivers::FrameMeta;
+use stairsense_hw_mocks::alloc_probe::{self, CountingAlloc};
 use stairsense_hw_mocks::pattern::{PatternOptions, PatternSource};
 
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-/// While armed, every allocation is classified by its backtrace.
-static ARMED: AtomicBool = AtomicBool::new(false);
-/// crossbeam-channel's lazily made waiter state: a thread's `Context` the
-/// first time it blocks, and a channel's waiter list the first time a side
-/// blocks on it. Both happen once (per thread, per channel side) whenever
-/// blocking first occurs, which on a loaded machine can be after warm-up.
-/// They are counted apart and bounded; anything else fails the test.
-static LAZY: AtomicU64 = AtomicU64::new(0);
-static FIRST_OFFENDER: Mutex<Option<String>> = Mutex::new(None);
-thread_local! { static IN_HOOK: Cell<bool> = const { Cell::new(false) }; }
-
-fn count() {
-    if !ARMED.load(Ordering::Relaxed) {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        return;
-    }
-    if IN_HOOK.with(|c| c.replace(true)) {
-        return; // the hook's own allocations
-    }
-    let bt = std::backtrace::Backtrace::force_capture().to_string();
-    if bt.contains("crossbeam_channel::context::Inner") || bt.contains("crossbeam_channel::waker::Entry") {
-        LAZY.fetch_add(1, Ordering::Relaxed);
-    } else {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        if let Ok(mut first) = FIRST_OFFENDER.lock() {
-            first.get_or_insert(bt);
-        }
-    }
-    IN_HOOK.with(|c| c.set(false));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
+// crossbeam's one-time waiter state is bounded separately (see alloc_probe).
 #[global_allocator]
-static A: Counting = Counting;
+static A: CountingAlloc = CountingAlloc;
 
 /// Counts frames; allocates nothing.
 struct Probe(&'static AtomicU64);
@@ -108,19 +60,19 @@ fn steady_state_allocates_nothing_per_frame() {
     while DONE.load(Ordering::Relaxed) < 50 {
         std::thread::sleep(Duration::from_millis(1));
     }
-    let (a0, f0) = (ALLOCS.load(Ordering::Relaxed), DONE.load(Ordering::Relaxed));
-    ARMED.store(true, Ordering::Relaxed);
+    let (a0, f0) = (alloc_probe::counts().0, DONE.load(Ordering::Relaxed));
+    alloc_probe::arm();
     while DONE.load(Ordering::Relaxed) < 350 {
         std::thread::sleep(Duration::from_millis(1));
     }
-    let (a1, f1) = (ALLOCS.load(Ordering::Relaxed), DONE.load(Ordering::Relaxed));
-    ARMED.store(false, Ordering::Relaxed);
+    alloc_probe::disarm();
+    let (a1, f1) = (alloc_probe::counts().0, DONE.load(Ordering::Relaxed));
     let summary = p.wait().unwrap();
     assert_eq!(summary.frames, 400);
     assert!(f1 - f0 >= 300);
-    let first = FIRST_OFFENDER.lock().unwrap().take().unwrap_or_default();
+    let first = alloc_probe::first_offender();
     assert_eq!(a1 - a0, 0, "{} allocations over {} frames in steady state; the first:\n{first}", a1 - a0, f1 - f0);
     // 4 pipeline threads × (their context + the channel sides they block on).
-    let lazy = LAZY.load(Ordering::Relaxed);
+    let lazy = alloc_probe::counts().1;
     assert!(lazy <= 12, "{lazy} lazy crossbeam waiter allocations: more than one per thread and channel side");
 }
