@@ -137,6 +137,10 @@ struct SynthArgs {
     /// Dense depth and normal truth every N-th frame (0: never).
     #[arg(long, default_value_t = 10)]
     dense_every: u32,
+    /// Only the TOF streams and the truth, no polarization images (fast
+    /// depth-only test dumps).
+    #[arg(long, conflicts_with = "right")]
+    tof_only: bool,
     #[arg(short, long)]
     output: PathBuf,
 }
@@ -319,6 +323,7 @@ fn synth_cmd(a: SynthArgs) -> Result<()> {
         noise: !a.no_noise,
         dense_every: a.dense_every,
         walk_away: a.away,
+        tof_only: a.tof_only,
         ..SynthConfig::default()
     };
     let report = synth::synthesize(&cfg, &a.output).with_context(|| format!("rendering {}", a.output.display()))?;

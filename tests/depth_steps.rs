@@ -115,7 +115,10 @@ fn the_level_rule_gives_the_scene_verdicts() {
         for (k, r) in verdicts(name).iter().enumerate() {
             eprintln!(
                 "{name} frame {k}: verdict {:?} ({:?}), eq. 3 {:?}, risers {:?}",
-                r.verdict, r.reason, r.eq3, r.risers_mm
+                r.verdict,
+                r.reason,
+                r.eq3,
+                r.model.as_ref().map(|m| m.steps.iter().map(|s| s.riser_mm).collect::<Vec<_>>())
             );
             assert_eq!(r.verdict, want, "{name} frame {k}: {r:?}");
             if want == Verdict::None {

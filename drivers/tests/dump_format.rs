@@ -76,6 +76,7 @@ fn write_sample(path: &Path) -> Vec<(FrameMeta, Vec<u8>)> {
             bbox_px: None,
             edges_px: vec![],
             dense: false,
+            tof_poses: vec![],
         })
         .unwrap();
     }

@@ -74,6 +74,26 @@ pub enum CloudError {
     Size { got: usize, expected: usize, width: u32, height: u32 },
 }
 
+/// One depth pixel, mm.
+pub trait DepthSample: Copy {
+    /// The depth, or `None` when the pixel holds no measurement.
+    fn depth_mm(self) -> Option<f32>;
+}
+
+impl DepthSample for u16 {
+    #[inline]
+    fn depth_mm(self) -> Option<f32> {
+        (self != 0 && self != u16::MAX).then_some(self as f32)
+    }
+}
+
+impl DepthSample for f32 {
+    #[inline]
+    fn depth_mm(self) -> Option<f32> {
+        (self.is_finite() && self > 0.0).then_some(self)
+    }
+}
+
 /// Precomputed rays and the TOF→polarization transform.
 #[derive(Debug, Clone)]
 pub struct CloudBuilder {
@@ -112,10 +132,12 @@ impl CloudBuilder {
         self.height
     }
 
-    /// Fills `out` (sized `width`×`height`) from little-endian-decoded depth in mm.
-    pub fn build(
+    /// Fills `out` (sized `width`×`height`) from depth in mm: `u16` as the
+    /// cameras deliver it (0 and 65535 invalid), or `f32` from a converted
+    /// stream (NaN, ±inf and ≤ 0 invalid).
+    pub fn build<D: DepthSample>(
         &self,
-        depth_mm: &[u16],
+        depth_mm: &[D],
         opts: &CloudOptions,
         roi: Option<PixelRoi>,
         out: &mut Cloud,
@@ -142,11 +164,10 @@ impl CloudBuilder {
                     continue;
                 }
             }
-            if d == 0 || d == u16::MAX {
+            let Some(z) = d.depth_mm() else {
                 st.no_return += 1;
                 continue;
-            }
-            let z = d as f32;
+            };
             let q = [ray[0] * z, ray[1] * z, z];
             let pol = [
                 r[0][0] * q[0] + r[0][1] * q[1] + r[0][2] * q[2] + t[0],

@@ -9,17 +9,19 @@
 
 pub mod cloud;
 pub mod gravity;
+pub mod model;
 pub mod normals;
 pub mod segment;
 pub mod stage;
 pub mod steps;
 pub mod verdict;
 
-pub use cloud::{Cloud, CloudBuilder, CloudOptions, CloudStats};
+pub use cloud::{Cloud, CloudBuilder, CloudOptions, CloudStats, DepthSample};
 pub use gravity::{estimate_up, Up};
+pub use model::{ModelOptions, StairBounds, StairModel, Step};
 pub use normals::{NormalEstimator, NormalOptions};
 pub use segment::{Plane, PlaneKind, SegmentOptions, Segmentation, Segmenter};
-pub use stage::{DepthAnalyzer, DepthOptions, DepthResult, NoStairs, RiserBounds};
+pub use stage::{DepthAnalyzer, DepthOptions, DepthResult, DepthTimings, NoStairs, StabilityOptions};
 pub use steps::{Level, LevelFinder, LevelOptions};
 pub use verdict::{eq3_verdict, fuse_algorithm1, Eq3Thresholds, StableVerdict, Verdict};
 

@@ -1,31 +1,22 @@
 //! The building blocks chained on one TOF frame, with preallocated buffers:
-//! depth → cloud → normals → up → segmentation and tread levels → a verdict
-//! with its reason. The level rule: the floor is the level with the most
-//! points; levels above it one plausible riser apart mean upstairs, a level
-//! below it (one or two risers down: going down, every other tread is hidden)
-//! means downstairs. Eq. 3 is computed alongside for comparison.
+//! depth → cloud → normals → up → segmentation and tread levels → the stair
+//! model → a verdict with its reason. The floor is the level the wearer
+//! stands on: tracked over frames (it moves only by the gait's bob until
+//! the wearer steps onto another level), and found in the nearest part of
+//! the image when there is no track. A flight whose edges the model finds
+//! above it (nosings over steep risers) means upstairs, one whose drop edges
+//! it finds at and below it means downstairs. Eq. 3 is computed alongside
+//! for comparison.
 
 use stairsense_drivers::{CameraModel, Transform};
 
-use super::cloud::{CloudError, CloudStats};
+use super::cloud::{CloudError, CloudStats, DepthSample};
+use super::model::{ModelFitter, ModelOptions, ModelReject, StairModel};
+use super::V3;
 use super::{
     eq3_verdict, estimate_up, Cloud, CloudBuilder, CloudOptions, Eq3Thresholds, Level, LevelFinder, LevelOptions,
-    NormalEstimator, NormalOptions, SegmentOptions, Segmentation, Segmenter, Verdict,
+    NormalEstimator, NormalOptions, SegmentOptions, Segmentation, Segmenter, StableVerdict, Verdict,
 };
-
-/// Riser bounds a level step must fall in (building codes, FIELD-NOTES §4,
-/// widened to the stress range).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RiserBounds {
-    pub min_mm: f32,
-    pub max_mm: f32,
-}
-
-impl Default for RiserBounds {
-    fn default() -> Self {
-        RiserBounds { min_mm: 80.0, max_mm: 220.0 }
-    }
-}
 
 /// Why a frame gave no stairs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -39,10 +30,29 @@ pub enum NoStairs {
     NoSurfaces,
     /// No horizontal level with enough points.
     NoFloor,
+    /// The tracked floor is out of view (the wearer is right at an edge).
+    FloorOutOfView,
     /// One level only: flat ground.
     SingleLevel,
-    /// Levels whose spacing is no plausible riser (a ramp, clutter).
+    /// Levels, but no riser or drop edge between them (a ramp, clutter).
+    NoEdges,
+    /// Edges whose risers or treads fall outside the building-code bounds.
     ImplausibleSteps,
+}
+
+impl NoStairs {
+    pub const fn name(self) -> &'static str {
+        match self {
+            NoStairs::None => "none",
+            NoStairs::NoDepth => "no_depth",
+            NoStairs::NoSurfaces => "no_surfaces",
+            NoStairs::NoFloor => "no_floor",
+            NoStairs::FloorOutOfView => "floor_out_of_view",
+            NoStairs::SingleLevel => "single_level",
+            NoStairs::NoEdges => "no_edges",
+            NoStairs::ImplausibleSteps => "implausible_steps",
+        }
+    }
 }
 
 /// What one frame gave.
@@ -58,30 +68,102 @@ pub struct DepthResult {
     /// The levels, lowest first, and which one is the floor.
     pub levels: Vec<Level>,
     pub floor: Option<usize>,
-    /// Consecutive level steps from the floor outwards (up or down), mm.
-    pub risers_mm: Vec<f32>,
+    /// The flight, when there is one.
+    pub model: Option<StairModel>,
+    /// The verdict after the stability filter (None until it has settled:
+    /// "unknown"), and for how many frames it has held.
+    pub stable: Option<Verdict>,
+    pub stable_frames: u32,
+    /// Whether `stable` is held through a frame that lost sight of the
+    /// stairs right in front (their first edge passed below the view).
+    pub held: bool,
+    pub timings: DepthTimings,
+}
+
+/// The stability filter's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StabilityOptions {
+    /// A new verdict needs this many consecutive frames (the paper's
+    /// stability requirement; 3 frames = 0.2 s at 15 fps).
+    pub k: u32,
+    /// A stairs verdict is held through frames that see no stairs while
+    /// the last seen first edge was nearer than this…
+    pub hold_mm: f32,
+    /// …for at most this many frames (1 s at 15 fps: one stair gait cycle).
+    pub hold_frames: u32,
+}
+
+impl Default for StabilityOptions {
+    fn default() -> Self {
+        StabilityOptions { k: 3, hold_mm: 1500.0, hold_frames: 15 }
+    }
 }
 
 /// Options of the whole chain.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DepthOptions {
+    /// Up, segmentation and the up refinement run on every `decimate`-th
+    /// pixel in both directions (1 or 2): the surfaces they find span
+    /// thousands of pixels, so a quarter of them gives the same surfaces in
+    /// a quarter of the time. Normals, levels and the edge search use every
+    /// pixel (thin tread strips far away need them).
+    pub decimate: usize,
     pub cloud: CloudOptions,
     pub normals: NormalOptions,
     pub segment: SegmentOptions,
     pub levels: LevelOptions,
     pub eq3: Eq3Thresholds,
-    pub risers: RiserBounds,
+    pub model: ModelOptions,
+    pub stability: StabilityOptions,
+}
+
+impl Default for DepthOptions {
+    fn default() -> Self {
+        // Cluster sizes in grid points (normals and levels use every pixel).
+        DepthOptions {
+            decimate: 2,
+            cloud: CloudOptions::default(),
+            normals: NormalOptions::default(),
+            segment: SegmentOptions { min_points: 40, ..SegmentOptions::default() },
+            levels: LevelOptions::default(),
+            eq3: Eq3Thresholds::default(),
+            model: ModelOptions::default(),
+            stability: StabilityOptions::default(),
+        }
+    }
+}
+
+/// Wall time of each part of one frame, µs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct DepthTimings {
+    pub cloud_us: u32,
+    pub normals_us: u32,
+    pub up_us: u32,
+    pub segment_us: u32,
+    pub levels_us: u32,
+    pub model_us: u32,
 }
 
 /// Buffers for one TOF camera.
 pub struct DepthAnalyzer {
     builder: CloudBuilder,
     cloud: Cloud,
+    /// Every `decimate`-th point of `cloud`.
+    grid: Cloud,
     normals: Vec<[f32; 3]>,
+    grid_normals: Vec<[f32; 3]>,
     estimator: NormalEstimator,
     segmenter: Segmenter,
     seg: Segmentation,
     finder: LevelFinder,
+    fitter: ModelFitter,
+    /// The TOF image's down axis in the polarization frame.
+    tof_down: [f32; 3],
+    floor: FloorTrack,
+    stable: StableVerdict,
+    stable_frames: u32,
+    /// The last model's first-edge distance and the frames since it.
+    last_edge: Option<(f32, u32)>,
     opts: DepthOptions,
 }
 
@@ -91,22 +173,91 @@ const MIN_POINTS: usize = 2000;
 impl DepthAnalyzer {
     pub fn new(tof: &CameraModel, pol_from_tof: &Transform, opts: DepthOptions) -> DepthAnalyzer {
         let (w, h) = (tof.width as usize, tof.height as usize);
+        let d = opts.decimate.clamp(1, 2);
+        let (gw, gh) = (w.div_ceil(d), h.div_ceil(d));
         DepthAnalyzer {
             builder: CloudBuilder::new(tof, pol_from_tof),
             cloud: Cloud::new(w, h),
+            grid: Cloud::new(gw, gh),
             normals: vec![[f32::NAN; 3]; w * h],
+            grid_normals: vec![[f32::NAN; 3]; gw * gh],
             estimator: NormalEstimator::new(w, h),
-            segmenter: Segmenter::new(w, h),
+            segmenter: Segmenter::new(gw, gh),
             seg: Segmentation::default(),
             finder: LevelFinder::new(opts.levels.bin_mm),
+            fitter: ModelFitter::new(w, h),
+            tof_down: [0, 1, 2].map(|i| pol_from_tof.rotation[i][1] as f32),
+            floor: FloorTrack::default(),
+            stable: StableVerdict::new(opts.stability.k),
+            stable_frames: 0,
+            last_edge: None,
             opts,
         }
     }
 
-    /// Analyses one depth frame (mm, 0 = no return).
-    pub fn analyse(&mut self, depth_mm: &[u16]) -> Result<DepthResult, CloudError> {
+    /// The segmentation of the last frame (labels per grid point, planes).
+    pub fn segmentation(&self) -> &Segmentation {
+        &self.seg
+    }
+
+    /// The decimation of the segmentation grid (1: every TOF pixel).
+    pub fn decimate(&self) -> usize {
+        self.opts.decimate.clamp(1, 2)
+    }
+
+    /// The cloud of the last frame.
+    pub fn cloud(&self) -> &Cloud {
+        &self.cloud
+    }
+
+    /// Forgets the floor track and the verdict history (a new recording).
+    pub fn reset(&mut self) {
+        self.floor = FloorTrack::default();
+        self.stable = StableVerdict::new(self.opts.stability.k);
+        self.stable_frames = 0;
+        self.last_edge = None;
+    }
+
+    /// Analyses one depth frame (mm, 0 = no return), the next in time.
+    pub fn analyse<D: DepthSample>(&mut self, depth_mm: &[D]) -> Result<DepthResult, CloudError> {
+        let mut r = self.analyse_frame(depth_mm)?;
+        let st = self.opts.stability;
+        let before = self.stable.current();
+        // Stairs do not vanish when their first edge passes below the view.
+        let lost_sight = matches!(
+            r.reason,
+            NoStairs::NoEdges | NoStairs::SingleLevel | NoStairs::FloorOutOfView | NoStairs::NoFloor
+        );
+        let near = self.last_edge.is_some_and(|(d, age)| d <= st.hold_mm && age < st.hold_frames);
+        r.held = r.verdict == Verdict::None && before != Verdict::None && lost_sight && near;
+        let input = if r.held { before } else { r.verdict };
+        let v = self.stable.push(input);
+        r.stable = self.stable.settled().then_some(v);
+        self.stable_frames = if v == before { self.stable_frames + 1 } else { 1 };
+        r.stable_frames = self.stable_frames;
+        self.last_edge = match (&r.model, self.last_edge) {
+            (Some(m), _) => m.steps.first().map(|s| (s.horizontal_mm, 0)),
+            (None, Some((d, age))) => Some((d, age + 1)),
+            (None, None) => None,
+        };
+        Ok(r)
+    }
+
+    fn analyse_frame<D: DepthSample>(&mut self, depth_mm: &[D]) -> Result<DepthResult, CloudError> {
         let o = self.opts;
+        let t0 = std::time::Instant::now();
+        let mut lap = {
+            let mut last = t0;
+            move || {
+                let now = std::time::Instant::now();
+                let us = (now - last).as_micros().min(u32::MAX as u128) as u32;
+                last = now;
+                us
+            }
+        };
         let cloud = self.builder.build(depth_mm, &o.cloud, None, &mut self.cloud)?;
+        let d = self.decimate();
+        decimate_into(&self.cloud, d, &mut self.grid);
         let mut r = DepthResult {
             verdict: Verdict::None,
             reason: NoStairs::None,
@@ -116,57 +267,182 @@ impl DepthAnalyzer {
             up: [0.0, -1.0, 0.0],
             levels: Vec::new(),
             floor: None,
-            risers_mm: Vec::new(),
+            model: None,
+            stable: None,
+            stable_frames: 0,
+            held: false,
+            timings: DepthTimings::default(),
         };
+        r.timings.cloud_us = lap();
         if cloud.valid < MIN_POINTS {
             r.reason = NoStairs::NoDepth;
             return Ok(r);
         }
         r.normals = self.estimator.compute(&self.cloud, &o.normals, &mut self.normals);
+        decimate_normals(&self.normals, self.cloud.width, d, &mut self.grid_normals, self.grid.width);
+        r.timings.normals_us = lap();
         if r.normals < MIN_POINTS {
             r.reason = NoStairs::NoSurfaces;
             return Ok(r);
         }
-        let up = estimate_up(&self.normals, [0.0, -1.0, 0.0]).up;
+        let mut up = estimate_up(&self.grid_normals, [0.0, -1.0, 0.0]).up;
         r.up = up;
-        self.segmenter.run(&self.cloud, &self.normals, up, &o.segment, &mut self.seg);
+        r.timings.up_us = lap();
+        self.segmenter.run(&self.grid, &self.grid_normals, up, &o.segment, &mut self.seg);
         r.eq3 = eq3_verdict(self.seg.vertical_points, self.seg.horizontal_points, self.seg.valid_points, &o.eq3);
+        r.timings.segment_us = lap();
         self.finder.find(&self.cloud, &self.normals, up, &o.levels, &mut r.levels);
-        let Some(floor) = r.levels.iter().enumerate().max_by_key(|(_, l)| l.points).map(|(i, _)| i) else {
+        r.timings.levels_us = lap();
+        // Rows run near to far from the bottom when image-down points down.
+        let last_row_nearest = super::dot(self.tof_down, up) <= 0.0;
+        // Up again from the levels' own planes (on the grid: plenty of
+        // points), the levels moved onto it, then every pixel projected.
+        if let Some(up2) = ModelFitter::refine_up(&self.grid, &mut r.levels, up, o.model.level_tol_mm) {
+            up = up2;
+            r.up = up;
+        }
+        if !self.fitter.prepare(&self.cloud, &r.levels, up, &o.model) {
             r.reason = NoStairs::NoFloor;
             return Ok(r);
+        }
+        let near = self.fitter.floor(r.levels.len(), last_row_nearest);
+        // Right at the top of a flight the landing is out of view; the
+        // flight below it still is: start from its highest visible tread.
+        let (floor, only) = match self.floor.choose(&r.levels, near) {
+            Ok(f) => (f, None),
+            Err(NoStairs::FloorOutOfView) => {
+                let below = self
+                    .floor
+                    .height_mm
+                    .and_then(|t| r.levels.iter().rposition(|l| l.height_mm < t - 0.5 * o.model.bounds.riser_min_mm));
+                match below {
+                    Some(b) => (b, Some(Verdict::Downstairs)),
+                    None => {
+                        r.reason = NoStairs::FloorOutOfView;
+                        return Ok(r);
+                    }
+                }
+            }
+            Err(reason) => {
+                r.reason = reason;
+                return Ok(r);
+            }
         };
         r.floor = Some(floor);
         if r.levels.len() == 1 {
             r.reason = NoStairs::SingleLevel;
             return Ok(r);
         }
-        let b = o.risers;
-        let fits = |d: f32, max_multiple: f32| {
-            (1..=max_multiple as usize).any(|m| d >= b.min_mm * m as f32 && d <= b.max_mm * m as f32)
-        };
-        // Upstairs: a chain of plausible risers above the floor.
-        let mut up_steps = 0;
-        for pair in r.levels[floor..].windows(2) {
-            let d = pair[1].height_mm - pair[0].height_mm;
-            if !fits(d, 1.0) {
-                break;
+        match self.fitter.fit(&r.levels, floor, last_row_nearest, only, &o.model) {
+            Ok(m) => {
+                r.verdict = m.direction;
+                r.model = Some(m);
             }
-            r.risers_mm.push(d);
-            up_steps += 1;
+            Err(ModelReject::NoEdges) => r.reason = NoStairs::NoEdges,
+            Err(ModelReject::Implausible) => r.reason = NoStairs::ImplausibleSteps,
         }
-        // Downstairs: the level just below the floor, one or two risers down.
-        let down = floor > 0 && fits(r.levels[floor].height_mm - r.levels[floor - 1].height_mm, 2.0);
-        if up_steps >= 2 {
-            r.verdict = Verdict::Upstairs;
-        } else if down {
-            r.risers_mm.clear();
-            r.risers_mm.push(r.levels[floor].height_mm - r.levels[floor - 1].height_mm);
-            r.verdict = Verdict::Downstairs;
-        } else {
-            r.risers_mm.clear();
-            r.reason = NoStairs::ImplausibleSteps;
-        }
+        r.timings.model_us = lap();
         Ok(r)
+    }
+}
+
+/// Every `d`-th point of `src` in both directions into `dst` (sized for it).
+fn decimate_into(src: &Cloud, d: usize, dst: &mut Cloud) {
+    if d <= 1 {
+        dst.points.copy_from_slice(&src.points);
+        return;
+    }
+    let gw = dst.width;
+    for (gr, row) in dst.points.chunks_exact_mut(gw).enumerate() {
+        let sr = gr * d;
+        if sr >= src.height {
+            row.fill([f32::NAN; 3]);
+            continue;
+        }
+        let srow = &src.points[sr * src.width..(sr + 1) * src.width];
+        for (gc, p) in row.iter_mut().enumerate() {
+            *p = srow.get(gc * d).copied().unwrap_or([f32::NAN; 3]);
+        }
+    }
+}
+
+/// Every `d`-th normal in both directions, the grid's normals.
+fn decimate_normals(src: &[V3], w: usize, d: usize, dst: &mut [V3], gw: usize) {
+    if d <= 1 {
+        dst.copy_from_slice(src);
+        return;
+    }
+    for (gr, row) in dst.chunks_exact_mut(gw).enumerate() {
+        let srow = src.get(gr * d * w..(gr * d + 1) * w).unwrap_or(&[]);
+        for (gc, n) in row.iter_mut().enumerate() {
+            *n = srow.get(gc * d).copied().unwrap_or([f32::NAN; 3]);
+        }
+    }
+}
+
+/// The floor height over frames.
+#[derive(Debug, Clone, Copy, Default)]
+struct FloorTrack {
+    height_mm: Option<f32>,
+    /// Consecutive frames whose nearest level disagreed with the track.
+    misses: u32,
+}
+
+/// The floor moves by the gait's bob (±15 mm) and the up estimate's noise
+/// between frames; a level this close to the track is the same floor.
+const FLOOR_GATE_MM: f32 = 60.0;
+/// After this many frames of disagreement the nearest level becomes the
+/// floor when it is one step away: the wearer has stepped onto it…
+const FLOOR_REACQUIRE: u32 = 8;
+const FLOOR_STEP_MM: f32 = 300.0;
+/// …and whatever it is after this many (3 s): the track is lost.
+const FLOOR_LOST: u32 = 45;
+
+impl FloorTrack {
+    /// Whether the nearest level at `h` may replace the track now.
+    fn reacquire(&self, h: f32) -> bool {
+        let misses = self.misses + 1;
+        match self.height_mm {
+            None => true,
+            Some(t) => {
+                (misses >= FLOOR_REACQUIRE && (h - t).abs() <= FLOOR_STEP_MM + FLOOR_GATE_MM) || misses >= FLOOR_LOST
+            }
+        }
+    }
+
+    /// The floor among `levels`, given the level that dominates the nearest rows.
+    fn choose(&mut self, levels: &[Level], near: Option<usize>) -> Result<usize, NoStairs> {
+        let tracked = self.height_mm.and_then(|t| {
+            levels
+                .iter()
+                .enumerate()
+                .map(|(i, l)| (i, (l.height_mm - t).abs()))
+                .filter(|(_, d)| *d <= FLOOR_GATE_MM)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(i, _)| i)
+        });
+        let pick = match (tracked, near) {
+            (Some(t), Some(n)) if t == n => Some(t),
+            (Some(t), _) => {
+                // Still in view, though not the nearest: keep it.
+                self.misses = 0;
+                Some(t)
+            }
+            (None, Some(n)) if self.reacquire(levels[n].height_mm) => Some(n),
+            (None, Some(_)) => {
+                self.misses += 1;
+                return Err(NoStairs::FloorOutOfView);
+            }
+            (None, None) => return Err(NoStairs::NoFloor),
+        };
+        if let Some(i) = pick {
+            let h = levels[i].height_mm;
+            self.height_mm = Some(match self.height_mm {
+                Some(t) if (t - h).abs() <= FLOOR_GATE_MM => 0.7 * t + 0.3 * h,
+                _ => h,
+            });
+            self.misses = 0;
+        }
+        pick.ok_or(NoStairs::NoFloor)
     }
 }

@@ -58,27 +58,30 @@ pub fn fuse_algorithm1(front: Verdict, back: Verdict, point_cloud: Verdict) -> V
     }
 }
 
-/// A verdict that changes only after `k` consecutive frames agree on the new one.
+/// A verdict that changes only after `k` consecutive frames agree on the new
+/// one. Until the first `k` agreeing frames it has no verdict at all
+/// (published as "unknown"): a start-up is not evidence of flat ground.
 #[derive(Debug, Clone)]
 pub struct StableVerdict {
     k: u32,
     current: Verdict,
     candidate: Verdict,
     count: u32,
+    settled: bool,
 }
 
 impl StableVerdict {
     pub fn new(k: u32) -> StableVerdict {
-        StableVerdict { k: k.max(1), current: Verdict::None, candidate: Verdict::None, count: 0 }
+        StableVerdict { k: k.max(1), current: Verdict::None, candidate: Verdict::None, count: 0, settled: false }
     }
 
     /// Feeds one frame's verdict; returns the stable one.
     pub fn push(&mut self, v: Verdict) -> Verdict {
-        if v == self.current {
+        if self.settled && v == self.current {
             self.count = 0;
             return self.current;
         }
-        if v == self.candidate {
+        if v == self.candidate && self.count > 0 {
             self.count += 1;
         } else {
             self.candidate = v;
@@ -87,12 +90,18 @@ impl StableVerdict {
         if self.count >= self.k {
             self.current = v;
             self.count = 0;
+            self.settled = true;
         }
         self.current
     }
 
     pub fn current(&self) -> Verdict {
         self.current
+    }
+
+    /// Whether `k` frames have agreed at least once.
+    pub fn settled(&self) -> bool {
+        self.settled
     }
 }
 
@@ -122,9 +131,11 @@ mod tests {
     fn stability_needs_k_consistent_frames() {
         use Verdict::*;
         let mut s = StableVerdict::new(3);
+        assert!(!s.settled());
         assert_eq!(s.push(Upstairs), None);
         assert_eq!(s.push(Upstairs), None);
         assert_eq!(s.push(Upstairs), Upstairs);
+        assert!(s.settled());
         // A single contrary frame does not flip it; an interrupted run restarts.
         assert_eq!(s.push(Downstairs), Upstairs);
         assert_eq!(s.push(Upstairs), Upstairs);

@@ -25,7 +25,7 @@ use std::path::PathBuf;
 
 pub use reader::{DumpInfo, DumpReader, DumpRecord, RecordCursor, StreamSummary};
 pub use recorder::{RecordStats, Recorder, RecordingSource};
-pub use truth::{DenseTruth, FrameTruth, SceneLabel, SceneTruth, StairTruth, StepTruth};
+pub use truth::{DenseTruth, FrameTruth, SceneLabel, SceneTruth, StairTruth, StepTruth, TofPose};
 pub use writer::DumpWriter;
 
 /// The format version this build writes. A reader accepts any minor version

@@ -88,6 +88,19 @@ pub struct FrameTruth {
     /// Whether dense depth/normal truth follows for this frame.
     #[serde(default)]
     pub dense: bool,
+    /// Poses of the TOF frames whose mid-exposure falls in this frame's
+    /// period: depth results are judged at the TOF's own instant, not the
+    /// polarization frame's (they are up to 1/30 s apart while walking).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tof_poses: Vec<TofPose>,
+}
+
+/// Where the TOF camera was for one TOF frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TofPose {
+    /// The TOF frame's seq.
+    pub frame: u64,
+    pub world_from_tof: Transform,
 }
 
 /// Dense truth of one frame in the polarization camera (full resolution).

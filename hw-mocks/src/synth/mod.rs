@@ -175,6 +175,9 @@ pub struct SynthConfig {
     pub layout: MosaicLayout,
     /// Walk away from the scene (backwards) instead of towards it.
     pub walk_away: bool,
+    /// Write only the TOF streams and the per-frame truth (no polarization
+    /// images): depth-only tests over hundreds of frames in seconds.
+    pub tof_only: bool,
 }
 
 impl Default for SynthConfig {
@@ -190,6 +193,7 @@ impl Default for SynthConfig {
             dense_every: 10,
             layout: MosaicLayout::IMX250MZR,
             walk_away: false,
+            tof_only: false,
         }
     }
 }

@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use stairsense_drivers::dump::{DenseTruth, DumpWriter, FrameTruth};
+use stairsense_drivers::dump::{DenseTruth, DumpWriter, FrameTruth, TofPose};
 use stairsense_drivers::{FrameMeta, StreamId};
 
 use super::pol::{PolEye, PolRenderer};
@@ -21,7 +21,12 @@ struct PolJob {
 
 enum Job {
     Pol(Box<PolJob>),
-    Tof { depth: (FrameMeta, Vec<u8>), ir: (FrameMeta, Vec<u8>) },
+    /// Truth of a polarization frame period that was not rendered (`tof_only`).
+    Truth(Box<FrameTruth>),
+    Tof {
+        depth: (FrameMeta, Vec<u8>),
+        ir: (FrameMeta, Vec<u8>),
+    },
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -77,6 +82,7 @@ pub fn synthesize(cfg: &SynthConfig, out: &Path) -> Result<SynthReport, SynthErr
                             writer.write_dense(&d, truth.host_rx_ns)?;
                         }
                     }
+                    Job::Truth(truth) => writer.write_truth(&truth)?,
                     Job::Tof { depth, ir } => {
                         writer.write_frame(&depth.0, &depth.1)?;
                         writer.write_frame(&ir.0, &ir.1)?;
@@ -86,12 +92,28 @@ pub fn synthesize(cfg: &SynthConfig, out: &Path) -> Result<SynthReport, SynthErr
             writer.finish()?;
             Ok(())
         });
+        let tof_poses = |k: u32| -> Vec<TofPose> {
+            (0..model.tof_frames())
+                .filter(|&j| model.pol_frame_at(model.tof_time_s(j)) == k)
+                .map(|j| TofPose { frame: j as u64, world_from_tof: model.world_from_tof(j) })
+                .collect()
+        };
         let buffer = || ret_rx.try_recv().unwrap_or_else(|_| vec![0u8; raw_len]);
         let mut depth = vec![0u16; tof.pixels()];
         let mut ir = vec![0u16; tof.pixels()];
         let render = (|| -> Result<(), SynthError> {
             for &(_, ev) in &events {
                 let job = match ev {
+                    Event::Pol(k) if cfg.tof_only => Job::Truth(Box::new(FrameTruth {
+                        frame: k as u64,
+                        host_rx_ns: model.pol_meta(StreamId::PolLeft, k).host_rx_ns,
+                        world_from_pol: model.world_from_pol(k),
+                        label: cfg.scene.label(),
+                        bbox_px: None,
+                        edges_px: left.visible_edges(k),
+                        dense: false,
+                        tof_poses: tof_poses(k),
+                    })),
                     Event::Pol(k) => {
                         let want_dense = cfg.dense_every > 0 && k % cfg.dense_every == 0;
                         let mut dense = want_dense.then(|| DenseTruth {
@@ -122,6 +144,7 @@ pub fn synthesize(cfg: &SynthConfig, out: &Path) -> Result<SynthReport, SynthErr
                             bbox_px: stats.stair_bbox_px,
                             edges_px: left.visible_edges(k),
                             dense: want_dense,
+                            tof_poses: tof_poses(k),
                         };
                         Job::Pol(Box::new(PolJob { left: (meta, raw), right: right_frame, truth, dense }))
                     }
