@@ -8,6 +8,8 @@ use stairsense_drivers::mer502::Mer502Options;
 use stairsense_drivers::v4l2::V4l2DepthOptions;
 use stairsense_drivers::vzense::VzenseSdkOptions;
 
+use crate::depth::{DepthOptions, StabilityOptions, StairBounds};
+
 /// The whole configuration file.
 #[derive(Debug, Clone, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields)]
@@ -20,6 +22,8 @@ pub struct Config {
     pub pipeline: PipelineConfig,
     #[serde(default)]
     pub publish: PublishConfig,
+    #[serde(default)]
+    pub depth: DepthConfig,
 }
 
 /// Where frames come from: a dump to replay, or the cameras.
@@ -149,6 +153,107 @@ impl Default for PublishConfig {
     }
 }
 
+/// `[depth]`: stairs from the TOF (issue 6). Every key has a default.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DepthConfig {
+    /// Points nearer than this (along the polarization camera's axis) are
+    /// the wearer's own legs and feet, mm.
+    pub near_cut_mm: f32,
+    /// Points beyond this are dropped, mm.
+    pub far_cut_mm: f32,
+    /// The paper's eq. 3 thresholds (reported next to the verdict).
+    pub eq3_t1: f32,
+    pub eq3_t2: f32,
+    /// A new verdict needs this many consecutive TOF frames.
+    pub stable_frames: u32,
+    /// A stairs verdict is held while its first edge, last seen nearer than
+    /// `hold_mm`, is out of view, for at most `hold_frames` TOF frames.
+    pub hold_mm: f32,
+    pub hold_frames: u32,
+    /// Building-code bounds a step model must fit (FIELD-NOTES §4, widened).
+    pub riser_min_mm: f32,
+    pub riser_max_mm: f32,
+    pub tread_min_mm: f32,
+    pub tread_max_mm: f32,
+    /// Largest difference between risers of one flight.
+    pub riser_spread_mm: f32,
+    /// Segmentation grid decimation: 1 or 2.
+    pub decimate: usize,
+}
+
+impl Default for DepthConfig {
+    fn default() -> Self {
+        let o = DepthOptions::default();
+        let b = o.model.bounds;
+        DepthConfig {
+            near_cut_mm: o.cloud.near_cut_mm,
+            far_cut_mm: o.cloud.far_cut_mm,
+            eq3_t1: o.eq3.t1,
+            eq3_t2: o.eq3.t2,
+            stable_frames: o.stability.k,
+            hold_mm: o.stability.hold_mm,
+            hold_frames: o.stability.hold_frames,
+            riser_min_mm: b.riser_min_mm,
+            riser_max_mm: b.riser_max_mm,
+            tread_min_mm: b.tread_min_mm,
+            tread_max_mm: b.tread_max_mm,
+            riser_spread_mm: b.riser_spread_mm,
+            decimate: o.decimate,
+        }
+    }
+}
+
+impl DepthConfig {
+    /// The analyser's options.
+    pub fn options(&self) -> DepthOptions {
+        let mut o = DepthOptions { decimate: self.decimate, ..DepthOptions::default() };
+        o.cloud.near_cut_mm = self.near_cut_mm;
+        o.cloud.far_cut_mm = self.far_cut_mm;
+        o.eq3.t1 = self.eq3_t1;
+        o.eq3.t2 = self.eq3_t2;
+        o.stability = StabilityOptions { k: self.stable_frames, hold_mm: self.hold_mm, hold_frames: self.hold_frames };
+        o.model.bounds = StairBounds {
+            riser_min_mm: self.riser_min_mm,
+            riser_max_mm: self.riser_max_mm,
+            tread_min_mm: self.tread_min_mm,
+            tread_max_mm: self.tread_max_mm,
+            riser_spread_mm: self.riser_spread_mm,
+        };
+        o
+    }
+
+    fn validate(&self) -> Result<(), (&'static str, String)> {
+        let range = |key: &'static str, v: f32, lo: f32, hi: f32| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err((key, format!("{v} is out of range; allowed: {lo} to {hi}")))
+            }
+        };
+        range("depth.near_cut_mm", self.near_cut_mm, 0.0, 3000.0)?;
+        range("depth.far_cut_mm", self.far_cut_mm, self.near_cut_mm + 100.0, 20000.0)?;
+        range("depth.eq3_t1", self.eq3_t1, 0.0, 1.0)?;
+        range("depth.eq3_t2", self.eq3_t2, 0.0, 1.0)?;
+        range("depth.hold_mm", self.hold_mm, 0.0, 5000.0)?;
+        range("depth.riser_min_mm", self.riser_min_mm, 20.0, 300.0)?;
+        range("depth.riser_max_mm", self.riser_max_mm, self.riser_min_mm + 10.0, 400.0)?;
+        range("depth.tread_min_mm", self.tread_min_mm, 50.0, 800.0)?;
+        range("depth.tread_max_mm", self.tread_max_mm, self.tread_min_mm + 10.0, 1500.0)?;
+        range("depth.riser_spread_mm", self.riser_spread_mm, 0.0, 200.0)?;
+        if !(1..=30).contains(&self.stable_frames) {
+            return Err(("depth.stable_frames", format!("{} is out of range; allowed: 1..=30", self.stable_frames)));
+        }
+        if self.hold_frames > 300 {
+            return Err(("depth.hold_frames", format!("{} is out of range; allowed: 0..=300", self.hold_frames)));
+        }
+        if !(1..=2).contains(&self.decimate) {
+            return Err(("depth.decimate", format!("{} is not allowed; allowed: 1 or 2", self.decimate)));
+        }
+        Ok(())
+    }
+}
+
 /// A configuration that cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -207,6 +312,9 @@ impl Config {
             if v < lo || v > hi {
                 return Err(bad(key, format!("{v} is out of range; allowed: {lo}..={hi}")));
             }
+        }
+        if let Err((key, reason)) = self.depth.validate() {
+            return Err(bad(key, reason));
         }
         if !(self.publish.health_hz > 0.0 && self.publish.health_hz <= 100.0) {
             return Err(bad(

@@ -24,6 +24,8 @@ pub enum InspectError {
     NoSuchFrame { path: PathBuf, frame: u64, available: u64 },
     #[error("{path}: {detail}")]
     Io { path: PathBuf, detail: String },
+    #[error("depth stage: {0}")]
+    Depth(#[from] crate::depth::cloud::CloudError),
 }
 
 /// One stream, as `inspect` reports it.
@@ -305,6 +307,11 @@ pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<V
         let p = name("tof_depth");
         img.write_png(&p)?;
         written.push(p);
+        if let Some(rig) = reader.info().rig.as_ref().filter(|r| r.tof.width == m.width && r.tof.height == m.height) {
+            let p = name("segmentation");
+            draw_segmentation(rig, &depth, &p)?;
+            written.push(p);
+        }
     }
     if let Some((m, d)) = tof.get(&StreamId::TofIr) {
         let ir: Vec<f32> = d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]) as f32).collect();
@@ -319,4 +326,50 @@ pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<V
         written.push(p);
     }
     Ok(written)
+}
+
+/// The depth stage on one TOF frame, drawn: horizontal surfaces in greens,
+/// vertical ones in reds (one shade per plane), the fitted nosings as
+/// yellow lines (cyan when the flight goes down), over the depth image.
+fn draw_segmentation(rig: &Rig, depth: &[u16], path: &Path) -> Result<(), InspectError> {
+    use crate::depth::{DepthAnalyzer, DepthOptions, PlaneKind, Verdict};
+    let (w, h) = (rig.tof.width as usize, rig.tof.height as usize);
+    let mut a = DepthAnalyzer::new(&rig.tof, &rig.pol_from_tof, DepthOptions::default());
+    let r = a.analyse(depth)?;
+    let mut img = viz::depth_to_rgb(w, h, depth, 300.0, 4000.0);
+    for px in img.data.chunks_exact_mut(3) {
+        for v in px.iter_mut() {
+            *v /= 3;
+        }
+    }
+    let seg = a.segmentation();
+    let d = a.decimate();
+    let gw = w.div_ceil(d);
+    for row in 0..h {
+        for col in 0..w {
+            let label = seg.labels.get((row / d) * gw + col / d).copied().unwrap_or(0) as usize;
+            let Some(plane) = label.checked_sub(1).and_then(|i| seg.planes.get(i)) else { continue };
+            let shade = (60 + (label * 53) % 160) as u8;
+            let c = match plane.kind {
+                PlaneKind::Horizontal => [shade / 3, 255 - shade / 2, shade / 2],
+                PlaneKind::Vertical => [255 - shade / 3, shade / 3, shade / 4],
+            };
+            img.put(col as i64, row as i64, c);
+        }
+    }
+    if let Some(m) = &r.model {
+        let tof_from_pol = rig.pol_from_tof.inverse();
+        let colour = if m.direction == Verdict::Downstairs { [0, 230, 255] } else { [255, 230, 0] };
+        let to_px = |p: [f32; 3]| {
+            let q = tof_from_pol.apply([p[0] as f64, p[1] as f64, p[2] as f64]);
+            rig.tof.project(q)
+        };
+        for s in m.steps.iter().filter(|s| s.edge_seen) {
+            if let (Some(a), Some(b)) = (to_px(s.edge_left_mm), to_px(s.edge_right_mm)) {
+                img.line(a, b, colour, 2);
+            }
+        }
+    }
+    img.write_png(path)?;
+    Ok(())
 }

@@ -366,7 +366,20 @@ fn pipeline_options(cfg: &Config) -> PipelineOptions {
         stage_depth: p.stage_queue_depth,
         polar_threads: p.polar_threads,
         health_period: std::time::Duration::from_secs_f64(1.0 / cfg.publish.health_hz),
+        depth: cfg.depth.options(),
         ..PipelineOptions::default()
+    }
+}
+
+/// The rig the depth stage uses: the configured calibration, else `fallback`
+/// (a replayed dump's own rig, or the recording rig).
+fn pipeline_rig(cfg: &Config, fallback: Option<stairsense_drivers::Rig>) -> Result<Option<stairsense_drivers::Rig>> {
+    match &cfg.rig.file {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("rig.file {}", path.display()))?;
+            Ok(Some(toml::from_str(&text).with_context(|| format!("rig.file {}", path.display()))?))
+        }
+        None => Ok(fallback),
     }
 }
 
@@ -396,8 +409,13 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     for s in &sources {
         tracing::info!(source = s.name(), "starting");
     }
+    let dump_rig = match &cfg.sensors.replay {
+        Some(dump) => DumpReader::open(dump).ok().and_then(|r| r.info().rig.clone()),
+        None => Some(stairsense::sources::recording_rig(&cfg, tof_camera)?),
+    };
+    let popts = PipelineOptions { rig: pipeline_rig(&cfg, dump_rig)?, ..pipeline_options(&cfg) };
     let (polar_sink, output_sink) = sinks(&cfg, true)?;
-    let pipeline = Pipeline::start(sources, pipeline_options(&cfg), polar_sink, output_sink)?;
+    let pipeline = Pipeline::start(sources, popts, polar_sink, output_sink)?;
     let summary = daemon::supervise(pipeline, None)?;
     tracing::info!(frames = summary.frames, "stopped");
     if let Some(rec) = recorder {
@@ -541,6 +559,7 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
     }
     let replay = ReplaySource::open(&a.dump, opts)?;
     let scene = replay.reader().info().scene.clone();
+    let dump_rig = replay.reader().info().rig.clone();
     let truths = replay.reader().truths()?;
     let plan = FaultPlan::parse(&a.faults, a.fault_seed).context("--faults")?;
     let source: Box<dyn FrameSource> =
@@ -557,7 +576,12 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
     if let Some(prefix) = &a.prefix {
         cfg.publish.prefix = prefix.clone();
     }
-    let popts = PipelineOptions { lossless: a.fast, keep_records: true, ..pipeline_options(&cfg) };
+    let popts = PipelineOptions {
+        lossless: a.fast,
+        keep_records: true,
+        rig: pipeline_rig(&cfg, dump_rig)?,
+        ..pipeline_options(&cfg)
+    };
     let (polar_sink, output_sink) = sinks(&cfg, !a.no_publish)?;
     let pipeline = Pipeline::start(vec![source], popts, polar_sink, output_sink)?;
     let summary = daemon::supervise(pipeline, None)?;
@@ -630,10 +654,12 @@ impl FrameSource for Limit {
 }
 
 fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, json: bool) -> Result<()> {
-    let (sources, what): (Vec<Box<dyn FrameSource>>, String) = match (&config, &dump) {
+    let (sources, what, rig): (Vec<Box<dyn FrameSource>>, String, _) = match (&config, &dump) {
         (Some(path), _) => {
             let cfg = Config::load(path)?;
-            (stairsense::sources::open_cameras(&cfg, path)?.sources, format!("the cameras of {}", path.display()))
+            let cams = stairsense::sources::open_cameras(&cfg, path)?;
+            let rig = pipeline_rig(&cfg, Some(stairsense::sources::recording_rig(&cfg, cams.tof_camera)?))?;
+            (cams.sources, format!("the cameras of {}", path.display()), rig)
         }
         (None, Some(dump)) => {
             let opts = ReplayOptions {
@@ -642,14 +668,17 @@ fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, 
                 buffers: 16,
                 ..ReplayOptions::default()
             };
-            (vec![Box::new(ReplaySource::open(dump, opts)?)], dump.display().to_string())
+            let src = ReplaySource::open(dump, opts)?;
+            let rig = src.reader().info().rig.clone();
+            (vec![Box::new(src)], dump.display().to_string(), rig)
         }
         (None, None) => anyhow::bail!("give a dump or --config"),
     };
     let mut cfg = Config::default();
     cfg.publish.prefix = format!("stairsense-bench-{}/", std::process::id());
+    let popts = PipelineOptions { rig, ..pipeline_options(&cfg) };
     let (polar_sink, output_sink) = sinks(&cfg, true)?;
-    let pipeline = Pipeline::start(sources, pipeline_options(&cfg), polar_sink, output_sink)?;
+    let pipeline = Pipeline::start(sources, popts, polar_sink, output_sink)?;
     let summary = daemon::supervise(pipeline, Some(std::time::Duration::from_secs_f64(seconds)))?;
     let h = &summary.health;
     if json {

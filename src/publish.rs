@@ -6,9 +6,7 @@
 use std::sync::Arc;
 
 use stairsense_drivers::{FrameMeta, SourceState, StreamId};
-use stairsense_msgs::{
-    HealthMsg, StairsMsg, MAX_STAGES, STAGE_ACQUISITION, STAGE_PAIRING, STAGE_POLAR, VERDICT_UNKNOWN,
-};
+use stairsense_msgs::{HealthMsg, StairsMsg, MAX_STAGES, STAGE_ACQUISITION, STAGE_PAIRING, STAGE_POLAR};
 
 use crate::ipc::{self, IpcConfig, IpcError, ThreadsafePublishers};
 use crate::pipeline::monotonic_ns;
@@ -84,14 +82,11 @@ fn state_code(s: SourceState) -> u8 {
 
 impl OutputSink for IpcOutputSink {
     fn frame(&mut self, r: &FrameRecord) -> Result<(), SinkError> {
-        // The verdict and geometry come with the depth-stairs stage; until then
-        // every frame says "unknown" with its timing, so subscribers can rely on the cadence.
+        // One sample per polarization frame: the depth stage's latest result
+        // (capture_ns is its TOF frame's), so subscribers can rely on the cadence.
         let m = &mut self.stairs;
+        *m = r.stairs;
         m.seq = r.seq;
-        m.capture_ns = r.capture_ns;
-        m.verdict = VERDICT_UNKNOWN;
-        m.step_count = 0;
-        m.flags = 0;
         self.pubs.publish_stairs(m).map(|_| ()).map_err(sink_err("stairs"))
     }
 

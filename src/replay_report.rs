@@ -7,7 +7,101 @@ use serde::Serialize;
 use stairsense_drivers::dump::{FrameTruth, SceneTruth};
 use stairsense_drivers::StreamId;
 
+use stairsense_msgs::StairsMsg;
+
 use crate::pipeline::{FrameRecord, PipelineSummary, Stage};
+
+/// One step as the `stairs` message has it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StepReport {
+    pub riser_mm: f32,
+    pub tread_mm: f32,
+    pub edge_distance_horizontal_mm: f32,
+    pub edge_distance_vertical_mm: f32,
+    pub edge_left_mm: [f32; 3],
+    pub edge_right_mm: [f32; 3],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub foot_horizontal_mm: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub foot_vertical_mm: Option<f32>,
+    pub edge_seen: bool,
+    pub tread_measured: bool,
+    pub riser_measured: bool,
+}
+
+/// The stairs result of one frame, as published.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StairsReport {
+    /// After the stability filter ("unknown" until it settles).
+    pub verdict: &'static str,
+    /// This TOF frame's own verdict, and why it is "none".
+    pub raw_verdict: &'static str,
+    pub reason: &'static str,
+    pub stable_frames: u32,
+    pub verdict_confidence: f32,
+    /// The TOF frame the result comes from, and its capture time.
+    pub tof_seq: Option<u64>,
+    pub capture_ns: u64,
+    pub geometry_valid: bool,
+    pub yaw_deg: f32,
+    pub width_mm: f32,
+    pub confidence: f32,
+    pub steps: Vec<StepReport>,
+}
+
+/// `REASON_*` as text.
+pub fn reason_name(code: u8) -> &'static str {
+    use stairsense_msgs::*;
+    match code {
+        REASON_NONE => "none",
+        REASON_NO_DEPTH => "no_depth",
+        REASON_NO_SURFACES => "no_surfaces",
+        REASON_NO_FLOOR => "no_floor",
+        REASON_FLOOR_OUT_OF_VIEW => "floor_out_of_view",
+        REASON_SINGLE_LEVEL => "single_level",
+        REASON_NO_EDGES => "no_edges",
+        REASON_IMPLAUSIBLE_STEPS => "implausible_steps",
+        REASON_NO_TOF => "no_tof",
+        _ => "invalid",
+    }
+}
+
+impl StairsReport {
+    pub fn new(m: &StairsMsg, tof_seq: Option<u64>) -> StairsReport {
+        use stairsense_msgs::*;
+        let flag = |s: &StairStep, f: u32| s.flags & f != 0;
+        StairsReport {
+            verdict: StairsMsg::verdict_name(m.verdict),
+            raw_verdict: StairsMsg::verdict_name(m.raw_verdict),
+            reason: reason_name(m.reason),
+            stable_frames: m.stable_frames,
+            verdict_confidence: m.verdict_confidence,
+            tof_seq,
+            capture_ns: m.capture_ns,
+            geometry_valid: m.flags & STAIRS_FLAG_GEOMETRY_VALID != 0,
+            yaw_deg: m.yaw_deg,
+            width_mm: m.width_mm,
+            confidence: m.confidence,
+            steps: m
+                .steps()
+                .iter()
+                .map(|s| StepReport {
+                    riser_mm: s.riser_mm,
+                    tread_mm: s.tread_mm,
+                    edge_distance_horizontal_mm: s.edge_distance_horizontal_mm,
+                    edge_distance_vertical_mm: s.edge_distance_vertical_mm,
+                    edge_left_mm: s.edge_left_mm,
+                    edge_right_mm: s.edge_right_mm,
+                    foot_horizontal_mm: flag(s, STEP_FLAG_FOOT_VALID).then_some(s.foot_horizontal_mm),
+                    foot_vertical_mm: flag(s, STEP_FLAG_FOOT_VALID).then_some(s.foot_vertical_mm),
+                    edge_seen: flag(s, STEP_FLAG_EDGE_SEEN),
+                    tread_measured: flag(s, STEP_FLAG_TREAD_MEASURED),
+                    riser_measured: flag(s, STEP_FLAG_RISER_MEASURED),
+                })
+                .collect(),
+        }
+    }
+}
 
 /// One frame of the report.
 #[derive(Debug, Clone, Serialize)]
@@ -16,6 +110,7 @@ pub struct FrameReport {
     pub record: FrameRecord,
     /// Capture to publish, µs.
     pub latency_us: f64,
+    pub stairs: StairsReport,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<FrameTruth>,
 }
@@ -37,6 +132,7 @@ impl ReplayReport {
             .into_iter()
             .map(|record| FrameReport {
                 latency_us: record.times.duration_ns(Stage::EndToEnd) as f64 / 1e3,
+                stairs: StairsReport::new(&record.stairs, record.stairs_tof_seq),
                 truth: truths.iter().find(|t| t.frame == record.seq).cloned(),
                 record,
             })
@@ -98,7 +194,53 @@ impl fmt::Display for ReplayReport {
                 depths.iter().sum::<f64>() / depths.len() as f64
             )?;
         }
-        writeln!(f, "  stairs verdict: not computed yet (the depth-stairs stage is not built)")?;
+        // Verdicts as published, and against the truth label when the dump has one.
+        let mut counts: Vec<(&str, usize)> = Vec::new();
+        for r in &self.frames {
+            match counts.iter_mut().find(|(v, _)| *v == r.stairs.verdict) {
+                Some((_, n)) => *n += 1,
+                None => counts.push((r.stairs.verdict, 1)),
+            }
+        }
+        let list: Vec<String> = counts.iter().map(|(v, n)| format!("{v} {n}")).collect();
+        writeln!(f, "  stairs verdict (stable, per frame): {}", list.join(", "))?;
+        if let Some(s) = &self.scene {
+            let label = s.label.name();
+            let decided: Vec<&FrameReport> = self.frames.iter().filter(|r| r.stairs.verdict != "unknown").collect();
+            if label != "target" && !decided.is_empty() {
+                let right = decided.iter().filter(|r| r.stairs.verdict == label).count();
+                writeln!(
+                    f,
+                    "  against the truth ({label}): {right} of {} decided frames right ({:.1} %)",
+                    decided.len(),
+                    100.0 * right as f64 / decided.len() as f64
+                )?;
+            }
+        }
+        if let Some(last) = self.frames.iter().rev().find(|r| r.stairs.geometry_valid) {
+            let st = &last.stairs;
+            writeln!(
+                f,
+                "  last geometry (frame {}): {} steps, yaw {:.1}°, width {:.0} mm, confidence {:.2}",
+                last.record.seq,
+                st.steps.len(),
+                st.yaw_deg,
+                st.width_mm,
+                st.confidence
+            )?;
+            for (i, s) in st.steps.iter().enumerate() {
+                let edge = if s.edge_seen {
+                    format!(
+                        "edge {:.0} mm ahead, {:.0} mm below",
+                        s.edge_distance_horizontal_mm, s.edge_distance_vertical_mm
+                    )
+                } else {
+                    "edge below the view".to_string()
+                };
+                let tread = if s.tread_measured { format!("{:.0} mm", s.tread_mm) } else { "—".into() };
+                writeln!(f, "    step {}: riser {:.0} mm, tread {tread}, {edge}", i + 1, s.riser_mm)?;
+            }
+        }
         if let Some(e) = &h.last_error {
             writeln!(f, "  last error: {e}")?;
         }

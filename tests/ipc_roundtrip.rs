@@ -402,8 +402,18 @@ fn python_mirrors_match_rust_layout() {
     );
     check!(
         StairStep,
-        "stairsense/v1/StairStep",
-        [riser_mm, tread_mm, edge_distance_horizontal_mm, edge_distance_vertical_mm, edge_left_mm, edge_right_mm]
+        "stairsense/v2/StairStep",
+        [
+            riser_mm,
+            tread_mm,
+            edge_distance_horizontal_mm,
+            edge_distance_vertical_mm,
+            edge_left_mm,
+            edge_right_mm,
+            foot_horizontal_mm,
+            foot_vertical_mm,
+            flags
+        ]
     );
     check!(
         StairsMsg,
@@ -412,7 +422,8 @@ fn python_mirrors_match_rust_layout() {
             version,
             verdict,
             step_count,
-            _reserved0,
+            reason,
+            raw_verdict,
             seq,
             capture_ns,
             publish_ns,
@@ -427,10 +438,10 @@ fn python_mirrors_match_rust_layout() {
     );
     check!(
         SensorHealth,
-        "stairsense/v1/SensorHealth",
+        "stairsense/v2/SensorHealth",
         [present, state, _reserved0, fps, delivered, dropped, incomplete, timeouts, reconnects]
     );
-    check!(StageHealth, "stairsense/v1/StageHealth", [name, p50_us, p99_us, max_us, _reserved0, frames, drops]);
+    check!(StageHealth, "stairsense/v2/StageHealth", [name, p50_us, p99_us, max_us, _reserved0, frames, drops]);
     check!(
         HealthMsg,
         TYPE_NAME_HEALTH_MSG,

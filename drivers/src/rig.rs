@@ -42,6 +42,10 @@ pub struct Rig {
     pub pol_from_tof: Transform,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub right_from_left: Option<Transform>,
+    /// The wearer's foot frame (x forward, y left, z up, on the sole) seen
+    /// from the polarization camera: step distances are also given from it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub foot_from_pol: Option<Transform>,
 }
 
 impl CameraModel {
@@ -192,6 +196,7 @@ impl Rig {
             pol_from_tof: Transform::from_rotvec([0.002, -0.004, 0.007], [-91.0947, 16.5543, -22.8737]),
             right_from_left: with_right
                 .then_some(Transform { rotation: Transform::IDENTITY.rotation, translation_mm: [-50.0, 0.0, 0.0] }),
+            foot_from_pol: None,
         }
     }
 

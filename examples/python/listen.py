@@ -32,7 +32,7 @@ try:  # optional: faster statistics on full-size frames
 except ImportError:  # pragma: no cover - numpy is optional
     np = None
 
-MSG_VERSION = 1
+MSG_VERSION = 2
 SERVICE_POLAR = "polar"
 SERVICE_STAIRS = "stairs"
 SERVICE_HEALTH = "health"
@@ -71,7 +71,7 @@ class PolarHeader(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v1/PolarHeader"
+        return "stairsense/v2/PolarHeader"
 
 
 class StairStep(ctypes.Structure):
@@ -84,11 +84,14 @@ class StairStep(ctypes.Structure):
         ("edge_distance_vertical_mm", ctypes.c_float),
         ("edge_left_mm", ctypes.c_float * 3),
         ("edge_right_mm", ctypes.c_float * 3),
+        ("foot_horizontal_mm", ctypes.c_float),
+        ("foot_vertical_mm", ctypes.c_float),
+        ("flags", ctypes.c_uint32),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v1/StairStep"
+        return "stairsense/v2/StairStep"
 
 
 class StairsMsg(ctypes.Structure):
@@ -98,7 +101,8 @@ class StairsMsg(ctypes.Structure):
         ("version", ctypes.c_uint32),
         ("verdict", ctypes.c_uint8),
         ("step_count", ctypes.c_uint8),
-        ("_reserved0", ctypes.c_uint8 * 2),
+        ("reason", ctypes.c_uint8),
+        ("raw_verdict", ctypes.c_uint8),
         ("seq", ctypes.c_uint64),
         ("capture_ns", ctypes.c_uint64),
         ("publish_ns", ctypes.c_uint64),
@@ -113,7 +117,7 @@ class StairsMsg(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v1/StairsMsg"
+        return "stairsense/v2/StairsMsg"
 
 
 class SensorHealth(ctypes.Structure):
@@ -133,7 +137,7 @@ class SensorHealth(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v1/SensorHealth"
+        return "stairsense/v2/SensorHealth"
 
 
 class StageHealth(ctypes.Structure):
@@ -151,7 +155,7 @@ class StageHealth(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v1/StageHealth"
+        return "stairsense/v2/StageHealth"
 
 
 class HealthMsg(ctypes.Structure):
@@ -171,7 +175,7 @@ class HealthMsg(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v1/HealthMsg"
+        return "stairsense/v2/HealthMsg"
 
 
 MIRRORS = [PolarHeader, StairStep, StairsMsg, SensorHealth, StageHealth, HealthMsg]

@@ -28,7 +28,7 @@
 extern "C" {
 #endif
 
-#define STAIRSENSE_MSG_VERSION 1u
+#define STAIRSENSE_MSG_VERSION 2u
 
 /* Services, relative to the prefix (default "stairsense/"). */
 #define STAIRSENSE_DEFAULT_PREFIX "stairsense/"
@@ -45,9 +45,9 @@ extern "C" {
 #define STAIRSENSE_EVENT_PUBLISHER_DEAD 15u
 
 /* iceoryx2 type names. */
-#define STAIRSENSE_TYPE_NAME_POLAR_HEADER "stairsense/v1/PolarHeader"
-#define STAIRSENSE_TYPE_NAME_STAIRS_MSG "stairsense/v1/StairsMsg"
-#define STAIRSENSE_TYPE_NAME_HEALTH_MSG "stairsense/v1/HealthMsg"
+#define STAIRSENSE_TYPE_NAME_POLAR_HEADER "stairsense/v2/PolarHeader"
+#define STAIRSENSE_TYPE_NAME_STAIRS_MSG "stairsense/v2/StairsMsg"
+#define STAIRSENSE_TYPE_NAME_HEALTH_MSG "stairsense/v2/HealthMsg"
 #define STAIRSENSE_TYPE_NAME_POLAR_ELEMENT "f32"
 
 /* ------------------------------------------------------------ polar */
@@ -94,6 +94,21 @@ typedef struct stairsense_polar_header {
 
 #define STAIRSENSE_MAX_STEPS 16
 
+#define STAIRSENSE_STEP_FLAG_EDGE_SEEN (1u << 0)
+#define STAIRSENSE_STEP_FLAG_TREAD_MEASURED (1u << 1)
+#define STAIRSENSE_STEP_FLAG_RISER_MEASURED (1u << 2)
+#define STAIRSENSE_STEP_FLAG_FOOT_VALID (1u << 3)
+
+#define STAIRSENSE_REASON_NONE 0
+#define STAIRSENSE_REASON_NO_DEPTH 1
+#define STAIRSENSE_REASON_NO_SURFACES 2
+#define STAIRSENSE_REASON_NO_FLOOR 3
+#define STAIRSENSE_REASON_FLOOR_OUT_OF_VIEW 4
+#define STAIRSENSE_REASON_SINGLE_LEVEL 5
+#define STAIRSENSE_REASON_NO_EDGES 6
+#define STAIRSENSE_REASON_IMPLAUSIBLE_STEPS 7
+#define STAIRSENSE_REASON_NO_TOF 8
+
 /* Points in the left polarization camera's optical frame (x right, y down, z forward), mm. */
 typedef struct stairsense_stair_step {
     float riser_mm;
@@ -102,13 +117,17 @@ typedef struct stairsense_stair_step {
     float edge_distance_vertical_mm;
     float edge_left_mm[3];
     float edge_right_mm[3];
+    float foot_horizontal_mm; /* valid with STAIRSENSE_STEP_FLAG_FOOT_VALID */
+    float foot_vertical_mm;
+    uint32_t flags;          /* STAIRSENSE_STEP_FLAG_* */
 } stairsense_stair_step_t;
 
 typedef struct stairsense_stairs_msg {
     uint32_t version;
     uint8_t verdict;         /* STAIRSENSE_VERDICT_* */
     uint8_t step_count;      /* valid entries in steps */
-    uint8_t _reserved0[2];
+    uint8_t reason;          /* STAIRSENSE_REASON_*: why this frame's verdict is none */
+    uint8_t raw_verdict;     /* this frame's verdict before the stability filter */
     uint64_t seq;
     uint64_t capture_ns;
     uint64_t publish_ns;
@@ -203,19 +222,23 @@ STAIRSENSE_CHECK_OFFSET(stairsense_polar_header_t, _reserved0, 52);
 STAIRSENSE_CHECK_OFFSET(stairsense_polar_header_t, stage_start_ns, 56);
 STAIRSENSE_CHECK_OFFSET(stairsense_polar_header_t, stage_end_ns, 88);
 
-STAIRSENSE_CHECK_SIZE(stairsense_stair_step_t, 40, 4);
+STAIRSENSE_CHECK_SIZE(stairsense_stair_step_t, 52, 4);
 STAIRSENSE_CHECK_OFFSET(stairsense_stair_step_t, riser_mm, 0);
 STAIRSENSE_CHECK_OFFSET(stairsense_stair_step_t, tread_mm, 4);
 STAIRSENSE_CHECK_OFFSET(stairsense_stair_step_t, edge_distance_horizontal_mm, 8);
 STAIRSENSE_CHECK_OFFSET(stairsense_stair_step_t, edge_distance_vertical_mm, 12);
 STAIRSENSE_CHECK_OFFSET(stairsense_stair_step_t, edge_left_mm, 16);
 STAIRSENSE_CHECK_OFFSET(stairsense_stair_step_t, edge_right_mm, 28);
+STAIRSENSE_CHECK_OFFSET(stairsense_stair_step_t, foot_horizontal_mm, 40);
+STAIRSENSE_CHECK_OFFSET(stairsense_stair_step_t, foot_vertical_mm, 44);
+STAIRSENSE_CHECK_OFFSET(stairsense_stair_step_t, flags, 48);
 
-STAIRSENSE_CHECK_SIZE(stairsense_stairs_msg_t, 696, 8);
+STAIRSENSE_CHECK_SIZE(stairsense_stairs_msg_t, 888, 8);
 STAIRSENSE_CHECK_OFFSET(stairsense_stairs_msg_t, version, 0);
 STAIRSENSE_CHECK_OFFSET(stairsense_stairs_msg_t, verdict, 4);
 STAIRSENSE_CHECK_OFFSET(stairsense_stairs_msg_t, step_count, 5);
-STAIRSENSE_CHECK_OFFSET(stairsense_stairs_msg_t, _reserved0, 6);
+STAIRSENSE_CHECK_OFFSET(stairsense_stairs_msg_t, reason, 6);
+STAIRSENSE_CHECK_OFFSET(stairsense_stairs_msg_t, raw_verdict, 7);
 STAIRSENSE_CHECK_OFFSET(stairsense_stairs_msg_t, seq, 8);
 STAIRSENSE_CHECK_OFFSET(stairsense_stairs_msg_t, capture_ns, 16);
 STAIRSENSE_CHECK_OFFSET(stairsense_stairs_msg_t, publish_ns, 24);
@@ -274,7 +297,7 @@ struct HealthMsg : stairsense_health_msg_t {
     static constexpr const char* IOX2_TYPE_NAME = STAIRSENSE_TYPE_NAME_HEALTH_MSG;
 };
 static_assert(sizeof(PolarHeader) == 120, "PolarHeader");
-static_assert(sizeof(StairsMsg) == 696, "StairsMsg");
+static_assert(sizeof(StairsMsg) == 888, "StairsMsg");
 static_assert(sizeof(HealthMsg) == 744, "HealthMsg");
 } /* namespace stairsense */
 #endif

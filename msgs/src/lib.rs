@@ -40,7 +40,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Layout version of every message here; part of each iceoryx2 type name.
-pub const MSG_VERSION: u32 = 1;
+pub const MSG_VERSION: u32 = 2;
 
 /// Default service prefix of the daemon.
 pub const DEFAULT_PREFIX: &str = "stairsense/";
@@ -68,11 +68,11 @@ pub const EVENT_PUBLISHER_DEAD: usize = 15;
 pub const EVENT_ID_MAX: usize = 15;
 
 /// iceoryx2 type name of [`PolarHeader`].
-pub const TYPE_NAME_POLAR_HEADER: &str = "stairsense/v1/PolarHeader";
+pub const TYPE_NAME_POLAR_HEADER: &str = "stairsense/v2/PolarHeader";
 /// iceoryx2 type name of [`StairsMsg`].
-pub const TYPE_NAME_STAIRS_MSG: &str = "stairsense/v1/StairsMsg";
+pub const TYPE_NAME_STAIRS_MSG: &str = "stairsense/v2/StairsMsg";
 /// iceoryx2 type name of [`HealthMsg`].
-pub const TYPE_NAME_HEALTH_MSG: &str = "stairsense/v1/HealthMsg";
+pub const TYPE_NAME_HEALTH_MSG: &str = "stairsense/v2/HealthMsg";
 /// iceoryx2 type name of the `polar` slice element (Rust's name of `f32`).
 pub const TYPE_NAME_POLAR_ELEMENT: &str = "f32";
 
@@ -122,7 +122,7 @@ pub const POLAR_STAGES: usize = 4;
 /// `p * width * height`, rows top to bottom, pixels left to right.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("stairsense/v1/PolarHeader")]
+#[type_name("stairsense/v2/PolarHeader")]
 pub struct PolarHeader {
     /// [`MSG_VERSION`] of the publisher.
     pub version: u32,
@@ -208,6 +208,29 @@ pub const STAIRS_FLAG_REFINED_BY_POLARIZATION: u32 = 1 << 3;
 /// More steps were seen than [`MAX_STEPS`]; only the nearest are listed.
 pub const STAIRS_FLAG_TRUNCATED: u32 = 1 << 4;
 
+/// [`StairStep::flags`]: the nosing was seen; without it (the wearer is
+/// right at the step, its edge below the view) only `riser_mm` and the
+/// vertical distance are valid.
+pub const STEP_FLAG_EDGE_SEEN: u32 = 1 << 0;
+/// `tread_mm` was measured (the next nosing was seen too).
+pub const STEP_FLAG_TREAD_MEASURED: u32 = 1 << 1;
+/// `riser_mm` was measured; clear for a deep drop of unknown risers.
+pub const STEP_FLAG_RISER_MEASURED: u32 = 1 << 2;
+/// The foot-frame distances are valid (the rig has `foot_from_pol`).
+pub const STEP_FLAG_FOOT_VALID: u32 = 1 << 3;
+
+/// [`StairsMsg::reason`]: why the verdict is "none" (0 when it is not).
+pub const REASON_NONE: u8 = 0;
+pub const REASON_NO_DEPTH: u8 = 1;
+pub const REASON_NO_SURFACES: u8 = 2;
+pub const REASON_NO_FLOOR: u8 = 3;
+pub const REASON_FLOOR_OUT_OF_VIEW: u8 = 4;
+pub const REASON_SINGLE_LEVEL: u8 = 5;
+pub const REASON_NO_EDGES: u8 = 6;
+pub const REASON_IMPLAUSIBLE_STEPS: u8 = 7;
+/// No depth frame was paired with this frame.
+pub const REASON_NO_TOF: u8 = 8;
+
 /// Steps a [`StairsMsg`] can carry.
 pub const MAX_STEPS: usize = 16;
 
@@ -215,7 +238,7 @@ pub const MAX_STEPS: usize = 16;
 /// (front edge of its tread), in the left polarization camera's optical frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("stairsense/v1/StairStep")]
+#[type_name("stairsense/v2/StairStep")]
 pub struct StairStep {
     /// Height of the riser below this step's nosing, mm (positive up, also for downstairs).
     pub riser_mm: f32,
@@ -229,6 +252,12 @@ pub struct StairStep {
     pub edge_left_mm: [f32; 3],
     /// Right end of the nosing, (x, y, z) mm.
     pub edge_right_mm: [f32; 3],
+    /// The nosing's horizontal and vertical distance from the foot frame
+    /// (rig `foot_from_pol`), mm; 0 without one (`STEP_FLAG_FOOT_VALID` clear).
+    pub foot_horizontal_mm: f32,
+    pub foot_vertical_mm: f32,
+    /// `STEP_FLAG_*` bits.
+    pub flags: u32,
 }
 
 impl StairStep {
@@ -239,13 +268,16 @@ impl StairStep {
         edge_distance_vertical_mm: 0.0,
         edge_left_mm: [0.0; 3],
         edge_right_mm: [0.0; 3],
+        foot_horizontal_mm: 0.0,
+        foot_vertical_mm: 0.0,
+        flags: 0,
     };
 }
 
 /// The stair verdict and geometry of one frame (`stairs` service).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("stairsense/v1/StairsMsg")]
+#[type_name("stairsense/v2/StairsMsg")]
 pub struct StairsMsg {
     /// [`MSG_VERSION`] of the publisher.
     pub version: u32,
@@ -253,8 +285,10 @@ pub struct StairsMsg {
     pub verdict: u8,
     /// Valid entries in `steps` (0..=[`MAX_STEPS`]).
     pub step_count: u8,
-    /// Always 0.
-    pub _reserved0: [u8; 2],
+    /// One of `REASON_*`: why this frame's own verdict is "none".
+    pub reason: u8,
+    /// This frame's own verdict (`VERDICT_*`) before the stability filter.
+    pub raw_verdict: u8,
     /// Sequence number, +1 per sample.
     pub seq: u64,
     /// `CLOCK_MONOTONIC` ns when the host received the (newest) source frame.
@@ -282,7 +316,8 @@ impl StairsMsg {
         version: MSG_VERSION,
         verdict: VERDICT_UNKNOWN,
         step_count: 0,
-        _reserved0: [0; 2],
+        reason: REASON_NONE,
+        raw_verdict: VERDICT_UNKNOWN,
         seq: 0,
         capture_ns: 0,
         publish_ns: 0,
@@ -354,7 +389,7 @@ pub fn sensor_state_name(state: u8) -> &'static str {
 /// One sensor stream's state and counters (since daemon start).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("stairsense/v1/SensorHealth")]
+#[type_name("stairsense/v2/SensorHealth")]
 pub struct SensorHealth {
     /// 1 when the rig has this sensor configured, 0 otherwise (then the rest is zero).
     pub present: u8,
@@ -386,7 +421,7 @@ pub const LAST_ERROR_LEN: usize = 128;
 /// One pipeline stage's timing over the last health period, and counters since start.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("stairsense/v1/StageHealth")]
+#[type_name("stairsense/v2/StageHealth")]
 pub struct StageHealth {
     /// Stage name, UTF-8, NUL-padded (no NUL when it fills all 16 bytes).
     pub name: [u8; STAGE_NAME_LEN],
@@ -429,7 +464,7 @@ impl StageHealth {
 /// The daemon's health, published periodically (`health` service).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("stairsense/v1/HealthMsg")]
+#[type_name("stairsense/v2/HealthMsg")]
 pub struct HealthMsg {
     /// [`MSG_VERSION`] of the publisher.
     pub version: u32,
@@ -516,8 +551,8 @@ fn read_nul_padded(src: &[u8]) -> &str {
 /// Sizes and alignments that `include/stairsense_msgs.h` states too.
 pub mod layout {
     pub const POLAR_HEADER_SIZE: usize = 120;
-    pub const STAIR_STEP_SIZE: usize = 40;
-    pub const STAIRS_MSG_SIZE: usize = 696;
+    pub const STAIR_STEP_SIZE: usize = 52;
+    pub const STAIRS_MSG_SIZE: usize = 888;
     pub const SENSOR_HEALTH_SIZE: usize = 48;
     pub const STAGE_HEALTH_SIZE: usize = 48;
     pub const HEALTH_MSG_SIZE: usize = 744;

@@ -88,7 +88,17 @@ fn header_matches_rust_layout() {
         seen,
         "stairsense_stair_step_t",
         StairStep,
-        [riser_mm, tread_mm, edge_distance_horizontal_mm, edge_distance_vertical_mm, edge_left_mm, edge_right_mm,]
+        [
+            riser_mm,
+            tread_mm,
+            edge_distance_horizontal_mm,
+            edge_distance_vertical_mm,
+            edge_left_mm,
+            edge_right_mm,
+            foot_horizontal_mm,
+            foot_vertical_mm,
+            flags,
+        ]
     );
     check_type!(
         st,
@@ -99,7 +109,8 @@ fn header_matches_rust_layout() {
             version,
             verdict,
             step_count,
-            _reserved0,
+            reason,
+            raw_verdict,
             seq,
             capture_ns,
             publish_ns,

@@ -9,6 +9,7 @@
 
 pub mod cloud;
 pub mod gravity;
+pub mod message;
 pub mod model;
 pub mod normals;
 pub mod segment;

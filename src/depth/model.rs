@@ -111,6 +111,25 @@ pub struct StairModel {
     pub confidence: f32,
 }
 
+impl Default for StairModel {
+    fn default() -> Self {
+        StairModel::empty()
+    }
+}
+
+impl StairModel {
+    /// No steps, with room for as many as a frame can have.
+    pub fn empty() -> StairModel {
+        StairModel {
+            direction: Verdict::None,
+            steps: Vec::with_capacity(MAX_LEVELS),
+            yaw_deg: 0.0,
+            width_mm: 0.0,
+            confidence: 0.0,
+        }
+    }
+}
+
 /// Why no model came out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ModelReject {
@@ -164,6 +183,10 @@ pub struct ModelFitter {
     scratch: Vec<f32>,
     lines: Vec<Option<Line>>,
     frame: Option<Frame>,
+    chain: Vec<usize>,
+    used: Vec<(usize, Option<Line>)>,
+    /// The up and the down candidate of the last frame.
+    models: [StairModel; 2],
 }
 
 /// y = c + b·x over the hits, with the inliers' extent along x.
@@ -190,6 +213,9 @@ impl ModelFitter {
             scratch: Vec::with_capacity(width),
             lines: Vec::with_capacity(MAX_LEVELS),
             frame: None,
+            chain: Vec::with_capacity(MAX_LEVELS),
+            used: Vec::with_capacity(MAX_LEVELS),
+            models: [StairModel::empty(), StairModel::empty()],
         }
     }
 
@@ -270,7 +296,7 @@ impl ModelFitter {
             let c = [(a[1] / a[0]) as f32, (a[2] / a[0]) as f32, (a[3] / a[0]) as f32];
             l.height_mm = dot(c, r);
         }
-        levels.sort_by(|a, b| a.height_mm.total_cmp(&b.height_mm));
+        levels.sort_unstable_by(|a, b| a.height_mm.total_cmp(&b.height_mm));
         Some(r)
     }
 
@@ -303,7 +329,8 @@ impl ModelFitter {
         last_row_nearest: bool,
         only: Option<Verdict>,
         opts: &ModelOptions,
-    ) -> Result<StairModel, ModelReject> {
+        out: &mut StairModel,
+    ) -> Result<(), ModelReject> {
         let w = self.width;
         let nl = levels.len().min(MAX_LEVELS);
         let Some(frame) = self.frame else { return Err(ModelReject::NoEdges) };
@@ -317,25 +344,28 @@ impl ModelFitter {
             self.scan_column(col, last_row_nearest, &levels[..nl], opts);
         }
         let skip = |d: Verdict| only.is_some_and(|o| o != d);
-        let up_model = if skip(Verdict::Upstairs) {
+        let up = if skip(Verdict::Upstairs) {
             Err(ModelReject::NoEdges)
         } else {
-            self.build(levels, floor, Verdict::Upstairs, &frame, opts)
+            self.build(levels, floor, Verdict::Upstairs, &frame, opts, 0)
         };
-        let down_model = if skip(Verdict::Downstairs) {
+        let down = if skip(Verdict::Downstairs) {
             Err(ModelReject::NoEdges)
         } else {
-            self.build(levels, floor, Verdict::Downstairs, &frame, opts)
+            self.build(levels, floor, Verdict::Downstairs, &frame, opts, 1)
         };
-        match (up_model, down_model) {
-            (Ok(u), Ok(d)) => Ok(if d.confidence > u.confidence { d } else { u }),
-            (Ok(m), Err(_)) | (Err(_), Ok(m)) => Ok(m),
+        let pick = match (up, down) {
+            (Ok(()), Ok(())) => Ok(if self.models[1].confidence > self.models[0].confidence { 1 } else { 0 }),
+            (Ok(()), Err(_)) => Ok(0),
+            (Err(_), Ok(())) => Ok(1),
             (Err(a), Err(b)) => Err(if a == ModelReject::Implausible || b == ModelReject::Implausible {
                 ModelReject::Implausible
             } else {
                 ModelReject::NoEdges
             }),
-        }
+        }?;
+        out.clone_from(&self.models[pick]);
+        Ok(())
     }
 
     fn project(&mut self, cloud: &Cloud, levels: &[Level], f: &Frame, opts: &ModelOptions) {
@@ -434,6 +464,7 @@ impl ModelFitter {
     }
 
     /// The flight going `dir` from the floor, if the edges support one.
+    /// Builds the flight going `dir` into `self.models[slot]`.
     fn build(
         &mut self,
         levels: &[Level],
@@ -441,16 +472,40 @@ impl ModelFitter {
         dir: Verdict,
         f: &Frame,
         opts: &ModelOptions,
-    ) -> Result<StairModel, ModelReject> {
+        slot: usize,
+    ) -> Result<(), ModelReject> {
+        let mut chain = std::mem::take(&mut self.chain);
+        let mut used = std::mem::take(&mut self.used);
+        let mut model = std::mem::take(&mut self.models[slot]);
+        let r = self.build_with(levels, floor, dir, f, opts, &mut chain, &mut used, &mut model);
+        self.chain = chain;
+        self.used = used;
+        self.models[slot] = model;
+        r
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn build_with(
+        &mut self,
+        levels: &[Level],
+        floor: usize,
+        dir: Verdict,
+        f: &Frame,
+        opts: &ModelOptions,
+        chain: &mut Vec<usize>,
+        used: &mut Vec<(usize, Option<Line>)>,
+        model: &mut StairModel,
+    ) -> Result<(), ModelReject> {
         let b = opts.bounds;
         let nl = levels.len().min(MAX_LEVELS);
         // Which levels carry this flight's edges, nearest first.
-        let chain: Vec<usize> = match dir {
-            Verdict::Upstairs => (floor + 1..nl).collect(),
-            _ => (0..=floor).rev().collect(),
-        };
+        chain.clear();
+        match dir {
+            Verdict::Upstairs => chain.extend(floor + 1..nl),
+            _ => chain.extend((0..=floor).rev()),
+        }
         self.lines.clear();
-        for &lv in &chain {
+        for &lv in chain.iter() {
             let hits = if dir == Verdict::Upstairs { &self.up_hits[lv] } else { &self.down_hits[lv] };
             let line = fit_line(hits, &mut self.scratch, opts.min_edge_points);
             self.lines.push(line);
@@ -460,7 +515,7 @@ impl ModelFitter {
         // nosing may be below the view when the wearer is right at it.
         // Downstairs: the floor's own drop edge, then the lower levels that
         // show one (every other tread may hide).
-        let mut used: Vec<(usize, Option<Line>)> = Vec::new();
+        used.clear();
         let mut prev_h = levels[floor].height_mm;
         let mut prev_c: Option<f32> = None;
         for (i, &lv) in chain.iter().enumerate() {
@@ -515,7 +570,8 @@ impl ModelFitter {
         }
         let slope = sb / sw.max(1e-6);
         let cos_yaw = 1.0 / (1.0 + slope * slope).sqrt();
-        let mut steps: Vec<Step> = Vec::with_capacity(used.len());
+        let steps = &mut model.steps;
+        steps.clear();
         // Heights of the levels the steps sit on, for risers going down.
         let lower_of = |i: usize| -> Option<f32> {
             // The level right below `used[i]` (the next one down the chain).
@@ -621,8 +677,12 @@ impl ModelFitter {
         }
         let width =
             steps.iter().filter(|s| s.edge_seen).map(|s| dist(s.edge_left_mm, s.edge_right_mm)).fold(0.0, f32::max);
-        let confidence = confidence(&steps, opts);
-        Ok(StairModel { direction: dir, steps, yaw_deg: slope.atan().to_degrees(), width_mm: width, confidence })
+        let confidence = confidence(steps, opts);
+        model.direction = dir;
+        model.yaw_deg = slope.atan().to_degrees();
+        model.width_mm = width;
+        model.confidence = confidence;
+        Ok(())
     }
 }
 
@@ -647,10 +707,11 @@ fn confidence(steps: &[Step], opts: &ModelOptions) -> f32 {
     let Some(first) = steps.iter().find(|s| s.edge_seen) else { return 0.0 };
     let support = 1.0 - (-(first.edge_points as f32) / (4.0 * opts.min_edge_points as f32)).exp();
     let fit = (-(first.edge_rms_mm / 25.0).powi(2)).exp();
-    let risers: Vec<f32> = steps.iter().map(|s| s.riser_mm).filter(|r| *r > 0.0).collect();
-    let consistency = if risers.len() >= 2 {
-        let mean = risers.iter().sum::<f32>() / risers.len() as f32;
-        let var = risers.iter().map(|r| (r - mean).powi(2)).sum::<f32>() / risers.len() as f32;
+    let risers = || steps.iter().map(|s| s.riser_mm).filter(|r| *r > 0.0);
+    let k = risers().count();
+    let consistency = if k >= 2 {
+        let mean = risers().sum::<f32>() / k as f32;
+        let var = risers().map(|r| (r - mean).powi(2)).sum::<f32>() / k as f32;
         (-(var / 100.0)).exp().max(0.2)
     } else {
         0.8

@@ -99,6 +99,52 @@ impl Default for StabilityOptions {
     }
 }
 
+impl DepthResult {
+    /// A result with room for the levels of any frame.
+    pub fn empty() -> DepthResult {
+        DepthResult {
+            verdict: Verdict::None,
+            reason: NoStairs::None,
+            eq3: Verdict::None,
+            cloud: CloudStats::default(),
+            normals: 0,
+            up: [0.0, -1.0, 0.0],
+            levels: Vec::with_capacity(64),
+            floor: None,
+            model: None,
+            stable: None,
+            stable_frames: 0,
+            held: false,
+            timings: DepthTimings::default(),
+        }
+    }
+
+    /// Back to `empty`'s values, keeping the buffers.
+    fn reset(&mut self) {
+        let mut levels = std::mem::take(&mut self.levels);
+        levels.clear();
+        *self = DepthResult { levels, model: self.model.take(), ..DepthResult::empty_no_alloc() };
+    }
+
+    fn empty_no_alloc() -> DepthResult {
+        DepthResult {
+            verdict: Verdict::None,
+            reason: NoStairs::None,
+            eq3: Verdict::None,
+            cloud: CloudStats::default(),
+            normals: 0,
+            up: [0.0, -1.0, 0.0],
+            levels: Vec::new(),
+            floor: None,
+            model: None,
+            stable: None,
+            stable_frames: 0,
+            held: false,
+            timings: DepthTimings::default(),
+        }
+    }
+}
+
 /// Options of the whole chain.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DepthOptions {
@@ -164,6 +210,8 @@ pub struct DepthAnalyzer {
     stable_frames: u32,
     /// The last model's first-edge distance and the frames since it.
     last_edge: Option<(f32, u32)>,
+    /// A model buffer kept for the next frame.
+    spare: Option<StairModel>,
     opts: DepthOptions,
 }
 
@@ -191,6 +239,7 @@ impl DepthAnalyzer {
             stable: StableVerdict::new(opts.stability.k),
             stable_frames: 0,
             last_edge: None,
+            spare: Some(StairModel::empty()),
             opts,
         }
     }
@@ -220,7 +269,20 @@ impl DepthAnalyzer {
 
     /// Analyses one depth frame (mm, 0 = no return), the next in time.
     pub fn analyse<D: DepthSample>(&mut self, depth_mm: &[D]) -> Result<DepthResult, CloudError> {
-        let mut r = self.analyse_frame(depth_mm)?;
+        let mut r = DepthResult::empty();
+        self.analyse_into(depth_mm, &mut r)?;
+        Ok(r)
+    }
+
+    /// As `analyse`, into a result kept between frames: no allocation once
+    /// its buffers have grown to what the frames need.
+    pub fn analyse_into<D: DepthSample>(&mut self, depth_mm: &[D], r: &mut DepthResult) -> Result<(), CloudError> {
+        // The last model's buffer becomes the spare; reset keeps capacities.
+        if let Some(m) = r.model.take() {
+            self.spare = Some(m);
+        }
+        r.reset();
+        self.analyse_frame(depth_mm, r)?;
         let st = self.opts.stability;
         let before = self.stable.current();
         // Stairs do not vanish when their first edge passes below the view.
@@ -240,10 +302,10 @@ impl DepthAnalyzer {
             (None, Some((d, age))) => Some((d, age + 1)),
             (None, None) => None,
         };
-        Ok(r)
+        Ok(())
     }
 
-    fn analyse_frame<D: DepthSample>(&mut self, depth_mm: &[D]) -> Result<DepthResult, CloudError> {
+    fn analyse_frame<D: DepthSample>(&mut self, depth_mm: &[D], r: &mut DepthResult) -> Result<(), CloudError> {
         let o = self.opts;
         let t0 = std::time::Instant::now();
         let mut lap = {
@@ -258,32 +320,18 @@ impl DepthAnalyzer {
         let cloud = self.builder.build(depth_mm, &o.cloud, None, &mut self.cloud)?;
         let d = self.decimate();
         decimate_into(&self.cloud, d, &mut self.grid);
-        let mut r = DepthResult {
-            verdict: Verdict::None,
-            reason: NoStairs::None,
-            eq3: Verdict::None,
-            cloud,
-            normals: 0,
-            up: [0.0, -1.0, 0.0],
-            levels: Vec::new(),
-            floor: None,
-            model: None,
-            stable: None,
-            stable_frames: 0,
-            held: false,
-            timings: DepthTimings::default(),
-        };
+        r.cloud = cloud;
         r.timings.cloud_us = lap();
         if cloud.valid < MIN_POINTS {
             r.reason = NoStairs::NoDepth;
-            return Ok(r);
+            return Ok(());
         }
         r.normals = self.estimator.compute(&self.cloud, &o.normals, &mut self.normals);
         decimate_normals(&self.normals, self.cloud.width, d, &mut self.grid_normals, self.grid.width);
         r.timings.normals_us = lap();
         if r.normals < MIN_POINTS {
             r.reason = NoStairs::NoSurfaces;
-            return Ok(r);
+            return Ok(());
         }
         let mut up = estimate_up(&self.grid_normals, [0.0, -1.0, 0.0]).up;
         r.up = up;
@@ -303,7 +351,7 @@ impl DepthAnalyzer {
         }
         if !self.fitter.prepare(&self.cloud, &r.levels, up, &o.model) {
             r.reason = NoStairs::NoFloor;
-            return Ok(r);
+            return Ok(());
         }
         let near = self.fitter.floor(r.levels.len(), last_row_nearest);
         // Right at the top of a flight the landing is out of view; the
@@ -319,30 +367,36 @@ impl DepthAnalyzer {
                     Some(b) => (b, Some(Verdict::Downstairs)),
                     None => {
                         r.reason = NoStairs::FloorOutOfView;
-                        return Ok(r);
+                        return Ok(());
                     }
                 }
             }
             Err(reason) => {
                 r.reason = reason;
-                return Ok(r);
+                return Ok(());
             }
         };
         r.floor = Some(floor);
         if r.levels.len() == 1 {
             r.reason = NoStairs::SingleLevel;
-            return Ok(r);
+            return Ok(());
         }
-        match self.fitter.fit(&r.levels, floor, last_row_nearest, only, &o.model) {
-            Ok(m) => {
-                r.verdict = m.direction;
-                r.model = Some(m);
+        let mut model = self.spare.take().unwrap_or_default();
+        match self.fitter.fit(&r.levels, floor, last_row_nearest, only, &o.model, &mut model) {
+            Ok(()) => {
+                r.verdict = model.direction;
+                r.model = Some(model);
             }
-            Err(ModelReject::NoEdges) => r.reason = NoStairs::NoEdges,
-            Err(ModelReject::Implausible) => r.reason = NoStairs::ImplausibleSteps,
+            Err(e) => {
+                r.reason = match e {
+                    ModelReject::NoEdges => NoStairs::NoEdges,
+                    ModelReject::Implausible => NoStairs::ImplausibleSteps,
+                };
+                self.spare = Some(model);
+            }
         }
         r.timings.model_us = lap();
-        Ok(r)
+        Ok(())
     }
 }
 

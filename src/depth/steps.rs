@@ -146,7 +146,7 @@ impl LevelFinder {
                 break;
             }
         }
-        out.sort_by(|a, b| a.height_mm.total_cmp(&b.height_mm));
+        out.sort_unstable_by(|a, b| a.height_mm.total_cmp(&b.height_mm));
         // Drop shoulders: tiny levels right next to a huge one.
         let mut i = 0;
         while i < out.len() {

@@ -389,7 +389,7 @@ impl<S: Service> Publishers<S> {
         let publish_ns = stairsense_msgs::monotonic_ns();
         let mut out = *msg;
         out.version = MSG_VERSION;
-        out._reserved0 = [0; 2];
+
         out.publish_ns = publish_ns;
         let subscribers =
             sample.write_payload(out).send().map_err(|source| IpcError::Send { service: SERVICE_STAIRS, source })?;

@@ -1,5 +1,5 @@
-//! The staged pipeline: acquisition → pairing → polarization → output, on
-//! named threads joined by bounded queues.
+//! The staged pipeline: acquisition → pairing → polarization → depth →
+//! output, on named threads joined by bounded queues.
 //!
 //! - The camera edge is one bounded queue that every acquisition thread feeds;
 //!   when it is full the oldest frame is dropped (and counted) so a camera is
@@ -19,7 +19,11 @@ use std::time::Duration;
 
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
 use serde::Serialize;
-use stairsense_drivers::{Frame, FrameMeta, FrameSource, SourceError, SourceState, StreamId};
+use stairsense_drivers::{Frame, FrameMeta, FrameSource, Rig, SourceError, SourceState, StreamId};
+use stairsense_msgs::StairsMsg;
+
+use crate::depth::message::fill_stairs;
+use crate::depth::{DepthAnalyzer, DepthOptions, DepthResult};
 
 use crate::polar::{Method, PolarConfig, PolarPipeline, Products, RawView, MASK_DARK, MASK_SATURATED};
 use pairing::{Pair, Pairer, PairingStats};
@@ -40,6 +44,10 @@ pub struct PipelineOptions {
     pub lossless: bool,
     /// Keep every frame's record for the replay report.
     pub keep_records: bool,
+    /// The rig: the depth stage needs the TOF model and `pol_from_tof`
+    /// (without it stairs stay "unknown").
+    pub rig: Option<Rig>,
+    pub depth: DepthOptions,
 }
 
 impl Default for PipelineOptions {
@@ -53,6 +61,8 @@ impl Default for PipelineOptions {
             health_period: Duration::from_millis(500),
             lossless: false,
             keep_records: false,
+            rig: None,
+            depth: DepthOptions::default(),
         }
     }
 }
@@ -97,6 +107,12 @@ pub struct FrameRecord {
     pub tof_median_mm: Option<u16>,
     /// The polarization stage failed on this frame (bad payload, wrong format).
     pub polar_error: bool,
+    /// The stairs result as published (the depth stage's latest, with the
+    /// capture time of its TOF frame); `replay_report` writes it out.
+    #[serde(skip)]
+    pub stairs: StairsMsg,
+    /// The TOF frame this record's stairs result was computed from.
+    pub stairs_tof_seq: Option<u64>,
 }
 
 /// One source's health.
@@ -274,7 +290,8 @@ impl Pipeline {
         let edge_cap = opts.edge_depth.max(1) * 4;
         let (edge_tx, edge_rx) = bounded::<(Frame, u64)>(edge_cap);
         let (polar_tx, polar_rx) = bounded::<(Pair, StageTimes)>(opts.stage_depth.max(1));
-        let (out_tx, out_rx) = bounded::<(FrameRecord, Option<Frame>)>(opts.stage_depth.max(1));
+        let (depth_tx, depth_rx) = bounded::<(FrameRecord, Option<Frame>)>(opts.stage_depth.max(1));
+        let (out_tx, out_rx) = bounded::<FrameRecord>(opts.stage_depth.max(1));
 
         let latencies = StageLatencies::new()?;
         let mut acquisition = Vec::new();
@@ -295,7 +312,11 @@ impl Pipeline {
         }
         {
             let (sh, threads) = (shared.clone(), opts.polar_threads);
-            stages.push(spawn("polar", move || polar_stage(&polar_rx, &out_tx, &sh, threads, polar_sink))?);
+            stages.push(spawn("polar", move || polar_stage(&polar_rx, &depth_tx, &sh, threads, polar_sink))?);
+        }
+        {
+            let (sh, rig, depth) = (shared.clone(), opts.rig.clone(), opts.depth);
+            stages.push(spawn("depth", move || depth_stage(&depth_rx, &out_tx, &sh, rig, depth))?);
         }
         let sh = shared.clone();
         let output = spawn("publish", move || output_stage(&out_rx, &sh, latencies, &opts, output_sink))?;
@@ -500,6 +521,8 @@ fn polar_stage(
             valid_fraction: 0.0,
             tof_median_mm: pair.tof.as_ref().and_then(|t| median_depth(t, &mut tof_scratch)),
             polar_error: false,
+            stairs: StairsMsg::ZERO,
+            stairs_tof_seq: None,
         };
         let result = RawView::from_frame(&meta, pair.pol.data()).and_then(|raw| {
             if !layout_checked {
@@ -646,8 +669,59 @@ fn fill_snapshot(h: &mut HealthSnapshot, sh: &Shared, latencies: &StageLatencies
     }
 }
 
-fn output_stage(
+/// Stairs from depth: each new TOF frame through the analyser; every
+/// record carries the latest result (TOF runs at half the polarization rate).
+fn depth_stage(
     rx: &Receiver<(FrameRecord, Option<Frame>)>,
+    tx: &Sender<FrameRecord>,
+    sh: &Shared,
+    rig: Option<Rig>,
+    opts: DepthOptions,
+) {
+    let mut analyzer = rig.as_ref().map(|r| DepthAnalyzer::new(&r.tof, &r.pol_from_tof, opts));
+    let foot = rig.as_ref().and_then(|r| r.foot_from_pol);
+    let n = rig.as_ref().map_or(0, |r| r.tof.width as usize * r.tof.height as usize);
+    let mut depth: Vec<u16> = Vec::with_capacity(n);
+    let mut result = DepthResult::empty();
+    let mut last = StairsMsg { reason: stairsense_msgs::REASON_NO_TOF, ..StairsMsg::ZERO };
+    let mut last_tof: Option<u64> = None;
+    let mut warned = false;
+    if analyzer.is_none() {
+        tracing::warn!("no rig: the depth stage is off and stairs stay unknown");
+    }
+    while let Ok((mut record, tof)) = rx.recv() {
+        record.times.depth_start_ns = monotonic_ns();
+        if let (Some(a), Some(f)) = (analyzer.as_mut(), tof.as_ref()) {
+            depth.clear();
+            depth.extend(f.data().chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])));
+            match a.analyse_into(&depth, &mut result) {
+                Ok(()) => {
+                    fill_stairs(&mut last, &result, f.meta.host_rx_ns, foot.as_ref(), opts.stability.k);
+                    last_tof = Some(f.meta.seq);
+                }
+                Err(e) => {
+                    sh.bad_frames.fetch_add(1, Ordering::Relaxed);
+                    if !warned {
+                        tracing::warn!(error = %e, "depth frame rejected (warning once)");
+                        warned = true;
+                    }
+                    sh.error(format!("{} frame {}: {e}", f.meta.stream, f.meta.seq));
+                }
+            }
+        }
+        // The TOF frame's buffer goes back to its pool here.
+        drop(tof);
+        record.stairs = last;
+        record.stairs_tof_seq = last_tof;
+        record.times.depth_end_ns = monotonic_ns();
+        if tx.send(record).is_err() {
+            break;
+        }
+    }
+}
+
+fn output_stage(
+    rx: &Receiver<FrameRecord>,
     sh: &Shared,
     mut latencies: StageLatencies,
     opts: &PipelineOptions,
@@ -667,10 +741,8 @@ fn output_stage(
             Err(RecvTimeoutError::Timeout) => None,
             Err(RecvTimeoutError::Disconnected) => break,
         };
-        if let Some((mut record, tof)) = item {
+        if let Some(mut record) = item {
             record.times.publish_start_ns = monotonic_ns();
-            // The TOF frame would feed the depth stage here; its buffer is released now.
-            drop(tof);
             if let Err(e) = sink.frame(&record) {
                 if !warned {
                     tracing::warn!(error = %e, "publishing results failed (warning once)");

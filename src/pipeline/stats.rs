@@ -11,18 +11,22 @@ pub enum Stage {
     Acquisition,
     Pairing,
     Polar,
+    /// Stairs from the paired TOF frame (issue 6).
+    Depth,
     Publish,
     /// Whole path: edge entry to published.
     EndToEnd,
 }
 
 impl Stage {
-    pub const ALL: [Stage; 5] = [Stage::Acquisition, Stage::Pairing, Stage::Polar, Stage::Publish, Stage::EndToEnd];
+    pub const ALL: [Stage; 6] =
+        [Stage::Acquisition, Stage::Pairing, Stage::Polar, Stage::Depth, Stage::Publish, Stage::EndToEnd];
     pub const fn name(self) -> &'static str {
         match self {
             Stage::Acquisition => "acquisition",
             Stage::Pairing => "pairing",
             Stage::Polar => "polar",
+            Stage::Depth => "depth",
             Stage::Publish => "publish",
             Stage::EndToEnd => "end_to_end",
         }
@@ -38,6 +42,8 @@ pub struct StageTimes {
     pub pairing_end_ns: u64,
     pub polar_start_ns: u64,
     pub polar_end_ns: u64,
+    pub depth_start_ns: u64,
+    pub depth_end_ns: u64,
     pub publish_start_ns: u64,
     pub publish_end_ns: u64,
 }
@@ -50,7 +56,8 @@ impl StageTimes {
             Stage::Acquisition => 0,
             Stage::Pairing => d(self.acquired_ns, self.pairing_end_ns),
             Stage::Polar => d(self.pairing_end_ns, self.polar_end_ns),
-            Stage::Publish => d(self.polar_end_ns, self.publish_end_ns),
+            Stage::Depth => d(self.polar_end_ns, self.depth_end_ns),
+            Stage::Publish => d(self.depth_end_ns.max(self.polar_end_ns), self.publish_end_ns),
             Stage::EndToEnd => d(self.acquired_ns, self.publish_end_ns),
         }
     }
