@@ -1,6 +1,6 @@
 //! The depth building blocks on one 640×480 synthetic TOF frame, one core:
-//! cloud, normals, up, segmentation, tread levels (issue 6's budget is
-//! ≤ 5 ms for the whole depth stage).
+//! cloud, normals, up, segmentation, tread levels, and the whole stage with
+//! the stair model (issue 6's budget is ≤ 5 ms for the whole depth stage).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use stairsense::depth::*;
@@ -51,6 +51,10 @@ fn bench(c: &mut Criterion) {
             finder.find(&cloud, &normals, up.up, &LevelOptions::default(), &mut levels);
         })
     });
+    // The whole stage as the pipeline runs it (decimated segmentation, stair model).
+    let mut analyzer = DepthAnalyzer::new(&rig.tof, &rig.pol_from_tof, DepthOptions::default());
+    let mut result = DepthResult::empty();
+    g.bench_function("stage_640x480", |b| b.iter(|| analyzer.analyse_into(&depth, &mut result)));
     g.finish();
 }
 

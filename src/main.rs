@@ -208,6 +208,18 @@ enum BenchCmd {
         #[arg(long)]
         json: bool,
     },
+    /// The depth stage (issue 6) on a dump's TOF frames, one core.
+    Depth {
+        dump: PathBuf,
+        /// Timed passes over the frames.
+        #[arg(long, default_value_t = 10)]
+        iterations: usize,
+        /// Also write the first frame's cloud (valid points, mm) as .npy for a peer.
+        #[arg(long)]
+        export_cloud: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Polarization decoding chains on a raw PNG or a dump's first frame.
     Polar {
         file: PathBuf,
@@ -267,6 +279,9 @@ fn dispatch(cmd: Cmd) -> Result<()> {
         Cmd::Inspect(a) => inspect_cmd(a),
         Cmd::Replay(a) => replay_cmd(a),
         Cmd::Bench(BenchCmd::Polar { file, json, iterations }) => bench_polar(file, json, iterations),
+        Cmd::Bench(BenchCmd::Depth { dump, iterations, export_cloud, json }) => {
+            bench_depth(&dump, iterations, export_cloud.as_deref(), json)
+        }
         Cmd::Bench(BenchCmd::Pipeline { dump, config, seconds, json }) => bench_pipeline(dump, config, seconds, json),
     }
 }
@@ -651,6 +666,41 @@ impl FrameSource for Limit {
     fn stats(&self) -> stairsense_drivers::source::SourceStats {
         self.inner.stats()
     }
+}
+
+fn bench_depth(dump: &std::path::Path, iterations: usize, export: Option<&std::path::Path>, json: bool) -> Result<()> {
+    use stairsense::depth::{bench, DepthAnalyzer, DepthOptions};
+    use stairsense_drivers::dump::DumpRecord;
+    let reader = DumpReader::open(dump)?;
+    let rig = reader.info().rig.clone().with_context(|| format!("{}: the dump has no rig", dump.display()))?;
+    let mut frames = Vec::new();
+    let mut cur = reader.cursor();
+    while let Some(rec) = cur.next() {
+        if let DumpRecord::Frame { meta, data } = rec? {
+            if meta.stream == stairsense_drivers::StreamId::TofDepth {
+                frames.push(data.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect::<Vec<u16>>());
+            }
+        }
+    }
+    anyhow::ensure!(!frames.is_empty(), "{}: no TOF depth frames", dump.display());
+    let mut a = DepthAnalyzer::new(&rig.tof, &rig.pol_from_tof, DepthOptions::default());
+    let b = bench::run(&mut a, &frames, iterations.max(1));
+    if let Some(path) = export {
+        a.reset();
+        a.analyse(&frames[0])?;
+        let n = bench::write_cloud_npy(&a, path).with_context(|| format!("writing {}", path.display()))?;
+        tracing::info!(points = n, path = %path.display(), "cloud of TOF frame 0 written");
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&b)?);
+    } else {
+        println!("depth stage on {} TOF frames × {} passes, one core:", b.frames, b.iterations);
+        println!(
+            "  total {:.2} ms/frame (best {:.2})  cloud {:.2}  normals {:.2}  up {:.2}  segment {:.2}  levels {:.2}  model {:.2}",
+            b.total_ms, b.min_ms, b.cloud_ms, b.normals_ms, b.up_ms, b.segment_ms, b.levels_ms, b.model_ms
+        );
+    }
+    Ok(())
 }
 
 fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, json: bool) -> Result<()> {

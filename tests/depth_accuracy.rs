@@ -1,6 +1,6 @@
 //! Issue 6's acceptance, measured: `stairsense synth --tof-only` renders
 //! upstairs, downstairs, flat, wall, ramp and curb dumps with seeds that
-//! were never used for tuning (tuning used 7 and 101–102), and the depth
+//! were never used for tuning (tuning used 7, 101–102 and 9001–9002), and the depth
 //! stage is judged against their truth. Run with `--no-capture` for the table
 //! that docs/PERFORMANCE.md records.
 
@@ -12,8 +12,8 @@ use stairsense::depth_eval::{evaluate_dump, FrameEval, Summary};
 use stairsense_drivers::dump::SceneLabel;
 
 const SCENES: [&str; 6] = ["upstairs", "downstairs", "flat", "wall", "ramp", "curb"];
-/// Fresh seeds: 2 per scene × 6 scenes × 30 TOF frames = 360 frames.
-const SEEDS: [u64; 2] = [9001, 9002];
+/// Fresh seeds: 3 per scene × 6 scenes × 30 TOF frames = 540 frames.
+const SEEDS: [u64; 3] = [9101, 9102, 9103];
 
 fn synth(dir: &Path, scene: &str, seed: u64) -> PathBuf {
     let out = dir.join(format!("{scene}-{seed}.mcap"));

@@ -7,6 +7,7 @@
 //! step model, the pipeline stage and the accuracy measurements of issue 6
 //! are not built yet.
 
+pub mod bench;
 pub mod cloud;
 pub mod gravity;
 pub mod message;
