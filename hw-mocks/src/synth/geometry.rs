@@ -290,6 +290,38 @@ impl CamScene {
         Hit { t, normal: g.normals[face], uv, material: self.materials[bi][face], stair: self.stair[bi] }
     }
 
+    /// Camera-frame directions of the face's surface coordinates (u, v) at an
+    /// entry: the rows of local_from_cam that [`Self::hit_info`] reads uv from.
+    #[inline]
+    pub fn uv_axes(&self, e: &Entry) -> [[f32; 3]; 2] {
+        let g = &self.groups[self.boxes[e.prim as usize].group as usize];
+        match e.face / 2 {
+            0 => [g.rt[1], g.rt[2]],
+            1 => [g.rt[0], g.rt[2]],
+            _ => [g.rt[0], g.rt[1]],
+        }
+    }
+
+    /// Half-widths (u, v) of a pixel's footprint on the surface hit by ray `d`
+    /// (z = 1) at depth `t`: the pixel steps (1/fx, 0, 0) and (0, 1/fy, 0)
+    /// moved onto the surface plane, times `blur_px / 2` (pixel area plus optics).
+    #[inline]
+    pub fn footprint(&self, e: &Entry, d: [f32; 3], normal: [f32; 3], inv_f: [f32; 2], blur_px: f32) -> [f32; 2] {
+        let [au, av] = self.uv_axes(e);
+        let nd = normal[0] * d[0] + normal[1] * d[1] + normal[2] * d[2];
+        if nd.abs() < 1e-6 {
+            return [0.0; 2];
+        }
+        let mut w = [0f32; 2];
+        for step in [[inv_f[0], 0.0], [0.0, inv_f[1]]] {
+            let ns = (normal[0] * step[0] + normal[1] * step[1]) / nd;
+            let dp = [e.t * (step[0] - d[0] * ns), e.t * (step[1] - d[1] * ns), e.t * (-d[2] * ns)];
+            w[0] += (au[0] * dp[0] + au[1] * dp[1] + au[2] * dp[2]).abs();
+            w[1] += (av[0] * dp[0] + av[1] * dp[1] + av[2] * dp[2]).abs();
+        }
+        [0.5 * blur_px * w[0], 0.5 * blur_px * w[1]]
+    }
+
     /// Casts an arbitrary ray (any d with d.z > 0) against every box.
     pub fn cast(&self, d: [f32; 3], scratch: &mut Vec<u16>) -> Option<Hit> {
         self.all(scratch);

@@ -67,6 +67,23 @@ impl Material {
         }
     }
 
+    /// Albedo averaged over the box [x ± wx] × [y ± wy] (mm): the checker is
+    /// filtered exactly (separable square waves), so edges and corners are
+    /// antialiased as a real pixel integrates them; other albedos are point-sampled.
+    #[inline]
+    pub fn albedo_filtered(&self, x: f32, y: f32, wx: f32, wy: f32) -> f32 {
+        match self.albedo {
+            Albedo::Checker { square_mm, nx, ny, dark, light } => {
+                let (fx_in, fx_sq) = box_square_wave(x, wx, square_mm, nx as f32 * square_mm);
+                let (fy_in, fy_sq) = box_square_wave(y, wy, square_mm, ny as f32 * square_mm);
+                // Dark where inside both ranges and s(x)·s(y) = +1.
+                let p_dark = 0.5 * (fx_in * fy_in + fx_sq * fy_sq);
+                light - (light - dark) * p_dark
+            }
+            Albedo::Noise { .. } => self.albedo_at(x, y),
+        }
+    }
+
     /// Glossy weight (0..gloss) at surface coordinates: smooth patches covering about a third of the surface.
     #[inline]
     pub fn gloss_at(&self, x: f32, y: f32) -> f32 {
@@ -78,6 +95,30 @@ impl Material {
         let t = ((v - 0.6) / 0.15).clamp(0.0, 1.0);
         self.gloss * t * t * (3.0 - 2.0 * t)
     }
+}
+
+/// Box averages over [x − w, x + w] of the indicator of [0, len) and of the
+/// square wave on it (+1 on even squares of size `sq`, −1 on odd, 0 outside).
+#[inline]
+fn box_square_wave(x: f32, w: f32, sq: f32, len: f32) -> (f32, f32) {
+    // ∫₀^a of the square wave: a triangle wave of period 2·sq.
+    let tri = |a: f32| {
+        let a = a.clamp(0.0, len);
+        let m = a - 2.0 * sq * fast_floor(a / (2.0 * sq));
+        if m < sq {
+            m
+        } else {
+            2.0 * sq - m
+        }
+    };
+    if w <= 1e-6 {
+        let inside = if (0.0..len).contains(&x) { 1.0 } else { 0.0 };
+        let s = if fast_floor(x / sq) as i32 % 2 == 0 { 1.0 } else { -1.0 };
+        return (inside, inside * s);
+    }
+    let (a, b) = (x - w, x + w);
+    let inside = (b.clamp(0.0, len) - a.clamp(0.0, len)) / (2.0 * w);
+    (inside, (tri(b) - tri(a)) / (2.0 * w))
 }
 
 /// floor() without a libm call (baseline x86-64 has no SSE4.1 `roundss`);

@@ -51,7 +51,10 @@ use stairsense_drivers::{MosaicLayout, PixelFormat};
 
 pub use noise::{SensorModel, TofNoiseModel};
 pub use pol::{PolEye, PolFrameStats, PolRenderer, PolTruth};
-pub use scene::{SceneModel, POL_EXPOSURE_US, REFRACTIVE_INDEX, TOF_EXPOSURE_US};
+pub use scene::{
+    SceneModel, BOARD_HOLD_FRAMES, BOARD_INNER_CORNERS, BOARD_SQUARE_MM, CHECKERBOARD_POL_DISTORTION,
+    CHECKERBOARD_TOF_DISTORTION, POL_EXPOSURE_US, REFRACTIVE_INDEX, TOF_EXPOSURE_US,
+};
 pub use sequence::synthesize;
 pub use tof::{tof_flags, TofRenderer, TofTruth};
 
@@ -83,10 +86,14 @@ pub enum Scene {
     /// with its apex 0.5 m in front of a stationary, level camera, opening
     /// towards it; a wall behind.
     Vplate,
-    /// A 12×9-square, 10 mm checkerboard (10 mm white margin) at a new pose in
-    /// every polarization frame (0.8–1.3 × 0.45 m away, tilted ±30°, rolled
-    /// ±20°, fully in view at the default distance); stationary level camera. Board poses in
-    /// `params.scene.board_poses`.
+    /// A checkerboard of 12×9 inner corners (13×10 squares of 10 mm, 10 mm
+    /// light margin), held at a new pose every [`BOARD_HOLD_FRAMES`]
+    /// polarization frames (0.8–1.45 × 0.45 m away, tilted 20–40° about a
+    /// random axis, rolled ±20°; a quarter of the poses run 15–35 % off one
+    /// side of the polarization image); stationary level camera. Both cameras
+    /// render their lens distortion and an antialiased (pixel-integrated,
+    /// blurred) board. Board poses in `params.scene.board_poses`, the true rig
+    /// in the dump's `rig` record. `--frames 120` gives 20 poses.
     Checkerboard,
 }
 

@@ -97,6 +97,8 @@ pub struct PolRenderer<'m> {
     model: &'m SceneModel,
     eye: PolEye,
     cam: CameraModel,
+    /// Undistorted normalised ray per pixel, when the lens has distortion.
+    rays: Option<Vec<[f32; 2]>>,
 }
 
 struct BandOut<'a> {
@@ -143,6 +145,10 @@ struct Ctx<'a> {
     seed: u64,
     stream: u64,
     frame: u64,
+    /// Undistorted normalised ray (x, y) per pixel, when the lens has distortion.
+    rays: Option<&'a [[f32; 2]]>,
+    /// Filter width of the antialiased checker, pixels (pixel area and optics).
+    blur_px: f32,
 }
 
 /// Scene Stokes at one pixel (radiance units).
@@ -171,7 +177,12 @@ impl Ctx<'_> {
         let inv_len = 1.0 / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         let v = [-d[0] * inv_len, -d[1] * inv_len, -d[2] * inv_len];
         let cos_z = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).clamp(0.0, 1.0);
-        let albedo = m.albedo_at(h.uv[0], h.uv[1]);
+        let albedo = if self.blur_px > 0.0 {
+            let [wu, wv] = self.scene.footprint(&e, d, n, [1.0 / self.fx, 1.0 / self.fy], self.blur_px);
+            m.albedo_filtered(h.uv[0], h.uv[1], wu, wv)
+        } else {
+            m.albedo_at(h.uv[0], h.uv[1])
+        };
         let ndl = (n[0] * self.light[0] + n[1] * self.light[1] + n[2] * self.light[2]).max(0.0);
         let ld = albedo * (AMBIENT + DIFFUSE * ndl);
         let rho_d = diffuse_dop_f32(m.n, cos_z);
@@ -204,13 +215,25 @@ impl Ctx<'_> {
         let mut tc0 = 0;
         while tc0 < w {
             let tc1 = (tc0 + TILE_COLS).min(w);
-            self.scene.candidates(tc0 as f32, row0 as f32, (tc1 - 1) as f32, (row0 + rows - 1) as f32, &mut cands);
+            if self.rays.is_some() {
+                // The culling rectangles are pinhole projections: with a lens, test everything.
+                self.scene.all(&mut cands);
+            } else {
+                self.scene.candidates(tc0 as f32, row0 as f32, (tc1 - 1) as f32, (row0 + rows - 1) as f32, &mut cands);
+            }
             for r in 0..rows {
                 let row = row0 + r;
                 let dy = (row as f32 - self.cy) / self.fy;
                 let cell_row = (row & 1) << 1;
                 for col in tc0..tc1 {
-                    let d = [(col as f32 - self.cx) / self.fx, dy, 1.0];
+                    let dx = (col as f32 - self.cx) / self.fx;
+                    let d = match self.rays {
+                        Some(rays) => {
+                            let [x, y] = rays[row * w + col];
+                            [x, y, 1.0]
+                        }
+                        None => [dx, dy, 1.0],
+                    };
                     let s = self.shade(d, &cands);
                     let i = r * w + col;
                     let [ca, sa] = self.cells[cell_row | (col & 1)];
@@ -280,6 +303,24 @@ impl Ctx<'_> {
     }
 }
 
+/// The undistorted normalised ray of every pixel (once per renderer: the
+/// fixed-point inversion is too slow per frame); `None` without distortion.
+pub(crate) fn undistorted_rays(cam: &CameraModel) -> Option<Vec<[f32; 2]>> {
+    if cam.distortion == [0.0; 5] {
+        return None;
+    }
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let mut rays = vec![[0f32; 2]; w * h];
+    rays.par_chunks_mut(w).enumerate().for_each(|(row, out)| {
+        let y = (row as f64 - cam.cy) / cam.fy;
+        for (col, r) in out.iter_mut().enumerate() {
+            let [xu, yu] = cam.undistort((col as f64 - cam.cx) / cam.fx, y);
+            *r = [xu as f32, yu as f32];
+        }
+    });
+    Some(rays)
+}
+
 fn out_band_key(row0: usize) -> u64 {
     (row0 / BAND_ROWS) as u64
 }
@@ -330,7 +371,7 @@ impl<'m> PolRenderer<'m> {
             value: "right".into(),
             allowed: "left, or right when the config has right = true".into(),
         })?;
-        Ok(PolRenderer { model, eye, cam })
+        Ok(PolRenderer { model, eye, cam, rays: undistorted_rays(&cam) })
     }
 
     /// The full-resolution camera model it renders through.
@@ -409,6 +450,8 @@ impl<'m> PolRenderer<'m> {
             seed: cfg.seed,
             stream: self.eye.stream().index() as u64,
             frame: frame as u64,
+            rays: self.rays.as_deref(),
+            blur_px: model.blur_px(),
         };
         let bands = h.div_ceil(BAND_ROWS);
         let chunk = BAND_ROWS * w;

@@ -112,8 +112,17 @@ fn materials(rng: &mut ChaCha8Rng, scene: Scene) -> Vec<Material> {
     let riser = Material::matte("riser", noise(0.8, 0.03, 150.0, 1, seed()), n);
     let wall = Material::matte("wall", noise(0.72, 0.04, 200.0, 2, seed()), n);
     let plate = Material::matte("plate", noise(0.65, 0.08, 80.0, 2, seed()), n);
-    let board =
-        Material::matte("board", Albedo::Checker { square_mm: 10.0, nx: 12, ny: 9, dark: 0.06, light: 0.85 }, n);
+    let board = Material::matte(
+        "board",
+        Albedo::Checker {
+            square_mm: BOARD_SQUARE_MM as f32,
+            nx: BOARD_INNER_CORNERS[0] + 1,
+            ny: BOARD_INNER_CORNERS[1] + 1,
+            dark: 0.06,
+            light: 0.85,
+        },
+        n,
+    );
     let board_side = Material::matte("board_side", noise(0.5, 0.05, 100.0, 1, seed()), n);
     let ramp = Material::matte("ramp", noise(0.5, 0.2, 50.0, 3, seed()), n);
     let curb = Material::matte("curb", noise(0.62, 0.15, 40.0, 3, seed()), n);
@@ -514,14 +523,6 @@ fn build_vplate(rng: &mut ChaCha8Rng, seed: u64, dist_mm: f64) -> Built {
     Built { geometry, concave, motion, stairs: None, edges_world: vec![], params }
 }
 
-fn rot_x(a: f64) -> [[f64; 3]; 3] {
-    let (s, c) = a.sin_cos();
-    [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]
-}
-fn rot_y(a: f64) -> [[f64; 3]; 3] {
-    let (s, c) = a.sin_cos();
-    [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
-}
 fn rot_z(a: f64) -> [[f64; 3]; 3] {
     let (s, c) = a.sin_cos();
     [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
@@ -536,28 +537,62 @@ fn mat_mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     r
 }
 
+/// Polarization frames each checkerboard pose is held for (0.2 s at 30 fps):
+/// a calibration run holds the board still, and a still spans at least one TOF
+/// frame with still polarization frames on both sides.
+pub const BOARD_HOLD_FRAMES: u32 = 6;
+/// Inner corners of the synthetic board (OpenCV convention) and its square.
+pub const BOARD_INNER_CORNERS: [u32; 2] = [12, 9];
+pub const BOARD_SQUARE_MM: f64 = 10.0;
+
+/// Lens distortion (k1, k2, p1, p2, k3) of the checkerboard scene's rig: an
+/// 8 mm lens on the polarization camera, the DCAM550's wide-angle lens.
+pub const CHECKERBOARD_POL_DISTORTION: [f64; 5] = [-0.09, 0.14, 0.0006, -0.0004, 0.0];
+pub const CHECKERBOARD_TOF_DISTORTION: [f64; 5] = [-0.17, 0.04, 0.0009, -0.0005, 0.0];
+
+/// Rotation by `angle` about the unit axis `k` (Rodrigues).
+fn rot_axis(k: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
+    Transform::from_rotvec([k[0] * angle, k[1] * angle, k[2] * angle], [0.0; 3]).rotation
+}
+
 fn build_checkerboard(seed: u64, frames: u32, dist_mm: f64, cam: &CameraModel) -> Built {
     let h = 1100.0;
     let cam_pose = camera_pose([0.0, 0.0, h], 0.0, 0.0, 0.0);
-    let (sq, nx, ny, margin, thick) = (10.0, 12u32, 9u32, 10.0, 3.0);
+    let sq = BOARD_SQUARE_MM;
+    let (nx, ny, margin, thick) = (BOARD_INNER_CORNERS[0] + 1, BOARD_INNER_CORNERS[1] + 1, 10.0, 3.0);
     let (bw, bh) = (sq * nx as f64, sq * ny as f64);
+    let n_poses = frames.div_ceil(BOARD_HOLD_FRAMES);
     let mut poses = Vec::with_capacity(frames as usize);
-    let mut pose_json = Vec::with_capacity(frames as usize);
-    for k in 0..frames {
-        let mut rng = stream(seed, Purpose::Board, k as u64, 0, 0);
-        let d = u(&mut rng, 0.8, 1.3) * dist_mm;
-        let rot = mat_mul(
-            &cam_pose.rotation,
-            &mat_mul(
-                &mat_mul(&rot_x(u(&mut rng, -30.0, 30.0).to_radians()), &rot_y(u(&mut rng, -30.0, 30.0).to_radians())),
-                &rot_z(u(&mut rng, -20.0, 20.0).to_radians()),
-            ),
-        );
+    let mut pose_json = Vec::with_capacity(n_poses as usize);
+    for p in 0..n_poses {
+        let mut rng = stream(seed, Purpose::Board, p as u64, 0, 0);
+        let d = u(&mut rng, 0.8, 1.45) * dist_mm;
+        // Tilt 20–40° about a random in-plane axis, roll ±20°: no two views parallel.
+        let phi = u(&mut rng, 0.0, std::f64::consts::TAU);
+        let tilt = u(&mut rng, 20.0, 40.0).to_radians();
+        let roll = u(&mut rng, -20.0, 20.0).to_radians();
+        let rot = mat_mul(&cam_pose.rotation, &mat_mul(&rot_axis([phi.cos(), phi.sin(), 0.0], tilt), &rot_z(roll)));
         let half_w = d * (cam.width as f64 / 2.0) / cam.fx;
         let half_h = d * (cam.height as f64 / 2.0) / cam.fy;
         let reach = (bw.hypot(bh) / 2.0 + margin) * 1.05;
-        let ox = u(&mut rng, -1.0, 1.0) * (half_w - reach).max(0.0) * 0.8;
-        let oy = u(&mut rng, -1.0, 1.0) * (half_h - reach).max(0.0) * 0.8;
+        // A quarter of the views run off one side of the polarization image by 15–35 % of the board.
+        let partial = rng.gen_bool(0.25);
+        let (ox, oy) = if partial {
+            let out = u(&mut rng, 0.15, 0.35);
+            let side = rng.gen_range(0..4u32);
+            let along = u(&mut rng, -0.3, 0.3);
+            match side {
+                0 => (half_w - bw / 2.0 + out * bw, along * (half_h - reach).max(0.0)),
+                1 => (-(half_w - bw / 2.0 + out * bw), along * (half_h - reach).max(0.0)),
+                2 => (along * (half_w - reach).max(0.0), half_h - bh / 2.0 + out * bh),
+                _ => (along * (half_w - reach).max(0.0), -(half_h - bh / 2.0 + out * bh)),
+            }
+        } else {
+            (
+                u(&mut rng, -1.0, 1.0) * (half_w - reach).max(0.0) * 0.8,
+                u(&mut rng, -1.0, 1.0) * (half_h - reach).max(0.0) * 0.8,
+            )
+        };
         // Board centre in the camera frame, then in the world.
         let centre = cam_pose.apply([ox, oy, d]);
         let local_c = [bw / 2.0, bh / 2.0, 0.0];
@@ -567,16 +602,23 @@ fn build_checkerboard(seed: u64, frames: u32, dist_mm: f64, cam: &CameraModel) -
             rot[2][0] * local_c[0] + rot[2][1] * local_c[1],
         ];
         let t = Transform { rotation: rot, translation_mm: [centre[0] - rc[0], centre[1] - rc[1], centre[2] - rc[2]] };
-        poses.push(t);
-        pose_json.push(json!({ "frame": k, "world_from_board": t, "pol_from_board": cam_pose.inverse().compose(&t) }));
+        let first = p * BOARD_HOLD_FRAMES;
+        let last = (first + BOARD_HOLD_FRAMES).min(frames) - 1;
+        for _ in first..=last {
+            poses.push(t);
+        }
+        pose_json.push(json!({
+            "pose": p, "frames": [first, last], "partial": partial,
+            "world_from_board": t, "pol_from_board": cam_pose.inverse().compose(&t),
+        }));
     }
     let mut geometry = Geometry::default();
     geometry.add(Transform::IDENTITY, vec![floor_box(0.0)]);
     geometry.add(
         Transform::IDENTITY,
         vec![BoxPrim::new(
-            [dist_mm * 1.3 + 800.0, -4000.0, -50.0],
-            [dist_mm * 1.3 + 1000.0, 4000.0, 2800.0],
+            [dist_mm * 1.45 + 800.0, -4000.0, -50.0],
+            [dist_mm * 1.45 + 1000.0, 4000.0, 2800.0],
             M_WALL,
             M_WALL,
             false,
@@ -592,7 +634,8 @@ fn build_checkerboard(seed: u64, frames: u32, dist_mm: f64, cam: &CameraModel) -
         "board": {
             "squares": [nx, ny], "square_mm": sq, "margin_mm": margin, "thickness_mm": thick,
             "inner_corners": [nx - 1, ny - 1],
-            "frame": "origin at the outer corner of square (0,0), x along the 12 squares, y along the 9, z into the board (the printed face is z = 0, facing -z); square (i,j) is black when i+j is even; inner corner (i,j) at (10 i, 10 j, 0) mm",
+            "hold_frames": BOARD_HOLD_FRAMES,
+            "frame": "origin at the outer corner of square (0,0), x along the 13 squares, y along the 10, z into the board (the printed face is z = 0, facing -z); square (i,j) is dark when i+j is even; inner corner (i,j), i in 0..12, j in 0..9 (OpenCV order), at (10 (i+1), 10 (j+1), 0) mm",
         },
         "board_poses": pose_json,
     });
@@ -608,7 +651,15 @@ impl SceneModel {
     /// Builds the scene, the walk and the clocks for `cfg` (deterministic in `cfg`).
     pub fn build(cfg: &SynthConfig) -> Result<SceneModel, SynthError> {
         cfg.validate()?;
-        let rig = Rig::paper_default(cfg.right);
+        let mut rig = Rig::paper_default(cfg.right);
+        if cfg.scene == Scene::Checkerboard {
+            // Calibration targets see real lenses: the cameras' distortion is rendered.
+            rig.pol_left.distortion = CHECKERBOARD_POL_DISTORTION;
+            if let Some(r) = rig.pol_right.as_mut() {
+                r.distortion = CHECKERBOARD_POL_DISTORTION;
+            }
+            rig.tof.distortion = CHECKERBOARD_TOF_DISTORTION;
+        }
         let dist_m = cfg.distance_m.unwrap_or_else(|| default_distance(cfg.scene));
         let dist_mm = dist_m * 1000.0;
         let mut rng = stream(cfg.seed, Purpose::Scene, cfg.scene as u64, 0, 0);
@@ -700,6 +751,16 @@ impl SceneModel {
 
     pub fn tof_model(&self) -> &TofNoiseModel {
         &self.tof_model
+    }
+
+    /// Width of the antialiasing filter of checker albedo, in each camera's
+    /// pixels (pixel area plus lens blur); 0 = point sampling (other scenes).
+    pub(crate) fn blur_px(&self) -> f32 {
+        if self.cfg.scene == Scene::Checkerboard {
+            1.5
+        } else {
+            0.0
+        }
     }
 
     /// Polarization frames (= `cfg.frames`).

@@ -62,6 +62,8 @@ impl TofTruth {
 pub struct TofRenderer<'m> {
     model: &'m SceneModel,
     cam: CameraModel,
+    /// Undistorted normalised ray per pixel, when the lens has distortion.
+    rays: Option<Vec<[f32; 2]>>,
 }
 
 #[derive(Clone, Copy, Default)]
@@ -80,7 +82,8 @@ type TruthChunk<'a> = (&'a mut [f32], &'a mut [f32], &'a mut [f32], &'a mut [f32
 
 impl<'m> TofRenderer<'m> {
     pub fn new(model: &'m SceneModel) -> TofRenderer<'m> {
-        TofRenderer { model, cam: model.rig().tof }
+        let cam = model.rig().tof;
+        TofRenderer { model, cam, rays: super::pol::undistorted_rays(&cam) }
     }
 
     pub fn camera(&self) -> &CameraModel {
@@ -125,14 +128,28 @@ impl<'m> TofRenderer<'m> {
         let (w, h) = (self.cam.width as usize, self.cam.height as usize);
         let (fx, fy, cx, cy) = (self.cam.fx as f32, self.cam.fy as f32, self.cam.cx as f32, self.cam.cy as f32);
         let mats = &model.materials;
+        let rays = self.rays.as_deref();
+        let blur_px = model.blur_px();
         // Pass 1: centre rays.
         let mut px = vec![Px::default(); n];
         px.par_chunks_mut(w).enumerate().for_each(|(row, out)| {
             let mut cands = Vec::with_capacity(64);
-            scene.candidates(0.0, row as f32, (w - 1) as f32, row as f32, &mut cands);
+            if rays.is_some() {
+                // The culling rectangles are pinhole projections: with a lens, test everything.
+                scene.all(&mut cands);
+            } else {
+                scene.candidates(0.0, row as f32, (w - 1) as f32, row as f32, &mut cands);
+            }
             let dy = (row as f32 - cy) / fy;
             for (col, p) in out.iter_mut().enumerate() {
-                let d = [(col as f32 - cx) / fx, dy, 1.0];
+                let dx = (col as f32 - cx) / fx;
+                let d = match rays {
+                    Some(r) => {
+                        let [x, y] = r[row * w + col];
+                        [x, y, 1.0]
+                    }
+                    None => [dx, dy, 1.0],
+                };
                 let Some(e) = scene.intersect(d, &cands) else {
                     *p = Px { prim: u16::MAX, ..Px::default() };
                     continue;
@@ -142,7 +159,12 @@ impl<'m> TofRenderer<'m> {
                 let len = (d[0] * d[0] + d[1] * d[1] + 1.0).sqrt();
                 let range = t * len;
                 let cos = (-(hit.normal[0] * d[0] + hit.normal[1] * d[1] + hit.normal[2]) / len).max(0.0);
-                let albedo = mats[hit.material as usize].albedo_at(hit.uv[0], hit.uv[1]);
+                let albedo = if blur_px > 0.0 {
+                    let [wu, wv] = scene.footprint(&e, d, hit.normal, [1.0 / fx, 1.0 / fy], blur_px);
+                    mats[hit.material as usize].albedo_filtered(hit.uv[0], hit.uv[1], wu, wv)
+                } else {
+                    mats[hit.material as usize].albedo_at(hit.uv[0], hit.uv[1])
+                };
                 let amp = nm.amplitude(albedo as f64, cos as f64, range as f64) as f32;
                 let q = [t * d[0], t * d[1], t];
                 let mut bias = 0f64;
