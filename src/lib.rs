@@ -1,4 +1,5 @@
 //! stairsense: algorithms.
+pub mod calibrate;
 pub mod config;
 pub mod daemon;
 pub mod depth;

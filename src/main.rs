@@ -33,6 +33,8 @@ enum Cmd {
     Synth(SynthArgs),
     /// Summarise a dump, or draw one of its frames as PNGs.
     Inspect(InspectArgs),
+    /// Joint polarization–TOF calibration from a recorded checkerboard run → rig TOML.
+    Calibrate(CalibrateArgs),
     /// Replay a dump through the pipeline (recorded timing, or --fast).
     Replay(ReplayArgs),
     /// Subscribe to the daemon's services and print what arrives (zero-copy).
@@ -139,6 +141,52 @@ struct SynthArgs {
     dense_every: u32,
     #[arg(short, long)]
     output: PathBuf,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum RigMethodArg {
+    /// The paper's improved grey wolf optimiser (eq. 4).
+    Igwo,
+    /// Plain grey wolf optimiser (eq. 4).
+    Gwo,
+    /// Umeyama + LM on both cameras' reprojection errors.
+    UmeyamaLm,
+}
+
+#[derive(clap::Args)]
+struct CalibrateArgs {
+    /// The calibration recording (MCAP dump with pol_left and tof_ir).
+    dump: PathBuf,
+    /// The rig file to write.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Also write the JSON report here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Residual picture (PNG); default: the rig file's name with `.residuals.png`.
+    #[arg(long)]
+    residuals: Option<PathBuf>,
+    /// Inner corners, COLSxROWS (OpenCV convention: 12x9 = 13×10 squares).
+    #[arg(long, default_value = "12x9")]
+    board: String,
+    #[arg(long, default_value_t = 10.0)]
+    square_mm: f64,
+    /// Seed of the grey wolf optimisers (same seed, same output).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Which method's pol_from_tof goes into the rig file.
+    #[arg(long, value_enum, default_value = "igwo")]
+    method: RigMethodArg,
+    #[arg(long, default_value_t = 300)]
+    gwo_iterations: usize,
+    #[arg(long, default_value_t = 30)]
+    wolves: usize,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Write every view's averaged images as 16-bit PNGs into this folder.
+    #[arg(long)]
+    export_views: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -261,6 +309,7 @@ fn dispatch(cmd: Cmd) -> Result<()> {
         Cmd::Devices(a) => devices_cmd(a),
         Cmd::Synth(a) => synth_cmd(a),
         Cmd::Inspect(a) => inspect_cmd(a),
+        Cmd::Calibrate(a) => calibrate_cmd(a),
         Cmd::Replay(a) => replay_cmd(a),
         Cmd::Bench(BenchCmd::Polar { file, json, iterations }) => bench_polar(file, json, iterations),
         Cmd::Bench(BenchCmd::Pipeline { dump, config, seconds, json }) => bench_pipeline(dump, config, seconds, json),
@@ -331,6 +380,79 @@ fn synth_cmd(a: SynthArgs) -> Result<()> {
         report.bytes as f64 / 1e6,
         report.render_ms / 1e3
     );
+    Ok(())
+}
+
+fn parse_board(s: &str, square_mm: f64) -> Result<stairsense_calib::BoardSpec> {
+    let (c, r) = s.split_once(['x', 'X']).with_context(|| format!("--board {s}: expected COLSxROWS, e.g. 12x9"))?;
+    let cols: usize = c.trim().parse().with_context(|| format!("--board {s}: bad column count"))?;
+    let rows: usize = r.trim().parse().with_context(|| format!("--board {s}: bad row count"))?;
+    if cols < 3 || rows < 3 || cols > 100 || rows > 100 {
+        anyhow::bail!("--board {s}: 3..=100 inner corners per side");
+    }
+    if !(square_mm.is_finite() && square_mm > 0.0) {
+        anyhow::bail!("--square-mm {square_mm}: must be positive");
+    }
+    Ok(stairsense_calib::BoardSpec { inner_cols: cols, inner_rows: rows, square_mm })
+}
+
+fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
+    use stairsense::calibrate::{self, CalibrateOptions, RigMethod};
+    let board = parse_board(&a.board, a.square_mm)?;
+    if a.wolves < 3 || a.gwo_iterations == 0 {
+        anyhow::bail!("--wolves must be at least 3 and --gwo-iterations at least 1");
+    }
+    let opts = CalibrateOptions {
+        board,
+        export_views: a.export_views.clone(),
+        seed: a.seed,
+        method: match a.method {
+            RigMethodArg::Igwo => RigMethod::ImprovedGwo,
+            RigMethodArg::Gwo => RigMethod::Gwo,
+            RigMethodArg::UmeyamaLm => RigMethod::UmeyamaLm,
+        },
+        gwo_iterations: a.gwo_iterations,
+        wolves: a.wolves,
+    };
+    let reader = DumpReader::open(&a.dump).with_context(|| format!("calibrate {}", a.dump.display()))?;
+    let bar = indicatif::ProgressBar::new(0);
+    if a.quiet {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    } else if let Ok(style) = indicatif::ProgressStyle::with_template("{msg:>14} [{bar:40}] {pos}/{len}") {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    let mut last = String::new();
+    let out = calibrate::calibrate(&reader, &opts, &mut |stage, i, n| {
+        if stage != last {
+            bar.set_message(stage.to_string());
+            bar.set_length(n as u64);
+            last = stage.to_string();
+        }
+        bar.set_position(i as u64);
+    })
+    .with_context(|| format!("calibrate {}", a.dump.display()))?;
+    bar.finish_and_clear();
+    let png = a.residuals.clone().unwrap_or_else(|| a.output.with_extension("residuals.png"));
+    let written = calibrate::write_outputs(&out, &a.output, a.report.as_deref(), &png)?;
+    let r = &out.report;
+    println!(
+        "polarization camera: {} views, {:.3} px RMS; TOF: {} views, {:.3} px RMS; {} joint views",
+        r.pol.views.len(),
+        r.pol.rms_px,
+        r.tof.views.len(),
+        r.tof.rms_px,
+        r.joint_views.len()
+    );
+    println!("{:<36} {:>10} {:>10} {:>10} {:>10}", "method", "rms mm", "time ms", "rot deg", "trans mm");
+    for m in &r.methods {
+        let (rot, tr) = m.truth.map_or(("-".to_string(), "-".to_string()), |t| {
+            (format!("{:.4}", t.rotation_deg), format!("{:.3}", t.translation_mm))
+        });
+        println!("{:<36} {:>10.4} {:>10.1} {:>10} {:>10}", m.method, m.registration_rms_mm, m.time_ms, rot, tr);
+    }
+    for p in written {
+        println!("wrote {}", p.display());
+    }
     Ok(())
 }
 
