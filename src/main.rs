@@ -177,7 +177,7 @@ struct CalibrateArgs {
     /// Which method's pol_from_tof goes into the rig file.
     #[arg(long, value_enum, default_value = "igwo")]
     method: RigMethodArg,
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 600)]
     gwo_iterations: usize,
     #[arg(long, default_value_t = 30)]
     wolves: usize,

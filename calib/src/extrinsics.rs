@@ -34,9 +34,9 @@ pub struct ExtrinsicsConfig {
 impl Default for ExtrinsicsConfig {
     fn default() -> Self {
         ExtrinsicsConfig {
-            gwo: GwoConfig { wolves: 30, iterations: 300, seed: 0 },
-            search_deg: 1.0,
-            search_mm: 5.0,
+            gwo: GwoConfig { wolves: 30, iterations: 600, seed: 0 },
+            search_deg: 0.5,
+            search_mm: 2.0,
             refine_tof_intrinsics: true,
         }
     }
