@@ -219,11 +219,14 @@ fn ir_values(meta: &FrameMeta, data: &[u8]) -> Option<Vec<f32>> {
     Some(data.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]) as f32).collect())
 }
 
+/// The stills, and the polarization (angle image) and TOF image sizes.
+type Stills = (Vec<Still>, [usize; 2], [usize; 2]);
+
 /// Reads the stills of a calibration run.
 fn read_stills(
     reader: &DumpReader,
     progress: &mut Progress<'_>,
-) -> Result<(Vec<Still>, [usize; 2], [usize; 2]), CalibrateError> {
+) -> Result<Stills, CalibrateError> {
     let path = reader.path().to_path_buf();
     let n_pol = reader.info().streams.get(&POL_STREAM).map_or(0, |s| s.frames) as usize;
     let n_tof = reader.info().streams.get(&TOF_STREAM).map_or(0, |s| s.frames) as usize;

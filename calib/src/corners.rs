@@ -210,7 +210,7 @@ fn grow(img: &ImageView<'_>, cands: &Candidates, seed: usize, min_contrast: f32)
             let (lu, lv) = (norm(u), norm(v));
             let ratio = lu / lv;
             let cos = (u[0] * v[0] + u[1] * v[1]) / (lu * lv);
-            if !(0.5..=2.0).contains(&ratio) || cos.abs() > 0.7071 || lu < 3.0 {
+            if !(0.5..=2.0).contains(&ratio) || cos.abs() > std::f64::consts::FRAC_1_SQRT_2 || lu < 3.0 {
                 continue;
             }
             if let Some(c) = x_test(img, s, u, v, min_contrast) {

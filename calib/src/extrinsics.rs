@@ -146,6 +146,7 @@ pub fn calibrate_extrinsics(
     let pol_poses: Vec<Pose> = joint.iter().map(|j| pol.poses[j.1]).collect();
     let tof_poses: Vec<Pose> = joint.iter().map(|j| tof.poses[j.2]).collect();
     let pol_views: Vec<&View> = joint.iter().map(|j| &pol_views[j.3]).collect();
+    let tof_views_all = tof_views;
     let tof_views: Vec<&View> = joint.iter().map(|j| &tof_views[j.4]).collect();
     // Corner clouds: every board corner through each camera's board pose.
     let obj: Vec<Vector3<f64>> = (0..board.inner_rows)
@@ -179,20 +180,41 @@ pub fn calibrate_extrinsics(
     let (joint_res, um_ms) = timed(|| -> Result<(Pose, Intrinsics), String> {
         let init = umeyama(&p0, &q0).ok_or("Umeyama needs 3 points")?;
         let t0 = tof.intrinsics;
+        // With the TOF intrinsics free, the TOF's own views (not seen by the
+        // polarization camera) join as blocks with their tof_from_board.
+        let extra: Vec<(&View, Pose)> = if refine {
+            tof.view_ids
+                .iter()
+                .zip(&tof.poses)
+                .filter(|(id, _)| !joint.iter().any(|j| j.0 == **id))
+                .filter_map(|(id, p)| tof_views_all.iter().find(|v| v.id == *id).map(|v| (v, *p)))
+                .collect()
+        } else {
+            Vec::new()
+        };
         let f = |k: usize, g: &[f64], l: &[f64], out: &mut [f64]| {
+            let ti = if refine { Intrinsics::from_params(&g[6..15]) } else { t0 };
+            if k >= n {
+                let v = extra[k - n].0;
+                reprojection(&ti, &Pose::from_params(l), &v.obj, &v.img, out);
+                return;
+            }
             let pol_from_board = Pose::from_params(l);
             let tof_from_board = Pose::from_params(&g[..6]).inverse().compose(&pol_from_board);
-            let ti = if refine { Intrinsics::from_params(&g[6..15]) } else { t0 };
             let np = 2 * pol_views[k].obj.len();
             reprojection(&pi, &pol_from_board, &pol_views[k].obj, &pol_views[k].img, &mut out[..np]);
             reprojection(&ti, &tof_from_board, &tof_views[k].obj, &tof_views[k].img, &mut out[np..]);
         };
-        let rows: Vec<usize> = (0..n).map(|k| 2 * (pol_views[k].obj.len() + tof_views[k].obj.len())).collect();
+        let mut rows: Vec<usize> = (0..n).map(|k| 2 * (pol_views[k].obj.len() + tof_views[k].obj.len())).collect();
+        rows.extend(extra.iter().map(|(v, _)| 2 * v.obj.len()));
         let mut x0 = init.to_params().to_vec();
         if refine {
             x0.extend_from_slice(&t0.to_params());
         }
         for p in &pol_poses {
+            x0.extend_from_slice(&p.to_params());
+        }
+        for (_, p) in &extra {
             x0.extend_from_slice(&p.to_params());
         }
         let (x, _) = minimize(BlockProblem::new(n_g, 6, rows, &f, x0))?;

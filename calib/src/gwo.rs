@@ -139,9 +139,9 @@ pub fn gwo(
     for t in 0..cfg.iterations {
         let a = 2.0 * (1.0 - t as f64 / cfg.iterations as f64);
         for x in pack.iter_mut() {
-            for d in 0..dim {
-                let g = guided(&mut rng, a, &leaders, d, x[d]);
-                x[d] = (g[0] + g[1] + g[2]) / 3.0;
+            for (d, xd) in x.iter_mut().enumerate() {
+                let g = guided(&mut rng, a, &leaders, d, *xd);
+                *xd = (g[0] + g[1] + g[2]) / 3.0;
             }
             clamp(x, lo, hi);
         }

@@ -40,11 +40,12 @@ pub struct IcpResult {
 }
 
 /// Point-to-point ICP from `init`: each p_i pairs with its nearest q, then
-/// Umeyama, until the pose stops moving (1e-9) or `max_iter`.
+/// Umeyama, until the pairs repeat, the pose stops moving (1e-9) or `max_iter`.
 pub fn icp(p: &[Vector3<f64>], q: &[Vector3<f64>], init: Pose, max_iter: usize) -> IcpResult {
     let mut pose = init;
     let mut pairs: Vec<usize> = (0..p.len()).collect();
     let mut iterations = 0;
+    let mut previous: Vec<usize> = Vec::new();
     for _ in 0..max_iter {
         iterations += 1;
         for (i, a) in p.iter().enumerate() {
@@ -58,6 +59,11 @@ pub fn icp(p: &[Vector3<f64>], q: &[Vector3<f64>], init: Pose, max_iter: usize) 
             }
             pairs[i] = best.0;
         }
+        // Same pairs as last time: Umeyama would return the same pose.
+        if pairs == previous {
+            break;
+        }
+        previous.clone_from(&pairs);
         let qs: Vec<Vector3<f64>> = pairs.iter().map(|&j| q[j]).collect();
         let Some(next) = umeyama(p, &qs) else { break };
         let moved = next.rotation_error_deg(&pose).to_radians() + next.translation_error_mm(&pose) * 1e-3;

@@ -89,8 +89,9 @@ pub enum Scene {
     /// A checkerboard of 12×9 inner corners (13×10 squares of 10 mm, 10 mm
     /// light margin), held at a new pose every [`BOARD_HOLD_FRAMES`]
     /// polarization frames (0.8–1.45 × 0.45 m away, tilted 20–40° about a
-    /// random axis, rolled ±20°; a quarter of the poses run 15–35 % off one
-    /// side of the polarization image); stationary level camera. Both cameras
+    /// random axis, rolled ±20°; every fifth pose near the TOF image's edge,
+    /// a quarter of the others 15–35 % off one side of the polarization
+    /// image); stationary level camera. Both cameras
     /// render their lens distortion and an antialiased (pixel-integrated,
     /// blurred) board. Board poses in `params.scene.board_poses`, the true rig
     /// in the dump's `rig` record. `--frames 120` gives 20 poses.

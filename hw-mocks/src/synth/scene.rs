@@ -555,7 +555,7 @@ fn rot_axis(k: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
     Transform::from_rotvec([k[0] * angle, k[1] * angle, k[2] * angle], [0.0; 3]).rotation
 }
 
-fn build_checkerboard(seed: u64, frames: u32, dist_mm: f64, cam: &CameraModel) -> Built {
+fn build_checkerboard(seed: u64, frames: u32, dist_mm: f64, cam: &CameraModel, pol_from_tof: &Transform) -> Built {
     let h = 1100.0;
     let cam_pose = camera_pose([0.0, 0.0, h], 0.0, 0.0, 0.0);
     let sq = BOARD_SQUARE_MM;
@@ -575,22 +575,40 @@ fn build_checkerboard(seed: u64, frames: u32, dist_mm: f64, cam: &CameraModel) -
         let half_w = d * (cam.width as f64 / 2.0) / cam.fx;
         let half_h = d * (cam.height as f64 / 2.0) / cam.fy;
         let reach = (bw.hypot(bh) / 2.0 + margin) * 1.05;
-        // A quarter of the views run off one side of the polarization image by 15–35 % of the board.
-        let partial = rng.gen_bool(0.25);
-        let (ox, oy) = if partial {
+        // Every fifth pose covers the TOF's periphery (its intrinsics need the
+        // image edges; the polarization camera sees little or none of it). A
+        // quarter of the others run off one side of the polarization image by
+        // 15–35 % of the board.
+        let tof_edge = p % 5 == 2;
+        let partial = !tof_edge && rng.gen_bool(0.25);
+        let (ox, oy, d) = if tof_edge {
+            let side = rng.gen_range(0..4u32);
+            let along = u(&mut rng, -0.5, 0.5);
+            let (ax, ay) = match side {
+                0 => (u(&mut rng, 22.0, 26.0), along * 15.0),
+                1 => (-u(&mut rng, 22.0, 26.0), along * 15.0),
+                2 => (along * 20.0, u(&mut rng, 16.0, 19.0)),
+                _ => (along * 20.0, -u(&mut rng, 16.0, 19.0)),
+            };
+            let c_tof = [d * ax.to_radians().tan(), d * ay.to_radians().tan(), d];
+            let c = pol_from_tof.apply(c_tof);
+            (c[0], c[1], c[2])
+        } else if partial {
             let out = u(&mut rng, 0.15, 0.35);
             let side = rng.gen_range(0..4u32);
             let along = u(&mut rng, -0.3, 0.3);
-            match side {
+            let (x, y) = match side {
                 0 => (half_w - bw / 2.0 + out * bw, along * (half_h - reach).max(0.0)),
                 1 => (-(half_w - bw / 2.0 + out * bw), along * (half_h - reach).max(0.0)),
                 2 => (along * (half_w - reach).max(0.0), half_h - bh / 2.0 + out * bh),
                 _ => (along * (half_w - reach).max(0.0), -(half_h - bh / 2.0 + out * bh)),
-            }
+            };
+            (x, y, d)
         } else {
             (
                 u(&mut rng, -1.0, 1.0) * (half_w - reach).max(0.0) * 0.8,
                 u(&mut rng, -1.0, 1.0) * (half_h - reach).max(0.0) * 0.8,
+                d,
             )
         };
         // Board centre in the camera frame, then in the world.
@@ -608,7 +626,7 @@ fn build_checkerboard(seed: u64, frames: u32, dist_mm: f64, cam: &CameraModel) -
             poses.push(t);
         }
         pose_json.push(json!({
-            "pose": p, "frames": [first, last], "partial": partial,
+            "pose": p, "frames": [first, last], "partial": partial, "tof_periphery": tof_edge,
             "world_from_board": t, "pol_from_board": cam_pose.inverse().compose(&t),
         }));
     }
@@ -672,7 +690,9 @@ impl SceneModel {
             Scene::Ramp => build_ramp(&mut rng, dist_mm),
             Scene::Curb => build_curb(&mut rng, dist_mm),
             Scene::Vplate => build_vplate(&mut rng, cfg.seed, dist_mm),
-            Scene::Checkerboard => build_checkerboard(cfg.seed, cfg.frames, dist_mm, &full_res(&rig.pol_left)),
+            Scene::Checkerboard => {
+                build_checkerboard(cfg.seed, cfg.frames, dist_mm, &full_res(&rig.pol_left), &rig.pol_from_tof)
+            }
         };
         let mut lrng = stream(cfg.seed, Purpose::Motion, 1, 0, 0);
         // Stairs and floors: a ceiling light behind-left of the walker; targets: a lamp beside the camera.
