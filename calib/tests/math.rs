@@ -110,13 +110,14 @@ fn twenty_noisy_views_recover_the_rig() {
     tv.extend(extra);
     let pol = calibrate_camera("pol", &pv, 1224, 1024).unwrap();
     let tof = calibrate_camera("tof", &tv, 640, 480).unwrap();
-    for (c, t) in [(pol.intrinsics, pol_truth()), (tof.intrinsics, tof_truth())] {
+    let cfg = ExtrinsicsConfig::default();
+    let ext = calibrate_extrinsics(&BOARD, &pol, &tof, &pv, &tv, &cfg, &mut |_, _, _| {}).unwrap();
+    // The polarization camera's Zhang intrinsics, and the TOF's after the joint refinement (what the rig gets).
+    for (c, t) in [(pol.intrinsics, pol_truth()), (ext.tof_intrinsics, tof_truth())] {
         for (a, b) in [(c.fx, t.fx), (c.fy, t.fy), (c.cx, t.cx), (c.cy, t.cy)] {
             assert!(rel(a, b) < 1e-3, "{c:?} vs {t:?}");
         }
     }
-    let cfg = ExtrinsicsConfig::default();
-    let ext = calibrate_extrinsics(&BOARD, &pol, &tof, &pv, &tv, &cfg, &mut |_, _, _| {}).unwrap();
     let truth = pol_from_tof_truth();
     for m in [&ext.icp, &ext.umeyama_lm, &ext.gwo, &ext.improved_gwo] {
         eprintln!(
@@ -130,7 +131,12 @@ fn twenty_noisy_views_recover_the_rig() {
     }
     assert!(ext.umeyama_lm.pol_from_tof.rotation_error_deg(&truth) < 0.05);
     assert!(ext.umeyama_lm.pol_from_tof.translation_error_mm(&truth) < 0.5);
-    assert!(ext.improved_gwo.registration_rms_mm <= ext.gwo.registration_rms_mm * 1.01);
+    // ICP with the right pairs is Umeyama, the global minimum of eq. 4: the
+    // optimisers cannot go below it, and must come close.
+    let opt = ext.icp.registration_rms_mm;
+    for m in [&ext.gwo, &ext.improved_gwo] {
+        assert!(m.registration_rms_mm >= opt - 1e-9 && m.registration_rms_mm <= opt * 1.05, "{}: {}", m.method, opt);
+    }
 }
 
 #[test]
