@@ -223,10 +223,7 @@ fn ir_values(meta: &FrameMeta, data: &[u8]) -> Option<Vec<f32>> {
 type Stills = (Vec<Still>, [usize; 2], [usize; 2]);
 
 /// Reads the stills of a calibration run.
-fn read_stills(
-    reader: &DumpReader,
-    progress: &mut Progress<'_>,
-) -> Result<Stills, CalibrateError> {
+fn read_stills(reader: &DumpReader, progress: &mut Progress<'_>) -> Result<Stills, CalibrateError> {
     let path = reader.path().to_path_buf();
     let n_pol = reader.info().streams.get(&POL_STREAM).map_or(0, |s| s.frames) as usize;
     let n_tof = reader.info().streams.get(&TOF_STREAM).map_or(0, |s| s.frames) as usize;
