@@ -121,13 +121,15 @@ def main():
                 else:
                     cells.append("   not found")
             print(f"{v['view']:>4} {name:>4} | " + " | ".join(f"{c:>22}" for c in cells))
-    print("\nper camera: corners found, RMS error px, 95th percentile px, max px (against the rendered truth)")
+    print("\nper camera, against the rendered truth: corners found, gross errors (> 1 px: mislabelled or"
+          " wrong saddle), then over the rest RMS, 95th percentile and max, px")
     for name in ("pol", "tof"):
         for key in ("stairsense", "cornerSubPix", "SB"):
             e = np.array(stats.get((name, key), []))
             if len(e):
-                print(f"  {name} {key:>12}: {len(e):5d} corners, RMS {np.sqrt((e**2).mean()):.4f}, "
-                      f"p95 {np.percentile(e, 95):.4f}, max {e.max():.4f}")
+                ok = e[e <= 1.0]
+                print(f"  {name} {key:>12}: {len(e):5d} corners, {len(e) - len(ok):3d} gross, "
+                      f"RMS {np.sqrt((ok**2).mean()):.4f}, p95 {np.percentile(ok, 95):.4f}, max {ok.max():.4f}")
             else:
                 print(f"  {name} {key:>12}: no corners")
 
