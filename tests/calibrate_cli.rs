@@ -136,7 +136,8 @@ fn too_few_views_names_them() {
     let out = calibrate(&dump, &tmp("rig_short.toml"), &tmp("short.json"), 0);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("usable views") && err.contains("at least 4 needed") && err.contains("[0, 1, 2]"), "{err}");
+    // Poses 0–2; pose 2 is one of the TOF-edge poses, outside the polarization view.
+    assert!(err.contains("polarization camera: 2 usable views (views [0, 1]), at least 4 needed"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
 
