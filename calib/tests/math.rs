@@ -171,29 +171,3 @@ fn bad_inputs_name_the_views() {
     assert_eq!(e, CalibError::MismatchedViews { pol: 6, tof: 6, joint: vec![4, 5], need: 3 });
     assert!(e.to_string().contains("views [4, 5]"), "{e}");
 }
-
-#[test]
-#[ignore]
-fn debug_tof_cost() {
-    let poses = board_poses(101, 20, false);
-    let tof_from_pol = pol_from_tof_truth().inverse();
-    let tof_poses: Vec<Pose> = poses.iter().map(|p| tof_from_pol.compose(p)).collect();
-    let mut tv = views(&tof_truth(), &tof_poses, 0.05, 2);
-    let mut extra = views(&tof_truth(), &tof_periphery(202, 10), 0.05, 3);
-    for (k, v) in extra.iter_mut().enumerate() {
-        v.id = 100 + k;
-    }
-    tv.extend(extra);
-    let tof = calibrate_camera("tof", &tv, 640, 480).unwrap();
-    eprintln!("rms at solution {:.5}", tof.rms_px_all);
-    // cost at truth intrinsics with per-view refined poses
-    let mut acc = 0.0;
-    let mut n = 0;
-    for v in &tv {
-        let (p, rms) = stairsense_calib::pose::board_pose(&tof_truth(), &v.obj, &v.img).unwrap();
-        let _ = p;
-        acc += rms * rms * (2 * v.obj.len()) as f64;
-        n += 2 * v.obj.len();
-    }
-    eprintln!("rms at truth {:.5}", (acc / n as f64).sqrt());
-}
