@@ -521,6 +521,7 @@ pub fn calibrate(
         tof: model(&ext.tof_intrinsics, tof_size),
         pol_from_tof: to_transform(&chosen.pol_from_tof),
         right_from_left: None,
+        foot_from_pol: None,
     };
     let residuals = residual_picture(&pol_cal, &tof_cal, &pol_views, &tof_views, pol_size, tof_size);
     let report = CalibrationReport {
