@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use stairsense::depth::{DepthOptions, Verdict};
-use stairsense::depth_eval::{evaluate_dump, FrameEval, Summary};
+use stairsense::depth_eval::{correct, evaluate_dump, FrameEval, Summary};
 use stairsense_drivers::dump::SceneLabel;
 
 const SCENES: [&str; 6] = ["upstairs", "downstairs", "flat", "wall", "ramp", "curb"];
@@ -57,11 +57,26 @@ fn depth_stage_meets_issue_6_on_fresh_seeds() {
     println!("scene        (errors in mm and degrees: mean/p95[/max] of |error|, nosings 0.8–2.5 m ahead)");
     for scene in SCENES {
         let mut frames = Vec::new();
+        let mut delays = [0.0f64; 3];
         for seed in SEEDS {
             let dump = synth(dir.path(), scene, seed);
-            frames.extend(evaluate_dump(&dump, DepthOptions::default()).unwrap());
+            let f = evaluate_dump(&dump, DepthOptions::default()).unwrap();
+            // Delay: TOF frames from the start until the verdict is first right.
+            let first = |ok: &dyn Fn(&FrameEval) -> bool| f.iter().position(ok).unwrap_or(f.len()) as f64;
+            delays[0] += first(&|e| correct(e.label, e.verdict));
+            delays[1] += first(&|e| correct(e.label, e.eq3));
+            delays[2] += first(&|e| e.stable.is_some_and(|v| correct(e.label, v)));
+            frames.extend(f);
         }
+        let n = SEEDS.len() as f64;
         println!("{}", line(scene, &Summary::of(&frames)));
+        println!(
+            "{:12} delay to the first right verdict, TOF frames: raw {:.1}, eq3 {:.1}, stable {:.1}",
+            "",
+            delays[0] / n,
+            delays[1] / n,
+            delays[2] / n
+        );
         // Flat floor and ramps never give stairs, not even for one frame.
         if scene == "flat" || scene == "ramp" {
             for f in &frames {
