@@ -407,6 +407,9 @@ mod tests {
                 "invalid mosaic layout",
             ),
             ("[publish]\nprefix = \"a b\"\n", "publish.prefix", "allowed"),
+            ("[depth]\ndecimate = 3\n", "depth.decimate", "allowed: 1 or 2"),
+            ("[depth]\nriser_min_mm = 200.0\nriser_max_mm = 150.0\n", "depth.riser_max_mm", "out of range"),
+            ("[depth]\nstable = 3\n", "depth.stable", "unknown field `stable`"),
             ("[sensors.polarization]\nfps = 0\n", "sensors.polarization.fps", "0 < fps"),
             (
                 "[sensors.polarization]\nroi = { offset_x = 1, offset_y = 0, width = 8, height = 8 }\n",

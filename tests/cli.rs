@@ -49,6 +49,33 @@ fn the_main_job_replays_a_committed_dump() {
 }
 
 #[test]
+fn the_demo_replay_finds_the_upstairs_and_their_steps() {
+    // What scripts/demo.sh runs: the 0.1 s dump five times over.
+    let args = ["replay", "--fast", "--no-publish", "--loop", "--max-frames", "35"];
+    let out = bin().args(args).arg(repo("hw-mocks/dumps/upstairs.mcap")).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("upstairs") && text.contains("stairs verdict (stable, per frame)"), "{text}");
+    assert!(text.contains("against the truth (upstairs)") && text.contains("(100.0 %)"), "{text}");
+    assert!(text.contains("step 1: riser") && text.contains("mm ahead"), "{text}");
+}
+
+#[test]
+fn inspect_draws_the_segmentation_and_the_edges() {
+    let dir = tmp("inspect");
+    let out = bin()
+        .args(["inspect", "--frame", "1", "--out"])
+        .arg(&dir)
+        .arg(repo("hw-mocks/dumps/upstairs.mcap"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let png = dir.join("frame0001_segmentation.png");
+    let meta = std::fs::metadata(&png).unwrap();
+    assert!(meta.len() > 10_000, "{} bytes", meta.len());
+}
+
+#[test]
 fn sigterm_exits_0_within_a_second() {
     let mut child = bin()
         .args(["replay", "--loop"])
@@ -92,6 +119,16 @@ fn replay_report_has_every_frame_with_truth() {
         assert_eq!(f["truth"]["label"], "downstairs");
         assert!(f["latency_us"].as_f64().unwrap() > 0.0);
         assert!(f["times"]["publish_end_ns"].as_u64().unwrap() >= f["times"]["acquired_ns"].as_u64().unwrap());
+        // Two frames: too few for the stability filter, but the geometry is there.
+        assert_eq!(f["stairs"]["verdict"], "unknown");
+    }
+    let with_steps: Vec<&serde_json::Value> =
+        frames.iter().filter(|f| f["stairs"]["steps"].as_array().is_some_and(|s| !s.is_empty())).collect();
+    assert!(!with_steps.is_empty(), "{frames:?}");
+    for f in with_steps {
+        assert_eq!(f["stairs"]["raw_verdict"], "downstairs");
+        let s0 = &f["stairs"]["steps"][0];
+        assert!(s0["riser_mm"].as_f64().unwrap() > 80.0 && s0["edge_distance_horizontal_mm"].as_f64().unwrap() > 500.0);
     }
     assert_eq!(v["summary"]["frames"], 2);
 }
