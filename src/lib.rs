@@ -2,6 +2,7 @@
 pub mod config;
 pub mod daemon;
 pub mod depth;
+pub mod detect;
 pub mod devices;
 pub mod inspect;
 pub mod ipc;
