@@ -20,6 +20,8 @@ pub struct Config {
     pub pipeline: PipelineConfig,
     #[serde(default)]
     pub publish: PublishConfig,
+    #[serde(default)]
+    pub detector: DetectorConfig,
 }
 
 /// Where frames come from: a dump to replay, or the cameras.
@@ -149,6 +151,80 @@ impl Default for PublishConfig {
     }
 }
 
+/// The learned detector (issue 7). Without `model` the daemon runs depth-only.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorConfig {
+    /// YOLO11 detect model (ultralytics ONNX export).
+    pub model: Option<PathBuf>,
+    /// Fusion MLP (ONNX); fixed eq. 2 weights when absent.
+    pub fusion_model: Option<PathBuf>,
+    /// libonnxruntime.so; else `ORT_DYLIB_PATH`, else the packaged copy.
+    pub runtime_library: Option<PathBuf>,
+    #[serde(default = "default_score_threshold")]
+    pub score_threshold: f32,
+    /// IoU above which a box of the same class is suppressed.
+    #[serde(default = "default_iou_threshold")]
+    pub iou_threshold: f32,
+    /// Run the detector on every n-th polarization frame.
+    #[serde(default = "default_every_n_frames")]
+    pub every_n_frames: u32,
+    /// ONNX Runtime intra-op threads.
+    #[serde(default = "default_detector_threads")]
+    pub threads: usize,
+}
+
+fn default_score_threshold() -> f32 {
+    0.25
+}
+fn default_iou_threshold() -> f32 {
+    0.45
+}
+fn default_every_n_frames() -> u32 {
+    3
+}
+fn default_detector_threads() -> usize {
+    1
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        DetectorConfig {
+            model: None,
+            fusion_model: None,
+            runtime_library: None,
+            score_threshold: default_score_threshold(),
+            iou_threshold: default_iou_threshold(),
+            every_n_frames: default_every_n_frames(),
+            threads: default_detector_threads(),
+        }
+    }
+}
+
+impl DetectorConfig {
+    /// The stage's settings, or None when no model is configured (depth-only).
+    pub fn stage_config(&self) -> Option<crate::detect::DetectStageConfig> {
+        let model = self.model.clone()?;
+        Some(crate::detect::DetectStageConfig {
+            model,
+            fusion_model: self.fusion_model.clone(),
+            runtime_library: self.runtime_library.clone(),
+            detector: crate::detect::DetectorOptions {
+                post: crate::detect::PostOptions {
+                    score_threshold: self.score_threshold,
+                    iou_threshold: self.iou_threshold,
+                    ..Default::default()
+                },
+                threads: self.threads,
+                ..Default::default()
+            },
+            every_n_frames: self.every_n_frames,
+            up_class: "upstairs".into(),
+            down_class: "downstairs".into(),
+        })
+    }
+}
+
 /// A configuration that cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -258,6 +334,34 @@ impl Config {
                 (TofBackend::V4l2, _, Some(_)) => {}
             }
         }
+        let d = &self.detector;
+        if !(d.score_threshold > 0.0 && d.score_threshold < 1.0) {
+            return Err(bad(
+                "detector.score_threshold",
+                format!("{} is out of range; allowed: > 0 and < 1", d.score_threshold),
+            ));
+        }
+        if !(d.iou_threshold > 0.0 && d.iou_threshold <= 1.0) {
+            return Err(bad(
+                "detector.iou_threshold",
+                format!("{} is out of range; allowed: > 0 and ≤ 1", d.iou_threshold),
+            ));
+        }
+        if !(1..=100).contains(&d.every_n_frames) {
+            return Err(bad(
+                "detector.every_n_frames",
+                format!("{} is out of range; allowed: 1..=100", d.every_n_frames),
+            ));
+        }
+        if !(1..=16).contains(&d.threads) {
+            return Err(bad("detector.threads", format!("{} is out of range; allowed: 1..=16", d.threads)));
+        }
+        if d.model.is_none() && d.fusion_model.is_some() {
+            return Err(bad(
+                "detector.fusion_model",
+                "set without detector.model: the fusion model feeds the detector".into(),
+            ));
+        }
         let prefix = &self.publish.prefix;
         if prefix.is_empty()
             || prefix.len() > 64
@@ -319,6 +423,12 @@ mod tests {
                 "25",
             ),
             ("[bogus]\n", "bogus", "unknown field `bogus`"),
+            ("[detector]\nscore_threshold = 1.5\n", "detector.score_threshold", "allowed: > 0 and < 1"),
+            ("[detector]\niou_threshold = 0\n", "detector.iou_threshold", "allowed"),
+            ("[detector]\nevery_n_frames = 0\n", "detector.every_n_frames", "1..=100"),
+            ("[detector]\nthreads = 99\n", "detector.threads", "1..=16"),
+            ("[detector]\nfusion_model = \"/f.onnx\"\n", "detector.fusion_model", "without detector.model"),
+            ("[detector]\nmodle = \"/m.onnx\"\n", "detector.modle", "unknown field"),
         ] {
             let e = parse(text).unwrap_err();
             let msg = e.to_string();

@@ -18,6 +18,8 @@ use stairsense_hw_mocks::faults::{FaultPlan, FaultySource};
 use stairsense_hw_mocks::replay::{ReplayOptions, ReplaySource, ReplayTiming};
 use stairsense_hw_mocks::synth::{self, Scene, SynthConfig};
 
+mod detect_cli;
+
 #[derive(Parser)]
 #[command(name = "stairsense", version, about = "Stair perception for a lower-limb exoskeleton: polarization + TOF")]
 struct Cli {
@@ -41,6 +43,10 @@ enum Cmd {
     Record(RecordArgs),
     /// List the cameras the drivers can see (Aravis, the Vzense SDK, V4L2).
     Devices(DevicesArgs),
+    /// Detect stairs in a dump frame or an image (YOLO on ONNX Runtime, issue 7).
+    Detect(detect_cli::DetectArgs),
+    /// Verdict accuracy on synthetic dumps: detector, depth, and both through Algorithm 1.
+    EvalDetect(detect_cli::EvalArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCmd),
@@ -204,6 +210,8 @@ enum BenchCmd {
         #[arg(long)]
         json: bool,
     },
+    /// The detector: fusion, letterbox, inference and post-processing per frame.
+    Detect(detect_cli::BenchArgs),
     /// Polarization decoding chains on a raw PNG or a dump's first frame.
     Polar {
         file: PathBuf,
@@ -262,6 +270,9 @@ fn dispatch(cmd: Cmd) -> Result<()> {
         Cmd::Synth(a) => synth_cmd(a),
         Cmd::Inspect(a) => inspect_cmd(a),
         Cmd::Replay(a) => replay_cmd(a),
+        Cmd::Detect(a) => detect_cli::detect_cmd(a),
+        Cmd::EvalDetect(a) => detect_cli::eval_cmd(a),
+        Cmd::Bench(BenchCmd::Detect(a)) => detect_cli::bench_cmd(a),
         Cmd::Bench(BenchCmd::Polar { file, json, iterations }) => bench_polar(file, json, iterations),
         Cmd::Bench(BenchCmd::Pipeline { dump, config, seconds, json }) => bench_pipeline(dump, config, seconds, json),
     }
