@@ -72,6 +72,16 @@ impl PlaneInput<'_> {
     }
 }
 
+/// `v` clamped to [0, 1]; 0 when not finite.
+#[inline]
+fn finite01(v: f32) -> f32 {
+    if v.is_finite() {
+        v.clamp(0.0, 1.0)
+    } else {
+        0.0
+    }
+}
+
 /// Preallocated preprocessing for one source size and one input size:
 /// resampled planes, thumbnails and the input tensor.
 #[derive(Debug)]
@@ -126,11 +136,12 @@ impl Preprocessor {
         match *planes {
             PlaneInput::Polar { intensity, dop, max_code, .. } => {
                 let inv = 1.0 / max_code;
-                self.content.run(intensity, |v| (v * inv).clamp(0.0, 1.0), &mut self.int_c);
-                self.content.run(dop, |v| (v / DOP_FULL_SCALE).clamp(0.0, 1.0), &mut self.dop_c);
+                // NaN (a broken frame) becomes 0 rather than spreading into the input.
+                self.content.run(intensity, |v| finite01(v * inv), &mut self.int_c);
+                self.content.run(dop, |v| finite01(v / DOP_FULL_SCALE), &mut self.dop_c);
             }
             PlaneInput::Gray { gray, .. } => {
-                self.content.run(gray, |v| v.clamp(0.0, 1.0), &mut self.int_c);
+                self.content.run(gray, finite01, &mut self.int_c);
                 self.dop_c.fill(0.0);
             }
         }

@@ -46,6 +46,9 @@ pub fn resolve_library(configured: Option<&Path>) -> Result<PathBuf, DetectError
 impl Runtime {
     /// Loads the library at `path` (once per process) and creates the environment.
     pub fn load(path: &Path) -> Result<&'static Runtime, DetectError> {
+        if !path.is_file() {
+            return Err(DetectError::RuntimeMissing { tried: path.display().to_string() });
+        }
         let _guard = LOADING.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(rt) = RUNTIME.get() {
             return if same_file(&rt.path, path) {
@@ -53,9 +56,6 @@ impl Runtime {
             } else {
                 Err(DetectError::RuntimeConflict { loaded: rt.path.clone(), requested: path.to_path_buf() })
             };
-        }
-        if !path.is_file() {
-            return Err(DetectError::RuntimeMissing { tried: path.display().to_string() });
         }
         let fail = |detail: String| DetectError::RuntimeLoad { path: path.to_path_buf(), detail };
         let builder = ort::init_from(path).map_err(|e| fail(e.to_string()))?;
