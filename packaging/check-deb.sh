@@ -50,6 +50,8 @@ outdir=target/debian
 mkdir -p "$outdir"
 
 # ---- build ----
+# The detector's runtime library comes from the onnxruntime wheel in .venv.
+bash packaging/stage-onnxruntime.sh || die "packaging/stage-onnxruntime.sh failed"
 args=(deb -p stairsense --output "$outdir/")
 [ "${STAIRSENSE_DEB_NO_BUILD:-}" = 1 ] && args+=(--no-build)
 [ -n "${STAIRSENSE_DEB_PROFILE:-}" ] && args+=(--profile "$STAIRSENSE_DEB_PROFILE")
@@ -91,7 +93,8 @@ dpkg-deb -c "$deb" > "$tmp/list"
 awk '{print $NF}' "$tmp/list" | sed 's#^\./#/#' > "$tmp/files"
 lib_or_usr() { grep -qxE "(/usr)?$1" "$tmp/files"; }
 for f in /usr/bin/stairsense /etc/stairsense/stairsense.toml /usr/lib/sysusers.d/stairsense.conf \
-    /usr/lib/tmpfiles.d/stairsense.conf /usr/lib/modules-load.d/stairsense.conf; do
+    /usr/lib/tmpfiles.d/stairsense.conf /usr/lib/modules-load.d/stairsense.conf \
+    /usr/lib/stairsense/libonnxruntime.so /usr/share/doc/stairsense/onnxruntime-NOTICE.txt; do
   grep -qx "$f" "$tmp/files" || die "package lacks $f"
 done
 lib_or_usr /lib/systemd/system/stairsense.service || die "package lacks the unit in /usr/lib/systemd/system"
@@ -121,6 +124,13 @@ dump=$(first hw-mocks/dumps/*.mcap)
 if ! out=$("$pkgbin" replay --fast --max-frames 3 --no-publish --config "$root/etc/stairsense/stairsense.toml" "$dump" 2>&1); then
   tail -5 <<<"$out" >&2; die "packaged binary rejects the packaged /etc/stairsense/stairsense.toml"
 fi
+# The packaged ONNX Runtime runs the detector (the packaged binary, a committed tiny model).
+cmp -s "$root/usr/lib/stairsense/libonnxruntime.so" target/onnxruntime/libonnxruntime.so || die "packaged libonnxruntime.so differs from the staged one"
+if ! out=$("$pkgbin" detect --runtime "$root/usr/lib/stairsense/libonnxruntime.so" \
+    --model tests/data/detect/raw_const.onnx --json "$dump" 2>&1); then
+  tail -5 <<<"$out" >&2; die "packaged binary cannot run the detector on the packaged libonnxruntime.so"
+fi
+grep -q '"upstairs"' <<<"$out" || die "detector on the packaged runtime gave no detections: $out"
 # verify --root needs the standard units (sysinit.target, ...) inside the root.
 mkdir -p "$root/usr/lib/systemd/system"
 cp -an /usr/lib/systemd/system/. "$root/usr/lib/systemd/system/" 2>/dev/null || true

@@ -35,8 +35,17 @@ fi
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
-if ! .venv/bin/python -c "import mcap, mcap_ros2, numpy, iceoryx2, polanalyser, cv2, matplotlib" >/dev/null 2>&1; then
+if ! .venv/bin/python -c "import mcap, mcap_ros2, numpy, iceoryx2, polanalyser, cv2, matplotlib, onnxruntime" >/dev/null 2>&1; then
   .venv/bin/pip install -q --disable-pip-version-check -r scripts/requirements.txt
+fi
+
+# Detection (issue 7): torch + ultralytics for training and the parity check
+# (scripts/check-yolo-parity.sh), in a venv of their own (large: torch's CUDA wheels).
+if [ ! -x .venv-train/bin/python ]; then
+  python3 -m venv .venv-train
+fi
+if ! .venv-train/bin/python -c "import torch, ultralytics, onnx, onnxruntime, mcap_ros2, cv2" >/dev/null 2>&1; then
+  .venv-train/bin/pip install -q --disable-pip-version-check -r scripts/requirements-train.txt
 fi
 
 # --- Packaging (packaging/check-deb.sh): cargo-deb, built from crates.io source.

@@ -11,6 +11,9 @@ cargo fmt --all --check
 cargo clippy --workspace --lib --bins --profile ci -- -D warnings
 cargo clippy --workspace --tests --benches --examples --profile ci -- -D warnings \
   -A clippy::unwrap_used -A clippy::expect_used -A clippy::print_stderr
+# The Rust detector tests load libonnxruntime from the onnxruntime wheel in .venv.
+ORT_DYLIB_PATH=$(ls .venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1.* | head -n 1)
+export ORT_DYLIB_PATH
 cargo nextest run --workspace --cargo-profile ci --no-fail-fast
 cargo test --workspace --doc --profile ci
 
@@ -26,6 +29,10 @@ done
 "$bin" inspect --json "$tmp/right.mcap" > "$tmp/right.json"
 .venv/bin/python tests/python/read_dump.py "$tmp/right.mcap" "$tmp/right.json"
 echo "python reader: passed"
+
+# Detection (issue 7): the Rust detector's raw output equals onnxruntime-Python's on
+# genuine ultralytics YOLO11n exports (320, 640, nms=True, dynamic), within 1e-4.
+bash scripts/check-yolo-parity.sh "$bin"
 
 # The service: unit hardening (systemd-analyze), udev rules, and the Debian package.
 bash scripts/check-service.sh

@@ -467,5 +467,9 @@ mod tests {
         let tof = cfg.sensors.tof.unwrap();
         assert_eq!(tof.backend, TofBackend::Sdk);
         assert!(tof.sdk.is_some() && tof.v4l2.is_some());
+        let det = cfg.detector;
+        assert_eq!(det.runtime_library.as_deref(), Some(Path::new(crate::detect::PACKAGED_LIBRARY)));
+        assert!(det.model.is_some() && det.fusion_model.is_some());
+        assert_eq!(det.every_n_frames, default_every_n_frames());
     }
 }

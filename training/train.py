@@ -28,6 +28,9 @@ import cv2
 import numpy as np
 
 os.environ.setdefault("YOLO_OFFLINE", "1")
+# One thread: on a shared, niced machine OpenMP's barrier waits stall on every op when a
+# sibling thread is descheduled (measured here: ~2 s per fusion step with 2 threads).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 NAMES = {0: "upstairs", 1: "downstairs"}
@@ -53,6 +56,7 @@ def thumb(a, side):
 def train_fusion(ds, steps, seed):
     import torch
     from fusion_net import THUMB, FusionNet, fuse
+    torch.set_num_threads(1)
     torch.manual_seed(seed)
     items = load_split(ds, "train")
     th = torch.tensor(np.stack([np.stack([thumb(d, THUMB), thumb(i, THUMB)]) for _, d, i, _ in items]))
@@ -143,7 +147,7 @@ def main():
     ap.add_argument("--hours", type=float, default=0.0, help="ultralytics time budget (overrides epochs when > 0)")
     ap.add_argument("--imgsz", type=int, default=320)
     ap.add_argument("--batch", type=int, default=16)
-    ap.add_argument("--fusion-steps", type=int, default=600)
+    ap.add_argument("--fusion-steps", type=int, default=300)
     ap.add_argument("--fixed-weights", type=float, nargs=2, metavar=("W_DOP", "W_INT"),
                     help="no fusion MLP: fuse with these fixed weights")
     ap.add_argument("--seed", type=int, default=0)
