@@ -81,8 +81,9 @@ fn polar_planes_are_fused_into_the_input() {
     let intensity = vec![127.5; w * h];
     let dop = vec![0.125; w * h];
     det.detect(&PlaneInput::Polar { width: w, height: h, intensity: &intensity, dop: &dop, max_code: 255.0 }).unwrap();
-    // Fixed weights: DoP 0.5·(0.125/0.25) + 1.0·0.5 = 0.75 in all three channels.
+    // No fusion model: the fixed weights, on P = 0.125/0.25 = 0.5 and I = 127.5/255 = 0.5.
     let wt = det.weights();
+    assert_eq!(wt, stairsense::detect::FusionWeights::FIXED);
     let want = wt.dop * 0.5 + wt.intensity * 0.5;
     assert!(det.input_tensor().iter().all(|v| (v - want).abs() < 1e-6));
     assert_eq!(det.input_tensor().len(), 3 * 64 * 64);

@@ -32,8 +32,9 @@ pub struct FusionWeights {
 
 impl FusionWeights {
     /// The fallback when no fusion model is configured: the mean of the
-    /// shipped MLP's weights over its training images (models/README.md).
-    pub const FIXED: FusionWeights = FusionWeights { dop: 0.5, intensity: 1.0 };
+    /// shipped MLP's weights over its 420 training images (σ 0.020 / 0.031;
+    /// models/README.md).
+    pub const FIXED: FusionWeights = FusionWeights { dop: 0.779, intensity: 0.572 };
 }
 
 /// What the fused image is made from.

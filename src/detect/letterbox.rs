@@ -50,41 +50,53 @@ impl Letterbox {
     }
 }
 
-/// One axis of an area resample: for each output index, a run of source
-/// indices and their weights (summing to 1).
+/// One axis of an area resample: for each output index, `taps` consecutive
+/// source indices from `start` with their weights (summing to 1; trailing
+/// zeros where an output covers fewer). A fixed tap count keeps the inner
+/// loops simple enough to vectorise.
 #[derive(Debug, Clone)]
 struct Axis {
-    /// Per output index: (first tap, number of taps).
-    spans: Vec<(u32, u32)>,
-    /// Per tap: (source index, weight).
-    taps: Vec<(u32, f32)>,
+    start: Vec<usize>,
+    taps: usize,
+    /// dst × taps.
+    weights: Vec<f32>,
 }
 
 impl Axis {
     fn new(src: usize, dst: usize) -> Axis {
         let scale = src as f64 / dst as f64;
-        let mut spans = Vec::with_capacity(dst);
-        let mut taps = Vec::new();
+        let mut runs: Vec<(usize, Vec<f32>)> = Vec::with_capacity(dst);
         for o in 0..dst {
             let (a, b) = (o as f64 * scale, ((o + 1) as f64 * scale).min(src as f64));
-            let first = taps.len() as u32;
-            let mut s = a.floor() as usize;
+            let first = (a.floor() as usize).min(src.saturating_sub(1));
+            let mut w = Vec::new();
+            let mut s = first;
             while (s as f64) < b && s < src {
-                let lo = a.max(s as f64);
-                let hi = b.min((s + 1) as f64);
-                if hi > lo {
-                    taps.push((s as u32, ((hi - lo) / (b - a)) as f32));
-                }
+                let (lo, hi) = (a.max(s as f64), b.min((s + 1) as f64));
+                w.push(((hi - lo).max(0.0) / (b - a)) as f32);
                 s += 1;
             }
-            spans.push((first, taps.len() as u32 - first));
+            runs.push((first, w));
         }
-        Axis { spans, taps }
+        let taps = runs.iter().map(|(_, w)| w.len()).max().unwrap_or(1).clamp(1, src.max(1));
+        let mut start = Vec::with_capacity(dst);
+        let mut weights = vec![0.0; dst * taps];
+        for (o, (first, w)) in runs.into_iter().enumerate() {
+            // Keep start + taps inside the source: shift the run right in its window.
+            let st = first.min(src - taps);
+            let off = first - st;
+            for (k, v) in w.into_iter().enumerate() {
+                weights[o * taps + off + k] = v;
+            }
+            start.push(st);
+        }
+        Axis { start, taps, weights }
     }
 }
 
 /// Area resampling from a fixed source size to a fixed output size, with its
-/// intermediate buffer allocated once.
+/// one-row accumulator allocated once. Vertical first (whole-row multiply-adds
+/// over the source, which vectorise), then horizontal on the few output rows.
 #[derive(Debug, Clone)]
 pub struct AreaResampler {
     src_w: usize,
@@ -93,12 +105,13 @@ pub struct AreaResampler {
     dst_h: usize,
     x: Axis,
     y: Axis,
-    /// Horizontally resampled rows: src_h × dst_w.
-    tmp: Vec<f32>,
+    /// One vertically resampled row, src_w wide.
+    acc: Vec<f32>,
 }
 
 impl AreaResampler {
     pub fn new(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize) -> AreaResampler {
+        let (src_w, src_h, dst_w, dst_h) = (src_w.max(1), src_h.max(1), dst_w.max(1), dst_h.max(1));
         AreaResampler {
             src_w,
             src_h,
@@ -106,7 +119,7 @@ impl AreaResampler {
             dst_h,
             x: Axis::new(src_w, dst_w),
             y: Axis::new(src_h, dst_h),
-            tmp: vec![0.0; src_h * dst_w],
+            acc: vec![0.0; src_w],
         }
     }
 
@@ -114,30 +127,31 @@ impl AreaResampler {
         (self.src_w, self.src_h)
     }
 
+    pub fn dst_size(&self) -> (usize, usize) {
+        (self.dst_w, self.dst_h)
+    }
+
     /// Resamples `src` (src_w×src_h, row-major) after mapping each value
     /// through `f`, into `dst` (dst_w×dst_h). Sizes are checked by the caller.
     pub fn run(&mut self, src: &[f32], f: impl Fn(f32) -> f32, dst: &mut [f32]) {
         let (sw, dw) = (self.src_w, self.dst_w);
-        for (row, out) in src.chunks_exact(sw).zip(self.tmp.chunks_exact_mut(dw)) {
-            for (o, &(first, n)) in out.iter_mut().zip(&self.x.spans) {
-                let taps = &self.x.taps[first as usize..(first + n) as usize];
-                *o = taps.iter().map(|&(s, w)| f(row[s as usize]) * w).sum();
-            }
-        }
-        for (oy, &(first, n)) in self.y.spans.iter().enumerate() {
-            let out = &mut dst[oy * dw..(oy + 1) * dw];
-            out.fill(0.0);
-            for &(sy, w) in &self.y.taps[first as usize..(first + n) as usize] {
-                let row = &self.tmp[sy as usize * dw..(sy as usize + 1) * dw];
-                for (o, v) in out.iter_mut().zip(row) {
-                    *o += v * w;
+        let (ty, tx) = (self.y.taps, self.x.taps);
+        for (oy, out) in dst.chunks_exact_mut(dw).take(self.dst_h).enumerate() {
+            self.acc.fill(0.0);
+            let sy0 = self.y.start[oy];
+            for (k, &w) in self.y.weights[oy * ty..(oy + 1) * ty].iter().enumerate() {
+                if w == 0.0 {
+                    continue;
+                }
+                let row = &src[(sy0 + k) * sw..(sy0 + k + 1) * sw];
+                for (a, &v) in self.acc.iter_mut().zip(row) {
+                    *a += w * f(v);
                 }
             }
+            for ((o, &sx0), w) in out.iter_mut().zip(&self.x.start).zip(self.x.weights.chunks_exact(tx)) {
+                *o = self.acc[sx0..sx0 + tx].iter().zip(w).map(|(a, b)| a * b).sum();
+            }
         }
-    }
-
-    pub fn dst_size(&self) -> (usize, usize) {
-        (self.dst_w, self.dst_h)
     }
 }
 
