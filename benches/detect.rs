@@ -1,7 +1,7 @@
 //! Criterion benchmarks of the detector (issue 7) on one thread: the fusion
 //! front end alone (area resampling of 1224×1024 intensity and DoP planes,
-//! eq. 2, letterbox) and the whole frame (front end + YOLO11n on ONNX Runtime
-//! + post-processing) at 320×320, and at 640×640 when a 640 model is given.
+//! eq. 2, letterbox) and the whole frame (front end, YOLO11n on ONNX Runtime
+//! and post-processing) at 320×320, and at 640×640 when a 640 model is given.
 //! Models: STAIRSENSE_DETECT_MODEL (default models/stairs-yolo11n-320.onnx),
 //! STAIRSENSE_DETECT_MODEL_640 (e.g. an export of yolo11n.yaml at 640).
 //! The runtime: ORT_DYLIB_PATH or the onnxruntime wheel in .venv; without one

@@ -92,7 +92,8 @@ fn polar_planes_are_fused_into_the_input() {
 #[test]
 fn bad_models_are_clear_errors() {
     let Some(rt) = runtime() else { return };
-    let cases: [(&str, fn(&DetectError) -> bool, &str); 8] = [
+    type Kind = fn(&DetectError) -> bool;
+    let cases: [(&str, Kind, &str); 8] = [
         ("missing.onnx", |e| matches!(e, DetectError::ModelMissing { .. }), "not found"),
         ("truncated.onnx", |e| matches!(e, DetectError::ModelLoad { .. }), "cannot load"),
         ("wrong_input.onnx", |e| matches!(e, DetectError::NotYolo { .. }), "[1, 3, H, W]"),

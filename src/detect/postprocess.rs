@@ -95,7 +95,8 @@ pub fn postprocess(
                         best = (c, s);
                     }
                 }
-                if !(best.1 > thr) {
+                // NaN scores never pass.
+                if best.1.partial_cmp(&thr) != Some(std::cmp::Ordering::Greater) {
                     continue;
                 }
                 let (cx, cy, w, h) = (data[j], data[n + j], data[2 * n + j], data[3 * n + j]);
@@ -123,7 +124,9 @@ pub fn postprocess(
         OutputLayout::Nms { rows } => {
             for r in data.chunks_exact(6).take(rows) {
                 let score = r[4];
-                if !(score > thr) || !r[..4].iter().all(|v| v.is_finite()) || !(r[5] >= 0.0) {
+                let passes = score.partial_cmp(&thr) == Some(std::cmp::Ordering::Greater);
+                let class_ok = r[5].is_finite() && r[5] >= 0.0;
+                if !passes || !class_ok || !r[..4].iter().all(|v| v.is_finite()) {
                     continue;
                 }
                 if out.len() >= opts.max_detections {

@@ -246,7 +246,7 @@ impl DetectStage {
     pub fn offer(&self, seq: u64, planes: &PlaneInput<'_>) -> bool {
         let c = &self.shared.counters;
         c.offered.fetch_add(1, Ordering::Relaxed);
-        if seq % self.every_n != 0 {
+        if !seq.is_multiple_of(self.every_n) {
             c.skipped_rate.fetch_add(1, Ordering::Relaxed);
             return false;
         }
