@@ -170,7 +170,9 @@ def main():
         model = YOLO("yolo11n.yaml")
         kw = dict(data=str(args.data / "data.yaml"), imgsz=args.imgsz, epochs=args.epochs, batch=args.batch,
                   device="cpu", workers=2, plots=False, amp=False, seed=args.seed, deterministic=True,
-                  project=str(run_dir), name=args.name, exist_ok=True, flipud=0.0, fliplr=0.5, verbose=False)
+                  project=str(run_dir), name=args.name, exist_ok=True, flipud=0.0, fliplr=0.5, verbose=False,
+                  # From scratch on a small CPU budget: short warm-up, plain images for the last epochs.
+                  warmup_epochs=1.0, close_mosaic=3, cache="ram", patience=1000)
         if args.hours > 0:
             kw["time"] = args.hours
         model.train(**kw)

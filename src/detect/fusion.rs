@@ -73,14 +73,11 @@ impl PlaneInput<'_> {
     }
 }
 
-/// `v` clamped to [0, 1]; 0 when not finite.
+/// `v` clamped to [0, 1], NaN to 0 (`f32::max` returns the non-NaN operand);
+/// branch-free, so the resampling loops vectorise.
 #[inline]
 fn finite01(v: f32) -> f32 {
-    if v.is_finite() {
-        v.clamp(0.0, 1.0)
-    } else {
-        0.0
-    }
+    v.max(0.0).min(1.0)
 }
 
 /// Preallocated preprocessing for one source size and one input size:
