@@ -245,23 +245,38 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
         all.extend(evaluate_dump(&mut l.det, d, l.up, l.down).with_context(|| format!("evaluating {}", d.display()))?);
     }
     let mut s = VerdictSummary::default();
-    all.iter().for_each(|f| s.add(f));
+    let mut v = VerdictSummary::default();
+    all.iter().for_each(|f| s.add(f, false));
+    all.iter().for_each(|f| v.add(f, true));
     let acc = |n| VerdictSummary::accuracy(n, s.frames);
+    let accuracies = |x: &VerdictSummary| {
+        serde_json::json!({
+            "detector": VerdictSummary::accuracy(x.detector_correct, x.frames),
+            "depth": VerdictSummary::accuracy(x.depth_correct, x.frames),
+            "combined": VerdictSummary::accuracy(x.combined_correct, x.frames),
+        })
+    };
     if a.json {
         let j = serde_json::json!({
             "summary": s,
-            "accuracy": {"detector": acc(s.detector_correct), "depth": acc(s.depth_correct), "combined": acc(s.combined_correct)},
+            "accuracy": accuracies(&s),
+            "summary_in_view": v,
+            "accuracy_in_view": accuracies(&v),
             "frames": all,
         });
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
         println!(
-            "{} frames from {} dumps: detector {:.1} %, depth {:.1} %, combined (Algorithm 1) {:.1} %",
+            "{} frames from {} dumps: detector {:.1} %, depth {:.1} %, combined (Algorithm 1) {:.1} % \
+             (against what is in view: {:.1} / {:.1} / {:.1} %)",
             s.frames,
             a.dumps.len(),
             100.0 * acc(s.detector_correct),
             100.0 * acc(s.depth_correct),
-            100.0 * acc(s.combined_correct)
+            100.0 * acc(s.combined_correct),
+            100.0 * VerdictSummary::accuracy(v.detector_correct, v.frames),
+            100.0 * VerdictSummary::accuracy(v.depth_correct, v.frames),
+            100.0 * VerdictSummary::accuracy(v.combined_correct, v.frames)
         );
     }
     Ok(())

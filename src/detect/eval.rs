@@ -32,7 +32,10 @@ pub enum EvalError {
 pub struct FrameVerdicts {
     pub dump: String,
     pub frame: u64,
+    /// The scene's label (what lies ahead).
     pub truth: Verdict,
+    /// The label when a stair surface is in view (truth `bbox_px`), else none.
+    pub truth_in_view: Verdict,
     pub detector: Verdict,
     pub depth: Verdict,
     pub combined: Verdict,
@@ -48,11 +51,13 @@ pub struct VerdictSummary {
 }
 
 impl VerdictSummary {
-    pub fn add(&mut self, f: &FrameVerdicts) {
+    /// Counts `f` against the scene label, or (`in_view`) against what is in view.
+    pub fn add(&mut self, f: &FrameVerdicts, in_view: bool) {
+        let t = if in_view { f.truth_in_view } else { f.truth };
         self.frames += 1;
-        self.detector_correct += (f.detector == f.truth) as usize;
-        self.depth_correct += (f.depth == f.truth) as usize;
-        self.combined_correct += (f.combined == f.truth) as usize;
+        self.detector_correct += (f.detector == t) as usize;
+        self.depth_correct += (f.depth == t) as usize;
+        self.combined_correct += (f.combined == t) as usize;
     }
     pub fn accuracy(n: usize, of: usize) -> f64 {
         if of == 0 {
@@ -104,7 +109,7 @@ pub fn evaluate_dump(det: &mut Detector, path: &Path, up: u32, down: u32) -> Res
                 tof.push((meta.host_rx_ns, v));
             }
             DumpRecord::Truth(t) => {
-                truths.insert(t.frame, t.label);
+                truths.insert(t.frame, (t.label, t.bbox_px.is_some()));
             }
             _ => {}
         }
@@ -136,11 +141,13 @@ pub fn evaluate_dump(det: &mut Detector, path: &Path, up: u32, down: u32) -> Res
         };
         let back = detector_verdict(det, &planes, up, down)?;
         let p_verdict = tof.iter().min_by_key(|(t, _)| t.abs_diff(meta.host_rx_ns)).map_or(Verdict::None, |(_, v)| *v);
-        if let (Some(f), Some(label)) = (front, truths.get(&meta.seq)) {
+        if let (Some(f), Some(&(label, in_view))) = (front, truths.get(&meta.seq)) {
+            let truth = truth_verdict(label);
             out.push(FrameVerdicts {
                 dump: name.clone(),
                 frame: meta.seq,
-                truth: truth_verdict(*label),
+                truth,
+                truth_in_view: if in_view { truth } else { Verdict::None },
                 detector: back,
                 depth: p_verdict,
                 combined: fuse_algorithm1(f, back, p_verdict),
