@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 
 use stairsense::depth::Verdict;
 use stairsense::detect::{
-    find_in_venv, DetectError, DetectStage, DetectStageConfig, Detector, DetectorOptions, FusionModel, OutputLayout,
-    PlaneInput, Runtime,
+    find_in_venv, DetectError, DetectStage, DetectStageConfig, Detector, DetectorOptions, DetectorState, FusionModel,
+    OutputLayout, PlaneInput, Runtime,
 };
 
 fn root() -> PathBuf {
@@ -195,4 +195,39 @@ fn stage_without_runtime_or_model_does_not_start() {
     }
     let e = DetectStage::start(&stage_config("missing.onnx", 1), 64, 64).err().unwrap();
     assert!(matches!(e, DetectError::ModelMissing { .. }), "{e:?}");
+}
+
+#[test]
+fn daemon_state_is_off_with_the_reason_and_never_fails() {
+    use stairsense::config::DetectorConfig;
+    let off = DetectorState::from_config(&DetectorConfig::default(), 64, 64);
+    assert!(off.stage().is_none());
+    assert!(off.health_line().contains("no detector.model configured"), "{}", off.health_line());
+    let cfg = DetectorConfig {
+        model: Some(data("raw_const.onnx")),
+        runtime_library: Some(PathBuf::from("/nonexistent/libonnxruntime.so")),
+        ..DetectorConfig::default()
+    };
+    let off = DetectorState::from_config(&cfg, 64, 64);
+    assert!(off.stage().is_none());
+    let line = off.health_line();
+    assert!(line.contains("ONNX Runtime library not found") && line.contains("depth-only"), "{line}");
+    if runtime().is_none() {
+        return;
+    }
+    let cfg = DetectorConfig {
+        model: Some(data("not_yolo.onnx")),
+        runtime_library: stage_config("x", 1).runtime_library,
+        ..DetectorConfig::default()
+    };
+    let off = DetectorState::from_config(&cfg, 64, 64);
+    assert!(off.health_line().contains("not an ultralytics YOLO detect model"), "{}", off.health_line());
+    let cfg = DetectorConfig {
+        model: Some(data("raw_const.onnx")),
+        runtime_library: stage_config("x", 1).runtime_library,
+        ..DetectorConfig::default()
+    };
+    let on = DetectorState::from_config(&cfg, 64, 64);
+    assert!(on.stage().is_some());
+    assert!(on.health_line().starts_with("detector on"), "{}", on.health_line());
 }

@@ -31,4 +31,4 @@ pub use fusion::{FusionModel, FusionWeights, PlaneInput, Preprocessor, DOP_FULL_
 pub use letterbox::Letterbox;
 pub use postprocess::{Detection, OutputLayout, PostOptions};
 pub use runtime::{find_in_venv, resolve_library, Runtime, PACKAGED_LIBRARY};
-pub use stage::{DetectHealth, DetectStage, DetectStageConfig, LatestDetection};
+pub use stage::{DetectHealth, DetectStage, DetectStageConfig, DetectorState, LatestDetection};

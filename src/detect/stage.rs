@@ -333,3 +333,61 @@ mod tests {
         assert_eq!(c.read(), Some(e));
     }
 }
+
+/// The detector as the daemon holds it: running, or off with the reason
+/// (no model configured, or the runtime or the model failed to load). Off
+/// means depth-only; it is logged once here and belongs in the health message.
+pub enum DetectorState {
+    On(DetectStage),
+    Off { reason: String },
+}
+
+impl DetectorState {
+    /// Starts the stage from the `[detector]` table, never failing: an error
+    /// becomes `Off` with its message, logged as a warning.
+    pub fn from_config(cfg: &crate::config::DetectorConfig, width: usize, height: usize) -> DetectorState {
+        let Some(sc) = cfg.stage_config() else {
+            let reason = "no detector.model configured".to_string();
+            tracing::info!("detector off ({reason}): depth-only");
+            return DetectorState::Off { reason };
+        };
+        match DetectStage::start(&sc, width, height) {
+            Ok(s) => {
+                tracing::info!(model = %sc.model.display(), every_n_frames = sc.every_n_frames, "detector on");
+                DetectorState::On(s)
+            }
+            Err(e) => {
+                let reason = e.to_string();
+                tracing::warn!("detector off ({reason}): depth-only");
+                DetectorState::Off { reason }
+            }
+        }
+    }
+
+    pub fn stage(&self) -> Option<&DetectStage> {
+        match self {
+            DetectorState::On(s) => Some(s),
+            DetectorState::Off { .. } => None,
+        }
+    }
+
+    /// One line for the health message and the log.
+    pub fn health_line(&self) -> String {
+        match self {
+            DetectorState::Off { reason } => format!("detector off: {reason} (depth-only)"),
+            DetectorState::On(s) => {
+                let h = s.health();
+                let state = if h.running { "on" } else { "stopped" };
+                format!(
+                    "detector {state}: {} done, {} skipped (rate), {} skipped (busy), {} failed, last {:.1} ms{}",
+                    h.done,
+                    h.skipped_rate,
+                    h.skipped_busy,
+                    h.failed,
+                    h.last_ms,
+                    h.last_error.map(|e| format!(", last error: {e}")).unwrap_or_default()
+                )
+            }
+        }
+    }
+}
