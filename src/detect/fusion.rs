@@ -76,6 +76,7 @@ impl PlaneInput<'_> {
 /// `v` clamped to [0, 1], NaN to 0 (`f32::max` returns the non-NaN operand);
 /// branch-free, so the resampling loops vectorise.
 #[inline]
+#[allow(clippy::manual_clamp)] // clamp would keep NaN
 fn finite01(v: f32) -> f32 {
     v.max(0.0).min(1.0)
 }
