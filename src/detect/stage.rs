@@ -312,28 +312,6 @@ impl Drop for DetectStage {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn seqlock_round_trip() {
-        let c = SeqCell::default();
-        assert_eq!(c.read(), None);
-        let d = LatestDetection {
-            frame_seq: 42,
-            verdict: Verdict::Downstairs,
-            score: 0.8,
-            roi_px: Some([1.0, 2.0, 3.5, 4.25]),
-        };
-        c.write(&d);
-        assert_eq!(c.read(), Some(d));
-        let e = LatestDetection { frame_seq: 43, verdict: Verdict::None, score: 0.0, roi_px: None };
-        c.write(&e);
-        assert_eq!(c.read(), Some(e));
-    }
-}
-
 /// The detector as the daemon holds it: running, or off with the reason
 /// (no model configured, or the runtime or the model failed to load). Off
 /// means depth-only; it is logged once here and belongs in the health message.
@@ -389,5 +367,27 @@ impl DetectorState {
                 )
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seqlock_round_trip() {
+        let c = SeqCell::default();
+        assert_eq!(c.read(), None);
+        let d = LatestDetection {
+            frame_seq: 42,
+            verdict: Verdict::Downstairs,
+            score: 0.8,
+            roi_px: Some([1.0, 2.0, 3.5, 4.25]),
+        };
+        c.write(&d);
+        assert_eq!(c.read(), Some(d));
+        let e = LatestDetection { frame_seq: 43, verdict: Verdict::None, score: 0.0, roi_px: None };
+        c.write(&e);
+        assert_eq!(c.read(), Some(e));
     }
 }
