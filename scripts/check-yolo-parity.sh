@@ -14,5 +14,5 @@ fi
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 YOLO_OFFLINE=1 YOLO_CONFIG_DIR="$work/cfg" "$py" scripts/yolo_parity.py \
-  --stairsense "$bin" --dump hw-mocks/dumps/upstairs.mcap --work "$work" 2>&1 | grep -E '^(parity|preprocess|yolo parity)'
+  --stairsense "$bin" --dump hw-mocks/dumps/upstairs.mcap --work "$work" --fusion-model models/fusion-mlp.onnx 2>&1 | grep -E '^(parity|preprocess|yolo parity)'
 exit "${PIPESTATUS[0]}"

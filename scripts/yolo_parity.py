@@ -66,12 +66,41 @@ def ort_library() -> str:
     return str(libs[-1])
 
 
+def fusion_parity(args, model: Path) -> bool:
+    """The fusion MLP's weights (Rust: thumbnails it built; Python: thumbnails of
+    training/polar_planes.py) and the fused input they give."""
+    import cv2
+    import onnxruntime as ort
+    from polar_planes import detector_planes, iter_pol_frames
+    raw = args.work / "raw-fusion"
+    out = subprocess.run([args.stairsense, "detect", "--model", str(model), "--fusion-model", args.fusion_model,
+                          args.dump, "--raw-out", str(raw), "--json"], capture_output=True, text=True)
+    if out.returncode != 0:
+        print(f"fusion parity: FAIL: stairsense detect exited {out.returncode}: {out.stderr.strip()}")
+        return False
+    w_rust = json.loads(out.stdout)["weights"]
+    _, inten, dop, _, _ = next(iter_pol_frames(args.dump))
+    d, i = detector_planes(inten, dop, 320)
+    th = np.stack([cv2.resize(a, (64, 64), interpolation=cv2.INTER_AREA) for a in (d, i)])[None].astype(np.float32)
+    sess = ort.InferenceSession(args.fusion_model, providers=["CPUExecutionProvider"])
+    w_py = sess.run(None, {sess.get_inputs()[0].name: th})[0][0]
+    wdiff = max(abs(w_rust["dop"] - float(w_py[0])), abs(w_rust["intensity"] - float(w_py[1])))
+    x_py = python_preprocess(args.dump, 320, (float(w_py[0]), float(w_py[1])))
+    xdiff = float(np.abs(x_py - np.load(raw / "input.npy")).max())
+    ok = wdiff <= TOL_OUTPUT and xdiff <= TOL_PREPROCESS
+    print(f"parity fusion MLP: weights Rust ({w_rust['dop']:.6f}, {w_rust['intensity']:.6f}) vs Python "
+          f"({w_py[0]:.6f}, {w_py[1]:.6f}), max diff {wdiff:.3g} (≤ {TOL_OUTPUT}); fused input max diff {xdiff:.3g} "
+          f"(≤ {TOL_PREPROCESS}): {'ok' if ok else 'FAIL'}")
+    return ok
+
+
 def main():
     os.environ.setdefault("ORT_DYLIB_PATH", ort_library())
     ap = argparse.ArgumentParser()
     ap.add_argument("--stairsense", required=True)
     ap.add_argument("--dump", required=True)
     ap.add_argument("--work", type=Path, required=True)
+    ap.add_argument("--fusion-model", help="also check the fusion MLP's weights against onnxruntime-Python")
     args = ap.parse_args()
     import onnxruntime as ort
     args.work.mkdir(parents=True, exist_ok=True)
@@ -109,6 +138,8 @@ def main():
             failed |= not ok
             print(f"preprocess {imgsz}: max |Rust - training/polar_planes.py| = {pdiff:.3g} "
                   f"(≤ {TOL_PREPROCESS}: {'ok' if ok else 'FAIL'})")
+    if args.fusion_model:
+        failed |= not fusion_parity(args, export(args.work, 320, False, False))
     print("yolo parity:", "FAILED" if failed else "passed")
     sys.exit(1 if failed else 0)
 
