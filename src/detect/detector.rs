@@ -149,11 +149,15 @@ impl Detector {
     fn probe_layout(&mut self) -> Result<OutputLayout, DetectError> {
         let path = self.model_path.clone();
         let not_yolo = |detail: String| DetectError::NotYolo { path: path.clone(), detail };
-        let shape = self.run_raw()?;
+        let (dims, rank) = self.run_raw()?;
+        let shape = &dims[..rank.min(3)];
         let (w, h) = (self.input_w, self.input_h);
         let anchors = (w / 8) * (h / 8) + (w / 16) * (h / 16) + (w / 32) * (h / 32);
         let nc = self.names.len();
-        match shape[..] {
+        if rank != 3 {
+            return Err(not_yolo(format!("output has rank {rank}, expected 3")));
+        }
+        match *shape {
             [1, c, n] if n == anchors && c == 4 + nc => Ok(OutputLayout::Raw { classes: nc, anchors }),
             [1, c, n] if n == anchors && c > 4 => {
                 Err(not_yolo(format!("output has {} class rows but `names` lists {nc} classes", c - 4)))
@@ -167,19 +171,23 @@ impl Detector {
     }
 
     /// Runs the session on the preprocessor's input; copies the first output
-    /// into `raw` when its size matches. Returns the output shape.
-    fn run_raw(&mut self) -> Result<Vec<usize>, DetectError> {
+    /// into `raw` when its size matches. Returns the output's first three
+    /// dimensions and its rank (no allocation).
+    fn run_raw(&mut self) -> Result<([usize; 3], usize), DetectError> {
         let run = |detail: String| DetectError::Run { what: "detector", detail };
         let t = TensorRef::from_array_view(([1usize, 3, self.input_h, self.input_w], self.pre.input()))
             .map_err(|e| run(e.to_string()))?;
         let out = self.session.run(ort::inputs![self.input_name.as_str() => t]).map_err(|e| run(e.to_string()))?;
         let (shape, data) =
             out[0].try_extract_tensor::<f32>().map_err(|e| run(format!("first output is not a float tensor: {e}")))?;
-        let shape: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
+        let mut dims = [0usize; 3];
+        for (d, &s) in dims.iter_mut().zip(shape.iter()) {
+            *d = s.max(0) as usize;
+        }
         if data.len() == self.raw.len() {
             self.raw.copy_from_slice(data);
         }
-        Ok(shape)
+        Ok((dims, shape.len()))
     }
 
     /// Detects in one frame's planes. The returned slice lives until the next call.
@@ -194,11 +202,11 @@ impl Detector {
         };
         self.pre.fuse(self.weights, gray);
         let t2 = Instant::now();
-        let shape = self.run_raw()?;
-        if shape.iter().product::<usize>() != self.layout.len() {
+        let (dims, rank) = self.run_raw()?;
+        if rank != 3 || dims.iter().product::<usize>() != self.layout.len() {
             return Err(DetectError::Run {
                 what: "detector",
-                detail: format!("output shape changed to {shape:?} (expected {:?})", self.layout),
+                detail: format!("output shape changed to {dims:?} (rank {rank}; expected {:?})", self.layout),
             });
         }
         let t3 = Instant::now();
