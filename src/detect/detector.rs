@@ -155,7 +155,9 @@ impl Detector {
         let anchors = (w / 8) * (h / 8) + (w / 16) * (h / 16) + (w / 32) * (h / 32);
         let nc = self.names.len();
         if rank != 3 {
-            return Err(not_yolo(format!("output has rank {rank}, expected 3")));
+            return Err(not_yolo(format!(
+                "output shape of rank {rank}: expected [1, 4 + {nc}, {anchors}] (raw) or [1, K, 6] (nms=True)"
+            )));
         }
         match *shape {
             [1, c, n] if n == anchors && c == 4 + nc => Ok(OutputLayout::Raw { classes: nc, anchors }),
