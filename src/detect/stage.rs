@@ -8,6 +8,19 @@
 //! Frames are copied into one of two preallocated full-resolution slots
 //! (memcpy, ≈ 1 ms for 1224×1024×2 floats); the slots circulate between the
 //! caller and the worker, so nothing is allocated per frame.
+//!
+//! Wiring into the daemon (not done yet):
+//! 1. At start: `DetectorState::from_config(&cfg.detector, 1224, 1024)`; it
+//!    never fails (off = depth-only, already logged); keep it next to the
+//!    pipeline and put `health_line()` into the health message.
+//! 2. In the polar stage, after the pol_left products: `state.stage()?.offer(
+//!    seq, &PlaneInput::Polar { width, height, intensity, dop, max_code })`
+//!    (`max_code` from `polar::raw::max_code(pixel_format)`); never blocks.
+//! 3. In the depth stage: `latest()` gives the class and the ROI;
+//!    `roi::pol_roi_to_tof` turns the ROI into the `PixelRoi` of
+//!    `CloudBuilder::build`; Algorithm 1 is `depth::fuse_algorithm1(front,
+//!    back, depth_verdict)` with `front` the previous distinct `frame_seq`'s
+//!    verdict and `back` the latest.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
