@@ -181,6 +181,13 @@ def main():
     onnx_path = Path(model.export(format="onnx", imgsz=args.imgsz, opset=17, simplify=False, dynamic=False))
     out = args.models / f"{args.name}.onnx"
     shutil.copy(onnx_path, out)
+    # ultralytics writes the dataset's path into the description: no machine paths in a shipped model.
+    import onnx
+    m = onnx.load(str(out))
+    for e in m.metadata_props:
+        if e.key == "description":
+            e.value = "Ultralytics YOLO11n model trained on synthetic stairsense scenes (training/make_dataset.py)"
+    onnx.save(m, str(out))
     val = YOLO(str(out), task="detect").val(data=str(args.data / "data.yaml"), split="test", imgsz=args.imgsz,
                                               batch=1, device="cpu", plots=False, verbose=False,
                                               project=str(run_dir), name="test-eval", exist_ok=True)
