@@ -4,6 +4,7 @@ pub mod config;
 pub mod daemon;
 pub mod depth;
 pub mod depth_eval;
+pub mod detect;
 pub mod devices;
 pub mod inspect;
 pub mod ipc;
