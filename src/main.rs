@@ -515,6 +515,7 @@ fn pipeline_options(cfg: &Config) -> PipelineOptions {
         polar_threads: p.polar_threads,
         health_period: std::time::Duration::from_secs_f64(1.0 / cfg.publish.health_hz),
         depth: cfg.depth.options(),
+        detector: cfg.detector.clone(),
         ..PipelineOptions::default()
     }
 }

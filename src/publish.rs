@@ -133,6 +133,7 @@ impl OutputSink for IpcOutputSink {
             Some(e) if h.last_error_str() != e.as_str() => h.set_last_error(e, now),
             _ => {}
         }
+        h.detector = s.detector;
         self.last_health_ns = now;
         self.pubs.publish_health(h).map(|_| ()).map_err(sink_err("health"))
     }

@@ -176,3 +176,44 @@ fn eval_detect_scores_algorithm_1_on_dumps() {
     // Algorithm 1: front and back agree on stairs → the detector's verdict, whatever the depth says.
     assert!(frames.iter().all(|f| f["combined"] == "upstairs"));
 }
+
+/// The daemon's pipeline with the default model: the detector runs beside
+/// the depth stage (replay verdicts as usual); without its runtime the
+/// replay still runs, depth-only, and says so.
+#[test]
+fn the_pipeline_runs_with_the_detector_and_depth_only_without_its_runtime() {
+    let cfg = tmp("detector.toml");
+    let model = repo("models/stairs-yolo11n-320.onnx");
+    let fusion = repo("models/fusion-mlp.onnx");
+    let replay = |runtime: Option<&std::path::Path>| {
+        let mut text = format!(
+            "[detector]\nmodel = \"{}\"\nfusion_model = \"{}\"\nevery_n_frames = 1\n",
+            model.display(),
+            fusion.display()
+        );
+        if let Some(r) = runtime {
+            text.push_str(&format!("runtime_library = \"{}\"\n", r.display()));
+        } else {
+            text.push_str("runtime_library = \"/nonexistent/libonnxruntime.so\"\n");
+        }
+        std::fs::write(&cfg, text).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_stairsense"))
+            .env_remove("ORT_DYLIB_PATH")
+            .args(["replay", "--fast", "--no-publish", "--loop", "--max-frames", "35", "--config"])
+            .arg(&cfg)
+            .arg(repo("hw-mocks/dumps/upstairs.mcap"))
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        (String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (text, log) = replay(None);
+    assert!(text.contains("detector off") && text.contains("depth-only"), "{text}");
+    assert!(log.contains("detector off"), "{log}");
+    assert!(text.contains("against the truth (upstairs)"), "{text}");
+    let Some(lib) = ort() else { return };
+    let (text, log) = replay(Some(&lib));
+    assert!(log.contains("detector on"), "{log}");
+    assert!(!text.contains("detector off"), "{text}");
+    assert!(text.contains("stairs verdict (stable, per frame)"), "{text}");
+}

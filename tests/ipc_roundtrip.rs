@@ -445,7 +445,19 @@ fn python_mirrors_match_rust_layout() {
     check!(
         HealthMsg,
         TYPE_NAME_HEALTH_MSG,
-        [version, stage_count, seq, uptime_ns, publish_ns, last_error_ns, sensors, stages, last_error]
+        [
+            version,
+            stage_count,
+            seq,
+            uptime_ns,
+            publish_ns,
+            last_error_ns,
+            sensors,
+            stages,
+            last_error,
+            detector,
+            _reserved1
+        ]
     );
 }
 

@@ -171,6 +171,8 @@ class HealthMsg(ctypes.Structure):
         ("sensors", SensorHealth * MAX_SENSORS),
         ("stages", StageHealth * MAX_STAGES),
         ("last_error", ctypes.c_char * 128),
+        ("detector", ctypes.c_uint32),
+        ("_reserved1", ctypes.c_uint32),
     ]
 
     @staticmethod
@@ -318,6 +320,7 @@ def handle_health(sample, track, args, out):
         "service": "health", "seq": m.seq, "publish_ns": m.publish_ns, "receive_ns": recv_ns,
         "latency_us": (recv_ns - m.publish_ns) / 1e3, "gap": missing, "uptime_ns": m.uptime_ns,
         "sensors": sensors, "stages": stages, "last_error": m.last_error.decode("utf-8", "replace"),
+        "detector": ["off", "on", "failed"][m.detector] if m.detector < 3 else "invalid",
         "errors": errors,
     }, args, out)
     return not errors

@@ -99,6 +99,10 @@ typedef struct stairsense_polar_header {
 #define STAIRSENSE_STEP_FLAG_RISER_MEASURED (1u << 2)
 #define STAIRSENSE_STEP_FLAG_FOOT_VALID (1u << 3)
 
+#define STAIRSENSE_DETECTOR_OFF 0u
+#define STAIRSENSE_DETECTOR_ON 1u
+#define STAIRSENSE_DETECTOR_FAILED 2u
+
 #define STAIRSENSE_REASON_NONE 0
 #define STAIRSENSE_REASON_NO_DEPTH 1
 #define STAIRSENSE_REASON_NO_SURFACES 2
@@ -191,6 +195,8 @@ typedef struct stairsense_health_msg {
     stairsense_sensor_health_t sensors[STAIRSENSE_MAX_SENSORS];
     stairsense_stage_health_t stages[STAIRSENSE_MAX_STAGES];
     char last_error[STAIRSENSE_LAST_ERROR_LEN]; /* UTF-8, NUL-padded */
+    uint32_t detector;       /* STAIRSENSE_DETECTOR_*: off means depth-only */
+    uint32_t _reserved1;
 } stairsense_health_msg_t;
 
 /* ------------------------------------------------------------ layout contract */
@@ -270,7 +276,7 @@ STAIRSENSE_CHECK_OFFSET(stairsense_stage_health_t, _reserved0, 28);
 STAIRSENSE_CHECK_OFFSET(stairsense_stage_health_t, frames, 32);
 STAIRSENSE_CHECK_OFFSET(stairsense_stage_health_t, drops, 40);
 
-STAIRSENSE_CHECK_SIZE(stairsense_health_msg_t, 744, 8);
+STAIRSENSE_CHECK_SIZE(stairsense_health_msg_t, 752, 8);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, version, 0);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, stage_count, 4);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, seq, 8);
@@ -280,6 +286,8 @@ STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, last_error_ns, 32);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, sensors, 40);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, stages, 232);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, last_error, 616);
+STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, detector, 744);
+STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, _reserved1, 748);
 
 #ifdef __cplusplus
 } /* extern "C" */
@@ -298,7 +306,7 @@ struct HealthMsg : stairsense_health_msg_t {
 };
 static_assert(sizeof(PolarHeader) == 120, "PolarHeader");
 static_assert(sizeof(StairsMsg) == 888, "StairsMsg");
-static_assert(sizeof(HealthMsg) == 744, "HealthMsg");
+static_assert(sizeof(HealthMsg) == 752, "HealthMsg");
 } /* namespace stairsense */
 #endif
 

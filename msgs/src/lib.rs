@@ -484,7 +484,20 @@ pub struct HealthMsg {
     pub stages: [StageHealth; MAX_STAGES],
     /// The last error message, UTF-8, NUL-padded, truncated to 128 bytes.
     pub last_error: [u8; LAST_ERROR_LEN],
+    /// One of `DETECTOR_*`: whether the learned detector runs (off means
+    /// the verdict is depth-only).
+    pub detector: u32,
+    /// Always 0.
+    pub _reserved1: u32,
 }
+
+/// [`HealthMsg::detector`]: no detector configured: depth-only.
+pub const DETECTOR_OFF: u32 = 0;
+/// The detector runs and feeds Algorithm 1 and the depth ROI.
+pub const DETECTOR_ON: u32 = 1;
+/// A detector is configured but its runtime or model failed to load (or its
+/// thread stopped): depth-only; the reason is in `last_error` and the log.
+pub const DETECTOR_FAILED: u32 = 2;
 
 impl HealthMsg {
     pub const ZERO: HealthMsg = HealthMsg {
@@ -507,6 +520,8 @@ impl HealthMsg {
         }; MAX_SENSORS],
         stages: [StageHealth::ZERO; MAX_STAGES],
         last_error: [0; LAST_ERROR_LEN],
+        detector: DETECTOR_OFF,
+        _reserved1: 0,
     };
 
     /// Sets `last_error` (truncated at a char boundary) and `last_error_ns`.
@@ -555,7 +570,7 @@ pub mod layout {
     pub const STAIRS_MSG_SIZE: usize = 888;
     pub const SENSOR_HEALTH_SIZE: usize = 48;
     pub const STAGE_HEALTH_SIZE: usize = 48;
-    pub const HEALTH_MSG_SIZE: usize = 744;
+    pub const HEALTH_MSG_SIZE: usize = 752;
 }
 
 const _: () = {

@@ -142,7 +142,19 @@ fn header_matches_rust_layout() {
         seen,
         "stairsense_health_msg_t",
         HealthMsg,
-        [version, stage_count, seq, uptime_ns, publish_ns, last_error_ns, sensors, stages, last_error,]
+        [
+            version,
+            stage_count,
+            seq,
+            uptime_ns,
+            publish_ns,
+            last_error_ns,
+            sensors,
+            stages,
+            last_error,
+            detector,
+            _reserved1,
+        ]
     );
     assert_eq!(seen.len(), st.offsets.len(), "every offset the header states is checked");
     assert_eq!(st.sizes.len(), 6);

@@ -10,8 +10,9 @@
 
 use stairsense_drivers::{CameraModel, Transform};
 
-use super::cloud::{CloudError, CloudStats, DepthSample};
+use super::cloud::{CloudError, CloudStats, DepthSample, PixelRoi};
 use super::model::{ModelFitter, ModelOptions, ModelReject, StairModel};
+use super::verdict::fuse_algorithm1;
 use super::V3;
 use super::{
     eq3_verdict, estimate_up, Cloud, CloudBuilder, CloudOptions, Eq3Thresholds, Level, LevelFinder, LevelOptions,
@@ -74,6 +75,9 @@ pub struct DepthResult {
     /// "unknown"), and for how many frames it has held.
     pub stable: Option<Verdict>,
     pub stable_frames: u32,
+    /// Algorithm 1's verdict (the detector's front and back frames with the
+    /// point cloud's); equals `verdict` without a detector.
+    pub fused: Verdict,
     /// Whether `stable` is held through a frame that lost sight of the
     /// stairs right in front (their first edge passed below the view).
     pub held: bool,
@@ -114,6 +118,7 @@ impl DepthResult {
             model: None,
             stable: None,
             stable_frames: 0,
+            fused: Verdict::None,
             held: false,
             timings: DepthTimings::default(),
         }
@@ -139,6 +144,7 @@ impl DepthResult {
             model: None,
             stable: None,
             stable_frames: 0,
+            fused: Verdict::None,
             held: false,
             timings: DepthTimings::default(),
         }
@@ -212,6 +218,10 @@ pub struct DepthAnalyzer {
     last_edge: Option<(f32, u32)>,
     /// A model buffer kept for the next frame.
     spare: Option<StairModel>,
+    /// The detector's ROI for the next frames (TOF pixels), if any.
+    roi: Option<PixelRoi>,
+    /// The detector's front and back verdicts for Algorithm 1, if it runs.
+    detection: Option<(Verdict, Verdict)>,
     opts: DepthOptions,
 }
 
@@ -240,6 +250,8 @@ impl DepthAnalyzer {
             stable_frames: 0,
             last_edge: None,
             spare: Some(StairModel::empty()),
+            roi: None,
+            detection: None,
             opts,
         }
     }
@@ -257,6 +269,18 @@ impl DepthAnalyzer {
     /// The cloud of the last frame.
     pub fn cloud(&self) -> &Cloud {
         &self.cloud
+    }
+
+    /// Restricts the next frames to the detector's ROI (None: the whole frame).
+    pub fn set_roi(&mut self, roi: Option<PixelRoi>) {
+        self.roi = roi;
+    }
+
+    /// The detector's front and back frame verdicts: the stability filter
+    /// then takes Algorithm 1's fusion of them with the point-cloud verdict
+    /// (None: depth-only).
+    pub fn set_detection(&mut self, front_back: Option<(Verdict, Verdict)>) {
+        self.detection = front_back;
     }
 
     /// Forgets the floor track and the verdict history (a new recording).
@@ -291,8 +315,16 @@ impl DepthAnalyzer {
             NoStairs::NoEdges | NoStairs::SingleLevel | NoStairs::FloorOutOfView | NoStairs::NoFloor
         );
         let near = self.last_edge.is_some_and(|(d, age)| d <= st.hold_mm && age < st.hold_frames);
-        r.held = r.verdict == Verdict::None && before != Verdict::None && lost_sight && near;
-        let input = if r.held { before } else { r.verdict };
+        r.held = r.verdict == Verdict::None
+            && self.detection.is_none_or(|(_, back)| back == Verdict::None)
+            && before != Verdict::None
+            && lost_sight
+            && near;
+        r.fused = match self.detection {
+            Some((front, back)) => fuse_algorithm1(front, back, r.verdict),
+            None => r.verdict,
+        };
+        let input = if r.held { before } else { r.fused };
         let v = self.stable.push(input);
         r.stable = self.stable.settled().then_some(v);
         self.stable_frames = if v == before { self.stable_frames + 1 } else { 1 };
@@ -317,7 +349,7 @@ impl DepthAnalyzer {
                 us
             }
         };
-        let cloud = self.builder.build(depth_mm, &o.cloud, None, &mut self.cloud)?;
+        let cloud = self.builder.build(depth_mm, &o.cloud, self.roi, &mut self.cloud)?;
         let d = self.decimate();
         decimate_into(&self.cloud, d, &mut self.grid);
         r.cloud = cloud;

@@ -22,8 +22,11 @@ use serde::Serialize;
 use stairsense_drivers::{Frame, FrameMeta, FrameSource, Rig, SourceError, SourceState, StreamId};
 use stairsense_msgs::StairsMsg;
 
+use crate::config::DetectorConfig;
 use crate::depth::message::fill_stairs;
-use crate::depth::{DepthAnalyzer, DepthOptions, DepthResult};
+use crate::depth::{DepthAnalyzer, DepthOptions, DepthResult, Verdict};
+use crate::detect::fusion::PlaneInput;
+use crate::detect::stage::{DetectorState, LatestDetection};
 
 use crate::polar::{Method, PolarConfig, PolarPipeline, Products, RawView, MASK_DARK, MASK_SATURATED};
 use pairing::{Pair, Pairer, PairingStats};
@@ -48,6 +51,9 @@ pub struct PipelineOptions {
     /// (without it stairs stay "unknown").
     pub rig: Option<Rig>,
     pub depth: DepthOptions,
+    /// `[detector]`: without a model (or when it fails to load) the verdict
+    /// is depth-only, said in health and the log.
+    pub detector: DetectorConfig,
 }
 
 impl Default for PipelineOptions {
@@ -63,6 +69,7 @@ impl Default for PipelineOptions {
             keep_records: false,
             rig: None,
             depth: DepthOptions::default(),
+            detector: DetectorConfig::default(),
         }
     }
 }
@@ -140,6 +147,8 @@ pub struct HealthSnapshot {
     pub stages: Vec<(Stage, LatencySummary)>,
     pub published: u64,
     pub last_error: Option<String>,
+    /// `stairsense_msgs::DETECTOR_*`.
+    pub detector: u32,
 }
 
 /// Counters the threads share, lock-free except the rare last error.
@@ -154,6 +163,7 @@ struct Shared {
     unpaired_tof: AtomicU64,
     published: AtomicU64,
     last_error: Mutex<Option<String>>,
+    detector: AtomicU64,
     started_ns: u64,
 }
 
@@ -285,6 +295,7 @@ impl Pipeline {
             unpaired_tof: AtomicU64::new(0),
             published: AtomicU64::new(0),
             last_error: Mutex::new(None),
+            detector: AtomicU64::new(stairsense_msgs::DETECTOR_OFF as u64),
             started_ns: monotonic_ns(),
         });
         let edge_cap = opts.edge_depth.max(1) * 4;
@@ -293,6 +304,18 @@ impl Pipeline {
         let (depth_tx, depth_rx) = bounded::<(FrameRecord, Option<Frame>)>(opts.stage_depth.max(1));
         let (out_tx, out_rx) = bounded::<FrameRecord>(opts.stage_depth.max(1));
 
+        // The products are the superpixel images: half the sensor in each direction.
+        let (pw, ph) =
+            opts.rig.as_ref().map_or((1224, 1024), |r| (r.pol_left.width as usize, r.pol_left.height as usize));
+        let detector = Arc::new(DetectorState::from_config(&opts.detector, pw, ph));
+        match &*detector {
+            DetectorState::On(_) => shared.detector.store(stairsense_msgs::DETECTOR_ON as u64, Ordering::Relaxed),
+            DetectorState::Off { reason } if opts.detector.model.is_some() => {
+                shared.detector.store(stairsense_msgs::DETECTOR_FAILED as u64, Ordering::Relaxed);
+                shared.error(format!("detector off: {reason} (depth-only)"));
+            }
+            DetectorState::Off { .. } => {}
+        }
         let latencies = StageLatencies::new()?;
         let mut acquisition = Vec::new();
         for (i, mut src) in sources.into_iter().enumerate() {
@@ -311,12 +334,12 @@ impl Pipeline {
             stages.push(spawn("pairing", move || pair_stage(&edge_rx, &polar_tx, &sh, tol, wait))?);
         }
         {
-            let (sh, threads) = (shared.clone(), opts.polar_threads);
-            stages.push(spawn("polar", move || polar_stage(&polar_rx, &depth_tx, &sh, threads, polar_sink))?);
+            let (sh, threads, det) = (shared.clone(), opts.polar_threads, detector.clone());
+            stages.push(spawn("polar", move || polar_stage(&polar_rx, &depth_tx, &sh, threads, polar_sink, &det))?);
         }
         {
-            let (sh, rig, depth) = (shared.clone(), opts.rig.clone(), opts.depth);
-            stages.push(spawn("depth", move || depth_stage(&depth_rx, &out_tx, &sh, rig, depth))?);
+            let (sh, rig, depth, det) = (shared.clone(), opts.rig.clone(), opts.depth, detector.clone());
+            stages.push(spawn("depth", move || depth_stage(&depth_rx, &out_tx, &sh, rig, depth, &det))?);
         }
         let sh = shared.clone();
         let output = spawn("publish", move || output_stage(&out_rx, &sh, latencies, &opts, output_sink))?;
@@ -493,6 +516,7 @@ fn polar_stage(
     sh: &Shared,
     threads: usize,
     sink: PolarSinkFactory,
+    detector: &DetectorState,
 ) {
     let mut sink = match sink() {
         Ok(s) => s,
@@ -567,6 +591,19 @@ fn polar_stage(
                 record.mean_dop = if n > 0 { (sum / n as f64) as f32 } else { 0.0 };
                 record.valid_fraction = n as f32 / products.dop.len().max(1) as f32;
                 record.times.polar_end_ns = monotonic_ns();
+                // The detector takes the frame when due and free; never blocks.
+                if let (Some(stage), StreamId::PolLeft) = (detector.stage(), meta.stream) {
+                    stage.offer(
+                        meta.seq,
+                        &PlaneInput::Polar {
+                            width: products.width,
+                            height: products.height,
+                            intensity: &products.intensity,
+                            dop: &products.dop,
+                            max_code: crate::polar::raw::max_code(meta.pixel_format) as f32,
+                        },
+                    );
+                }
                 if let Err(e) = sink.publish(&meta, &record.times, products) {
                     if !warned_sink {
                         tracing::warn!(error = %e, "publishing polar products failed (warning once)");
@@ -615,6 +652,7 @@ impl HealthSnapshot {
             stages: Vec::new(),
             published: 0,
             last_error: None,
+            detector: stairsense_msgs::DETECTOR_OFF,
         }
     }
 }
@@ -661,6 +699,7 @@ fn fill_snapshot(h: &mut HealthSnapshot, sh: &Shared, latencies: &StageLatencies
         *summary = latencies.summary(*stage);
     }
     h.published = load(&sh.published);
+    h.detector = load(&sh.detector) as u32;
     if let Ok(g) = sh.last_error.lock() {
         match (&mut h.last_error, g.as_ref()) {
             (Some(dst), Some(src)) => dst.clone_from(src),
@@ -677,6 +716,7 @@ fn depth_stage(
     sh: &Shared,
     rig: Option<Rig>,
     opts: DepthOptions,
+    detector: &DetectorState,
 ) {
     let mut analyzer = rig.as_ref().map(|r| DepthAnalyzer::new(&r.tof, &r.pol_from_tof, opts));
     let foot = rig.as_ref().and_then(|r| r.foot_from_pol);
@@ -686,12 +726,29 @@ fn depth_stage(
     let mut last = StairsMsg { reason: stairsense_msgs::REASON_NO_TOF, ..StairsMsg::ZERO };
     let mut last_tof: Option<u64> = None;
     let mut warned = false;
+    // Algorithm 1's front and back detector frames (distinct results).
+    let mut front_back: Option<(Verdict, LatestDetection)> = None;
     if analyzer.is_none() {
         tracing::warn!("no rig: the depth stage is off and stairs stay unknown");
     }
     while let Ok((mut record, tof)) = rx.recv() {
         record.times.depth_start_ns = monotonic_ns();
-        if let (Some(a), Some(f)) = (analyzer.as_mut(), tof.as_ref()) {
+        if let (Some(a), Some(f), Some(rig)) = (analyzer.as_mut(), tof.as_ref(), rig.as_ref()) {
+            // The detector's latest: its ROI (widened to the image bottom,
+            // where the floor in front of the stairs is) and its class.
+            let latest = detector.stage().and_then(|s| s.latest());
+            if let Some(d) = latest {
+                front_back = match front_back {
+                    Some((_, back)) if back.frame_seq != d.frame_seq => Some((back.verdict, d)),
+                    Some(fb) => Some(fb),
+                    None => Some((d.verdict, d)),
+                };
+            }
+            let roi = latest.and_then(|d| d.roi_px).and_then(|r| {
+                crate::detect::roi::pol_roi_to_tof(r, &rig.pol_left, rig.pol_left.width as usize, &rig.tof, 0.1)
+            });
+            a.set_roi(roi.map(|r| crate::depth::cloud::PixelRoi { row1: rig.tof.height, ..r }));
+            a.set_detection(front_back.map(|(front, back)| (front, back.verdict)));
             depth.clear();
             depth.extend(f.data().chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])));
             match a.analyse_into(&depth, &mut result) {
