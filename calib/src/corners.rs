@@ -613,6 +613,155 @@ fn refine(g: &Gradients, p0: V2, half: usize) -> Option<V2> {
     (norm(sub(p, p0)) <= hw.max(1.5)).then_some(p)
 }
 
+/// Sub-pixel corner by fitting an X-junction model to the raw pixels:
+/// `b + a·tanh(d₁/s₁)·tanh(d₂/s₂)`, where d₁, d₂ are the signed distances to
+/// the two edge lines through the corner (angles θ₁, θ₂) and s₁, s₂ their
+/// blur, Gauss-weighted over a window inside the four squares
+/// (Levenberg–Marquardt, analytic Jacobian). Gradient-based estimators
+/// (Förstner, cornerSubPix) lock towards the pixel grid by up to ~0.15 px when
+/// the edges are only 1–2 px wide and the squares under ~10 px, whatever the
+/// blur kernel; a model of the junction sampled at the pixel centres has no
+/// such preference (the profile's shape is symmetric about each edge).
+/// `None` when the fit fails or wanders from `p0`; the caller keeps `p0`.
+fn fit_junction(img: &ImageView<'_>, p0: V2, u: V2, v: V2, spacing: f64) -> Option<V2> {
+    let r = ((0.5 * spacing).floor() as i64).clamp(2, 8);
+    let (cx, cy) = (p0[0].round() as i64, p0[1].round() as i64);
+    if cx - r < 0 || cy - r < 0 || cx + r >= img.width as i64 || cy + r >= img.height as i64 {
+        return None;
+    }
+    let sw = 2.0 * (0.75 * r as f64).powi(2);
+    let mut samples = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+    for y in cy - r..=cy + r {
+        for x in cx - r..=cx + r {
+            let (qx, qy) = (x as f64, y as f64);
+            let d2 = (qx - p0[0]).powi(2) + (qy - p0[1]).powi(2);
+            samples.push((qx, qy, img.at(x as usize, y as usize) as f64, (-d2 / sw).exp()));
+        }
+    }
+    // Parameters: px, py, θ₁, θ₂, s₁, s₂, a, b.
+    let model = |k: &[f64; 8], qx: f64, qy: f64| -> (f64, [f64; 8]) {
+        let (dx, dy) = (qx - k[0], qy - k[1]);
+        let (s1, c1) = k[2].sin_cos();
+        let (s2, c2) = k[3].sin_cos();
+        let e1 = -s1 * dx + c1 * dy;
+        let e2 = -s2 * dx + c2 * dy;
+        let t1 = (e1 / k[4]).tanh();
+        let t2 = (e2 / k[5]).tanh();
+        let g1 = (1.0 - t1 * t1) / k[4];
+        let g2 = (1.0 - t2 * t2) / k[5];
+        let a = k[6];
+        let m = k[7] + a * t1 * t2;
+        let jac = [
+            a * (g1 * s1 * t2 + t1 * g2 * s2),
+            a * (-g1 * c1 * t2 - t1 * g2 * c2),
+            a * g1 * (-c1 * dx - s1 * dy) * t2,
+            a * t1 * g2 * (-c2 * dx - s2 * dy),
+            -a * g1 * e1 / k[4] * t2,
+            -a * t1 * g2 * e2 / k[5],
+            t1 * t2,
+            1.0,
+        ];
+        (m, jac)
+    };
+    // Edge line along u has its normal ⟂ u: θ₁ is u's angle, θ₂ is v's.
+    let mut k = [p0[0], p0[1], u[1].atan2(u[0]), v[1].atan2(v[0]), 0.8, 0.8, 0.0, 0.0];
+    // a, b by linear least squares at the starting geometry.
+    {
+        let (mut stt, mut st, mut s1, mut sti, mut si) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for &(qx, qy, val, w) in &samples {
+            let mut kk = k;
+            kk[6] = 1.0;
+            let t = model(&kk, qx, qy).0;
+            stt += w * t * t;
+            st += w * t;
+            s1 += w;
+            sti += w * t * val;
+            si += w * val;
+        }
+        let det = stt * s1 - st * st;
+        if det.abs() < 1e-12 {
+            return None;
+        }
+        k[6] = (sti * s1 - st * si) / det;
+        k[7] = (stt * si - st * sti) / det;
+    }
+    // The optical image integrated over each pixel's area (4 × 4 points).
+    let model = |k: &[f64; 8], qx: f64, qy: f64| -> (f64, [f64; 8]) {
+        let (mut m, mut jac) = (0.0, [0.0; 8]);
+        for oy in SUB_OFFSETS {
+            for ox in SUB_OFFSETS {
+                let (mi, ji) = model(k, qx + ox, qy + oy);
+                m += mi;
+                for (a, b) in jac.iter_mut().zip(ji) {
+                    *a += b;
+                }
+            }
+        }
+        let n = (SUB_OFFSETS.len() * SUB_OFFSETS.len()) as f64;
+        (m / n, jac.map(|v| v / n))
+    };
+    let cost =
+        |k: &[f64; 8]| samples.iter().map(|&(qx, qy, val, w)| w * (model(k, qx, qy).0 - val).powi(2)).sum::<f64>();
+    let mut c = cost(&k);
+    let mut lambda = 1e-3;
+    for _ in 0..60 {
+        let mut jtj = nalgebra::SMatrix::<f64, 8, 8>::zeros();
+        let mut jtr = nalgebra::SVector::<f64, 8>::zeros();
+        for &(qx, qy, val, w) in &samples {
+            let (m, jac) = model(&k, qx, qy);
+            let jv = nalgebra::SVector::<f64, 8>::from_column_slice(&jac);
+            jtj += w * jv * jv.transpose();
+            jtr += w * (m - val) * jv;
+        }
+        let mut improved = false;
+        for _ in 0..10 {
+            let mut a = jtj;
+            for d in 0..8 {
+                a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
+            }
+            let Some(step) = a.cholesky().map(|ch| ch.solve(&jtr)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let mut nk = k;
+            for (d, v) in nk.iter_mut().enumerate() {
+                *v -= step[d];
+            }
+            if nk[4] <= 0.05 || nk[5] <= 0.05 {
+                lambda *= 10.0;
+                continue;
+            }
+            let nc = cost(&nk);
+            if nc < c {
+                let small_step = step[0].abs().max(step[1].abs()) < 1e-5;
+                k = nk;
+                c = nc;
+                lambda = (lambda * 0.3).max(1e-9);
+                improved = true;
+                if small_step {
+                    return accept(&k, p0);
+                }
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    accept(&k, p0)
+}
+
+/// Sub-pixel sample offsets of the pixel-area integration in [`fit_junction`].
+const SUB_OFFSETS: [f64; 4] = [-0.375, -0.125, 0.125, 0.375];
+
+/// The fitted corner, when the fit stayed near the start with a sane blur.
+fn accept(k: &[f64; 8], p0: V2) -> Option<V2> {
+    let p = [k[0], k[1]];
+    let blur_ok = (0.1..=4.0).contains(&k[4]) && (0.1..=4.0).contains(&k[5]);
+    (blur_ok && norm(sub(p, p0)) <= 1.0 && p.iter().all(|v| v.is_finite())).then_some(p)
+}
+
 /// Removes corners that sit off the lattice of their neighbours (a spurious
 /// saddle taken for a corner): the largest deviation from the neighbours'
 /// prediction (central where both exist, else from the next two) first,
@@ -666,13 +815,17 @@ fn refine_all(
         s.sort_by(f64::total_cmp);
         s.get(s.len() / 2).copied().unwrap_or(0.0)
     };
-    let g = gradients(if median >= SMOOTH_REFINE_MIN_PX { smooth } else { raw });
+    let small = median < SMOOTH_REFINE_MIN_PX;
+    let g = gradients(if small { raw } else { smooth });
     let mut corners: Vec<Corner> = nodes
         .into_iter()
         .filter_map(|(i, j, n)| {
             let spacing = spacing_of(&n);
             let half = ((0.35 * spacing).floor() as usize).clamp(2, 10);
-            refine(&g, n.pos, half).map(|px| Corner { i, j, px })
+            let p = refine(&g, n.pos, half)?;
+            // Small squares: the junction model fit, which does not lock to the pixel grid.
+            let px = if small { fit_junction(raw, p, n.u, n.v, spacing).unwrap_or(p) } else { p };
+            Some(Corner { i, j, px })
         })
         .collect();
     corners.sort_by_key(|c| board.index(c.i, c.j));

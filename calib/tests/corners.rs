@@ -87,6 +87,62 @@ fn a_tilted_board_is_found_whole_and_sub_pixel() {
     assert!(rms < 0.15, "rms {rms} px");
 }
 
+/// Like `render`, but each pixel integrates a 1.5 px box (pixel area and
+/// optics, as the synth renders the TOF), without noise.
+fn render_blurred(w: usize, h: usize, hm: &Matrix3<f64>) -> Vec<f32> {
+    let inv = hm.try_inverse().unwrap();
+    let n = 6;
+    let mut img = vec![0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let mut acc = 0.0;
+            for sy in 0..n {
+                for sx in 0..n {
+                    let px = x as f64 + 1.5 * ((sx as f64 + 0.5) / n as f64 - 0.5);
+                    let py = y as f64 + 1.5 * ((sy as f64 + 0.5) / n as f64 - 0.5);
+                    let b = inv * Vector3::new(px, py, 1.0);
+                    acc += albedo(b.x / b.z, b.y / b.z);
+                }
+            }
+            img[y * w + x] = 200.0 * acc / (n * n) as f32;
+        }
+    }
+    img
+}
+
+/// Squares of about 7 px with their edges 20–30° off the pixel grid (the TOF's
+/// view of the board): gradient-based refinement locks towards the pixel grid
+/// here (measured: 0.082 px rms with the Förstner step alone, 0.014 px with
+/// the junction model fit).
+#[test]
+fn small_squares_off_the_pixel_grid_are_not_pixel_locked() {
+    let (w, h) = (640, 480);
+    let hm = camera_homography(456.0, [320.0, 240.0], 0.25, -0.2, [-50.0, -40.0, 650.0]);
+    let hm = Matrix3::new(0.906, -0.423, 0.0, 0.423, 0.906, 0.0, 0.0, 0.0, 1.0) * hm;
+    let c = hm * Vector3::new(60.0, 40.0, 1.0);
+    let shift = Matrix3::new(1.0, 0.0, 320.0 - c.x / c.z, 0.0, 1.0, 240.0 - c.y / c.z, 0.0, 0.0, 1.0);
+    let hm = shift * hm;
+    let img = render_blurred(w, h, &hm);
+    let d = detect_board(&ImageView { width: w, height: h, data: &img }, &BOARD, &CornerConfig::default()).unwrap();
+    assert!(d.complete, "{} corners", d.corners.len());
+    let sq: f64 = d
+        .corners
+        .iter()
+        .map(|c| {
+            let t = truth(&hm, c.i, c.j);
+            (c.px[0] - t[0]).powi(2) + (c.px[1] - t[1]).powi(2)
+        })
+        .sum();
+    let rms = (sq / d.corners.len() as f64).sqrt();
+    let spacing = {
+        let (a, b) = (truth(&hm, 5, 4), truth(&hm, 6, 4));
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    };
+    eprintln!("spacing {spacing:.2} px, rms {rms:.4} px");
+    assert!(spacing < 9.0, "squares of {spacing} px");
+    assert!(rms < 0.04, "rms {rms} px");
+}
+
 #[test]
 fn a_partial_view_is_labelled_right_or_rejected() {
     let (w, h) = (640, 480);
