@@ -1,5 +1,6 @@
-//! `stairsense calibrate` end to end: a synthetic checkerboard run (seed 3,
-//! never used for tuning: the detector and optimisers were tuned on seed 1)
+//! `stairsense calibrate` end to end: a synthetic checkerboard run (seed 3;
+//! the detector and optimisers were tuned on seed 1, the corner junction fit
+//! checked on seeds 1 and 3; seed 5 is the held-out acceptance run)
 //! → rig.toml the daemon loads, accuracy against the synth truth, the same
 //! seed giving the same rig, and the bad inputs.
 
@@ -64,11 +65,14 @@ fn twenty_views_give_the_rig_within_the_acceptance_bounds() {
     let rig = stairsense::sources::recording_rig(&cfg, None).unwrap();
     let truth = stairsense_drivers::dump::DumpReader::open(&dump).unwrap().info().rig.clone().unwrap();
 
-    // The bounds this seed meets (the rest: `acceptance_rotation_and_tof_intrinsics`).
+    // The acceptance bounds (seed 3 was used to develop the corner junction
+    // fit; the held-out check is `acceptance_on_a_held_out_seed`).
     assert_eq!((rig.pol_left.width, rig.pol_left.height), (truth.pol_left.width, truth.pol_left.height));
     assert_eq!((rig.tof.width, rig.tof.height), (truth.tof.width, truth.tof.height));
     check_intrinsics("pol", &rig.pol_left, &truth.pol_left);
+    check_intrinsics("tof", &rig.tof, &truth.tof);
     let (e, t) = poses(&rig, &truth);
+    assert!(e.rotation_error_deg(&t) <= 0.05, "rotation off by {:.4} deg", e.rotation_error_deg(&t));
     assert!(e.translation_error_mm(&t) <= 0.5, "translation off by {:.3} mm", e.translation_error_mm(&t));
 
     let rep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&rep_a).unwrap()).unwrap();
@@ -101,21 +105,28 @@ fn poses(rig: &Rig, truth: &Rig) -> (stairsense_calib::Pose, stairsense_calib::P
     (e, t)
 }
 
-/// The two acceptance bounds not met yet on this unseen seed (measured: TOF
-/// cy 0.27 % off, rotation 0.073°; see docs/PERFORMANCE.md, Calibration).
-/// Run with `--ignored`.
+/// The acceptance bounds on seed 5, a seed nothing was tuned or checked on
+/// before this test was written (the junction fit was developed on seeds 1
+/// and 3): both cameras' intrinsics within 0.1 %, pol_from_tof within 0.05° and
+/// 0.5 mm, 3D registration within 0.2 mm. Measured: TOF intrinsics 0.031 %,
+/// polarization 0.034 %, rotation 0.009°, translation 0.150 mm, registration
+/// 0.048 mm (docs/PERFORMANCE.md, Calibration).
 #[test]
-#[ignore = "not met on seed 3: TOF cy 0.27 % (bound 0.1 %), rotation 0.073 deg (bound 0.05 deg)"]
-fn acceptance_rotation_and_tof_intrinsics() {
-    let dump = synth_run("cb3_acc.mcap", 3);
+fn acceptance_on_a_held_out_seed() {
+    let dump = synth_run("cb5_acc.mcap", 5);
     let (rig_path, rep) = (tmp("rig_acc.toml"), tmp("calib_acc.json"));
     let out = calibrate(&dump, &rig_path, &rep, 7);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let rig = Rig::from_toml(&std::fs::read_to_string(&rig_path).unwrap()).unwrap();
     let truth = stairsense_drivers::dump::DumpReader::open(&dump).unwrap().info().rig.clone().unwrap();
+    check_intrinsics("pol", &rig.pol_left, &truth.pol_left);
     check_intrinsics("tof", &rig.tof, &truth.tof);
     let (e, t) = poses(&rig, &truth);
     assert!(e.rotation_error_deg(&t) <= 0.05, "rotation off by {:.4} deg", e.rotation_error_deg(&t));
+    assert!(e.translation_error_mm(&t) <= 0.5, "translation off by {:.3} mm", e.translation_error_mm(&t));
+    let rep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&rep).unwrap()).unwrap();
+    let reg = rep["registration_rms_mm"].as_f64().unwrap();
+    assert!(reg <= 0.2, "3D registration error {reg} mm");
 }
 
 #[test]
