@@ -24,6 +24,7 @@ pub struct Config {
     pub publish: PublishConfig,
     #[serde(default)]
     pub depth: DepthConfig,
+    #[serde(default)]
     pub detector: DetectorConfig,
 }
 
