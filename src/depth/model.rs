@@ -98,7 +98,7 @@ pub struct Step {
 }
 
 /// A fitted flight.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, PartialEq, serde::Serialize)]
 pub struct StairModel {
     pub direction: Verdict,
     pub steps: Vec<Step>,
@@ -111,22 +111,38 @@ pub struct StairModel {
     pub confidence: f32,
 }
 
+impl Clone for StairModel {
+    fn clone(&self) -> Self {
+        StairModel {
+            direction: self.direction,
+            steps: self.steps.clone(),
+            yaw_deg: self.yaw_deg,
+            width_mm: self.width_mm,
+            confidence: self.confidence,
+        }
+    }
+
+    /// Reuses `self`'s step buffer (the derived one would allocate anew).
+    fn clone_from(&mut self, src: &Self) {
+        self.direction = src.direction;
+        self.steps.clone_from(&src.steps);
+        self.yaw_deg = src.yaw_deg;
+        self.width_mm = src.width_mm;
+        self.confidence = src.confidence;
+    }
+}
+
+/// No steps and no buffer: what `mem::take` leaves behind, allocation-free.
 impl Default for StairModel {
     fn default() -> Self {
-        StairModel::empty()
+        StairModel { direction: Verdict::None, steps: Vec::new(), yaw_deg: 0.0, width_mm: 0.0, confidence: 0.0 }
     }
 }
 
 impl StairModel {
     /// No steps, with room for as many as a frame can have.
     pub fn empty() -> StairModel {
-        StairModel {
-            direction: Verdict::None,
-            steps: Vec::with_capacity(MAX_LEVELS),
-            yaw_deg: 0.0,
-            width_mm: 0.0,
-            confidence: 0.0,
-        }
+        StairModel { steps: Vec::with_capacity(MAX_LEVELS), ..StairModel::default() }
     }
 }
 
@@ -463,8 +479,8 @@ impl ModelFitter {
         }
     }
 
-    /// The flight going `dir` from the floor, if the edges support one.
-    /// Builds the flight going `dir` into `self.models[slot]`.
+    /// Builds the flight going `dir` from the floor into `self.models[slot]`,
+    /// if the edges support one.
     fn build(
         &mut self,
         levels: &[Level],
@@ -507,7 +523,7 @@ impl ModelFitter {
         self.lines.clear();
         for &lv in chain.iter() {
             let hits = if dir == Verdict::Upstairs { &self.up_hits[lv] } else { &self.down_hits[lv] };
-            let line = fit_line(hits, &mut self.scratch, opts.min_edge_points);
+            let line = fit_line(hits, opts.min_edge_points);
             self.lines.push(line);
         }
         // Upstairs: consecutive levels above the floor, each with a nosing
@@ -728,8 +744,7 @@ const MAX_SLOPE: f32 = 0.84; // 40°
 /// refitted by least squares on those and once more on the refit's own
 /// inliers. Hits on a flight's sides, flying pixels and the odd wall hit
 /// do not pull it.
-fn fit_line(hits: &[[f32; 2]], scratch: &mut Vec<f32>, min_points: usize) -> Option<Line> {
-    let _ = scratch;
+fn fit_line(hits: &[[f32; 2]], min_points: usize) -> Option<Line> {
     let n = hits.len();
     if n < min_points {
         return None;
@@ -824,8 +839,7 @@ mod tests {
         for i in (0..200).step_by(10) {
             hits[i][1] += 300.0;
         }
-        let mut s = Vec::new();
-        let l = fit_line(&hits, &mut s, 25).unwrap();
+        let l = fit_line(&hits, 25).unwrap();
         assert!((l.b - 0.1).abs() < 1e-3 && (l.c - 1500.0).abs() < 0.5, "{l:?}");
         assert_eq!(l.n, 180);
     }
