@@ -49,23 +49,6 @@ pub struct StairsReport {
     pub steps: Vec<StepReport>,
 }
 
-/// `REASON_*` as text.
-pub fn reason_name(code: u8) -> &'static str {
-    use stairsense_msgs::*;
-    match code {
-        REASON_NONE => "none",
-        REASON_NO_DEPTH => "no_depth",
-        REASON_NO_SURFACES => "no_surfaces",
-        REASON_NO_FLOOR => "no_floor",
-        REASON_FLOOR_OUT_OF_VIEW => "floor_out_of_view",
-        REASON_SINGLE_LEVEL => "single_level",
-        REASON_NO_EDGES => "no_edges",
-        REASON_IMPLAUSIBLE_STEPS => "implausible_steps",
-        REASON_NO_TOF => "no_tof",
-        _ => "invalid",
-    }
-}
-
 impl StairsReport {
     pub fn new(m: &StairsMsg, tof_seq: Option<u64>) -> StairsReport {
         use stairsense_msgs::*;
@@ -73,7 +56,7 @@ impl StairsReport {
         StairsReport {
             verdict: StairsMsg::verdict_name(m.verdict),
             raw_verdict: StairsMsg::verdict_name(m.raw_verdict),
-            reason: reason_name(m.reason),
+            reason: StairsMsg::reason_name(m.reason),
             stable_frames: m.stable_frames,
             verdict_confidence: m.verdict_confidence,
             tof_seq,

@@ -335,6 +335,22 @@ impl StairsMsg {
         &self.steps[..(self.step_count as usize).min(MAX_STEPS)]
     }
 
+    /// Name of a `REASON_*` value ("none", "no_depth", …, "invalid").
+    pub fn reason_name(reason: u8) -> &'static str {
+        match reason {
+            REASON_NONE => "none",
+            REASON_NO_DEPTH => "no_depth",
+            REASON_NO_SURFACES => "no_surfaces",
+            REASON_NO_FLOOR => "no_floor",
+            REASON_FLOOR_OUT_OF_VIEW => "floor_out_of_view",
+            REASON_SINGLE_LEVEL => "single_level",
+            REASON_NO_EDGES => "no_edges",
+            REASON_IMPLAUSIBLE_STEPS => "implausible_steps",
+            REASON_NO_TOF => "no_tof",
+            _ => "invalid",
+        }
+    }
+
     /// Name of a `VERDICT_*` value ("unknown", "none", "upstairs", "downstairs", "invalid").
     pub fn verdict_name(verdict: u8) -> &'static str {
         match verdict {

@@ -13,7 +13,6 @@ use stairsense_drivers::{CameraModel, Transform};
 use super::cloud::{CloudError, CloudStats, DepthSample, PixelRoi};
 use super::model::{ModelFitter, ModelOptions, ModelReject, StairModel};
 use super::verdict::fuse_algorithm1;
-use super::V3;
 use super::{
     eq3_verdict, estimate_up, Cloud, CloudBuilder, CloudOptions, Eq3Thresholds, Level, LevelFinder, LevelOptions,
     NormalEstimator, NormalOptions, SegmentOptions, Segmentation, Segmenter, StableVerdict, Verdict,
@@ -106,22 +105,7 @@ impl Default for StabilityOptions {
 impl DepthResult {
     /// A result with room for the levels of any frame.
     pub fn empty() -> DepthResult {
-        DepthResult {
-            verdict: Verdict::None,
-            reason: NoStairs::None,
-            eq3: Verdict::None,
-            cloud: CloudStats::default(),
-            normals: 0,
-            up: [0.0, -1.0, 0.0],
-            levels: Vec::with_capacity(64),
-            floor: None,
-            model: None,
-            stable: None,
-            stable_frames: 0,
-            fused: Verdict::None,
-            held: false,
-            timings: DepthTimings::default(),
-        }
+        DepthResult { levels: Vec::with_capacity(64), ..DepthResult::empty_no_alloc() }
     }
 
     /// Back to `empty`'s values, keeping the buffers.
@@ -351,7 +335,7 @@ impl DepthAnalyzer {
         };
         let cloud = self.builder.build(depth_mm, &o.cloud, self.roi, &mut self.cloud)?;
         let d = self.decimate();
-        decimate_into(&self.cloud, d, &mut self.grid);
+        decimate(&self.cloud.points, self.cloud.width, d, &mut self.grid.points, self.grid.width, [f32::NAN; 3]);
         r.cloud = cloud;
         r.timings.cloud_us = lap();
         if cloud.valid < MIN_POINTS {
@@ -359,7 +343,7 @@ impl DepthAnalyzer {
             return Ok(());
         }
         r.normals = self.estimator.compute(&self.cloud, &o.normals, &mut self.normals);
-        decimate_normals(&self.normals, self.cloud.width, d, &mut self.grid_normals, self.grid.width);
+        decimate(&self.normals, self.cloud.width, d, &mut self.grid_normals, self.grid.width, [f32::NAN; 3]);
         r.timings.normals_us = lap();
         if r.normals < MIN_POINTS {
             r.reason = NoStairs::NoSurfaces;
@@ -432,36 +416,17 @@ impl DepthAnalyzer {
     }
 }
 
-/// Every `d`-th point of `src` in both directions into `dst` (sized for it).
-fn decimate_into(src: &Cloud, d: usize, dst: &mut Cloud) {
-    if d <= 1 {
-        dst.points.copy_from_slice(&src.points);
-        return;
-    }
-    let gw = dst.width;
-    for (gr, row) in dst.points.chunks_exact_mut(gw).enumerate() {
-        let sr = gr * d;
-        if sr >= src.height {
-            row.fill([f32::NAN; 3]);
-            continue;
-        }
-        let srow = &src.points[sr * src.width..(sr + 1) * src.width];
-        for (gc, p) in row.iter_mut().enumerate() {
-            *p = srow.get(gc * d).copied().unwrap_or([f32::NAN; 3]);
-        }
-    }
-}
-
-/// Every `d`-th normal in both directions, the grid's normals.
-fn decimate_normals(src: &[V3], w: usize, d: usize, dst: &mut [V3], gw: usize) {
-    if d <= 1 {
+/// Every `d`-th element of the row-major `src` (`w` wide) in both
+/// directions into `dst` (`gw` wide); `missing` where `src` has none.
+fn decimate<T: Copy>(src: &[T], w: usize, d: usize, dst: &mut [T], gw: usize, missing: T) {
+    if d <= 1 || gw == 0 {
         dst.copy_from_slice(src);
         return;
     }
     for (gr, row) in dst.chunks_exact_mut(gw).enumerate() {
         let srow = src.get(gr * d * w..(gr * d + 1) * w).unwrap_or(&[]);
-        for (gc, n) in row.iter_mut().enumerate() {
-            *n = srow.get(gc * d).copied().unwrap_or([f32::NAN; 3]);
+        for (gc, v) in row.iter_mut().enumerate() {
+            *v = srow.get(gc * d).copied().unwrap_or(missing);
         }
     }
 }

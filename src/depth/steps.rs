@@ -71,31 +71,10 @@ impl LevelFinder {
 
     /// Finds the levels, lowest first, into `out`.
     pub fn find(&mut self, cloud: &Cloud, normals: &[V3], up: V3, opts: &LevelOptions, out: &mut Vec<Level>) {
-        if normals.len() != cloud.points.len() {
-            out.clear();
-            return;
-        }
-        self.find_decimated(cloud, normals, 1, up, opts, out)
-    }
-
-    /// As `find`, with the normals of a `d`× decimated grid (each point
-    /// takes its grid cell's normal): every point counts, normals cost a
-    /// quarter.
-    pub fn find_decimated(
-        &mut self,
-        cloud: &Cloud,
-        normals: &[V3],
-        d: usize,
-        up: V3,
-        opts: &LevelOptions,
-        out: &mut Vec<Level>,
-    ) {
         out.clear();
         self.bins.fill(0);
         self.sums.fill(0.0);
-        let d = d.max(1);
-        let gw = cloud.width.div_ceil(d);
-        if normals.len() != gw * cloud.height.div_ceil(d) {
+        if normals.len() != cloud.points.len() {
             return;
         }
         let cos_h = opts.horizontal_deg.to_radians().cos();
@@ -104,9 +83,7 @@ impl LevelFinder {
             let b = ((h + RANGE_MM) / self.bin_mm).round();
             (b >= 0.0 && (b as usize) < n).then_some(b as usize)
         };
-        for (i, p) in cloud.points.iter().enumerate() {
-            let (row, col) = (i / cloud.width, i % cloud.width);
-            let nv = &normals[(row / d) * gw + col / d];
+        for (p, nv) in cloud.points.iter().zip(normals) {
             if Cloud::is_valid(*p) && nv[0].is_finite() && dot(*nv, up).abs() >= cos_h {
                 let h = dot(*p, up);
                 if let Some(b) = bin_of(h) {
