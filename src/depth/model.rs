@@ -13,7 +13,7 @@
 
 use super::cloud::Cloud;
 use super::steps::Level;
-use super::{dot, unit, Verdict, V3};
+use super::{dot, unit, Moments, Verdict, V3};
 
 /// Building-code bounds a model must respect (FIELD-NOTES §4, widened to the
 /// stress ranges and the measurement noise); configurable.
@@ -190,8 +190,11 @@ const MAX_LEVELS: usize = 32;
 pub struct ModelFitter {
     width: usize,
     height: usize,
-    /// Per pixel: lateral, forward, height (NaN: invalid).
-    xyh: Vec<[f32; 3]>,
+    /// Only every `column_step`-th column is projected and scanned.
+    column_step: usize,
+    /// Per pixel: the height along up (NaN: invalid); lateral and forward
+    /// positions are computed only for the few pixels at run ends.
+    height_mm: Vec<f32>,
     level: Vec<u8>,
     /// Column hits per level: nosings seen from the front, edges seen from behind.
     up_hits: Vec<Vec<[f32; 2]>>,
@@ -203,6 +206,63 @@ pub struct ModelFitter {
     used: Vec<(usize, Option<Line>)>,
     /// The up and the down candidate of the last frame.
     models: [StairModel; 2],
+    lut: LevelLut,
+}
+
+/// Height → nearest level, in 1 mm bins over the levels' span: one lookup
+/// per point instead of a search, then the exact tolerance test. Levels are
+/// ≥ 60 mm apart (`LevelOptions::min_separation_mm`) and the tolerance is
+/// far below half that, so the nearest level is the only candidate.
+#[derive(Debug, Clone)]
+struct LevelLut {
+    lo_mm: f32,
+    bins: Vec<u8>,
+    heights: [f32; MAX_LEVELS],
+    tol_mm: f32,
+}
+
+/// Levels lie within ±4 m (`steps::RANGE_MM`): 8 m plus the tolerances.
+const LUT_BINS: usize = 8192;
+
+impl LevelLut {
+    fn new() -> LevelLut {
+        LevelLut { lo_mm: 0.0, bins: Vec::with_capacity(LUT_BINS), heights: [0.0; MAX_LEVELS], tol_mm: 0.0 }
+    }
+
+    /// For `levels` sorted by height (at most `MAX_LEVELS`).
+    fn build(&mut self, levels: &[Level], tol_mm: f32) {
+        self.bins.clear();
+        self.tol_mm = tol_mm;
+        let n = levels.len().min(MAX_LEVELS);
+        if n == 0 {
+            return;
+        }
+        for (h, l) in self.heights.iter_mut().zip(levels) {
+            *h = l.height_mm;
+        }
+        self.lo_mm = levels[0].height_mm - tol_mm - 1.0;
+        let span = (levels[n - 1].height_mm + tol_mm + 1.0 - self.lo_mm).ceil().max(0.0) as usize;
+        let mut j = 0;
+        for b in 0..span.min(LUT_BINS) {
+            let h = self.lo_mm + b as f32 + 0.5;
+            while j + 1 < n && (levels[j + 1].height_mm - h).abs() < (levels[j].height_mm - h).abs() {
+                j += 1;
+            }
+            self.bins.push(j as u8);
+        }
+    }
+
+    /// The level within the tolerance of `h_mm`, if any.
+    #[inline]
+    fn level_of(&self, h_mm: f32) -> Option<usize> {
+        let b = h_mm - self.lo_mm;
+        // Also false for NaN; above 0 the cast truncates = floors.
+        if !(b >= 0.0) {
+            return None;
+        }
+        let l = *self.bins.get(b as usize)? as usize;
+        ((self.heights[l] - h_mm).abs() <= self.tol_mm).then_some(l)
+    }
 }
 
 /// y = c + b·x over the hits, with the inliers' extent along x.
@@ -217,12 +277,16 @@ struct Line {
 }
 
 impl ModelFitter {
-    pub fn new(width: usize, height: usize) -> ModelFitter {
+    /// Scratch for clouds of `width`×`height`, searching every
+    /// `column_step`-th column for edges (neighbouring columns see the same
+    /// edges; the rows, along which edges are located, are all used).
+    pub fn new(width: usize, height: usize, column_step: usize) -> ModelFitter {
         let n = width * height;
         ModelFitter {
             width,
             height,
-            xyh: vec![[f32::NAN; 3]; n],
+            column_step: column_step.max(1),
+            height_mm: vec![f32::NAN; n],
             level: vec![NO_LEVEL; n],
             up_hits: (0..MAX_LEVELS).map(|_| Vec::with_capacity(width)).collect(),
             down_hits: (0..MAX_LEVELS).map(|_| Vec::with_capacity(width)).collect(),
@@ -232,6 +296,7 @@ impl ModelFitter {
             chain: Vec::with_capacity(MAX_LEVELS),
             used: Vec::with_capacity(MAX_LEVELS),
             models: [StairModel::empty(), StairModel::empty()],
+            lut: LevelLut::new(),
         }
     }
 
@@ -255,44 +320,25 @@ impl ModelFitter {
     /// per-pixel normals leans towards the camera at grazing angles. The
     /// levels' heights are moved onto the refined up (their centroids');
     /// points are taken within `tol_mm` of a level along `up`.
-    pub fn refine_up(cloud: &Cloud, levels: &mut [Level], up: V3, tol_mm: f32) -> Option<V3> {
+    pub fn refine_up(&mut self, cloud: &Cloud, levels: &mut [Level], up: V3, tol_mm: f32) -> Option<V3> {
         let n = levels.len().min(MAX_LEVELS);
         if n == 0 {
             return None;
         }
-        let mut acc = [[0.0f64; 10]; MAX_LEVELS];
+        self.lut.build(&levels[..n], tol_mm);
+        let mut acc = [Moments::default(); MAX_LEVELS];
         for p in cloud.points.iter().filter(|p| Cloud::is_valid(**p)) {
-            let hh = dot(*p, up);
-            let i = levels[..n].partition_point(|lv| lv.height_mm < hh);
-            let near = |j: usize| levels.get(j).filter(|l| (l.height_mm - hh).abs() <= tol_mm).map(|_| j);
-            let Some(l) = near(i).or_else(|| i.checked_sub(1).and_then(near)) else { continue };
-            let a = &mut acc[l];
-            let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
-            a[0] += 1.0;
-            a[1] += x;
-            a[2] += y;
-            a[3] += z;
-            a[4] += x * x;
-            a[5] += x * y;
-            a[6] += x * z;
-            a[7] += y * y;
-            a[8] += y * z;
-            a[9] += z * z;
+            if let Some(l) = self.lut.level_of(dot(*p, up)) {
+                acc[l].add(*p);
+            }
         }
         let mut s = nalgebra::Matrix3::<f64>::zeros();
-        let mut total = 0.0;
-        for a in acc.iter().take(n).filter(|a| a[0] >= 30.0) {
-            let k = a[0];
-            let c = [a[1] / k, a[2] / k, a[3] / k];
-            let m = [[a[4], a[5], a[6]], [a[5], a[7], a[8]], [a[6], a[8], a[9]]];
-            for i in 0..3 {
-                for j in 0..3 {
-                    s[(i, j)] += m[i][j] - k * c[i] * c[j];
-                }
-            }
-            total += k;
+        let mut total = 0usize;
+        for a in acc.iter().take(n).filter(|a| a.count() >= 30) {
+            s += a.scatter();
+            total += a.count();
         }
-        if total < 300.0 {
+        if total < 300 {
             return None;
         }
         let eig = nalgebra::SymmetricEigen::new(s);
@@ -308,9 +354,8 @@ impl ModelFitter {
             return None;
         }
         // Levels with too few points to move keep their height.
-        for (l, a) in levels.iter_mut().zip(acc.iter()).filter(|(_, a)| a[0] >= 30.0) {
-            let c = [(a[1] / a[0]) as f32, (a[2] / a[0]) as f32, (a[3] / a[0]) as f32];
-            l.height_mm = dot(c, r);
+        for (l, a) in levels.iter_mut().zip(acc.iter()).filter(|(_, a)| a.count() >= 30) {
+            l.height_mm = dot(a.centroid(), r);
         }
         levels.sort_unstable_by(|a, b| a.height_mm.total_cmp(&b.height_mm));
         Some(r)
@@ -340,6 +385,7 @@ impl ModelFitter {
     /// `only` limits the search to one direction.
     pub fn fit(
         &mut self,
+        cloud: &Cloud,
         levels: &[Level],
         floor: usize,
         last_row_nearest: bool,
@@ -350,14 +396,14 @@ impl ModelFitter {
         let w = self.width;
         let nl = levels.len().min(MAX_LEVELS);
         let Some(frame) = self.frame else { return Err(ModelReject::NoEdges) };
-        if floor >= nl {
+        if floor >= nl || cloud.points.len() != self.level.len() {
             return Err(ModelReject::NoEdges);
         }
         for v in self.up_hits.iter_mut().chain(self.down_hits.iter_mut()) {
             v.clear();
         }
-        for col in 0..w {
-            self.scan_column(col, last_row_nearest, &levels[..nl], opts);
+        for col in (0..w).step_by(self.column_step) {
+            self.scan_column(cloud, &frame, col, last_row_nearest, &levels[..nl], opts);
         }
         let skip = |d: Verdict| only.is_some_and(|o| o != d);
         let up = if skip(Verdict::Upstairs) {
@@ -385,36 +431,44 @@ impl ModelFitter {
     }
 
     fn project(&mut self, cloud: &Cloud, levels: &[Level], f: &Frame, opts: &ModelOptions) {
-        for ((p, o), l) in cloud.points.iter().zip(self.xyh.iter_mut()).zip(self.level.iter_mut()) {
-            *l = NO_LEVEL;
-            if !Cloud::is_valid(*p) {
-                *o = [f32::NAN; 3];
-                continue;
-            }
-            let hh = dot(*p, f.up);
-            *o = [dot(*p, f.right), dot(*p, f.fwd), hh];
-            // Levels are sorted: the nearest one is next to the insertion point.
-            let i = levels.partition_point(|lv| lv.height_mm < hh);
-            let mut best = (opts.level_tol_mm, NO_LEVEL);
-            for j in [i.wrapping_sub(1), i] {
-                if let Some(lv) = levels.get(j) {
-                    let d = (lv.height_mm - hh).abs();
-                    if d <= best.0 {
-                        best = (d, j as u8);
-                    }
+        let (w, step) = (self.width, self.column_step);
+        self.lut.build(levels, opts.level_tol_mm);
+        self.level.fill(NO_LEVEL);
+        let rows =
+            cloud.points.chunks_exact(w).zip(self.height_mm.chunks_exact_mut(w)).zip(self.level.chunks_exact_mut(w));
+        for ((pts, hgt), lvl) in rows {
+            for col in (0..w).step_by(step) {
+                // NaN for invalid points, which no level takes.
+                let hh = dot(pts[col], f.up);
+                hgt[col] = hh;
+                if let Some(l) = self.lut.level_of(hh) {
+                    lvl[col] = l as u8;
                 }
             }
-            *l = best.1;
         }
     }
 
     /// One column, near to far: records the start of every level run that
     /// follows a steep rise, and the end of every run followed by a drop.
-    fn scan_column(&mut self, col: usize, last_row_nearest: bool, levels: &[Level], opts: &ModelOptions) {
+    fn scan_column(
+        &mut self,
+        cloud: &Cloud,
+        f: &Frame,
+        col: usize,
+        last_row_nearest: bool,
+        levels: &[Level],
+        opts: &ModelOptions,
+    ) {
         let (w, h) = (self.width, self.height);
         let idx = |k: usize| -> usize {
             let row = if last_row_nearest { h - 1 - k } else { k };
             row * w + col
+        };
+        let heights = &self.height_mm;
+        // Lateral, forward, height of pixel i.
+        let xyh = |i: usize| {
+            let p = cloud.points[i];
+            [dot(p, f.right), dot(p, f.fwd), heights[i]]
         };
         let mut k = 0;
         while k < h {
@@ -443,16 +497,11 @@ impl ModelFitter {
                 continue;
             }
             let height = levels[lv as usize].height_mm;
-            let s = self.xyh[idx(start)];
-            let e = self.xyh[idx(end)];
+            let s = xyh(idx(start));
+            let e = xyh(idx(end));
             // Rise: the farthest valid pixel within look_px before the run.
-            let mut before = None;
-            for d in 1..=opts.look_px.min(start) {
-                let q = self.xyh[idx(start - d)];
-                if q[2].is_finite() {
-                    before = Some(q);
-                }
-            }
+            let before = (1..=opts.look_px.min(start)).rev().map(|d| idx(start - d)).find(|&i| heights[i].is_finite());
+            let before = before.map(xyh);
             if let Some(q) = before {
                 let rise = height - q[2];
                 if rise >= opts.rise_min_mm && rise >= opts.rise_slope * (s[1] - q[1]).abs() {
@@ -460,17 +509,8 @@ impl ModelFitter {
                 }
             }
             // Drop: the first valid pixel after the run, within a riser's shadow.
-            let mut after = None;
-            for d in 1..=(4 * opts.look_px) {
-                if end + d >= h {
-                    break;
-                }
-                let q = self.xyh[idx(end + d)];
-                if q[2].is_finite() {
-                    after = Some(q);
-                    break;
-                }
-            }
+            let after = (1..=(4 * opts.look_px)).take_while(|d| end + d < h).map(|d| idx(end + d));
+            let after = after.into_iter().find(|&i| heights[i].is_finite()).map(xyh);
             if let Some(q) = after {
                 if height - q[2] >= 0.5 * opts.bounds.riser_min_mm && q[1] > e[1] {
                     self.down_hits[lv as usize].push([e[0], e[1]]);

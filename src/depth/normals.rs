@@ -24,91 +24,145 @@ impl Default for NormalOptions {
     }
 }
 
-/// Reusable integral images (x, y, z sums and the valid count).
+/// Reusable integral-image rows (x, y, z sums and the valid count): a ring
+/// of the 2·half_window + 2 rows the windows of one output row need, so the
+/// working set stays in cache instead of a whole-frame table.
 #[derive(Debug, Clone)]
 pub struct NormalEstimator {
     width: usize,
     height: usize,
     sums: Vec<[f64; 4]>,
+    ring_rows: usize,
 }
 
 impl NormalEstimator {
     pub fn new(width: usize, height: usize) -> NormalEstimator {
-        NormalEstimator { width, height, sums: vec![[0.0; 4]; (width + 1) * (height + 1)] }
+        let mut e = NormalEstimator { width, height, sums: Vec::new(), ring_rows: 0 };
+        e.ring_for(NormalOptions::default().half_window);
+        e
     }
 
+    /// Sizes the ring for windows of `half_window` (allocates only when it grows).
+    fn ring_for(&mut self, half_window: usize) {
+        let rows = 2 * half_window + 2;
+        if rows != self.ring_rows {
+            self.ring_rows = rows;
+            self.sums.clear();
+            self.sums.resize(rows * (self.width + 1), [0.0; 4]);
+        }
+    }
+
+    /// Integral row `k` (the sums over rows < k).
     #[inline]
-    fn box_sum(&self, r0: usize, c0: usize, r1: usize, c1: usize) -> [f64; 4] {
+    fn row(&self, k: usize) -> &[[f64; 4]] {
         let w1 = self.width + 1;
-        let (a, b, c, d) =
-            (self.sums[r1 * w1 + c1], self.sums[r0 * w1 + c1], self.sums[r1 * w1 + c0], self.sums[r0 * w1 + c0]);
+        let at = (k % self.ring_rows) * w1;
+        &self.sums[at..at + w1]
+    }
+
+    /// The sum over columns c0..c1 between integral rows `top` and `bottom`.
+    #[inline(always)]
+    fn box_sum(top: &[[f64; 4]], bottom: &[[f64; 4]], c0: usize, c1: usize) -> [f64; 4] {
+        let (a, b, c, d) = (bottom[c1], top[c1], bottom[c0], top[c0]);
         [a[0] - b[0] - c[0] + d[0], a[1] - b[1] - c[1] + d[1], a[2] - b[2] - c[2] + d[2], a[3] - b[3] - c[3] + d[3]]
     }
 
     #[inline]
     fn mean(s: [f64; 4]) -> Option<[f64; 3]> {
-        (s[3] > 0.5).then(|| [s[0] / s[3], s[1] / s[3], s[2] / s[3]])
+        (s[3] > 0.5).then(|| {
+            let k = 1.0 / s[3];
+            [s[0] * k, s[1] * k, s[2] * k]
+        })
     }
 
     /// Writes one unit normal per pixel into `out` (NaN where none), facing
     /// the camera. Returns how many pixels got one.
     pub fn compute(&mut self, cloud: &Cloud, opts: &NormalOptions, out: &mut [V3]) -> usize {
+        self.compute_grid(cloud, opts, 1, out)
+    }
+
+    /// As `compute`, for every `step`-th pixel in both directions only
+    /// (`out` is the grid, `width.div_ceil(step)` wide): the windows still
+    /// average every pixel, so the grid's normals equal the full image's
+    /// there, at a fraction of the cost.
+    pub fn compute_grid(&mut self, cloud: &Cloud, opts: &NormalOptions, step: usize, out: &mut [V3]) -> usize {
         let (w, h) = (self.width, self.height);
-        if cloud.width != w || cloud.height != h || out.len() != w * h {
+        let step = step.max(1);
+        let (gw, gh) = (w.div_ceil(step), h.div_ceil(step));
+        if cloud.width != w || cloud.height != h || out.len() != gw * gh {
             return 0;
         }
-        let w1 = w + 1;
-        for r in 0..h {
-            let mut row = [0.0f64; 4];
-            for c in 0..w {
-                let p = cloud.points[r * w + c];
-                if Cloud::is_valid(p) {
-                    row[0] += p[0] as f64;
-                    row[1] += p[1] as f64;
-                    row[2] += p[2] as f64;
-                    row[3] += 1.0;
-                }
-                let above = self.sums[r * w1 + c + 1];
-                self.sums[(r + 1) * w1 + c + 1] =
-                    [above[0] + row[0], above[1] + row[1], above[2] + row[2], above[3] + row[3]];
-            }
-        }
-        let s = opts.half_window.max(1);
-        let mut count = 0;
         out.fill([f32::NAN; 3]);
+        let s = opts.half_window.max(1);
         if w <= 2 * s || h <= 2 * s {
             return 0;
         }
-        for r in s..h - s {
-            for c in s..w - s {
-                let p = cloud.points[r * w + c];
-                if !Cloud::is_valid(p) {
-                    continue;
+        self.ring_for(s);
+        let w1 = w + 1;
+        let ring = self.ring_rows;
+        self.sums[..w1].fill([0.0; 4]);
+        let mut count = 0;
+        for k in 1..=h {
+            // Integral row k from row k − 1 and image row k − 1.
+            let (prev, cur) = (((k - 1) % ring) * w1, (k % ring) * w1);
+            let mut acc = [0.0f64; 4];
+            self.sums[cur] = [0.0; 4];
+            for c in 0..w {
+                let p = cloud.points[(k - 1) * w + c];
+                if Cloud::is_valid(p) {
+                    acc[0] += p[0] as f64;
+                    acc[1] += p[1] as f64;
+                    acc[2] += p[2] as f64;
+                    acc[3] += 1.0;
                 }
-                // On any plane, oblique ones included, the depth changes about
-                // equally on both sides; across an edge one side jumps.
-                let limit = opts.max_depth_change * p[2];
-                let z = |rr: usize, cc: usize| cloud.points[rr * w + cc][2];
-                let kink = |a: f32, b: f32| a.is_finite() && b.is_finite() && ((a - p[2]) - (p[2] - b)).abs() > limit;
-                if kink(z(r, c + s), z(r, c - s)) || kink(z(r + s, c), z(r - s, c)) {
-                    continue;
-                }
-                let (r0, r1) = (r - s, r + s + 1);
-                let right = Self::mean(self.box_sum(r0, c + 1, r1, c + s + 1));
-                let left = Self::mean(self.box_sum(r0, c - s, r1, c));
-                let (c0, c1) = (c - s, c + s + 1);
-                let down = Self::mean(self.box_sum(r + 1, c0, r + s + 1, c1));
-                let up = Self::mean(self.box_sum(r - s, c0, r, c1));
-                let (Some(rt), Some(lf), Some(dn), Some(u)) = (right, left, down, up) else { continue };
-                let dx = [(rt[0] - lf[0]) as f32, (rt[1] - lf[1]) as f32, (rt[2] - lf[2]) as f32];
-                let dy = [(dn[0] - u[0]) as f32, (dn[1] - u[1]) as f32, (dn[2] - u[2]) as f32];
-                let Some(mut n) = unit(cross(dx, dy)) else { continue };
-                if super::dot(n, p) > 0.0 {
-                    n = [-n[0], -n[1], -n[2]];
-                }
-                out[r * w + c] = n;
-                count += 1;
+                let above = self.sums[prev + c + 1];
+                self.sums[cur + c + 1] = [above[0] + acc[0], above[1] + acc[1], above[2] + acc[2], above[3] + acc[3]];
             }
+            // Image row r's windows reach integral row r + s + 1 = k.
+            let Some(r) = k.checked_sub(s + 1) else { continue };
+            if r < s || r >= h - s || r % step != 0 {
+                continue;
+            }
+            count += self.row_normals(cloud, opts, r, step, &mut out[(r / step) * gw..(r / step + 1) * gw]);
+        }
+        count
+    }
+
+    /// The normals of image row `r` at every `step`-th column into `out`.
+    fn row_normals(&self, cloud: &Cloud, opts: &NormalOptions, r: usize, step: usize, out: &mut [V3]) -> usize {
+        let w = self.width;
+        let s = opts.half_window.max(1);
+        // Integral rows: the window's top, the pixel's own (above it, below
+        // it) and the window's bottom.
+        let (top, mid, below, bottom) = (self.row(r - s), self.row(r), self.row(r + 1), self.row(r + s + 1));
+        let mut count = 0;
+        for c in (s..w - s).filter(|c| c % step == 0) {
+            let p = cloud.points[r * w + c];
+            if !Cloud::is_valid(p) {
+                continue;
+            }
+            // On any plane, oblique ones included, the depth changes about
+            // equally on both sides; across an edge one side jumps.
+            let limit = opts.max_depth_change * p[2];
+            let z = |rr: usize, cc: usize| cloud.points[rr * w + cc][2];
+            let kink = |a: f32, b: f32| a.is_finite() && b.is_finite() && ((a - p[2]) - (p[2] - b)).abs() > limit;
+            if kink(z(r, c + s), z(r, c - s)) || kink(z(r + s, c), z(r - s, c)) {
+                continue;
+            }
+            let right = Self::mean(Self::box_sum(top, bottom, c + 1, c + s + 1));
+            let left = Self::mean(Self::box_sum(top, bottom, c - s, c));
+            let (c0, c1) = (c - s, c + s + 1);
+            let down = Self::mean(Self::box_sum(below, bottom, c0, c1));
+            let up = Self::mean(Self::box_sum(top, mid, c0, c1));
+            let (Some(rt), Some(lf), Some(dn), Some(u)) = (right, left, down, up) else { continue };
+            let dx = [(rt[0] - lf[0]) as f32, (rt[1] - lf[1]) as f32, (rt[2] - lf[2]) as f32];
+            let dy = [(dn[0] - u[0]) as f32, (dn[1] - u[1]) as f32, (dn[2] - u[2]) as f32];
+            let Some(mut n) = unit(cross(dx, dy)) else { continue };
+            if super::dot(n, p) > 0.0 {
+                n = [-n[0], -n[1], -n[2]];
+            }
+            out[c / step] = n;
+            count += 1;
         }
         count
     }
@@ -145,6 +199,37 @@ mod tests {
             let cos = super::super::dot(*m, n);
             assert!(cos > 0.9999, "normal {m:?} vs {n:?}");
         }
+    }
+
+    #[test]
+    fn grid_normals_equal_the_full_images_at_the_grid_points() {
+        let n = unit([0.1, -0.8, -0.5]).unwrap();
+        let mut cloud = plane_cloud(81, 61, n, -1200.0);
+        // A step, so that some grid points sit on a discontinuity.
+        for r in 0..61 {
+            for c in 50..81 {
+                let p = cloud.points[r * 81 + c];
+                cloud.points[r * 81 + c] = [p[0] * 1.3, p[1] * 1.3, p[2] * 1.3];
+            }
+        }
+        let mut est = NormalEstimator::new(81, 61);
+        let mut full = vec![[0.0; 3]; 81 * 61];
+        est.compute(&cloud, &NormalOptions::default(), &mut full);
+        let mut grid = vec![[0.0; 3]; 41 * 31];
+        let k = est.compute_grid(&cloud, &NormalOptions::default(), 2, &mut grid);
+        let mut seen = 0;
+        for gr in 0..31 {
+            for gc in 0..41 {
+                let (a, b) = (grid[gr * 41 + gc], full[gr * 2 * 81 + gc * 2]);
+                assert_eq!(a[0].is_finite(), b[0].is_finite(), "({gr},{gc})");
+                if a[0].is_finite() {
+                    assert_eq!(a, b);
+                    seen += 1;
+                }
+            }
+        }
+        assert_eq!(seen, k);
+        assert!(k > 300, "{k}");
     }
 
     #[test]

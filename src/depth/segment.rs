@@ -4,10 +4,8 @@
 //! organised grid: 4-neighbours, so O(N) with no KD-tree), and each cluster
 //! gets a least-squares plane refit on its inliers.
 
-use nalgebra::{Matrix3, SymmetricEigen, Vector3};
-
 use super::cloud::Cloud;
-use super::{dot, norm, sub, V3};
+use super::{dot, sub, Moments, V3};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SegmentOptions {
@@ -60,7 +58,7 @@ pub struct Plane {
     pub offset_mm: f32,
     pub centroid: V3,
     pub points: usize,
-    /// RMS distance of the inliers to the plane.
+    /// RMS distance of the inliers (points within `inlier_mm` of the first fit) to the plane.
     pub rms_mm: f32,
     /// The centroid's height along up (camera at 0).
     pub height_mm: f32,
@@ -146,20 +144,23 @@ impl Segmenter {
             self.stack.clear();
             self.stack.push(seed as u32);
             out.labels[seed] = label;
+            // The cluster's moments as it grows: its first plane fit.
+            let mut all = Moments::default();
             while let Some(i) = self.stack.pop() {
                 let i = i as usize;
                 self.members.push(i as u32);
                 let p = cloud.points[i];
+                all.add(p);
                 let ni = normals[i];
                 let limit = opts.neighbour_mm.max(opts.neighbour_rel * p[2]);
-                let gap = opts.max_gap_rel * p[2];
+                let gap2 = (opts.max_gap_rel * p[2]).powi(2);
                 let (r, c) = (i / w, i % w);
                 let mut visit = |j: usize| {
                     if self.class[j] != kind || out.labels[j] != 0 {
                         return;
                     }
                     let d = sub(cloud.points[j], p);
-                    if dot(ni, d).abs() < limit && norm(d) < gap {
+                    if dot(ni, d).abs() < limit && dot(d, d) < gap2 {
                         out.labels[j] = label;
                         self.stack.push(j as u32);
                     }
@@ -178,7 +179,7 @@ impl Segmenter {
                 }
             }
             let plane = if self.members.len() >= opts.min_points {
-                fit_plane(cloud, &self.members, up, opts.inlier_mm)
+                fit_plane(cloud, &self.members, &all, up, opts.inlier_mm)
             } else {
                 None
             };
@@ -207,57 +208,39 @@ impl Segmenter {
     }
 }
 
-/// Least-squares plane of `members`, refit on the points within `inlier_mm`.
-fn fit_plane(cloud: &Cloud, members: &[u32], up: V3, inlier_mm: f32) -> Option<Plane> {
-    let fit = |keep: &dyn Fn(V3) -> bool| -> Option<(V3, f32, V3, usize)> {
-        let mut mean = Vector3::<f64>::zeros();
-        let mut k = 0usize;
-        for &m in members {
-            let p = cloud.points[m as usize];
-            if keep(p) {
-                mean += Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                k += 1;
-            }
-        }
-        if k < 3 {
-            return None;
-        }
-        mean /= k as f64;
-        let mut cov = Matrix3::<f64>::zeros();
-        for &m in members {
-            let p = cloud.points[m as usize];
-            if keep(p) {
-                let d = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - mean;
-                cov += d * d.transpose();
-            }
-        }
-        let eig = SymmetricEigen::new(cov / k as f64);
-        let (imin, _) = eig.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
-        let nv = eig.eigenvectors.column(imin);
-        let mut n = [nv[0] as f32, nv[1] as f32, nv[2] as f32];
-        let c = [mean[0] as f32, mean[1] as f32, mean[2] as f32];
-        if dot(n, c) > 0.0 {
-            n = [-n[0], -n[1], -n[2]];
-        }
-        Some((n, dot(n, c), c, k))
-    };
-    let (n0, d0, _, _) = fit(&|_| true)?;
-    let (n, d, c, k) = fit(&|p| (dot(n0, p) - d0).abs() <= inlier_mm)?;
-    let mut sq = 0.0f64;
-    for &m in members {
-        let p = cloud.points[m as usize];
-        let e = dot(n, p) - d;
-        if e.abs() <= inlier_mm {
-            sq += (e as f64) * (e as f64);
+/// A plane n·p = d from moments, n facing the camera, and its residual
+/// variance (the scatter's smallest eigenvalue per point).
+fn plane_of(m: &Moments) -> Option<(V3, f32, V3, f64)> {
+    if m.count() < 3 {
+        return None;
+    }
+    let c = m.centroid();
+    let (mut n, var) = m.normal_and_variance()?;
+    if dot(n, c) > 0.0 {
+        n = [-n[0], -n[1], -n[2]];
+    }
+    Some((n, dot(n, c), c, var))
+}
+
+/// Least-squares plane of `members` (whose moments are `all`), refit on the
+/// points within `inlier_mm` of the first fit.
+fn fit_plane(cloud: &Cloud, members: &[u32], all: &Moments, up: V3, inlier_mm: f32) -> Option<Plane> {
+    let (n0, d0, _, _) = plane_of(all)?;
+    let mut inliers = Moments::default();
+    for &i in members {
+        let p = cloud.points[i as usize];
+        if (dot(n0, p) - d0).abs() <= inlier_mm {
+            inliers.add(p);
         }
     }
+    let (n, d, c, var) = plane_of(&inliers)?;
     Some(Plane {
         kind: PlaneKind::Horizontal,
         normal: n,
         offset_mm: d,
         centroid: c,
-        points: k,
-        rms_mm: (sq / k as f64).sqrt() as f32,
+        points: inliers.count(),
+        rms_mm: var.max(0.0).sqrt() as f32,
         height_mm: dot(c, up),
     })
 }

@@ -138,11 +138,14 @@ impl DepthResult {
 /// Options of the whole chain.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DepthOptions {
-    /// Up, segmentation and the up refinement run on every `decimate`-th
-    /// pixel in both directions (1 or 2): the surfaces they find span
-    /// thousands of pixels, so a quarter of them gives the same surfaces in
-    /// a quarter of the time. Normals, levels and the edge search use every
-    /// pixel (thin tread strips far away need them).
+    /// 1 or 2. Normals (from windows over every pixel), up, segmentation,
+    /// levels and the up refinement run on every `decimate`-th pixel in
+    /// both directions: the surfaces they find span thousands of pixels, so
+    /// a quarter of them gives the same surfaces in a quarter of the time.
+    /// The edge search runs on every `decimate`-th column but every row:
+    /// edges are located along the rows (towards the stairs), and
+    /// neighbouring columns only repeat them. Point counts in the options
+    /// are of the full image; they are scaled.
     pub decimate: usize,
     pub cloud: CloudOptions,
     pub normals: NormalOptions,
@@ -184,9 +187,8 @@ pub struct DepthTimings {
 pub struct DepthAnalyzer {
     builder: CloudBuilder,
     cloud: Cloud,
-    /// Every `decimate`-th point of `cloud`.
+    /// Every `decimate`-th point of `cloud` in both directions (the surfaces).
     grid: Cloud,
-    normals: Vec<[f32; 3]>,
     grid_normals: Vec<[f32; 3]>,
     estimator: NormalEstimator,
     segmenter: Segmenter,
@@ -207,10 +209,21 @@ pub struct DepthAnalyzer {
     /// The detector's front and back verdicts for Algorithm 1, if it runs.
     detection: Option<(Verdict, Verdict)>,
     opts: DepthOptions,
+    /// `opts` with point counts and windows scaled to the decimated grids.
+    scaled: DepthOptions,
 }
 
-/// At least this many valid points / normals for a verdict.
+/// At least this many valid points / normals (of the full image) for a verdict.
 const MIN_POINTS: usize = 2000;
+
+/// `opts` for normals and levels on every `d`-th pixel and the edge search
+/// on every `d`-th column.
+fn scaled(opts: DepthOptions, d: usize) -> DepthOptions {
+    let mut o = opts;
+    o.levels.min_points = (opts.levels.min_points / (d * d)).max(1);
+    o.model.min_edge_points = (opts.model.min_edge_points / d).max(3);
+    o
+}
 
 impl DepthAnalyzer {
     pub fn new(tof: &CameraModel, pol_from_tof: &Transform, opts: DepthOptions) -> DepthAnalyzer {
@@ -221,13 +234,12 @@ impl DepthAnalyzer {
             builder: CloudBuilder::new(tof, pol_from_tof),
             cloud: Cloud::new(w, h),
             grid: Cloud::new(gw, gh),
-            normals: vec![[f32::NAN; 3]; w * h],
             grid_normals: vec![[f32::NAN; 3]; gw * gh],
             estimator: NormalEstimator::new(w, h),
             segmenter: Segmenter::new(gw, gh),
             seg: Segmentation::default(),
             finder: LevelFinder::new(opts.levels.bin_mm),
-            fitter: ModelFitter::new(w, h),
+            fitter: ModelFitter::new(w, h, d),
             tof_down: [0, 1, 2].map(|i| pol_from_tof.rotation[i][1] as f32),
             floor: FloorTrack::default(),
             stable: StableVerdict::new(opts.stability.k),
@@ -237,6 +249,7 @@ impl DepthAnalyzer {
             roi: None,
             detection: None,
             opts,
+            scaled: scaled(opts, d),
         }
     }
 
@@ -322,7 +335,8 @@ impl DepthAnalyzer {
     }
 
     fn analyse_frame<D: DepthSample>(&mut self, depth_mm: &[D], r: &mut DepthResult) -> Result<(), CloudError> {
-        let o = self.opts;
+        let o = self.scaled;
+        let d = self.decimate();
         let t0 = std::time::Instant::now();
         let mut lap = {
             let mut last = t0;
@@ -334,7 +348,6 @@ impl DepthAnalyzer {
             }
         };
         let cloud = self.builder.build(depth_mm, &o.cloud, self.roi, &mut self.cloud)?;
-        let d = self.decimate();
         decimate(&self.cloud.points, self.cloud.width, d, &mut self.grid.points, self.grid.width, [f32::NAN; 3]);
         r.cloud = cloud;
         r.timings.cloud_us = lap();
@@ -342,10 +355,9 @@ impl DepthAnalyzer {
             r.reason = NoStairs::NoDepth;
             return Ok(());
         }
-        r.normals = self.estimator.compute(&self.cloud, &o.normals, &mut self.normals);
-        decimate(&self.normals, self.cloud.width, d, &mut self.grid_normals, self.grid.width, [f32::NAN; 3]);
+        r.normals = self.estimator.compute_grid(&self.cloud, &o.normals, d, &mut self.grid_normals);
         r.timings.normals_us = lap();
-        if r.normals < MIN_POINTS {
+        if r.normals < MIN_POINTS / (d * d) {
             r.reason = NoStairs::NoSurfaces;
             return Ok(());
         }
@@ -355,13 +367,13 @@ impl DepthAnalyzer {
         self.segmenter.run(&self.grid, &self.grid_normals, up, &o.segment, &mut self.seg);
         r.eq3 = eq3_verdict(self.seg.vertical_points, self.seg.horizontal_points, self.seg.valid_points, &o.eq3);
         r.timings.segment_us = lap();
-        self.finder.find(&self.cloud, &self.normals, up, &o.levels, &mut r.levels);
+        self.finder.find(&self.grid, &self.grid_normals, up, &o.levels, &mut r.levels);
         r.timings.levels_us = lap();
         // Rows run near to far from the bottom when image-down points down.
         let last_row_nearest = super::dot(self.tof_down, up) <= 0.0;
         // Up again from the levels' own planes (on the grid: plenty of
         // points), the levels moved onto it, then every pixel projected.
-        if let Some(up2) = ModelFitter::refine_up(&self.grid, &mut r.levels, up, o.model.level_tol_mm) {
+        if let Some(up2) = self.fitter.refine_up(&self.grid, &mut r.levels, up, o.model.level_tol_mm) {
             up = up2;
             r.up = up;
         }
@@ -398,7 +410,7 @@ impl DepthAnalyzer {
             return Ok(());
         }
         let mut model = self.spare.take().unwrap_or_default();
-        match self.fitter.fit(&r.levels, floor, last_row_nearest, only, &o.model, &mut model) {
+        match self.fitter.fit(&self.cloud, &r.levels, floor, last_row_nearest, only, &o.model, &mut model) {
             Ok(()) => {
                 r.verdict = model.direction;
                 r.model = Some(model);
