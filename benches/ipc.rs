@@ -2,11 +2,13 @@
 //!
 //! 1. Percentile pass (printed to stdout, run by `cargo bench --bench ipc`):
 //!    publish→receive latency of a `stairs` message, subscriber on another
-//!    thread with its own node, blocked in a WaitSet on the `events` listener
-//!    (the way `stairsense listen` and the gait controller wait). Latency =
-//!    receive `CLOCK_MONOTONIC` − the message's `publish_ns`. Messages are
-//!    paced (one every `STAIRSENSE_IPC_PERIOD_US`, default 200 µs) so that it
-//!    measures wake-up + transport, not queueing. Target: p99 ≤ 50 µs.
+//!    thread with its own node, two ways: polling `receive()` (a control
+//!    loop that checks for a new verdict every cycle: the transport alone),
+//!    and blocked in a WaitSet on the `events` listener (the way `stairsense
+//!    listen` waits: transport + the kernel's wake-up of a sleeping thread).
+//!    Latency = receive `CLOCK_MONOTONIC` − the message's `publish_ns`.
+//!    Messages are paced (one every `STAIRSENSE_IPC_PERIOD_US`, default
+//!    200 µs) so that it measures latency, not queueing. Target: p99 ≤ 50 µs.
 //!    Also the per-call cost of `publish_polar` for a full 1224×1024×3 frame.
 //! 2. Criterion means: `publish_stairs`, `publish_polar` (full and half size).
 //!
@@ -53,9 +55,16 @@ fn report(name: &str, mut ns: Vec<u64>) -> (f64, f64) {
     (p50, p99)
 }
 
-/// Subscriber thread: own node, WaitSet on the events listener, records
-/// `monotonic_ns() - publish_ns` of every stairs sample.
-fn latency_subscriber(prefix: String, n: usize, ready: Arc<AtomicBool>) -> Vec<u64> {
+/// How the subscriber waits for the next sample.
+#[derive(Clone, Copy, PartialEq)]
+enum Wait {
+    Poll,
+    WaitSet,
+}
+
+/// Subscriber thread: own node, polling or in a WaitSet on the events
+/// listener; records `monotonic_ns() - publish_ns` of every stairs sample.
+fn latency_subscriber(prefix: String, n: usize, ready: Arc<AtomicBool>, wait: Wait) -> Vec<u64> {
     let mut lat = Vec::with_capacity(n);
     let node = NodeBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<ipc::Service>().unwrap();
     let name = |s: &str| ServiceName::new(&service_name(&prefix, s)).unwrap();
@@ -68,6 +77,16 @@ fn latency_subscriber(prefix: String, n: usize, ready: Arc<AtomicBool>) -> Vec<u
     let guard = waitset.attach_notification(&listener).unwrap();
     ready.store(true, Ordering::Release);
     let deadline = Instant::now() + Duration::from_secs(120);
+    if wait == Wait::Poll {
+        while lat.len() < n && Instant::now() < deadline {
+            while let Ok(Some(s)) = sub.receive() {
+                let now = monotonic_ns();
+                lat.push(now.saturating_sub(s.payload().publish_ns));
+            }
+            std::hint::spin_loop();
+        }
+        return lat;
+    }
     while lat.len() < n && Instant::now() < deadline {
         let r = waitset
             .wait_and_process_once_with_timeout(
@@ -97,7 +116,14 @@ fn percentile_pass() {
     let cores = std::thread::available_parallelism().map(|c| c.get()).unwrap_or(1);
     println!("--- ipc percentile pass ({cores} cores; stairs message {} B) ---", std::mem::size_of::<StairsMsg>());
 
-    // stairs: publish -> receive latency, subscriber on another thread.
+    for (wait, what) in [(Wait::Poll, "polling receive()"), (Wait::WaitSet, "WaitSet wake-up")] {
+        stairs_latency(n, period, wait, what);
+    }
+    polar_cost();
+}
+
+/// `stairs`: publish -> receive latency, subscriber on another thread.
+fn stairs_latency(n: usize, period: Duration, wait: Wait, what: &str) {
     let p = prefix("latency");
     let cfg = IpcConfig {
         prefix: p.clone(),
@@ -111,7 +137,7 @@ fn percentile_pass() {
     let ready = Arc::new(AtomicBool::new(false));
     let sub = {
         let (p, ready) = (p.clone(), ready.clone());
-        std::thread::spawn(move || latency_subscriber(p, n, ready))
+        std::thread::spawn(move || latency_subscriber(p, n, ready, wait))
     };
     while !ready.load(Ordering::Acquire) {
         std::thread::sleep(Duration::from_millis(1));
@@ -137,12 +163,13 @@ fn percentile_pass() {
     }
     let lat = sub.join().unwrap();
     let got = lat.len();
-    let (_, p99) = report("stairs publish->receive latency (WaitSet wake-up, other thread)", lat);
+    let (_, p99) = report(&format!("stairs publish->receive latency ({what}, other thread)"), lat);
     println!("  received {got}/{n}; target p99 <= 50 us: {}", if p99 <= 50.0 { "met" } else { "NOT met" });
     report("publish_stairs call (loan + write + send + notify)", publish_cost);
-    drop(pubs);
+}
 
-    // polar: cost of publishing a full 1224x1024x3 f32 frame (15 MB copied into shm).
+/// `polar`: cost of publishing a full 1224x1024x3 f32 frame (15 MB copied into shm).
+fn polar_cost() {
     let p = prefix("polar");
     let cfg = IpcConfig { prefix: p, polar_max_subscribers: 1, polar_buffer: 2, ..IpcConfig::default() };
     let pubs = IpcPublishers::new(&cfg).unwrap();

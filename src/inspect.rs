@@ -343,7 +343,7 @@ fn draw_segmentation(rig: &Rig, depth: &[u16], path: &Path) -> Result<(), Inspec
         }
     }
     let seg = a.segmentation();
-    let d = a.decimate();
+    let d = a.segmentation_step();
     let gw = w.div_ceil(d);
     for row in 0..h {
         for col in 0..w {

@@ -158,12 +158,11 @@ pub struct DepthOptions {
 
 impl Default for DepthOptions {
     fn default() -> Self {
-        // Cluster sizes in grid points (normals and levels use every pixel).
         DepthOptions {
             decimate: 2,
             cloud: CloudOptions::default(),
             normals: NormalOptions::default(),
-            segment: SegmentOptions { min_points: 40, ..SegmentOptions::default() },
+            segment: SegmentOptions::default(),
             levels: LevelOptions::default(),
             eq3: Eq3Thresholds::default(),
             model: ModelOptions::default(),
@@ -190,6 +189,10 @@ pub struct DepthAnalyzer {
     /// Every `decimate`-th point of `cloud` in both directions (the surfaces).
     grid: Cloud,
     grid_normals: Vec<[f32; 3]>,
+    /// Every `SEGMENT_STEP`-th point of `grid`: the horizontal/vertical
+    /// segmentation (eq. 3's shares) needs the large surfaces only.
+    seg_grid: Cloud,
+    seg_normals: Vec<[f32; 3]>,
     estimator: NormalEstimator,
     segmenter: Segmenter,
     seg: Segmentation,
@@ -216,12 +219,17 @@ pub struct DepthAnalyzer {
 /// At least this many valid points / normals (of the full image) for a verdict.
 const MIN_POINTS: usize = 2000;
 
+/// The segmentation grid's step on the normals' grid.
+const SEGMENT_STEP: usize = 2;
+
 /// `opts` for normals and levels on every `d`-th pixel and the edge search
 /// on every `d`-th column.
 fn scaled(opts: DepthOptions, d: usize) -> DepthOptions {
     let mut o = opts;
     o.levels.min_points = (opts.levels.min_points / (d * d)).max(1);
     o.model.min_edge_points = (opts.model.min_edge_points / d).max(3);
+    let sd = d * SEGMENT_STEP;
+    o.segment.min_points = (opts.segment.min_points / (sd * sd)).max(1);
     o
 }
 
@@ -230,13 +238,16 @@ impl DepthAnalyzer {
         let (w, h) = (tof.width as usize, tof.height as usize);
         let d = opts.decimate.clamp(1, 2);
         let (gw, gh) = (w.div_ceil(d), h.div_ceil(d));
+        let (sw, sh) = (gw.div_ceil(SEGMENT_STEP), gh.div_ceil(SEGMENT_STEP));
         DepthAnalyzer {
             builder: CloudBuilder::new(tof, pol_from_tof),
             cloud: Cloud::new(w, h),
             grid: Cloud::new(gw, gh),
             grid_normals: vec![[f32::NAN; 3]; gw * gh],
+            seg_grid: Cloud::new(sw, sh),
+            seg_normals: vec![[f32::NAN; 3]; sw * sh],
             estimator: NormalEstimator::new(w, h),
-            segmenter: Segmenter::new(gw, gh),
+            segmenter: Segmenter::new(sw, sh),
             seg: Segmentation::default(),
             finder: LevelFinder::new(opts.levels.bin_mm),
             fitter: ModelFitter::new(w, h, d),
@@ -258,9 +269,14 @@ impl DepthAnalyzer {
         &self.seg
     }
 
-    /// The decimation of the segmentation grid (1: every TOF pixel).
+    /// The decimation of the normals' grid (1: every TOF pixel).
     pub fn decimate(&self) -> usize {
         self.opts.decimate.clamp(1, 2)
+    }
+
+    /// TOF pixels per segmentation label, in both directions.
+    pub fn segmentation_step(&self) -> usize {
+        self.decimate() * SEGMENT_STEP
     }
 
     /// The cloud of the last frame.
@@ -364,7 +380,10 @@ impl DepthAnalyzer {
         let mut up = estimate_up(&self.grid_normals, [0.0, -1.0, 0.0]).up;
         r.up = up;
         r.timings.up_us = lap();
-        self.segmenter.run(&self.grid, &self.grid_normals, up, &o.segment, &mut self.seg);
+        let gw = self.grid.width;
+        decimate(&self.grid.points, gw, SEGMENT_STEP, &mut self.seg_grid.points, self.seg_grid.width, [f32::NAN; 3]);
+        decimate(&self.grid_normals, gw, SEGMENT_STEP, &mut self.seg_normals, self.seg_grid.width, [f32::NAN; 3]);
+        self.segmenter.run(&self.seg_grid, &self.seg_normals, up, &o.segment, &mut self.seg);
         r.eq3 = eq3_verdict(self.seg.vertical_points, self.seg.horizontal_points, self.seg.valid_points, &o.eq3);
         r.timings.segment_us = lap();
         self.finder.find(&self.grid, &self.grid_normals, up, &o.levels, &mut r.levels);
