@@ -5,3 +5,4 @@
 //! ambiguity resolved against stereo (eq. 19) and TOF (eq. 20), and the
 //! corrected gradient field integrated to a surface. The daemon wires it in
 //! `stairsense::recon`.
+pub mod stereo;

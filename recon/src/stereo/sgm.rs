@@ -1,0 +1,282 @@
+//! Semi-global matching (Hirschmüller 2008): path costs along 4 or 8
+//! directions summed into u16 volumes, then winner-take-all with sub-pixel
+//! refinement, uniqueness ratio and the left–right check.
+//!
+//! The paths run in two scans that are independent of each other: a forward
+//! scan (rows top-down, columns left to right: →, ↓, ↘, ↙) and a backward
+//! scan (↑, ←, ↖, ↗). Each writes its own sum volume, so the two scans run on
+//! the two cores without sharing memory.
+
+use rayon::prelude::*;
+
+use super::Subpixel;
+
+/// Pad value around each path-cost vector (≥ any real path cost + P1, and
+/// small enough that adding P1 cannot overflow).
+const BIG: u16 = 0x3fff;
+
+/// Scratch of one scan: previous / current rows of the three row-to-row
+/// paths (vertical and two diagonals), their minima, and the in-row path.
+#[derive(Debug, Clone)]
+pub(crate) struct ScanBufs {
+    prev: Vec<u16>,
+    cur: Vec<u16>,
+    prev_min: Vec<u16>,
+    cur_min: Vec<u16>,
+    h_a: Vec<u16>,
+    h_b: Vec<u16>,
+}
+
+impl ScanBufs {
+    pub(crate) fn new(w_cap: usize, d_cap: usize) -> ScanBufs {
+        let dp = d_cap + 2;
+        ScanBufs {
+            prev: vec![BIG; 3 * w_cap * dp],
+            cur: vec![BIG; 3 * w_cap * dp],
+            prev_min: vec![0; 3 * w_cap],
+            cur_min: vec![0; 3 * w_cap],
+            h_a: vec![BIG; dp],
+            h_b: vec![BIG; dp],
+        }
+    }
+}
+
+/// What both scans read.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ScanInput<'a> {
+    /// `h × w × d` census costs.
+    pub cost: &'a [u8],
+    /// The rectified left window with its census margin (for the P2 adaptation).
+    pub img: &'a [f32],
+    pub img_stride: usize,
+    pub img_margin: usize,
+    pub w: usize,
+    pub h: usize,
+    pub d: usize,
+    pub p1: u16,
+    pub p2: u16,
+    /// 1 / (p2_gradient_frac × intensity range).
+    pub inv_grad: f32,
+    pub eight: bool,
+}
+
+impl ScanInput<'_> {
+    #[inline(always)]
+    fn intensity(&self, x: usize, y: usize) -> f32 {
+        self.img[(y + self.img_margin) * self.img_stride + x + self.img_margin]
+    }
+
+    #[inline(always)]
+    fn p2_at(&self, here: f32, there: f32) -> u16 {
+        let p2 = self.p2 as f32 / (1.0 + (here - there).abs() * self.inv_grad);
+        (p2 as u16).max(self.p1 + 1)
+    }
+}
+
+/// One path step: L(p, d) = C(p, d) + min(L(p−r, d), L(p−r, d±1) + P1,
+/// min L(p−r) + P2) − min L(p−r), written into `out[1..=d]` and added to
+/// (or, for the scan's first path, stored in) `acc`. Branch-free over
+/// contiguous u16 so that it vectorises.
+#[inline(always)]
+fn step<const INIT: bool>(
+    cost: &[u8],
+    prev: &[u16],
+    prev_min: u16,
+    p1: u16,
+    p2: u16,
+    out: &mut [u16],
+    acc: &mut [u16],
+) -> u16 {
+    let d = cost.len();
+    let prev = &prev[..d + 2];
+    let out = &mut out[1..d + 1];
+    let acc = &mut acc[..d];
+    let floor = prev_min + p2;
+    let mut m = u16::MAX;
+    for k in 0..d {
+        let best = prev[k + 1].min(prev[k] + p1).min(prev[k + 2] + p1).min(floor);
+        let v = best - prev_min + cost[k] as u16;
+        out[k] = v;
+        if INIT {
+            acc[k] = v;
+        } else {
+            acc[k] += v;
+        }
+        m = m.min(v);
+    }
+    m
+}
+
+/// A path's first pixel: L = C.
+#[inline(always)]
+fn start<const INIT: bool>(cost: &[u8], out: &mut [u16], acc: &mut [u16]) -> u16 {
+    let d = cost.len();
+    let out = &mut out[1..d + 1];
+    let acc = &mut acc[..d];
+    let mut m = u16::MAX;
+    for k in 0..d {
+        let v = cost[k] as u16;
+        out[k] = v;
+        if INIT {
+            acc[k] = v;
+        } else {
+            acc[k] += v;
+        }
+        m = m.min(v);
+    }
+    m
+}
+
+/// One scan (forward or backward) into `acc` (`h × w × d`).
+pub(crate) fn scan(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
+    let (w, h, d) = (inp.w, inp.h, inp.d);
+    let dp = d + 2;
+    let slots = if inp.eight { 3 } else { 1 };
+    let n = slots * w * dp;
+    let (mut prev, mut cur) = (&mut bufs.prev[..n], &mut bufs.cur[..n]);
+    prev.fill(BIG);
+    cur.fill(BIG);
+    let (mut prev_min, mut cur_min) = (&mut bufs.prev_min[..slots * w], &mut bufs.cur_min[..slots * w]);
+    let (mut h_prev, mut h_cur) = (&mut bufs.h_a[..dp], &mut bufs.h_b[..dp]);
+    h_prev.fill(BIG);
+    h_cur.fill(BIG);
+    let (p1, sx) = (inp.p1, if forward { 1isize } else { -1 });
+    for step_y in 0..h {
+        let y = if forward { step_y } else { h - 1 - step_y };
+        let py = if forward { y.wrapping_sub(1) } else { y + 1 };
+        let mut h_min = 0u16;
+        for step_x in 0..w {
+            let x = if forward { step_x } else { w - 1 - step_x };
+            let px = y * w + x;
+            let cost = &inp.cost[px * d..px * d + d];
+            let a = &mut acc[px * d..px * d + d];
+            let here = inp.intensity(x, y);
+            // In-row path (→ or ←): the scan's first path stores into acc.
+            h_min = if step_x == 0 {
+                start::<true>(cost, h_cur, a)
+            } else {
+                let xp = (x as isize - sx) as usize;
+                let p2 = inp.p2_at(here, inp.intensity(xp, y));
+                step::<true>(cost, h_prev, h_min, p1, p2, h_cur, a)
+            };
+            std::mem::swap(&mut h_prev, &mut h_cur);
+            // Row-to-row paths: ↓/↑ from (x, py), diagonals from (x ∓ 1, py).
+            for slot in 0..slots {
+                let xs = match slot {
+                    0 => x as isize,
+                    1 => x as isize - sx,
+                    _ => x as isize + sx,
+                };
+                let o = slot * w * dp + x * dp;
+                let out = &mut cur[o..o + dp];
+                let m = if step_y == 0 || xs < 0 || xs >= w as isize {
+                    start::<false>(cost, out, a)
+                } else {
+                    let xs = xs as usize;
+                    let po = slot * w * dp + xs * dp;
+                    let p2 = inp.p2_at(here, inp.intensity(xs, py));
+                    step::<false>(cost, &prev[po..po + dp], prev_min[slot * w + xs], p1, p2, out, a)
+                };
+                cur_min[slot * w + x] = m;
+            }
+        }
+        std::mem::swap(&mut prev, &mut cur);
+        std::mem::swap(&mut prev_min, &mut cur_min);
+    }
+}
+
+/// What the winner-take-all reads.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct WtaInput<'a> {
+    pub fwd: &'a [u16],
+    pub bwd: &'a [u16],
+    pub left_valid: &'a [u8],
+    pub right_valid: &'a [u8],
+    pub w: usize,
+    pub wr: usize,
+    pub h: usize,
+    pub d: usize,
+    pub min_px: u32,
+    pub uniqueness_percent: u32,
+    pub lr_max_diff: u32,
+    pub subpixel: Subpixel,
+}
+
+/// Left disparity (NaN = hole) of every window pixel, after uniqueness and
+/// left–right checks. `kbest` and `right_best` are per-row scratch
+/// (`h × w`, `h × wr`).
+pub(crate) fn wta(inp: &WtaInput, disp: &mut [f32], kbest: &mut [u16], right_best: &mut [u32]) {
+    let (w, wr, h, d) = (inp.w, inp.wr, inp.h, inp.d);
+    disp[..w * h]
+        .par_chunks_mut(w)
+        .zip(kbest[..w * h].par_chunks_mut(w))
+        .zip(right_best[..wr * h].par_chunks_mut(wr))
+        .enumerate()
+        .for_each(|(y, ((drow, krow), rrow))| {
+            rrow.fill(u32::MAX);
+            for i in 0..w {
+                let o = (y * w + i) * d;
+                let (f, b) = (&inp.fwd[o..o + d], &inp.bwd[o..o + d]);
+                let (mut best, mut kb) = (u32::MAX, 0usize);
+                let base = i + d - 1;
+                for k in 0..d {
+                    let c = f[k] as u32 + b[k] as u32;
+                    if c < best {
+                        best = c;
+                        kb = k;
+                    }
+                    // The right image's winner among the left pixels that see it.
+                    let packed = (c << 16) | k as u32;
+                    let r = &mut rrow[base - k];
+                    *r = (*r).min(packed);
+                }
+                krow[i] = kb as u16;
+                let mut second = u32::MAX;
+                for k in 0..d {
+                    if k + 1 < kb || k > kb + 1 {
+                        second = second.min(f[k] as u32 + b[k] as u32);
+                    }
+                }
+                let unique = second as u64 * 100 > best as u64 * (100 + inp.uniqueness_percent) as u64;
+                let inside = kb > 0 && kb + 1 < d;
+                let ok = inp.left_valid[y * w + i] != 0 && inp.right_valid[y * wr + base - kb] != 0;
+                drow[i] = if unique && inside && ok {
+                    let cm = (f[kb - 1] + b[kb - 1]) as f32;
+                    let c0 = best as f32;
+                    let cp = (f[kb + 1] + b[kb + 1]) as f32;
+                    let off = match inp.subpixel {
+                        Subpixel::Equiangular => {
+                            let den = cm.max(cp) - c0;
+                            if den > 0.0 {
+                                0.5 * (cm - cp) / den
+                            } else {
+                                0.0
+                            }
+                        }
+                        Subpixel::Parabola => {
+                            let den = cm + cp - 2.0 * c0;
+                            if den > 0.0 {
+                                0.5 * (cm - cp) / den
+                            } else {
+                                0.0
+                            }
+                        }
+                    };
+                    (inp.min_px as usize + kb) as f32 + off.clamp(-0.5, 0.5)
+                } else {
+                    f32::NAN
+                };
+            }
+            // Left–right: the right pixel's own winner must point back here.
+            for i in 0..w {
+                if drow[i].is_nan() {
+                    continue;
+                }
+                let kb = krow[i] as i64;
+                let kr = (rrow[i + d - 1 - kb as usize] & 0xffff) as i64;
+                if (kb - kr).unsigned_abs() > inp.lr_max_diff as u64 {
+                    drow[i] = f32::NAN;
+                }
+            }
+        });
+}
