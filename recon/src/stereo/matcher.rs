@@ -235,6 +235,8 @@ impl StereoMatcher {
             uniqueness_percent: p.uniqueness_percent,
             lr_max_diff: p.lr_max_diff_px,
             subpixel: p.subpixel,
+            cost: &self.cost[..w * h * d],
+            refine_radius: p.subpixel_radius_px as usize,
         };
         wta(&wi, &mut self.disp, &mut self.kbest, &mut self.right_best);
         let valid_frac = |disp: &[f32]| disp.iter().filter(|v| !v.is_nan()).count() as f64 / (w * h) as f64;

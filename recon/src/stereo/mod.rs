@@ -174,6 +174,9 @@ pub struct StereoParams {
     pub p2_gradient_frac: f32,
     pub paths: SgmPaths,
     pub subpixel: Subpixel,
+    /// Radius of the box of raw census costs the sub-pixel fit uses (0: the
+    /// aggregated SGM costs, which P1 biases towards integer disparities).
+    pub subpixel_radius_px: u32,
     /// The second-best aggregated cost (|Δd| > 1) must exceed the best by this many percent.
     pub uniqueness_percent: u32,
     /// Left–right agreement, matching-grid pixels.
@@ -196,12 +199,13 @@ impl Default for StereoParams {
             p2_gradient_frac: 0.05,
             paths: SgmPaths::Eight,
             subpixel: Subpixel::Equiangular,
+            subpixel_radius_px: 2,
             uniqueness_percent: 5,
             lr_max_diff_px: 1,
             min_region_px: 60,
             speckle_max_diff_px: 1.0,
             aggregation_margin_px: 12,
-            normals_radius_px: 3,
+            normals_radius_px: 8,
         }
     }
 }

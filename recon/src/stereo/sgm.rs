@@ -200,6 +200,25 @@ pub(crate) struct WtaInput<'a> {
     pub uniqueness_percent: u32,
     pub lr_max_diff: u32,
     pub subpixel: Subpixel,
+    /// Raw costs (`h × w × d`) and the radius of the box over which they are
+    /// summed for the sub-pixel fit (0: fit the aggregated costs).
+    pub cost: &'a [u8],
+    pub refine_radius: usize,
+}
+
+/// Sum of the raw costs at disparity index k over the refinement box.
+#[inline]
+fn box_cost(inp: &WtaInput, i: usize, y: usize, k: usize) -> f32 {
+    let r = inp.refine_radius;
+    let (x0, x1) = (i.saturating_sub(r), (i + r).min(inp.w - 1));
+    let (y0, y1) = (y.saturating_sub(r), (y + r).min(inp.h - 1));
+    let mut acc = 0u32;
+    for yy in y0..=y1 {
+        for xx in x0..=x1 {
+            acc += inp.cost[(yy * inp.w + xx) * inp.d + k] as u32;
+        }
+    }
+    acc as f32
 }
 
 /// Left disparity (NaN = hole) of every window pixel, after uniqueness and
@@ -241,9 +260,11 @@ pub(crate) fn wta(inp: &WtaInput, disp: &mut [f32], kbest: &mut [u16], right_bes
                 let inside = kb > 0 && kb + 1 < d;
                 let ok = inp.left_valid[y * w + i] != 0 && inp.right_valid[y * wr + base - kb] != 0;
                 drow[i] = if unique && inside && ok {
-                    let cm = (f[kb - 1] + b[kb - 1]) as f32;
-                    let c0 = best as f32;
-                    let cp = (f[kb + 1] + b[kb + 1]) as f32;
+                    let (cm, c0, cp) = if inp.refine_radius > 0 {
+                        (box_cost(inp, i, y, kb - 1), box_cost(inp, i, y, kb), box_cost(inp, i, y, kb + 1))
+                    } else {
+                        ((f[kb - 1] + b[kb - 1]) as f32, best as f32, (f[kb + 1] + b[kb + 1]) as f32)
+                    };
                     let off = match inp.subpixel {
                         Subpixel::Equiangular => {
                             let den = cm.max(cp) - c0;
