@@ -1,1 +1,67 @@
-fn main() {}
+//! Stereo matching of a 600×500 ROI of the angle image (the reconstruction's
+//! budget case) on an analytic textured V-plate + wall.
+//! `CARGO_BUILD_JOBS=2 cargo bench -p stairsense-recon --bench stereo`
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::{Isometry3, Rotation3, Translation3, Vector3};
+use rayon::prelude::*;
+use stairsense_recon::stereo::{Pinhole, Rectification, Roi, SgmPaths, StereoDepth, StereoMatcher, StereoParams};
+
+fn cam() -> Pinhole {
+    Pinhole { width: 1224, height: 1024, fx: 1846.2992, fy: 1846.9653, cx: 604.0391, cy: 518.9741, distortion: [0.0; 5] }
+}
+
+fn tex(p: &Vector3<f64>) -> f64 {
+    let h = |x: f64, y: f64, z: f64| ((x * 12.9898 + y * 78.233 + z * 37.719).sin() * 43758.5453).fract().abs();
+    let q = p / 3.0;
+    h(q.x.floor(), q.y.floor(), q.z.floor()) + 0.5 * h((q.x * 2.0).floor(), (q.y * 2.0).floor(), (q.z * 2.0).floor())
+}
+
+/// V-plate (apex 600 mm) in front of a wall at 1500 mm.
+fn render(c: &Pinhole, origin_x: f64) -> Vec<f32> {
+    let w = c.width as usize;
+    (0..w * c.height as usize)
+        .into_par_iter()
+        .map(|i| {
+            let d = c.ray((i % w) as f64, (i / w) as f64);
+            let o = Vector3::new(origin_x, 0.0, 0.0);
+            // z = 600 + |x| on |x| < 300, else the wall.
+            let mut best = 1500.0 / d.z;
+            for s in [-1.0f64, 1.0] {
+                let t = (600.0 + s * o.x) / (d.z - s * d.x);
+                let p = o + d * t;
+                if t > 0.0 && t < best && s * p.x >= 0.0 && p.x.abs() < 300.0 {
+                    best = t;
+                }
+            }
+            (1000.0 * tex(&(o + d * best))) as f32
+        })
+        .collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let iso = Isometry3::from_parts(Translation3::new(-50.0, 0.0, 0.0), Rotation3::identity().into());
+    let (l, r) = (render(&cam(), 0.0), render(&cam(), 50.0));
+    let roi = Roi { x: 312, y: 262, width: 600, height: 500 };
+    let mut g = c.benchmark_group("stereo_600x500");
+    g.sample_size(10);
+    for (name, s, paths, near, far) in [
+        ("half_8paths_400-3000mm", 2, SgmPaths::Eight, 400.0, 3000.0),
+        ("half_4paths_400-3000mm", 2, SgmPaths::Four, 400.0, 3000.0),
+        ("half_8paths_500-1600mm", 2, SgmPaths::Eight, 500.0, 1600.0),
+        ("full_8paths_500-1600mm", 1, SgmPaths::Eight, 500.0, 1600.0),
+    ] {
+        let rect = Rectification::new(&cam(), &cam(), &iso, s).unwrap();
+        let range = rect.disparity_range(near, far).unwrap();
+        let params = StereoParams { paths, ..StereoParams::default() };
+        let mut m = StereoMatcher::new(rect, params, roi.width, roi.height, range.count() as u32).unwrap();
+        let mut out = StereoDepth::new(roi.width, roi.height);
+        let st = m.compute_into(&l, &r, roi, range, &mut out).unwrap();
+        println!("{name}: window {}×{} × {} disparities, coverage {:.3}", st.window_width, st.window_height, st.disparities, st.coverage);
+        g.bench_function(name, |b| b.iter(|| m.compute_into(&l, &r, roi, range, &mut out).unwrap()));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

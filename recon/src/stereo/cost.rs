@@ -12,27 +12,52 @@ use rayon::prelude::*;
 pub(crate) fn census(img: &[f32], valid: &[u8], w: usize, h: usize, r: usize, out: &mut [u64], out_valid: &mut [u8]) {
     let iw = w + 2 * r;
     out[..w * h].par_chunks_mut(w).zip(out_valid[..w * h].par_chunks_mut(w)).enumerate().for_each(
-        |(y, (orow, vrow))| {
-            for x in 0..w {
-                let c = (y + r) * iw + x + r;
-                let centre = img[c];
-                let mut bits = 0u64;
-                for dy in 0..=2 * r {
-                    let row = &img[(y + dy) * iw + x..(y + dy) * iw + x + 2 * r + 1];
-                    for (dx, &p) in row.iter().enumerate() {
-                        if dy == r && dx == r {
-                            continue;
-                        }
-                        bits = (bits << 1) | (p < centre) as u64;
-                    }
-                }
-                orow[x] = bits;
-                let tl = y * iw + x;
-                let br = (y + 2 * r) * iw + x + 2 * r;
-                vrow[x] = valid[c] & valid[tl] & valid[tl + 2 * r] & valid[br - 2 * r] & valid[br];
-            }
-        },
+        |(y, (orow, vrow))| census_row(img, valid, iw, w, y, r, orow, vrow),
     );
+}
+
+#[allow(clippy::too_many_arguments)]
+fn census_row(img: &[f32], valid: &[u8], iw: usize, w: usize, y: usize, r: usize, orow: &mut [u64], vrow: &mut [u8]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { census_row_avx2(img, valid, iw, w, y, r, orow, vrow) };
+    }
+    census_row_body(img, valid, iw, w, y, r, orow, vrow);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn census_row_avx2(img: &[f32], valid: &[u8], iw: usize, w: usize, y: usize, r: usize, orow: &mut [u64], vrow: &mut [u8]) {
+    census_row_body(img, valid, iw, w, y, r, orow, vrow);
+}
+
+/// One output row, offset by offset across the row so that the compare and
+/// shift run on whole vectors of pixels.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn census_row_body(img: &[f32], valid: &[u8], iw: usize, w: usize, y: usize, r: usize, orow: &mut [u64], vrow: &mut [u8]) {
+    let orow = &mut orow[..w];
+    orow.fill(0);
+    let c0 = (y + r) * iw + r;
+    let centre = &img[c0..c0 + w];
+    for dy in 0..=2 * r {
+        for dx in 0..=2 * r {
+            if dy == r && dx == r {
+                continue;
+            }
+            let o = (y + dy) * iw + dx;
+            let nb = &img[o..o + w];
+            for x in 0..w {
+                orow[x] = (orow[x] << 1) | (nb[x] < centre[x]) as u64;
+            }
+        }
+    }
+    let (tl, bl) = (y * iw, (y + 2 * r) * iw);
+    for (x, v) in vrow[..w].iter_mut().enumerate() {
+        *v = valid[c0 + x] & valid[tl + x] & valid[tl + x + 2 * r] & valid[bl + x] & valid[bl + x + 2 * r];
+    }
 }
 
 /// Cost of left column `i` at disparity index `k`: Hamming distance to the
@@ -56,17 +81,40 @@ pub(crate) fn cost_volume(
     out[..w * h * d].par_chunks_mut(w * d).enumerate().for_each(|(y, orow)| {
         let (l, lv) = (&left[y * w..(y + 1) * w], &left_valid[y * w..(y + 1) * w]);
         let (r, rv) = (&right[y * wr..(y + 1) * wr], &right_valid[y * wr..(y + 1) * wr]);
-        for (i, px) in orow.chunks_exact_mut(d).enumerate() {
-            if lv[i] == 0 {
-                px.fill(max_bits / 2);
-                continue;
-            }
-            let cl = l[i];
-            let base = i + d - 1;
-            for (k, c) in px.iter_mut().enumerate() {
-                let j = base - k;
-                *c = if rv[j] != 0 { (cl ^ r[j]).count_ones() as u8 } else { max_bits };
-            }
-        }
+        cost_row(l, lv, r, rv, d, max_bits, orow);
     });
+}
+
+fn cost_row(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, max_bits: u8, orow: &mut [u8]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("popcnt") {
+        // SAFETY: the CPU has POPCNT (checked just above).
+        return unsafe { cost_row_popcnt(l, lv, r, rv, d, max_bits, orow) };
+    }
+    cost_row_body(l, lv, r, rv, d, max_bits, orow);
+}
+
+/// The x86-64 baseline has no POPCNT instruction: count_ones would be a
+/// dozen bit tricks per cost.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "popcnt,avx2")]
+unsafe fn cost_row_popcnt(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, max_bits: u8, orow: &mut [u8]) {
+    cost_row_body(l, lv, r, rv, d, max_bits, orow);
+}
+
+#[inline(always)]
+fn cost_row_body(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, max_bits: u8, orow: &mut [u8]) {
+    for (i, px) in orow.chunks_exact_mut(d).enumerate() {
+        if lv[i] == 0 {
+            px.fill(max_bits / 2);
+            continue;
+        }
+        let cl = l[i];
+        // Right columns i + d − 1 − k for k = 0..d: a reversed contiguous run.
+        let (rs, rvs) = (&r[i..i + d], &rv[i..i + d]);
+        for (k, c) in px.iter_mut().enumerate() {
+            let j = d - 1 - k;
+            *c = if rvs[j] != 0 { (cl ^ rs[j]).count_ones() as u8 } else { max_bits };
+        }
+    }
 }

@@ -15,6 +15,9 @@ use super::Subpixel;
 /// small enough that adding P1 cannot overflow).
 const BIG: u16 = 0x3fff;
 
+/// Most disparities per pixel (the WTA's stack scratch).
+pub(crate) const MAX_D: usize = 1024;
+
 /// Scratch of one scan: previous / current rows of the three row-to-row
 /// paths (vertical and two diagonals), their minima, and the in-row path.
 #[derive(Debug, Clone)]
@@ -88,19 +91,20 @@ fn step<const INIT: bool>(
     acc: &mut [u16],
 ) -> u16 {
     let d = cost.len();
-    let prev = &prev[..d + 2];
+    // Equal-length views so that the loop has no bounds checks.
+    let (lo, mid, hi) = (&prev[..d], &prev[1..d + 1], &prev[2..d + 2]);
     let out = &mut out[1..d + 1];
     let acc = &mut acc[..d];
     let floor = prev_min + p2;
     let mut m = u16::MAX;
     for k in 0..d {
-        let best = prev[k + 1].min(prev[k] + p1).min(prev[k + 2] + p1).min(floor);
+        let best = mid[k].min(lo[k] + p1).min(hi[k] + p1).min(floor);
         let v = best - prev_min + cost[k] as u16;
         out[k] = v;
         if INIT {
             acc[k] = v;
         } else {
-            acc[k] += v;
+            acc[k] = acc[k].wrapping_add(v);
         }
         m = m.min(v);
     }
@@ -129,6 +133,23 @@ fn start<const INIT: bool>(cost: &[u8], out: &mut [u16], acc: &mut [u16]) -> u16
 
 /// One scan (forward or backward) into `acc` (`h × w × d`).
 pub(crate) fn scan(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { scan_avx2(inp, forward, bufs, acc) };
+    }
+    scan_body(inp, forward, bufs, acc);
+}
+
+/// The x86-64 baseline (SSE2) has no unsigned 16-bit min; AVX2 has it, 16 lanes wide.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn scan_avx2(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
+    scan_body(inp, forward, bufs, acc);
+}
+
+#[inline(always)]
+fn scan_body(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
     let (w, h, d) = (inp.w, inp.h, inp.d);
     let dp = d + 2;
     let slots = if inp.eight { 3 } else { 1 };
@@ -225,79 +246,98 @@ fn box_cost(inp: &WtaInput, i: usize, y: usize, k: usize) -> f32 {
 /// left–right checks. `kbest` and `right_best` are per-row scratch
 /// (`h × w`, `h × wr`).
 pub(crate) fn wta(inp: &WtaInput, disp: &mut [f32], kbest: &mut [u16], right_best: &mut [u32]) {
-    let (w, wr, h, d) = (inp.w, inp.wr, inp.h, inp.d);
+    let (w, wr, h) = (inp.w, inp.wr, inp.h);
     disp[..w * h]
         .par_chunks_mut(w)
         .zip(kbest[..w * h].par_chunks_mut(w))
         .zip(right_best[..wr * h].par_chunks_mut(wr))
         .enumerate()
-        .for_each(|(y, ((drow, krow), rrow))| {
-            rrow.fill(u32::MAX);
-            for i in 0..w {
-                let o = (y * w + i) * d;
-                let (f, b) = (&inp.fwd[o..o + d], &inp.bwd[o..o + d]);
-                let (mut best, mut kb) = (u32::MAX, 0usize);
-                let base = i + d - 1;
-                for k in 0..d {
-                    let c = f[k] as u32 + b[k] as u32;
-                    if c < best {
-                        best = c;
-                        kb = k;
-                    }
-                    // The right image's winner among the left pixels that see it.
-                    let packed = (c << 16) | k as u32;
-                    let r = &mut rrow[base - k];
-                    *r = (*r).min(packed);
-                }
-                krow[i] = kb as u16;
-                let mut second = u32::MAX;
-                for k in 0..d {
-                    if k + 1 < kb || k > kb + 1 {
-                        second = second.min(f[k] as u32 + b[k] as u32);
-                    }
-                }
-                let unique = second as u64 * 100 > best as u64 * (100 + inp.uniqueness_percent) as u64;
-                let inside = kb > 0 && kb + 1 < d;
-                let ok = inp.left_valid[y * w + i] != 0 && inp.right_valid[y * wr + base - kb] != 0;
-                drow[i] = if unique && inside && ok {
-                    let (cm, c0, cp) = if inp.refine_radius > 0 {
-                        (box_cost(inp, i, y, kb - 1), box_cost(inp, i, y, kb), box_cost(inp, i, y, kb + 1))
+        .for_each(|(y, ((drow, krow), rrow))| wta_row(inp, y, drow, krow, rrow));
+}
+
+fn wta_row(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { wta_row_avx2(inp, y, drow, krow, rrow) };
+    }
+    wta_row_body(inp, y, drow, krow, rrow);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn wta_row_avx2(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32]) {
+    wta_row_body(inp, y, drow, krow, rrow);
+}
+
+#[inline(always)]
+fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32]) {
+    let (w, wr, d) = (inp.w, inp.wr, inp.d);
+    rrow.fill(u32::MAX);
+    let mut sums = [0u32; MAX_D];
+    for i in 0..w {
+        let o = (y * w + i) * d;
+        let (f, b) = (&inp.fwd[o..o + d], &inp.bwd[o..o + d]);
+        let sums = &mut sums[..d];
+        for k in 0..d {
+            sums[k] = f[k] as u32 + b[k] as u32;
+        }
+        let best = sums.iter().copied().min().unwrap_or(u32::MAX);
+        let kb = sums.iter().position(|&c| c == best).unwrap_or(0);
+        // The right image's winner among the left pixels that see it
+        // (right column i + d − 1 − k: a reversed run of the row).
+        let rs = &mut rrow[i..i + d];
+        for k in 0..d {
+            let packed = (sums[k] << 16) | k as u32;
+            let r = &mut rs[d - 1 - k];
+            *r = (*r).min(packed);
+        }
+        let base = i + d - 1;
+        krow[i] = kb as u16;
+        let below = sums[..kb.saturating_sub(1)].iter().copied().min().unwrap_or(u32::MAX);
+        let above = sums.get(kb + 2..).and_then(|s| s.iter().copied().min()).unwrap_or(u32::MAX);
+        let second = below.min(above);
+        let unique = second as u64 * 100 > best as u64 * (100 + inp.uniqueness_percent) as u64;
+        let inside = kb > 0 && kb + 1 < d;
+        let ok = inp.left_valid[y * w + i] != 0 && inp.right_valid[y * wr + base - kb] != 0;
+        drow[i] = if unique && inside && ok {
+            let (cm, c0, cp) = if inp.refine_radius > 0 {
+                (box_cost(inp, i, y, kb - 1), box_cost(inp, i, y, kb), box_cost(inp, i, y, kb + 1))
+            } else {
+                ((f[kb - 1] + b[kb - 1]) as f32, best as f32, (f[kb + 1] + b[kb + 1]) as f32)
+            };
+            let off = match inp.subpixel {
+                Subpixel::Equiangular => {
+                    let den = cm.max(cp) - c0;
+                    if den > 0.0 {
+                        0.5 * (cm - cp) / den
                     } else {
-                        ((f[kb - 1] + b[kb - 1]) as f32, best as f32, (f[kb + 1] + b[kb + 1]) as f32)
-                    };
-                    let off = match inp.subpixel {
-                        Subpixel::Equiangular => {
-                            let den = cm.max(cp) - c0;
-                            if den > 0.0 {
-                                0.5 * (cm - cp) / den
-                            } else {
-                                0.0
-                            }
-                        }
-                        Subpixel::Parabola => {
-                            let den = cm + cp - 2.0 * c0;
-                            if den > 0.0 {
-                                0.5 * (cm - cp) / den
-                            } else {
-                                0.0
-                            }
-                        }
-                    };
-                    (inp.min_px as usize + kb) as f32 + off.clamp(-0.5, 0.5)
-                } else {
-                    f32::NAN
-                };
-            }
-            // Left–right: the right pixel's own winner must point back here.
-            for i in 0..w {
-                if drow[i].is_nan() {
-                    continue;
+                        0.0
+                    }
                 }
-                let kb = krow[i] as i64;
-                let kr = (rrow[i + d - 1 - kb as usize] & 0xffff) as i64;
-                if (kb - kr).unsigned_abs() > inp.lr_max_diff as u64 {
-                    drow[i] = f32::NAN;
+                Subpixel::Parabola => {
+                    let den = cm + cp - 2.0 * c0;
+                    if den > 0.0 {
+                        0.5 * (cm - cp) / den
+                    } else {
+                        0.0
+                    }
                 }
-            }
-        });
+            };
+            (inp.min_px as usize + kb) as f32 + off.clamp(-0.5, 0.5)
+        } else {
+            f32::NAN
+        };
+    }
+    // Left–right: the right pixel's own winner must point back here.
+    for i in 0..w {
+        if drow[i].is_nan() {
+            continue;
+        }
+        let kb = krow[i] as i64;
+        let kr = (rrow[i + d - 1 - kb as usize] & 0xffff) as i64;
+        if (kb - kr).unsigned_abs() > inp.lr_max_diff as u64 {
+            drow[i] = f32::NAN;
+        }
+    }
 }
