@@ -75,36 +75,43 @@ pub(crate) fn cost_volume(
     wr: usize,
     h: usize,
     d: usize,
+    stride: usize,
     max_bits: u8,
     out: &mut [u8],
 ) {
-    out[..w * h * d].par_chunks_mut(w * d).enumerate().for_each(|(y, orow)| {
+    out[..w * h * stride].par_chunks_mut(w * stride).enumerate().for_each(|(y, orow)| {
         let (l, lv) = (&left[y * w..(y + 1) * w], &left_valid[y * w..(y + 1) * w]);
         let (r, rv) = (&right[y * wr..(y + 1) * wr], &right_valid[y * wr..(y + 1) * wr]);
-        cost_row(l, lv, r, rv, d, max_bits, orow);
+        cost_row(l, lv, r, rv, d, stride, max_bits, orow);
     });
 }
 
-fn cost_row(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, max_bits: u8, orow: &mut [u8]) {
+#[allow(clippy::too_many_arguments)]
+fn cost_row(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, stride: usize, max_bits: u8, orow: &mut [u8]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("popcnt") {
         // SAFETY: the CPU has POPCNT (checked just above).
-        return unsafe { cost_row_popcnt(l, lv, r, rv, d, max_bits, orow) };
+        return unsafe { cost_row_popcnt(l, lv, r, rv, d, stride, max_bits, orow) };
     }
-    cost_row_body(l, lv, r, rv, d, max_bits, orow);
+    cost_row_body(l, lv, r, rv, d, stride, max_bits, orow);
 }
 
 /// The x86-64 baseline has no POPCNT instruction: count_ones would be a
 /// dozen bit tricks per cost.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "popcnt,avx2")]
-unsafe fn cost_row_popcnt(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, max_bits: u8, orow: &mut [u8]) {
-    cost_row_body(l, lv, r, rv, d, max_bits, orow);
+#[allow(clippy::too_many_arguments)]
+unsafe fn cost_row_popcnt(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, stride: usize, max_bits: u8, orow: &mut [u8]) {
+    cost_row_body(l, lv, r, rv, d, stride, max_bits, orow);
 }
 
 #[inline(always)]
-fn cost_row_body(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, max_bits: u8, orow: &mut [u8]) {
-    for (i, px) in orow.chunks_exact_mut(d).enumerate() {
+#[allow(clippy::too_many_arguments)]
+fn cost_row_body(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, stride: usize, max_bits: u8, orow: &mut [u8]) {
+    for (i, px) in orow.chunks_exact_mut(stride).enumerate() {
+        // Padding disparities cost the maximum: never a winner, a wall for the paths.
+        px[d..].fill(max_bits);
+        let px = &mut px[..d];
         if lv[i] == 0 {
             px.fill(max_bits / 2);
             continue;

@@ -54,6 +54,8 @@ pub struct StereoMatcher {
     cen_r: Vec<u64>,
     cv_r: Vec<u8>,
     cost: Vec<u8>,
+    img8: Vec<u8>,
+    p2_lut: [u16; 256],
     acc_f: Vec<u16>,
     acc_b: Vec<u16>,
     scan_f: ScanBufs,
@@ -91,6 +93,7 @@ impl StereoMatcher {
         let grow = |n: u32, lim: u32| ((n as usize).div_ceil(s) * 9 / 8 + 2 * m + 4).min(lim as usize);
         let (w_cap, h_cap) = (grow(max_roi_width, coarse.width), grow(max_roi_height, coarse.height));
         let d_cap = max_disparities as usize;
+        let d_pad = d_cap.next_multiple_of(16);
         let r = params.census_radius as usize;
         let wr_cap = w_cap + d_cap - 1;
         let n = w_cap * h_cap;
@@ -108,11 +111,13 @@ impl StereoMatcher {
             cv_l: vec![0; n],
             cen_r: vec![0; wr_cap * h_cap],
             cv_r: vec![0; wr_cap * h_cap],
-            cost: vec![0; n * d_cap],
-            acc_f: vec![0; n * d_cap],
-            acc_b: vec![0; n * d_cap],
-            scan_f: ScanBufs::new(w_cap, d_cap),
-            scan_b: ScanBufs::new(w_cap, d_cap),
+            cost: vec![0; n * d_pad],
+            img8: vec![0; n],
+            p2_lut: [0; 256],
+            acc_f: vec![0; n * d_pad],
+            acc_b: vec![0; n * d_pad],
+            scan_f: ScanBufs::new(w_cap, d_pad),
+            scan_b: ScanBufs::new(w_cap, d_pad),
             disp: vec![f32::NAN; n],
             kbest: vec![0; n],
             right_best: vec![0; wr_cap * h_cap],
@@ -196,7 +201,8 @@ impl StereoMatcher {
         census(&self.img_l, &self.val_l, w, h, r, &mut self.cen_l, &mut self.cv_l);
         census(&self.img_r, &self.val_r, wr, h, r, &mut self.cen_r, &mut self.cv_r);
         let max_bits = ((2 * r + 1) * (2 * r + 1) - 1) as u8;
-        cost_volume(&self.cen_l, &self.cv_l, &self.cen_r, &self.cv_r, w, wr, h, d, max_bits, &mut self.cost);
+        let dp = d.next_multiple_of(16);
+        cost_volume(&self.cen_l, &self.cv_l, &self.cen_r, &self.cv_r, w, wr, h, d, dp, max_bits, &mut self.cost);
 
         // Intensity range of the valid window, for the P2 adaptation.
         let (lo, hi) = self.img_l[..lw * lh]
@@ -206,36 +212,46 @@ impl StereoMatcher {
             .map(|(&x, _)| (x, x))
             .reduce(|| (f32::INFINITY, f32::NEG_INFINITY), |a, b| (a.0.min(b.0), a.1.max(b.1)));
         let span = if hi > lo { hi - lo } else { 1.0 };
+        let q = 255.0 / span;
+        let img_l = &self.img_l;
+        self.img8[..w * h].par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            let src = &img_l[(y + r) * lw + r..(y + r) * lw + r + w];
+            for (o, &v) in row.iter_mut().zip(src) {
+                *o = ((v - lo) * q).clamp(0.0, 255.0) as u8;
+            }
+        });
+        for (k, e) in self.p2_lut.iter_mut().enumerate() {
+            let p2 = p.p2 as f32 / (1.0 + k as f32 / 255.0 / p.p2_gradient_frac);
+            *e = (p2 as u16).max(p.p1 + 1);
+        }
         let inp = ScanInput {
-            cost: &self.cost[..w * h * d],
-            img: &self.img_l,
-            img_stride: lw,
-            img_margin: r,
+            cost: &self.cost[..w * h * dp],
+            img8: &self.img8[..w * h],
             w,
             h,
-            d,
+            d: dp,
             p1: p.p1,
-            p2: p.p2,
-            inv_grad: 1.0 / (p.p2_gradient_frac * span),
+            p2_lut: &self.p2_lut,
             eight: p.paths == SgmPaths::Eight,
         };
-        let (acc_f, acc_b) = (&mut self.acc_f[..w * h * d], &mut self.acc_b[..w * h * d]);
+        let (acc_f, acc_b) = (&mut self.acc_f[..w * h * dp], &mut self.acc_b[..w * h * dp]);
         let (scan_f, scan_b) = (&mut self.scan_f, &mut self.scan_b);
         rayon::join(|| scan(&inp, true, scan_f, acc_f), || scan(&inp, false, scan_b, acc_b));
         let wi = WtaInput {
-            fwd: &self.acc_f[..w * h * d],
-            bwd: &self.acc_b[..w * h * d],
+            fwd: &self.acc_f[..w * h * dp],
+            bwd: &self.acc_b[..w * h * dp],
             left_valid: &self.cv_l,
             right_valid: &self.cv_r,
             w,
             wr,
             h,
             d,
+            stride: dp,
             min_px: range.min_px,
             uniqueness_percent: p.uniqueness_percent,
             lr_max_diff: p.lr_max_diff_px,
             subpixel: p.subpixel,
-            cost: &self.cost[..w * h * d],
+            cost: &self.cost[..w * h * dp],
             refine_radius: p.subpixel_radius_px as usize,
         };
         wta(&wi, &mut self.disp, &mut self.kbest, &mut self.right_best);

@@ -47,32 +47,28 @@ impl ScanBufs {
 /// What both scans read.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct ScanInput<'a> {
-    /// `h × w × d` census costs.
+    /// `h × w × d` census costs (`d` a multiple of 16: whole AVX2 vectors).
     pub cost: &'a [u8],
-    /// The rectified left window with its census margin (for the P2 adaptation).
-    pub img: &'a [f32],
-    pub img_stride: usize,
-    pub img_margin: usize,
+    /// The rectified left window quantised to 0..=255 over its range (`w × h`).
+    pub img8: &'a [u8],
     pub w: usize,
     pub h: usize,
     pub d: usize,
     pub p1: u16,
-    pub p2: u16,
-    /// 1 / (p2_gradient_frac × intensity range).
-    pub inv_grad: f32,
+    /// P2 by |ΔI| (quantised): a table, not a division per pixel and path.
+    pub p2_lut: &'a [u16; 256],
     pub eight: bool,
 }
 
 impl ScanInput<'_> {
     #[inline(always)]
-    fn intensity(&self, x: usize, y: usize) -> f32 {
-        self.img[(y + self.img_margin) * self.img_stride + x + self.img_margin]
+    fn intensity(&self, x: usize, y: usize) -> u8 {
+        self.img8[y * self.w + x]
     }
 
     #[inline(always)]
-    fn p2_at(&self, here: f32, there: f32) -> u16 {
-        let p2 = self.p2 as f32 / (1.0 + (here - there).abs() * self.inv_grad);
-        (p2 as u16).max(self.p1 + 1)
+    fn p2_at(&self, here: u8, there: u8) -> u16 {
+        self.p2_lut[here.abs_diff(there) as usize]
     }
 }
 
@@ -91,24 +87,33 @@ fn step<const INIT: bool>(
     acc: &mut [u16],
 ) -> u16 {
     let d = cost.len();
-    // Equal-length views so that the loop has no bounds checks.
+    // Equal-length views in whole 16-lane chunks: no bounds checks, no remainder loop.
     let (lo, mid, hi) = (&prev[..d], &prev[1..d + 1], &prev[2..d + 2]);
     let out = &mut out[1..d + 1];
     let acc = &mut acc[..d];
     let floor = prev_min + p2;
-    let mut m = u16::MAX;
-    for k in 0..d {
-        let best = mid[k].min(lo[k] + p1).min(hi[k] + p1).min(floor);
-        let v = best - prev_min + cost[k] as u16;
-        out[k] = v;
-        if INIT {
-            acc[k] = v;
-        } else {
-            acc[k] = acc[k].wrapping_add(v);
+    let mut mv = [u16::MAX; 16];
+    for (((((c, l), m), h), o), a) in cost
+        .chunks_exact(16)
+        .zip(lo.chunks_exact(16))
+        .zip(mid.chunks_exact(16))
+        .zip(hi.chunks_exact(16))
+        .zip(out.chunks_exact_mut(16))
+        .zip(acc.chunks_exact_mut(16))
+    {
+        for k in 0..16 {
+            let best = m[k].min(l[k] + p1).min(h[k] + p1).min(floor);
+            let v = best - prev_min + c[k] as u16;
+            o[k] = v;
+            if INIT {
+                a[k] = v;
+            } else {
+                a[k] = a[k].wrapping_add(v);
+            }
+            mv[k] = mv[k].min(v);
         }
-        m = m.min(v);
     }
-    m
+    mv.iter().copied().min().unwrap_or(u16::MAX)
 }
 
 /// A path's first pixel: L = C.
@@ -216,7 +221,9 @@ pub(crate) struct WtaInput<'a> {
     pub w: usize,
     pub wr: usize,
     pub h: usize,
+    /// Real disparities, and the volume's per-pixel stride (padded to 16).
     pub d: usize,
+    pub stride: usize,
     pub min_px: u32,
     pub uniqueness_percent: u32,
     pub lr_max_diff: u32,
@@ -236,7 +243,7 @@ fn box_cost(inp: &WtaInput, i: usize, y: usize, k: usize) -> f32 {
     let mut acc = 0u32;
     for yy in y0..=y1 {
         for xx in x0..=x1 {
-            acc += inp.cost[(yy * inp.w + xx) * inp.d + k] as u32;
+            acc += inp.cost[(yy * inp.w + xx) * inp.stride + k] as u32;
         }
     }
     acc as f32
@@ -276,7 +283,7 @@ fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rr
     rrow.fill(u32::MAX);
     let mut sums = [0u32; MAX_D];
     for i in 0..w {
-        let o = (y * w + i) * d;
+        let o = (y * w + i) * inp.stride;
         let (f, b) = (&inp.fwd[o..o + d], &inp.bwd[o..o + d]);
         let sums = &mut sums[..d];
         for k in 0..d {
