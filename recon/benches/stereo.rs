@@ -8,7 +8,15 @@ use rayon::prelude::*;
 use stairsense_recon::stereo::{Pinhole, Rectification, Roi, SgmPaths, StereoDepth, StereoMatcher, StereoParams};
 
 fn cam() -> Pinhole {
-    Pinhole { width: 1224, height: 1024, fx: 1846.2992, fy: 1846.9653, cx: 604.0391, cy: 518.9741, distortion: [0.0; 5] }
+    Pinhole {
+        width: 1224,
+        height: 1024,
+        fx: 1846.2992,
+        fy: 1846.9653,
+        cx: 604.0391,
+        cy: 518.9741,
+        distortion: [0.0; 5],
+    }
 }
 
 fn tex(p: &Vector3<f64>) -> f64 {
@@ -57,7 +65,10 @@ fn bench(c: &mut Criterion) {
         let mut m = StereoMatcher::new(rect, params, roi.width, roi.height, range.count() as u32).unwrap();
         let mut out = StereoDepth::new(roi.width, roi.height);
         let st = m.compute_into(&l, &r, roi, range, &mut out).unwrap();
-        println!("{name}: window {}×{} × {} disparities, coverage {:.3}", st.window_width, st.window_height, st.disparities, st.coverage);
+        println!(
+            "{name}: window {}×{} × {} disparities, coverage {:.3}",
+            st.window_width, st.window_height, st.disparities, st.coverage
+        );
         g.bench_function(name, |b| b.iter(|| m.compute_into(&l, &r, roi, range, &mut out).unwrap()));
     }
     g.finish();

@@ -23,7 +23,14 @@ fn pinhole(c: &CameraModel) -> Pinhole {
     Pinhole { width: c.width, height: c.height, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, distortion: c.distortion }
 }
 
-fn write_npy<T: Copy>(path: &Path, descr: &str, h: usize, w: usize, data: &[T], bytes: impl Fn(T) -> Vec<u8>) -> Res<()> {
+fn write_npy<T: Copy>(
+    path: &Path,
+    descr: &str,
+    h: usize,
+    w: usize,
+    data: &[T],
+    bytes: impl Fn(T) -> Vec<u8>,
+) -> Res<()> {
     let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': ({h}, {w}), }}");
     while (10 + header.len() + 1) % 64 != 0 {
         header.push(' ');
@@ -85,8 +92,7 @@ fn main() -> Res<()> {
     let (mw, mh) = (left_r.width() as usize, left_r.height() as usize);
     let mut raw_l = vec![0u8; left_r.raw_len()];
     let mut raw_r = vec![0u8; right_r.raw_len()];
-    let mut dense =
-        DenseTruth { frame: 0, width: 0, height: 0, depth_mm: Vec::new(), normals: Vec::new() };
+    let mut dense = DenseTruth { frame: 0, width: 0, height: 0, depth_mm: Vec::new(), normals: Vec::new() };
     let stats = left_r.render(0, &mut raw_l, None, Some(&mut dense))?;
     right_r.render(0, &mut raw_r, None, None)?;
     let (il, ir) = (intensity(&raw_l, mw, mh), intensity(&raw_r, mw, mh));
@@ -117,10 +123,27 @@ fn main() -> Res<()> {
     let ry = (cy - rh as f64 / 2.0).clamp(0.0, (ah - rh) as f64) as u32;
     let roi = Roi { x: rx, y: ry, width: rw, height: rh };
 
-    let params = StereoParams::default();
+    // Overrides for experiments (the comparison runs the defaults).
+    let mut params = StereoParams::default();
+    if std::env::var("STEREO_PATHS").as_deref() == Ok("4") {
+        params.paths = stairsense_recon::stereo::SgmPaths::Four;
+    }
+    if let Ok(v) = std::env::var("STEREO_UNIQ") {
+        params.uniqueness_percent = v.parse()?;
+    }
+    if let Ok(v) = std::env::var("STEREO_NORMALS") {
+        params.normals_radius_px = v.parse()?;
+    }
+    if let Ok(v) = std::env::var("STEREO_SUBPIX_R") {
+        params.subpixel_radius_px = v.parse()?;
+    }
+    if let Ok(v) = std::env::var("STEREO_P2") {
+        params.p2 = v.parse()?;
+    }
     let mut m = StereoMatcher::new(rect, params, rw, rh, range.count() as u32)?;
     let mut depth = StereoDepth::new(rw, rh);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build()?;
+    let threads: usize = std::env::var("STEREO_THREADS").ok().and_then(|v| v.parse().ok()).unwrap_or(2);
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let (st, times, cpu_ms_per_frame) = pool.install(|| -> Res<_> {
         let mut st = m.compute_into(&il, &ir, roi, range, &mut depth)?;
         let mut times = Vec::with_capacity(reps);
@@ -166,7 +189,11 @@ fn main() -> Res<()> {
     for y in 0..ch {
         for x in 0..cw {
             let Some([u, v]) = rect.left_from_rect_px(x as f64 * s + half, y as f64 * s + half) else { continue };
-            if u >= roi.x as f64 && v >= roi.y as f64 && u < (roi.x + roi.width) as f64 - 1.0 && v < (roi.y + roi.height) as f64 - 1.0 {
+            if u >= roi.x as f64
+                && v >= roi.y as f64
+                && u < (roi.x + roi.width) as f64 - 1.0
+                && v < (roi.y + roi.height) as f64 - 1.0
+            {
                 roi_mask[y * cw + x] = 1.0;
             }
             let (mu, mv) = ((2.0 * u + 0.5).round(), (2.0 * v + 0.5).round());
@@ -189,7 +216,12 @@ fn main() -> Res<()> {
     for j in 0..rh as usize {
         for i in 0..rw as usize {
             let (u, v) = (roi.x as usize + i, roi.y as usize + j);
-            let q = [(2 * v) * mw + 2 * u, (2 * v) * mw + 2 * u + 1, (2 * v + 1) * mw + 2 * u, (2 * v + 1) * mw + 2 * u + 1];
+            let q = [
+                (2 * v) * mw + 2 * u,
+                (2 * v) * mw + 2 * u + 1,
+                (2 * v + 1) * mw + 2 * u,
+                (2 * v + 1) * mw + 2 * u + 1,
+            ];
             let zs = q.map(|k| dense.depth_mm[k]);
             let (lo, hi) = zs.iter().fold((f32::INFINITY, 0.0f32), |a, &z| (a.0.min(z), a.1.max(z)));
             if lo > 0.0 && hi - lo < 0.01 * lo {
@@ -207,8 +239,8 @@ fn main() -> Res<()> {
         "near_mm": near_mm, "far_mm": far_mm, "min_disp": range.min_px, "max_disp": range.max_px,
         "f_px": c.f_px, "baseline_mm": rect.baseline_mm(), "downscale": rect.downscale(),
         "window": [rd.x0, rd.y0, rd.width, rd.height],
-        "rust_ms_median": median_ms, "rust_cpu_ms_per_frame": cpu_ms_per_frame, "rust_ms_min": min_ms, "reps": reps, "threads": 2,
-        "coverage_left_grid": st.coverage,
+        "rust_ms_median": median_ms, "rust_cpu_ms_per_frame": cpu_ms_per_frame, "rust_ms_min": min_ms, "reps": reps, "threads": threads,
+        "coverage_left_grid": st.coverage, "stage_us_last": st.stage_us,
         "params": format!("{params:?}"),
     });
     std::fs::write(out.join("meta.json"), serde_json::to_string_pretty(&meta)?)?;

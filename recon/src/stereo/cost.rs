@@ -11,9 +11,11 @@ use rayon::prelude::*;
 /// centre and the window's corners had a source pixel.
 pub(crate) fn census(img: &[f32], valid: &[u8], w: usize, h: usize, r: usize, out: &mut [u64], out_valid: &mut [u8]) {
     let iw = w + 2 * r;
-    out[..w * h].par_chunks_mut(w).zip(out_valid[..w * h].par_chunks_mut(w)).enumerate().for_each(
-        |(y, (orow, vrow))| census_row(img, valid, iw, w, y, r, orow, vrow),
-    );
+    out[..w * h]
+        .par_chunks_mut(w)
+        .zip(out_valid[..w * h].par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (orow, vrow))| census_row(img, valid, iw, w, y, r, orow, vrow));
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -29,7 +31,16 @@ fn census_row(img: &[f32], valid: &[u8], iw: usize, w: usize, y: usize, r: usize
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn census_row_avx2(img: &[f32], valid: &[u8], iw: usize, w: usize, y: usize, r: usize, orow: &mut [u64], vrow: &mut [u8]) {
+unsafe fn census_row_avx2(
+    img: &[f32],
+    valid: &[u8],
+    iw: usize,
+    w: usize,
+    y: usize,
+    r: usize,
+    orow: &mut [u64],
+    vrow: &mut [u8],
+) {
     census_row_body(img, valid, iw, w, y, r, orow, vrow);
 }
 
@@ -37,7 +48,16 @@ unsafe fn census_row_avx2(img: &[f32], valid: &[u8], iw: usize, w: usize, y: usi
 /// shift run on whole vectors of pixels.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn census_row_body(img: &[f32], valid: &[u8], iw: usize, w: usize, y: usize, r: usize, orow: &mut [u64], vrow: &mut [u8]) {
+fn census_row_body(
+    img: &[f32],
+    valid: &[u8],
+    iw: usize,
+    w: usize,
+    y: usize,
+    r: usize,
+    orow: &mut [u64],
+    vrow: &mut [u8],
+) {
     let orow = &mut orow[..w];
     orow.fill(0);
     let c0 = (y + r) * iw + r;
@@ -101,7 +121,16 @@ fn cost_row(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, stride: usize,
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "popcnt,avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn cost_row_popcnt(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, stride: usize, max_bits: u8, orow: &mut [u8]) {
+unsafe fn cost_row_popcnt(
+    l: &[u64],
+    lv: &[u8],
+    r: &[u64],
+    rv: &[u8],
+    d: usize,
+    stride: usize,
+    max_bits: u8,
+    orow: &mut [u8],
+) {
     cost_row_body(l, lv, r, rv, d, stride, max_bits, orow);
 }
 
@@ -124,4 +153,32 @@ fn cost_row_body(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, stride: u
             *c = if rvs[j] != 0 { (cl ^ rs[j]).count_ones() as u8 } else { max_bits };
         }
     }
+}
+
+/// Box sums (radius `r`, clipped at the window border) of the raw costs over
+/// the whole volume, for the sub-pixel fit: separable, each pass a sum of
+/// whole disparity vectors. `tmp` and `out` are `h × w × dp`.
+pub(crate) fn box_costs(cost: &[u8], w: usize, h: usize, dp: usize, r: usize, tmp: &mut [u16], out: &mut [u16]) {
+    let row = w * dp;
+    tmp[..h * row].par_chunks_mut(row).enumerate().for_each(|(y, trow)| {
+        let crow = &cost[y * row..(y + 1) * row];
+        for x in 0..w {
+            let t = &mut trow[x * dp..(x + 1) * dp];
+            t.fill(0);
+            for xx in x.saturating_sub(r)..=(x + r).min(w - 1) {
+                for (a, &c) in t.iter_mut().zip(&crow[xx * dp..(xx + 1) * dp]) {
+                    *a += c as u16;
+                }
+            }
+        }
+    });
+    let tmp = &tmp[..h * row];
+    out[..h * row].par_chunks_mut(row).enumerate().for_each(|(y, orow)| {
+        orow.fill(0);
+        for yy in y.saturating_sub(r)..=(y + r).min(h - 1) {
+            for (a, &t) in orow.iter_mut().zip(&tmp[yy * row..(yy + 1) * row]) {
+                *a += t;
+            }
+        }
+    });
 }

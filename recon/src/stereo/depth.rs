@@ -188,10 +188,21 @@ impl StereoDepth {
             }
         }
         let min_count = ((2 * r + 1) * (2 * r + 1) / 2) as f32;
+        // Sums → means once per pixel (count kept; 0 where too few points).
+        self.sums[..n].par_chunks_mut(w).for_each(|row| {
+            for s in row {
+                if s[3] >= min_count {
+                    let inv = 1.0 / s[3];
+                    *s = [s[0] * inv, s[1] * inv, s[2] * inv, 1.0];
+                } else {
+                    s[3] = 0.0;
+                }
+            }
+        });
         let sums = &self.sums[..n];
         let mean = |i: usize, j: usize| -> Option<[f32; 3]> {
             let s = sums[j * w + i];
-            (s[3] >= min_count).then(|| [s[0] / s[3], s[1] / s[3], s[2] / s[3]])
+            (s[3] > 0.0).then_some([s[0], s[1], s[2]])
         };
         self.normals[..n].par_chunks_mut(w).enumerate().for_each(|(j, out)| {
             for (i, nrm) in out.iter_mut().enumerate() {

@@ -1,9 +1,11 @@
 //! The stereo matcher: all buffers allocated once in `new`, `compute_into`
 //! allocates nothing.
 
+use std::time::Instant;
+
 use rayon::prelude::*;
 
-use super::cost::{census, cost_volume};
+use super::cost::{box_costs, census, cost_volume};
 use super::depth::StereoDepth;
 use super::filter::filter_speckles;
 use super::rectify::{Eye, Rectification};
@@ -34,6 +36,8 @@ pub struct StereoStats {
     pub window_valid: f64,
     /// Valid fraction of the ROI in the output grid.
     pub coverage: f64,
+    /// Wall time per stage, µs: remap, census + cost, SGM, WTA + LR, speckle, depth + normals.
+    pub stage_us: [u32; 6],
 }
 
 /// Semi-global matcher for one rig, preallocated for a maximum ROI and disparity count.
@@ -55,6 +59,8 @@ pub struct StereoMatcher {
     cv_r: Vec<u8>,
     cost: Vec<u8>,
     img8: Vec<u8>,
+    box_tmp: Vec<u16>,
+    box_cost: Vec<u16>,
     p2_lut: [u16; 256],
     acc_f: Vec<u16>,
     acc_b: Vec<u16>,
@@ -113,6 +119,8 @@ impl StereoMatcher {
             cv_r: vec![0; wr_cap * h_cap],
             cost: vec![0; n * d_pad],
             img8: vec![0; n],
+            box_tmp: if params.subpixel_radius_px > 0 { vec![0; n * d_pad] } else { Vec::new() },
+            box_cost: if params.subpixel_radius_px > 0 { vec![0; n * d_pad] } else { Vec::new() },
             p2_lut: [0; 256],
             acc_f: vec![0; n * d_pad],
             acc_b: vec![0; n * d_pad],
@@ -181,6 +189,13 @@ impl StereoMatcher {
             });
         }
         let (x0, y0, w, h) = self.window(roi)?;
+        let mut clock = Instant::now();
+        let mut stage_us = [0u32; 6];
+        let mut lap = |i: usize| {
+            let now = Instant::now();
+            stage_us[i] = (now - clock).as_micros().min(u32::MAX as u128) as u32;
+            clock = now;
+        };
         let p = self.params;
         let r = p.census_radius as usize;
         let wr = w + d - 1;
@@ -198,12 +213,14 @@ impl StereoMatcher {
             &mut self.img_r,
             &mut self.val_r,
         );
+        lap(0);
         census(&self.img_l, &self.val_l, w, h, r, &mut self.cen_l, &mut self.cv_l);
         census(&self.img_r, &self.val_r, wr, h, r, &mut self.cen_r, &mut self.cv_r);
         let max_bits = ((2 * r + 1) * (2 * r + 1) - 1) as u8;
         let dp = d.next_multiple_of(16);
         cost_volume(&self.cen_l, &self.cv_l, &self.cen_r, &self.cv_r, w, wr, h, d, dp, max_bits, &mut self.cost);
 
+        lap(1);
         // Intensity range of the valid window, for the P2 adaptation.
         let (lo, hi) = self.img_l[..lw * lh]
             .par_iter()
@@ -237,6 +254,11 @@ impl StereoMatcher {
         let (acc_f, acc_b) = (&mut self.acc_f[..w * h * dp], &mut self.acc_b[..w * h * dp]);
         let (scan_f, scan_b) = (&mut self.scan_f, &mut self.scan_b);
         rayon::join(|| scan(&inp, true, scan_f, acc_f), || scan(&inp, false, scan_b, acc_b));
+        lap(2);
+        if p.subpixel_radius_px > 0 {
+            // acc_f's cells are free again only after the WTA: the box sums use their own buffers.
+            box_costs(&self.cost, w, h, dp, p.subpixel_radius_px as usize, &mut self.box_tmp, &mut self.box_cost);
+        }
         let wi = WtaInput {
             fwd: &self.acc_f[..w * h * dp],
             bwd: &self.acc_b[..w * h * dp],
@@ -251,12 +273,12 @@ impl StereoMatcher {
             uniqueness_percent: p.uniqueness_percent,
             lr_max_diff: p.lr_max_diff_px,
             subpixel: p.subpixel,
-            cost: &self.cost[..w * h * dp],
-            refine_radius: p.subpixel_radius_px as usize,
+            box_cost: (p.subpixel_radius_px > 0).then_some(&self.box_cost[..w * h * dp]),
         };
         wta(&wi, &mut self.disp, &mut self.kbest, &mut self.right_best);
         let valid_frac = |disp: &[f32]| disp.iter().filter(|v| !v.is_nan()).count() as f64 / (w * h) as f64;
         let before = valid_frac(&self.disp[..w * h]);
+        lap(3);
         filter_speckles(
             &mut self.disp,
             w,
@@ -267,12 +289,14 @@ impl StereoMatcher {
             &mut self.members,
         );
         let after = valid_frac(&self.disp[..w * h]);
+        lap(4);
         self.last = Some((x0, y0, w, h));
         out.clear(roi);
         out.fill_from_disparity(&self.rect, roi, &self.disp[..w * h], x0, y0, w, h);
         if p.normals_radius_px > 0 {
             out.compute_normals(&self.rect, p.normals_radius_px as usize);
         }
+        lap(5);
         Ok(StereoStats {
             window_width: w,
             window_height: h,
@@ -280,6 +304,7 @@ impl StereoMatcher {
             window_valid_before_filter: before,
             window_valid: after,
             coverage: out.coverage(),
+            stage_us,
         })
     }
 
@@ -343,6 +368,10 @@ fn check_params(p: &StereoParams) -> Result<(), StereoError> {
     }
     if !(p.speckle_max_diff_px.is_finite() && p.speckle_max_diff_px >= 0.0) {
         return Err(StereoError::BadParameter("speckle_max_diff_px"));
+    }
+    // Box sums of 48-bit census costs stay inside u16 up to radius 16.
+    if p.subpixel_radius_px > 16 {
+        return Err(StereoError::BadParameter("subpixel_radius_px"));
     }
     if p.uniqueness_percent > 1000 || p.aggregation_margin_px > 256 || p.normals_radius_px > 32 {
         return Err(StereoError::BadParameter("uniqueness/margin/normals radius"));

@@ -76,8 +76,59 @@ impl ScanInput<'_> {
 /// min L(p−r) + P2) − min L(p−r), written into `out[1..=d]` and added to
 /// (or, for the scan's first path, stored in) `acc`. Branch-free over
 /// contiguous u16 so that it vectorises.
-#[inline(always)]
+/// Out of line on purpose: as a call its slice arguments keep their
+/// no-alias guarantee, so the loop vectorises (inlined into the scan, where
+/// the row buffers are swapped references, LLVM fell back to scalar code).
+#[inline(never)]
 fn step<const INIT: bool>(
+    cost: &[u8],
+    prev: &[u16],
+    prev_min: u16,
+    p1: u16,
+    p2: u16,
+    out: &mut [u16],
+    acc: &mut [u16],
+) -> u16 {
+    step_body::<INIT>(cost, prev, prev_min, p1, p2, out, acc)
+}
+
+/// [`step`] compiled for AVX2 (16 u16 lanes, unsigned min).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline(never)]
+unsafe fn step_avx2<const INIT: bool>(
+    cost: &[u8],
+    prev: &[u16],
+    prev_min: u16,
+    p1: u16,
+    p2: u16,
+    out: &mut [u16],
+    acc: &mut [u16],
+) -> u16 {
+    step_body::<INIT>(cost, prev, prev_min, p1, p2, out, acc)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn do_step<const INIT: bool, const AVX2: bool>(
+    cost: &[u8],
+    prev: &[u16],
+    prev_min: u16,
+    p1: u16,
+    p2: u16,
+    out: &mut [u16],
+    acc: &mut [u16],
+) -> u16 {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: AVX2 = true only on the path where the CPU was checked for AVX2.
+        return unsafe { step_avx2::<INIT>(cost, prev, prev_min, p1, p2, out, acc) };
+    }
+    step::<INIT>(cost, prev, prev_min, p1, p2, out, acc)
+}
+
+#[inline(always)]
+fn step_body<const INIT: bool>(
     cost: &[u8],
     prev: &[u16],
     prev_min: u16,
@@ -143,18 +194,18 @@ pub(crate) fn scan(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mu
         // SAFETY: the CPU has AVX2 (checked just above).
         return unsafe { scan_avx2(inp, forward, bufs, acc) };
     }
-    scan_body(inp, forward, bufs, acc);
+    scan_body::<false>(inp, forward, bufs, acc);
 }
 
 /// The x86-64 baseline (SSE2) has no unsigned 16-bit min; AVX2 has it, 16 lanes wide.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
 unsafe fn scan_avx2(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
-    scan_body(inp, forward, bufs, acc);
+    scan_body::<true>(inp, forward, bufs, acc);
 }
 
 #[inline(always)]
-fn scan_body(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
+fn scan_body<const AVX2: bool>(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
     let (w, h, d) = (inp.w, inp.h, inp.d);
     let dp = d + 2;
     let slots = if inp.eight { 3 } else { 1 };
@@ -183,7 +234,7 @@ fn scan_body(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16
             } else {
                 let xp = (x as isize - sx) as usize;
                 let p2 = inp.p2_at(here, inp.intensity(xp, y));
-                step::<true>(cost, h_prev, h_min, p1, p2, h_cur, a)
+                do_step::<true, AVX2>(cost, h_prev, h_min, p1, p2, h_cur, a)
             };
             std::mem::swap(&mut h_prev, &mut h_cur);
             // Row-to-row paths: ↓/↑ from (x, py), diagonals from (x ∓ 1, py).
@@ -201,7 +252,7 @@ fn scan_body(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16
                     let xs = xs as usize;
                     let po = slot * w * dp + xs * dp;
                     let p2 = inp.p2_at(here, inp.intensity(xs, py));
-                    step::<false>(cost, &prev[po..po + dp], prev_min[slot * w + xs], p1, p2, out, a)
+                    do_step::<false, AVX2>(cost, &prev[po..po + dp], prev_min[slot * w + xs], p1, p2, out, a)
                 };
                 cur_min[slot * w + x] = m;
             }
@@ -228,25 +279,9 @@ pub(crate) struct WtaInput<'a> {
     pub uniqueness_percent: u32,
     pub lr_max_diff: u32,
     pub subpixel: Subpixel,
-    /// Raw costs (`h × w × d`) and the radius of the box over which they are
-    /// summed for the sub-pixel fit (0: fit the aggregated costs).
-    pub cost: &'a [u8],
-    pub refine_radius: usize,
-}
-
-/// Sum of the raw costs at disparity index k over the refinement box.
-#[inline]
-fn box_cost(inp: &WtaInput, i: usize, y: usize, k: usize) -> f32 {
-    let r = inp.refine_radius;
-    let (x0, x1) = (i.saturating_sub(r), (i + r).min(inp.w - 1));
-    let (y0, y1) = (y.saturating_sub(r), (y + r).min(inp.h - 1));
-    let mut acc = 0u32;
-    for yy in y0..=y1 {
-        for xx in x0..=x1 {
-            acc += inp.cost[(yy * inp.w + xx) * inp.stride + k] as u32;
-        }
-    }
-    acc as f32
+    /// Box-summed raw costs (`h × w × stride`) for the sub-pixel fit; None:
+    /// fit the aggregated costs.
+    pub box_cost: Option<&'a [u16]>,
 }
 
 /// Left disparity (NaN = hole) of every window pixel, after uniqueness and
@@ -308,8 +343,9 @@ fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rr
         let inside = kb > 0 && kb + 1 < d;
         let ok = inp.left_valid[y * w + i] != 0 && inp.right_valid[y * wr + base - kb] != 0;
         drow[i] = if unique && inside && ok {
-            let (cm, c0, cp) = if inp.refine_radius > 0 {
-                (box_cost(inp, i, y, kb - 1), box_cost(inp, i, y, kb), box_cost(inp, i, y, kb + 1))
+            let (cm, c0, cp) = if let Some(bc) = inp.box_cost {
+                let q = &bc[o + kb - 1..o + kb + 2];
+                (q[0] as f32, q[1] as f32, q[2] as f32)
             } else {
                 ((f[kb - 1] + b[kb - 1]) as f32, best as f32, (f[kb + 1] + b[kb + 1]) as f32)
             };
