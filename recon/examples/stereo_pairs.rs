@@ -137,6 +137,15 @@ fn main() -> Res<()> {
     if let Ok(v) = std::env::var("STEREO_SUBPIX_R") {
         params.subpixel_radius_px = v.parse()?;
     }
+    if let Ok(v) = std::env::var("STEREO_LR") {
+        params.lr_max_diff_px = v.parse()?;
+    }
+    if let Ok(v) = std::env::var("STEREO_MINREG") {
+        params.min_region_px = v.parse()?;
+    }
+    if let Ok(v) = std::env::var("STEREO_PRE") {
+        params.prefilter_radius_px = v.parse()?;
+    }
     if let Ok(v) = std::env::var("STEREO_P2") {
         params.p2 = v.parse()?;
     }

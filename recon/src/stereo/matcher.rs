@@ -59,6 +59,7 @@ pub struct StereoMatcher {
     cv_r: Vec<u8>,
     cost: Vec<u8>,
     img8: Vec<u8>,
+    blur_tmp: Vec<f32>,
     box_tmp: Vec<u16>,
     box_cost: Vec<u16>,
     p2_lut: [u16; 256],
@@ -119,6 +120,7 @@ impl StereoMatcher {
             cv_r: vec![0; wr_cap * h_cap],
             cost: vec![0; n * d_pad],
             img8: vec![0; n],
+            blur_tmp: vec![0.0; (wr_cap + 2 * r) * (h_cap + 2 * r)],
             box_tmp: if params.subpixel_radius_px > 0 { vec![0; n * d_pad] } else { Vec::new() },
             box_cost: if params.subpixel_radius_px > 0 { vec![0; n * d_pad] } else { Vec::new() },
             p2_lut: [0; 256],
@@ -213,6 +215,11 @@ impl StereoMatcher {
             &mut self.img_r,
             &mut self.val_r,
         );
+        if p.prefilter_radius_px > 0 {
+            let pr = p.prefilter_radius_px as usize;
+            box_blur(&mut self.img_l[..lw * lh], lw, lh, pr, &mut self.blur_tmp);
+            box_blur(&mut self.img_r[..rw * rh], rw, rh, pr, &mut self.blur_tmp);
+        }
         lap(0);
         census(&self.img_l, &self.val_l, w, h, r, &mut self.cen_l, &mut self.cv_l);
         census(&self.img_r, &self.val_r, wr, h, r, &mut self.cen_r, &mut self.cv_r);
@@ -356,6 +363,30 @@ impl StereoMatcher {
     }
 }
 
+/// In-place box blur of radius `r` (clipped at the border): census bits of a
+/// weakly textured surface are otherwise decided by sensor noise.
+fn box_blur(img: &mut [f32], w: usize, h: usize, r: usize, tmp: &mut [f32]) {
+    let tmp = &mut tmp[..w * h];
+    tmp.par_chunks_mut(w).zip(img.par_chunks(w)).for_each(|(t, src)| {
+        for x in 0..w {
+            let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
+            t[x] = src[a..=b].iter().sum::<f32>() / (b - a + 1) as f32;
+        }
+    });
+    let tmp = &*tmp;
+    img.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
+        let (a, b) = (y.saturating_sub(r), (y + r).min(h - 1));
+        out.fill(0.0);
+        for yy in a..=b {
+            for (o, &t) in out.iter_mut().zip(&tmp[yy * w..(yy + 1) * w]) {
+                *o += t;
+            }
+        }
+        let inv = 1.0 / (b - a + 1) as f32;
+        out.iter_mut().for_each(|o| *o *= inv);
+    });
+}
+
 fn check_params(p: &StereoParams) -> Result<(), StereoError> {
     if !(2..=3).contains(&p.census_radius) {
         return Err(StereoError::BadParameter("census_radius"));
@@ -370,6 +401,9 @@ fn check_params(p: &StereoParams) -> Result<(), StereoError> {
         return Err(StereoError::BadParameter("speckle_max_diff_px"));
     }
     // Box sums of 48-bit census costs stay inside u16 up to radius 16.
+    if p.prefilter_radius_px > 4 {
+        return Err(StereoError::BadParameter("prefilter_radius_px"));
+    }
     if p.subpixel_radius_px > 16 {
         return Err(StereoError::BadParameter("subpixel_radius_px"));
     }

@@ -164,6 +164,9 @@ pub enum Subpixel {
 /// Matching parameters; `Default` is what meets the budget on the synth rig.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StereoParams {
+    /// Box blur (matching-grid pixels) before the census: 0 = none. Noise
+    /// otherwise decides the census bits on weakly textured surfaces.
+    pub prefilter_radius_px: u32,
     /// Census window radius: 2 (5×5) or 3 (7×7).
     pub census_radius: u32,
     /// SGM penalty for a ±1 disparity change between neighbours.
@@ -193,6 +196,7 @@ pub struct StereoParams {
 impl Default for StereoParams {
     fn default() -> Self {
         StereoParams {
+            prefilter_radius_px: 0,
             census_radius: 3,
             p1: 8,
             p2: 96,
