@@ -76,10 +76,12 @@ impl ScanInput<'_> {
 /// min L(p−r) + P2) − min L(p−r), written into `out[1..=d]` and added to
 /// (or, for the scan's first path, stored in) `acc`. Branch-free over
 /// contiguous u16 so that it vectorises.
-/// Out of line on purpose: as a call its slice arguments keep their
-/// no-alias guarantee, so the loop vectorises (inlined into the scan, where
-/// the row buffers are swapped references, LLVM fell back to scalar code).
-#[inline(never)]
+/// Works on 16-lane chunks copied into local arrays: the row buffers are
+/// swapped references, and once inlined LLVM cannot prove `out` and `prev`
+/// apart, so a plain loop over the slices stays scalar. Loading a chunk
+/// whole, computing, then storing it is correct for any overlap and
+/// vectorises.
+#[inline(always)]
 fn step<const INIT: bool>(
     cost: &[u8],
     prev: &[u16],
@@ -89,80 +91,26 @@ fn step<const INIT: bool>(
     out: &mut [u16],
     acc: &mut [u16],
 ) -> u16 {
-    step_body::<INIT>(cost, prev, prev_min, p1, p2, out, acc)
-}
-
-/// [`step`] compiled for AVX2 (16 u16 lanes, unsigned min).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[inline(never)]
-unsafe fn step_avx2<const INIT: bool>(
-    cost: &[u8],
-    prev: &[u16],
-    prev_min: u16,
-    p1: u16,
-    p2: u16,
-    out: &mut [u16],
-    acc: &mut [u16],
-) -> u16 {
-    step_body::<INIT>(cost, prev, prev_min, p1, p2, out, acc)
-}
-
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn do_step<const INIT: bool, const AVX2: bool>(
-    cost: &[u8],
-    prev: &[u16],
-    prev_min: u16,
-    p1: u16,
-    p2: u16,
-    out: &mut [u16],
-    acc: &mut [u16],
-) -> u16 {
-    #[cfg(target_arch = "x86_64")]
-    if AVX2 {
-        // SAFETY: AVX2 = true only on the path where the CPU was checked for AVX2.
-        return unsafe { step_avx2::<INIT>(cost, prev, prev_min, p1, p2, out, acc) };
-    }
-    step::<INIT>(cost, prev, prev_min, p1, p2, out, acc)
-}
-
-#[inline(always)]
-fn step_body<const INIT: bool>(
-    cost: &[u8],
-    prev: &[u16],
-    prev_min: u16,
-    p1: u16,
-    p2: u16,
-    out: &mut [u16],
-    acc: &mut [u16],
-) -> u16 {
     let d = cost.len();
-    // Equal-length views in whole 16-lane chunks: no bounds checks, no remainder loop.
-    let (lo, mid, hi) = (&prev[..d], &prev[1..d + 1], &prev[2..d + 2]);
-    let out = &mut out[1..d + 1];
-    let acc = &mut acc[..d];
     let floor = prev_min + p2;
     let mut mv = [u16::MAX; 16];
-    for (((((c, l), m), h), o), a) in cost
-        .chunks_exact(16)
-        .zip(lo.chunks_exact(16))
-        .zip(mid.chunks_exact(16))
-        .zip(hi.chunks_exact(16))
-        .zip(out.chunks_exact_mut(16))
-        .zip(acc.chunks_exact_mut(16))
-    {
+    for o in (0..d).step_by(16) {
+        let (mut l, mut m, mut h, mut a) = ([0u16; 16], [0u16; 16], [0u16; 16], [0u16; 16]);
+        let mut c = [0u8; 16];
+        l.copy_from_slice(&prev[o..o + 16]);
+        m.copy_from_slice(&prev[o + 1..o + 17]);
+        h.copy_from_slice(&prev[o + 2..o + 18]);
+        c.copy_from_slice(&cost[o..o + 16]);
+        a.copy_from_slice(&acc[o..o + 16]);
+        let mut v = [0u16; 16];
         for k in 0..16 {
             let best = m[k].min(l[k] + p1).min(h[k] + p1).min(floor);
-            let v = best - prev_min + c[k] as u16;
-            o[k] = v;
-            if INIT {
-                a[k] = v;
-            } else {
-                a[k] = a[k].wrapping_add(v);
-            }
-            mv[k] = mv[k].min(v);
+            v[k] = best - prev_min + c[k] as u16;
+            mv[k] = mv[k].min(v[k]);
+            a[k] = if INIT { v[k] } else { a[k].wrapping_add(v[k]) };
         }
+        out[o + 1..o + 17].copy_from_slice(&v);
+        acc[o..o + 16].copy_from_slice(&a);
     }
     mv.iter().copied().min().unwrap_or(u16::MAX)
 }
@@ -194,18 +142,18 @@ pub(crate) fn scan(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mu
         // SAFETY: the CPU has AVX2 (checked just above).
         return unsafe { scan_avx2(inp, forward, bufs, acc) };
     }
-    scan_body::<false>(inp, forward, bufs, acc);
+    scan_body(inp, forward, bufs, acc);
 }
 
 /// The x86-64 baseline (SSE2) has no unsigned 16-bit min; AVX2 has it, 16 lanes wide.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
 unsafe fn scan_avx2(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
-    scan_body::<true>(inp, forward, bufs, acc);
+    scan_body(inp, forward, bufs, acc);
 }
 
 #[inline(always)]
-fn scan_body<const AVX2: bool>(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
+fn scan_body(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
     let (w, h, d) = (inp.w, inp.h, inp.d);
     let dp = d + 2;
     let slots = if inp.eight { 3 } else { 1 };
@@ -234,7 +182,7 @@ fn scan_body<const AVX2: bool>(inp: &ScanInput, forward: bool, bufs: &mut ScanBu
             } else {
                 let xp = (x as isize - sx) as usize;
                 let p2 = inp.p2_at(here, inp.intensity(xp, y));
-                do_step::<true, AVX2>(cost, h_prev, h_min, p1, p2, h_cur, a)
+                step::<true>(cost, h_prev, h_min, p1, p2, h_cur, a)
             };
             std::mem::swap(&mut h_prev, &mut h_cur);
             // Row-to-row paths: ↓/↑ from (x, py), diagonals from (x ∓ 1, py).
@@ -252,7 +200,7 @@ fn scan_body<const AVX2: bool>(inp: &ScanInput, forward: bool, bufs: &mut ScanBu
                     let xs = xs as usize;
                     let po = slot * w * dp + xs * dp;
                     let p2 = inp.p2_at(here, inp.intensity(xs, py));
-                    do_step::<false, AVX2>(cost, &prev[po..po + dp], prev_min[slot * w + xs], p1, p2, out, a)
+                    step::<false>(cost, &prev[po..po + dp], prev_min[slot * w + xs], p1, p2, out, a)
                 };
                 cur_min[slot * w + x] = m;
             }
