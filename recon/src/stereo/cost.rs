@@ -154,31 +154,3 @@ fn cost_row_body(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, stride: u
         }
     }
 }
-
-/// Box sums (radius `r`, clipped at the window border) of the raw costs over
-/// the whole volume, for the sub-pixel fit: separable, each pass a sum of
-/// whole disparity vectors. `tmp` and `out` are `h × w × dp`.
-pub(crate) fn box_costs(cost: &[u8], w: usize, h: usize, dp: usize, r: usize, tmp: &mut [u16], out: &mut [u16]) {
-    let row = w * dp;
-    tmp[..h * row].par_chunks_mut(row).enumerate().for_each(|(y, trow)| {
-        let crow = &cost[y * row..(y + 1) * row];
-        for x in 0..w {
-            let t = &mut trow[x * dp..(x + 1) * dp];
-            t.fill(0);
-            for xx in x.saturating_sub(r)..=(x + r).min(w - 1) {
-                for (a, &c) in t.iter_mut().zip(&crow[xx * dp..(xx + 1) * dp]) {
-                    *a += c as u16;
-                }
-            }
-        }
-    });
-    let tmp = &tmp[..h * row];
-    out[..h * row].par_chunks_mut(row).enumerate().for_each(|(y, orow)| {
-        orow.fill(0);
-        for yy in y.saturating_sub(r)..=(y + r).min(h - 1) {
-            for (a, &t) in orow.iter_mut().zip(&tmp[yy * row..(yy + 1) * row]) {
-                *a += t;
-            }
-        }
-    });
-}

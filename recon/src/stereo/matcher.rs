@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::cost::{box_costs, census, cost_volume};
+use super::cost::{census, cost_volume};
 use super::depth::StereoDepth;
 use super::filter::filter_speckles;
 use super::rectify::{Eye, Rectification};
@@ -60,8 +60,6 @@ pub struct StereoMatcher {
     cost: Vec<u8>,
     img8: Vec<u8>,
     blur_tmp: Vec<f32>,
-    box_tmp: Vec<u16>,
-    box_cost: Vec<u16>,
     p2_lut: [u16; 256],
     acc_f: Vec<u16>,
     acc_b: Vec<u16>,
@@ -121,8 +119,6 @@ impl StereoMatcher {
             cost: vec![0; n * d_pad],
             img8: vec![0; n],
             blur_tmp: vec![0.0; (wr_cap + 2 * r) * (h_cap + 2 * r)],
-            box_tmp: if params.subpixel_radius_px > 0 { vec![0; n * d_pad] } else { Vec::new() },
-            box_cost: if params.subpixel_radius_px > 0 { vec![0; n * d_pad] } else { Vec::new() },
             p2_lut: [0; 256],
             acc_f: vec![0; n * d_pad],
             acc_b: vec![0; n * d_pad],
@@ -262,10 +258,6 @@ impl StereoMatcher {
         let (scan_f, scan_b) = (&mut self.scan_f, &mut self.scan_b);
         rayon::join(|| scan(&inp, true, scan_f, acc_f), || scan(&inp, false, scan_b, acc_b));
         lap(2);
-        if p.subpixel_radius_px > 0 {
-            // acc_f's cells are free again only after the WTA: the box sums use their own buffers.
-            box_costs(&self.cost, w, h, dp, p.subpixel_radius_px as usize, &mut self.box_tmp, &mut self.box_cost);
-        }
         let wi = WtaInput {
             fwd: &self.acc_f[..w * h * dp],
             bwd: &self.acc_b[..w * h * dp],
@@ -280,7 +272,8 @@ impl StereoMatcher {
             uniqueness_percent: p.uniqueness_percent,
             lr_max_diff: p.lr_max_diff_px,
             subpixel: p.subpixel,
-            box_cost: (p.subpixel_radius_px > 0).then_some(&self.box_cost[..w * h * dp]),
+            cost: &self.cost[..w * h * dp],
+            refine_radius: p.subpixel_radius_px as usize,
         };
         wta(&wi, &mut self.disp, &mut self.kbest, &mut self.right_best);
         let valid_frac = |disp: &[f32]| disp.iter().filter(|v| !v.is_nan()).count() as f64 / (w * h) as f64;

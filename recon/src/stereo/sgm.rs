@@ -227,9 +227,31 @@ pub(crate) struct WtaInput<'a> {
     pub uniqueness_percent: u32,
     pub lr_max_diff: u32,
     pub subpixel: Subpixel,
-    /// Box-summed raw costs (`h × w × stride`) for the sub-pixel fit; None:
-    /// fit the aggregated costs.
-    pub box_cost: Option<&'a [u16]>,
+    /// Raw costs (`h × w × stride`) and the radius of the box over which
+    /// they are summed for the sub-pixel fit (0: fit the aggregated costs).
+    pub cost: &'a [u8],
+    pub refine_radius: usize,
+}
+
+/// Raw costs at disparity indices kb − 1, kb, kb + 1 summed over the
+/// refinement box (clipped at the window border). Only for pixels that won:
+/// cheaper than filtering the whole volume, and no extra buffer.
+#[inline(always)]
+fn box_cost3(inp: &WtaInput, i: usize, y: usize, kb: usize) -> (f32, f32, f32) {
+    let r = inp.refine_radius;
+    let (x0, x1) = (i.saturating_sub(r), (i + r).min(inp.w - 1));
+    let (y0, y1) = (y.saturating_sub(r), (y + r).min(inp.h - 1));
+    let (mut a, mut b, mut c) = (0u32, 0u32, 0u32);
+    for yy in y0..=y1 {
+        for xx in x0..=x1 {
+            let o = (yy * inp.w + xx) * inp.stride + kb - 1;
+            let q = &inp.cost[o..o + 3];
+            a += q[0] as u32;
+            b += q[1] as u32;
+            c += q[2] as u32;
+        }
+    }
+    (a as f32, b as f32, c as f32)
 }
 
 /// Left disparity (NaN = hole) of every window pixel, after uniqueness and
@@ -291,9 +313,8 @@ fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rr
         let inside = kb > 0 && kb + 1 < d;
         let ok = inp.left_valid[y * w + i] != 0 && inp.right_valid[y * wr + base - kb] != 0;
         drow[i] = if unique && inside && ok {
-            let (cm, c0, cp) = if let Some(bc) = inp.box_cost {
-                let q = &bc[o + kb - 1..o + kb + 2];
-                (q[0] as f32, q[1] as f32, q[2] as f32)
+            let (cm, c0, cp) = if inp.refine_radius > 0 {
+                box_cost3(inp, i, y, kb)
             } else {
                 ((f[kb - 1] + b[kb - 1]) as f32, best as f32, (f[kb + 1] + b[kb + 1]) as f32)
             };
