@@ -1,6 +1,15 @@
 //! Stereo matching of a 600×500 ROI of the angle image (the reconstruction's
 //! budget case) on an analytic textured V-plate + wall.
 //! `CARGO_BUILD_JOBS=2 cargo bench -p stairsense-recon --bench stereo`
+//!
+//! Measured 2026-12-13 on the shared 2-core dev VM (load average ≈ 5 from
+//! other engineers' builds, so these are pessimistic and noisy), global rayon
+//! pool, whole `compute_into` (remap from the original planes → depth and
+//! normals in the left grid):
+//!   half_8paths_400-3000mm (104 disparities)   98 ms  [90, 115]
+//!   half_4paths_400-3000mm (104)               86 ms  [81, 93]
+//!   half_8paths_500-1600mm (68)                48 ms  [45, 56]
+//!   full_8paths_500-1600mm (131, full res)    191 ms  [186, 196]
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Rotation3, Translation3, Vector3};
