@@ -361,9 +361,9 @@ impl StereoMatcher {
 fn box_blur(img: &mut [f32], w: usize, h: usize, r: usize, tmp: &mut [f32]) {
     let tmp = &mut tmp[..w * h];
     tmp.par_chunks_mut(w).zip(img.par_chunks(w)).for_each(|(t, src)| {
-        for x in 0..w {
+        for (x, tv) in t.iter_mut().enumerate() {
             let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
-            t[x] = src[a..=b].iter().sum::<f32>() / (b - a + 1) as f32;
+            *tv = src[a..=b].iter().sum::<f32>() / (b - a + 1) as f32;
         }
     });
     let tmp = &*tmp;
