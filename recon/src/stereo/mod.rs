@@ -11,7 +11,18 @@
 //!
 //! Matching runs at `1/downscale` of the angle-image resolution (default ½):
 //! the reconstruction only needs stereo coarse enough to pick the azimuth sign
-//! and to fill holes, and the ½ grid brings a 600×500 ROI inside the budget.
+//! and to fill holes; the ½ grid cuts the work about 8× against full
+//! resolution (¼ of the pixels, ½ of the disparities).
+//!
+//! Use: `Rectification::new(left, right, right_from_left, 2)` once per rig,
+//! `StereoMatcher::new(rect, params, max_roi_w, max_roi_h, max_disparities)`
+//! and `StereoDepth::new(max_roi_w, max_roi_h)` once, then per frame
+//! `matcher.compute_into(left_plane, right_plane, roi, range, &mut depth)`
+//! with `range = matcher.disparity_range(near_mm, far_mm)?` (narrow it from
+//! the TOF when there is one: the cost is proportional to the disparity
+//! count). `compute_into` allocates nothing when called from inside a rayon
+//! pool (`ThreadPool::install`); called from outside, rayon's own global
+//! queue allocates a block every 63 injected jobs.
 
 mod cost;
 mod depth;
