@@ -104,7 +104,8 @@ fn main() -> Res<()> {
     let iso = Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), rot.into());
     let left_cam = pinhole(&rig.pol_left);
     let right_cam = pinhole(&rig.pol_right.ok_or("no right camera")?);
-    let rect = Rectification::new(&left_cam, &right_cam, &iso, 2)?;
+    let downscale: u32 = std::env::var("STEREO_DOWNSCALE").ok().and_then(|v| v.parse().ok()).unwrap_or(2);
+    let rect = Rectification::new(&left_cam, &right_cam, &iso, downscale)?;
     // The depth band a TOF prior would give for the scene.
     let (near_mm, far_mm) = match scene {
         Scene::Vplate => (300.0, 1500.0),
