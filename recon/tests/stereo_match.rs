@@ -201,16 +201,17 @@ fn occlusions_become_holes() {
 }
 
 #[test]
-fn roi_restriction_agrees_with_a_larger_frame() {
+fn roi_restriction_agrees_with_the_full_frame() {
     let rig = skewed_rig();
     let scene = Scene::vplate();
     let (l, r) = render_pair(&scene, &rig, 0.01);
     let small = Roi { x: 500, y: 400, width: 240, height: 200 };
-    let big = Roi { x: 100, y: 100, width: 1000, height: 820 };
+    let big = Roi { x: 0, y: 0, width: W, height: H };
     let p = StereoParams::default();
     let a = run_on(&scene, &rig, &l, &r, small, (400.0, 1500.0), p, 2);
     let b = run_on(&scene, &rig, &l, &r, big, (400.0, 1500.0), p, 2);
-    let (mut both, mut same_mask, mut close, mut n) = (0, 0, 0, 0);
+    let (mut both, mut same_mask, mut close, mut n, mut exact) = (0, 0, 0, 0, 0);
+    let mut worst = 0.0f32;
     for j in 0..small.height as usize {
         for i in 0..small.width as usize {
             let ka = j * small.width as usize + i;
@@ -222,12 +223,19 @@ fn roi_restriction_agrees_with_a_larger_frame() {
                 both += 1;
                 let (da, db) = (a.depth.depth_mm()[ka], b.depth.depth_mm()[kb]);
                 close += ((da - db).abs() <= 0.001 * db) as usize;
+                exact += (da == db) as usize;
+                worst = worst.max((da - db).abs() / db);
             }
         }
     }
     let (mask_frac, close_frac) = (same_mask as f64 / n as f64, close as f64 / both.max(1) as f64);
-    println!("ROI vs large frame: same mask {mask_frac:.4}, depth within 0.1 % {close_frac:.4} of {both}");
+    println!(
+        "ROI vs full frame: same mask {mask_frac:.4}, depth within 0.1 % {close_frac:.4} of {both}, bit-identical {exact}, worst {worst:.2e}"
+    );
     assert!(both as f64 > 0.9 * n as f64);
-    assert!(mask_frac > 0.98 && close_frac > 0.98, "mask {mask_frac} close {close_frac}");
+    // SGM paths are cut at the window, but the aggregation margin lets them
+    // run in: on this scene the ROI's values come out bit-identical.
+    assert!(mask_frac > 0.995 && close_frac > 0.995, "mask {mask_frac} close {close_frac}");
+    assert!(exact as f64 >= 0.99 * both as f64, "only {exact} of {both} identical");
     let _ = a.matcher;
 }
