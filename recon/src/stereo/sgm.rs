@@ -1,0 +1,355 @@
+//! Semi-global matching (Hirschmüller 2008): path costs along 4 or 8
+//! directions summed into u16 volumes, then winner-take-all with sub-pixel
+//! refinement, uniqueness ratio and the left–right check.
+//!
+//! The paths run in two scans that are independent of each other: a forward
+//! scan (rows top-down, columns left to right: →, ↓, ↘, ↙) and a backward
+//! scan (↑, ←, ↖, ↗). Each writes its own sum volume, so the two scans run on
+//! the two cores without sharing memory.
+
+use rayon::prelude::*;
+
+use super::Subpixel;
+
+/// Pad value around each path-cost vector (≥ any real path cost + P1, and
+/// small enough that adding P1 cannot overflow).
+const BIG: u16 = 0x3fff;
+
+/// Most disparities per pixel (the WTA's stack scratch).
+pub(crate) const MAX_D: usize = 1024;
+
+/// Scratch of one scan: previous / current rows of the three row-to-row
+/// paths (vertical and two diagonals), their minima, and the in-row path.
+#[derive(Debug, Clone)]
+pub(crate) struct ScanBufs {
+    prev: Vec<u16>,
+    cur: Vec<u16>,
+    prev_min: Vec<u16>,
+    cur_min: Vec<u16>,
+    h_a: Vec<u16>,
+    h_b: Vec<u16>,
+}
+
+impl ScanBufs {
+    pub(crate) fn new(w_cap: usize, d_cap: usize) -> ScanBufs {
+        let dp = d_cap + 2;
+        ScanBufs {
+            prev: vec![BIG; 3 * w_cap * dp],
+            cur: vec![BIG; 3 * w_cap * dp],
+            prev_min: vec![0; 3 * w_cap],
+            cur_min: vec![0; 3 * w_cap],
+            h_a: vec![BIG; dp],
+            h_b: vec![BIG; dp],
+        }
+    }
+}
+
+/// What both scans read.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ScanInput<'a> {
+    /// `h × w × d` census costs (`d` a multiple of 16: whole AVX2 vectors).
+    pub cost: &'a [u8],
+    /// The rectified left window quantised to 0..=255 over its range (`w × h`).
+    pub img8: &'a [u8],
+    pub w: usize,
+    pub h: usize,
+    pub d: usize,
+    pub p1: u16,
+    /// P2 by |ΔI| (quantised): a table, not a division per pixel and path.
+    pub p2_lut: &'a [u16; 256],
+    pub eight: bool,
+}
+
+impl ScanInput<'_> {
+    #[inline(always)]
+    fn intensity(&self, x: usize, y: usize) -> u8 {
+        self.img8[y * self.w + x]
+    }
+
+    #[inline(always)]
+    fn p2_at(&self, here: u8, there: u8) -> u16 {
+        self.p2_lut[here.abs_diff(there) as usize]
+    }
+}
+
+/// One path step: L(p, d) = C(p, d) + min(L(p−r, d), L(p−r, d±1) + P1,
+/// min L(p−r) + P2) − min L(p−r), written into `out[1..=d]` and added to
+/// (or, for the scan's first path, stored in) `acc`. Branch-free over
+/// contiguous u16 so that it vectorises.
+/// Works on 16-lane chunks copied into local arrays: the row buffers are
+/// swapped references, and once inlined LLVM cannot prove `out` and `prev`
+/// apart, so a plain loop over the slices stays scalar. Loading a chunk
+/// whole, computing, then storing it is correct for any overlap and
+/// vectorises.
+#[inline(always)]
+fn step<const INIT: bool>(
+    cost: &[u8],
+    prev: &[u16],
+    prev_min: u16,
+    p1: u16,
+    p2: u16,
+    out: &mut [u16],
+    acc: &mut [u16],
+) -> u16 {
+    let d = cost.len();
+    let floor = prev_min + p2;
+    let mut mv = [u16::MAX; 16];
+    for o in (0..d).step_by(16) {
+        let (mut l, mut m, mut h, mut a) = ([0u16; 16], [0u16; 16], [0u16; 16], [0u16; 16]);
+        let mut c = [0u8; 16];
+        l.copy_from_slice(&prev[o..o + 16]);
+        m.copy_from_slice(&prev[o + 1..o + 17]);
+        h.copy_from_slice(&prev[o + 2..o + 18]);
+        c.copy_from_slice(&cost[o..o + 16]);
+        a.copy_from_slice(&acc[o..o + 16]);
+        let mut v = [0u16; 16];
+        for k in 0..16 {
+            let best = m[k].min(l[k] + p1).min(h[k] + p1).min(floor);
+            v[k] = best - prev_min + c[k] as u16;
+            mv[k] = mv[k].min(v[k]);
+            a[k] = if INIT { v[k] } else { a[k].wrapping_add(v[k]) };
+        }
+        out[o + 1..o + 17].copy_from_slice(&v);
+        acc[o..o + 16].copy_from_slice(&a);
+    }
+    mv.iter().copied().min().unwrap_or(u16::MAX)
+}
+
+/// A path's first pixel: L = C.
+#[inline(always)]
+fn start<const INIT: bool>(cost: &[u8], out: &mut [u16], acc: &mut [u16]) -> u16 {
+    let d = cost.len();
+    let out = &mut out[1..d + 1];
+    let acc = &mut acc[..d];
+    let mut m = u16::MAX;
+    for k in 0..d {
+        let v = cost[k] as u16;
+        out[k] = v;
+        if INIT {
+            acc[k] = v;
+        } else {
+            acc[k] += v;
+        }
+        m = m.min(v);
+    }
+    m
+}
+
+/// One scan (forward or backward) into `acc` (`h × w × d`).
+pub(crate) fn scan(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { scan_avx2(inp, forward, bufs, acc) };
+    }
+    scan_body(inp, forward, bufs, acc);
+}
+
+/// The x86-64 baseline (SSE2) has no unsigned 16-bit min; AVX2 has it, 16 lanes wide.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn scan_avx2(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
+    scan_body(inp, forward, bufs, acc);
+}
+
+#[inline(always)]
+fn scan_body(inp: &ScanInput, forward: bool, bufs: &mut ScanBufs, acc: &mut [u16]) {
+    let (w, h, d) = (inp.w, inp.h, inp.d);
+    let dp = d + 2;
+    let slots = if inp.eight { 3 } else { 1 };
+    let n = slots * w * dp;
+    let (mut prev, mut cur) = (&mut bufs.prev[..n], &mut bufs.cur[..n]);
+    prev.fill(BIG);
+    cur.fill(BIG);
+    let (mut prev_min, mut cur_min) = (&mut bufs.prev_min[..slots * w], &mut bufs.cur_min[..slots * w]);
+    let (mut h_prev, mut h_cur) = (&mut bufs.h_a[..dp], &mut bufs.h_b[..dp]);
+    h_prev.fill(BIG);
+    h_cur.fill(BIG);
+    let (p1, sx) = (inp.p1, if forward { 1isize } else { -1 });
+    for step_y in 0..h {
+        let y = if forward { step_y } else { h - 1 - step_y };
+        let py = if forward { y.wrapping_sub(1) } else { y + 1 };
+        let mut h_min = 0u16;
+        for step_x in 0..w {
+            let x = if forward { step_x } else { w - 1 - step_x };
+            let px = y * w + x;
+            let cost = &inp.cost[px * d..px * d + d];
+            let a = &mut acc[px * d..px * d + d];
+            let here = inp.intensity(x, y);
+            // In-row path (→ or ←): the scan's first path stores into acc.
+            h_min = if step_x == 0 {
+                start::<true>(cost, h_cur, a)
+            } else {
+                let xp = (x as isize - sx) as usize;
+                let p2 = inp.p2_at(here, inp.intensity(xp, y));
+                step::<true>(cost, h_prev, h_min, p1, p2, h_cur, a)
+            };
+            std::mem::swap(&mut h_prev, &mut h_cur);
+            // Row-to-row paths: ↓/↑ from (x, py), diagonals from (x ∓ 1, py).
+            for slot in 0..slots {
+                let xs = match slot {
+                    0 => x as isize,
+                    1 => x as isize - sx,
+                    _ => x as isize + sx,
+                };
+                let o = slot * w * dp + x * dp;
+                let out = &mut cur[o..o + dp];
+                let m = if step_y == 0 || xs < 0 || xs >= w as isize {
+                    start::<false>(cost, out, a)
+                } else {
+                    let xs = xs as usize;
+                    let po = slot * w * dp + xs * dp;
+                    let p2 = inp.p2_at(here, inp.intensity(xs, py));
+                    step::<false>(cost, &prev[po..po + dp], prev_min[slot * w + xs], p1, p2, out, a)
+                };
+                cur_min[slot * w + x] = m;
+            }
+        }
+        std::mem::swap(&mut prev, &mut cur);
+        std::mem::swap(&mut prev_min, &mut cur_min);
+    }
+}
+
+/// What the winner-take-all reads.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct WtaInput<'a> {
+    pub fwd: &'a [u16],
+    pub bwd: &'a [u16],
+    pub left_valid: &'a [u8],
+    pub right_valid: &'a [u8],
+    pub w: usize,
+    pub wr: usize,
+    pub h: usize,
+    /// Real disparities, and the volume's per-pixel stride (padded to 16).
+    pub d: usize,
+    pub stride: usize,
+    pub min_px: u32,
+    pub uniqueness_percent: u32,
+    pub lr_max_diff: u32,
+    pub subpixel: Subpixel,
+    /// Raw costs (`h × w × stride`) and the radius of the box over which
+    /// they are summed for the sub-pixel fit (0: fit the aggregated costs).
+    pub cost: &'a [u8],
+    pub refine_radius: usize,
+}
+
+/// Raw costs at disparity indices kb − 1, kb, kb + 1 summed over the
+/// refinement box (clipped at the window border). Only for pixels that won:
+/// cheaper than filtering the whole volume, and no extra buffer.
+#[inline(always)]
+fn box_cost3(inp: &WtaInput, i: usize, y: usize, kb: usize) -> (f32, f32, f32) {
+    let r = inp.refine_radius;
+    let (x0, x1) = (i.saturating_sub(r), (i + r).min(inp.w - 1));
+    let (y0, y1) = (y.saturating_sub(r), (y + r).min(inp.h - 1));
+    let (mut a, mut b, mut c) = (0u32, 0u32, 0u32);
+    for yy in y0..=y1 {
+        for xx in x0..=x1 {
+            let o = (yy * inp.w + xx) * inp.stride + kb - 1;
+            let q = &inp.cost[o..o + 3];
+            a += q[0] as u32;
+            b += q[1] as u32;
+            c += q[2] as u32;
+        }
+    }
+    (a as f32, b as f32, c as f32)
+}
+
+/// Left disparity (NaN = hole) of every window pixel, after uniqueness and
+/// left–right checks. `kbest` and `right_best` are per-row scratch
+/// (`h × w`, `h × wr`).
+pub(crate) fn wta(inp: &WtaInput, disp: &mut [f32], kbest: &mut [u16], right_best: &mut [u32]) {
+    let (w, wr, h) = (inp.w, inp.wr, inp.h);
+    disp[..w * h]
+        .par_chunks_mut(w)
+        .zip(kbest[..w * h].par_chunks_mut(w))
+        .zip(right_best[..wr * h].par_chunks_mut(wr))
+        .enumerate()
+        .for_each(|(y, ((drow, krow), rrow))| wta_row(inp, y, drow, krow, rrow));
+}
+
+fn wta_row(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { wta_row_avx2(inp, y, drow, krow, rrow) };
+    }
+    wta_row_body(inp, y, drow, krow, rrow);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn wta_row_avx2(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32]) {
+    wta_row_body(inp, y, drow, krow, rrow);
+}
+
+#[inline(always)]
+fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32]) {
+    let (w, wr, d) = (inp.w, inp.wr, inp.d);
+    rrow.fill(u32::MAX);
+    let mut sums = [0u32; MAX_D];
+    for i in 0..w {
+        let o = (y * w + i) * inp.stride;
+        let (f, b) = (&inp.fwd[o..o + d], &inp.bwd[o..o + d]);
+        let sums = &mut sums[..d];
+        for k in 0..d {
+            sums[k] = f[k] as u32 + b[k] as u32;
+        }
+        let best = sums.iter().copied().min().unwrap_or(u32::MAX);
+        let kb = sums.iter().position(|&c| c == best).unwrap_or(0);
+        // The right image's winner among the left pixels that see it
+        // (right column i + d − 1 − k: a reversed run of the row).
+        let rs = &mut rrow[i..i + d];
+        for k in 0..d {
+            let packed = (sums[k] << 16) | k as u32;
+            let r = &mut rs[d - 1 - k];
+            *r = (*r).min(packed);
+        }
+        let base = i + d - 1;
+        krow[i] = kb as u16;
+        let below = sums[..kb.saturating_sub(1)].iter().copied().min().unwrap_or(u32::MAX);
+        let above = sums.get(kb + 2..).and_then(|s| s.iter().copied().min()).unwrap_or(u32::MAX);
+        let second = below.min(above);
+        let unique = second as u64 * 100 > best as u64 * (100 + inp.uniqueness_percent) as u64;
+        let inside = kb > 0 && kb + 1 < d;
+        let ok = inp.left_valid[y * w + i] != 0 && inp.right_valid[y * wr + base - kb] != 0;
+        drow[i] = if unique && inside && ok {
+            let (cm, c0, cp) = if inp.refine_radius > 0 {
+                box_cost3(inp, i, y, kb)
+            } else {
+                ((f[kb - 1] + b[kb - 1]) as f32, best as f32, (f[kb + 1] + b[kb + 1]) as f32)
+            };
+            let off = match inp.subpixel {
+                Subpixel::Equiangular => {
+                    let den = cm.max(cp) - c0;
+                    if den > 0.0 {
+                        0.5 * (cm - cp) / den
+                    } else {
+                        0.0
+                    }
+                }
+                Subpixel::Parabola => {
+                    let den = cm + cp - 2.0 * c0;
+                    if den > 0.0 {
+                        0.5 * (cm - cp) / den
+                    } else {
+                        0.0
+                    }
+                }
+            };
+            (inp.min_px as usize + kb) as f32 + off.clamp(-0.5, 0.5)
+        } else {
+            f32::NAN
+        };
+    }
+    // Left–right: the right pixel's own winner must point back here.
+    for i in 0..w {
+        if drow[i].is_nan() {
+            continue;
+        }
+        let kb = krow[i] as i64;
+        let kr = (rrow[i + d - 1 - kb as usize] & 0xffff) as i64;
+        if (kb - kr).unsigned_abs() > inp.lr_max_diff as u64 {
+            drow[i] = f32::NAN;
+        }
+    }
+}
