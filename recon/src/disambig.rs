@@ -1,0 +1,448 @@
+//! Azimuth disambiguation (seed paper eq. 19 and 20) against reference
+//! normal fields whose direction is right but whose detail is poor: stereo
+//! normals where the stereo map has data, TOF normals in its holes (found as
+//! the paper does: Canny on the stereo depth map, dilated), or TOF alone with
+//! one polarization camera.
+//!
+//! Eq. 19 picks Λ ∈ {−1, 1} minimising ‖N^P_xy − Λ·N^B_xy‖ in gradient form;
+//! in the perspective frame of `normals` that is the candidate with the larger
+//! dot product with the reference (the candidates differ only in the sign of
+//! their tangential part). `radius` > 0 makes the decision per region: the
+//! reference is averaged over the window first, so one noisy reference pixel
+//! cannot flip a pixel whose neighbours agree.
+
+use crate::geom::{Pinhole, Roi};
+use crate::normals::{box_filter3, NormalCandidates};
+use crate::{check_len, ReconError};
+
+/// Where a pixel's normal came from.
+pub const SRC_NONE: u8 = 0;
+/// Polarization candidate chosen against stereo (eq. 19).
+pub const SRC_POL_STEREO: u8 = 1;
+/// Polarization candidate chosen against TOF (eq. 20, or TOF-only mode).
+pub const SRC_POL_TOF: u8 = 2;
+/// The stereo normal itself (no trustworthy polarization there).
+pub const SRC_REF_STEREO: u8 = 3;
+/// The TOF normal itself.
+pub const SRC_REF_TOF: u8 = 4;
+
+/// A reference normal field on the ROI grid (unit, facing the camera).
+#[derive(Debug, Clone, Copy)]
+pub struct RefField<'a> {
+    pub normals: &'a [[f32; 3]],
+    /// ≠ 0 where the normal is usable.
+    pub valid: &'a [u8],
+}
+
+/// Settings of the disambiguation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DisambigParams {
+    /// 0: per pixel; r: per region (reference averaged over (2r+1)²).
+    pub radius: usize,
+    /// |sinθ·t̂·n_ref| below this: the reference cannot tell the candidates
+    /// apart; the weight ramps down to 0 (the candidates are nearly equal there anyway).
+    pub min_margin: f32,
+    /// Weight of a pixel that takes the reference normal (no polarization).
+    pub ref_weight: f32,
+    /// Canny thresholds on the stereo depth gradient, relative (|∇z|/z per px).
+    pub canny_low: f32,
+    pub canny_high: f32,
+    /// Dilation (px) of the Canny edges and the invalid stereo pixels into the hole region.
+    pub hole_dilate_px: usize,
+}
+
+impl Default for DisambigParams {
+    fn default() -> Self {
+        DisambigParams {
+            radius: 3,
+            min_margin: 0.05,
+            ref_weight: 0.05,
+            canny_low: 0.01,
+            canny_high: 0.03,
+            hole_dilate_px: 4,
+        }
+    }
+}
+
+/// The chosen normals.
+#[derive(Debug, Clone)]
+pub struct Disambiguated {
+    pub width: usize,
+    pub height: usize,
+    pub normals: Vec<[f32; 3]>,
+    /// 0..1 confidence for the integrator.
+    pub weight: Vec<f32>,
+    pub source: Vec<u8>,
+}
+
+impl Disambiguated {
+    pub fn new(width: usize, height: usize) -> Self {
+        let n = width * height;
+        Disambiguated { width, height, normals: vec![[0.0, 0.0, -1.0]; n], weight: vec![0.0; n], source: vec![0; n] }
+    }
+}
+
+/// Counts per source.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DisambigStats {
+    pub pol_stereo: usize,
+    pub pol_tof: usize,
+    pub ref_stereo: usize,
+    pub ref_tof: usize,
+    pub none: usize,
+}
+
+/// Preallocated disambiguator for one ROI size.
+#[derive(Debug, Clone)]
+pub struct Disambiguator {
+    width: usize,
+    height: usize,
+    params: DisambigParams,
+    sa: Vec<[f32; 3]>,
+    sb: Vec<[f32; 3]>,
+    ta: Vec<[f32; 3]>,
+    tb: Vec<[f32; 3]>,
+    mag: Vec<f32>,
+    dir: Vec<u8>,
+    edge: Vec<u8>,
+    stack: Vec<u32>,
+    holes: Vec<u8>,
+    tmp: Vec<u8>,
+}
+
+impl Disambiguator {
+    pub fn new(width: usize, height: usize, params: DisambigParams) -> Result<Self, ReconError> {
+        if width < crate::geom::ROI_MIN_SIDE || height < crate::geom::ROI_MIN_SIDE {
+            return Err(ReconError::RoiTooSmall { width, height, min: crate::geom::ROI_MIN_SIDE });
+        }
+        if !(params.canny_high >= params.canny_low && params.canny_low >= 0.0) {
+            return Err(ReconError::Parameter { name: "canny_high", value: f64::from(params.canny_high) });
+        }
+        let n = width * height;
+        Ok(Disambiguator {
+            width,
+            height,
+            params,
+            sa: vec![[0.0; 3]; n],
+            sb: vec![[0.0; 3]; n],
+            ta: vec![[0.0; 3]; n],
+            tb: vec![[0.0; 3]; n],
+            mag: vec![0.0; n],
+            dir: vec![0; n],
+            edge: vec![0; n],
+            stack: Vec::with_capacity(n),
+            holes: vec![0; n],
+            tmp: vec![0; n],
+        })
+    }
+
+    pub fn params(&self) -> &DisambigParams {
+        &self.params
+    }
+
+    /// The stereo map's hole region (paper §III-C): Canny edges of the depth
+    /// map (holes read as 0, so their rims are edges) plus the invalid
+    /// pixels, dilated. Returns the mask (1 = hole).
+    pub fn stereo_holes_into(&mut self, depth_mm: &[f32], valid: &[u8]) -> Result<&[u8], ReconError> {
+        let (w, h) = (self.width, self.height);
+        check_len("stereo.depth_mm", w * h, depth_mm.len())?;
+        check_len("stereo.valid", w * h, valid.len())?;
+        let z = |x: usize, y: usize| -> f32 {
+            let i = y * w + x;
+            if valid[i] != 0 && depth_mm[i].is_finite() {
+                depth_mm[i]
+            } else {
+                0.0
+            }
+        };
+        // Reference scale for the relative thresholds: the median-ish level (mean of valid).
+        let (mut s, mut n) = (0.0f64, 0usize);
+        for i in 0..w * h {
+            if valid[i] != 0 && depth_mm[i].is_finite() {
+                s += f64::from(depth_mm[i]);
+                n += 1;
+            }
+        }
+        let zref = if n > 0 { (s / n as f64) as f32 } else { 1.0 };
+        self.mag.fill(0.0);
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                let gx = (z(x + 1, y - 1) + 2.0 * z(x + 1, y) + z(x + 1, y + 1))
+                    - (z(x - 1, y - 1) + 2.0 * z(x - 1, y) + z(x - 1, y + 1));
+                let gy = (z(x - 1, y + 1) + 2.0 * z(x, y + 1) + z(x + 1, y + 1))
+                    - (z(x - 1, y - 1) + 2.0 * z(x, y - 1) + z(x + 1, y - 1));
+                let i = y * w + x;
+                self.mag[i] = (gx * gx + gy * gy).sqrt() / (8.0 * zref);
+                let a = gy.atan2(gx).to_degrees();
+                let a = if a < 0.0 { a + 180.0 } else { a };
+                self.dir[i] = if !(22.5..157.5).contains(&a) {
+                    0
+                } else if a < 67.5 {
+                    1
+                } else if a < 112.5 {
+                    2
+                } else {
+                    3
+                };
+            }
+        }
+        // Non-maximum suppression and hysteresis.
+        let (lo, hi) = (self.params.canny_low, self.params.canny_high);
+        self.edge.fill(0);
+        self.stack.clear();
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                let i = y * w + x;
+                let m = self.mag[i];
+                if m < lo {
+                    continue;
+                }
+                let (a, b) = match self.dir[i] {
+                    0 => (i - 1, i + 1),
+                    1 => (i - w - 1, i + w + 1),
+                    2 => (i - w, i + w),
+                    _ => (i - w + 1, i + w - 1),
+                };
+                if m >= self.mag[a] && m >= self.mag[b] {
+                    self.edge[i] = 1;
+                    if m >= hi {
+                        self.edge[i] = 2;
+                        self.stack.push(i as u32);
+                    }
+                }
+            }
+        }
+        while let Some(i) = self.stack.pop() {
+            let i = i as usize;
+            let (x, y) = (i % w, i / w);
+            for dy in -1isize..=1 {
+                for dx in -1isize..=1 {
+                    let (xx, yy) = (x as isize + dx, y as isize + dy);
+                    if xx < 0 || yy < 0 || xx >= w as isize || yy >= h as isize {
+                        continue;
+                    }
+                    let j = yy as usize * w + xx as usize;
+                    if self.edge[j] == 1 {
+                        self.edge[j] = 2;
+                        self.stack.push(j as u32);
+                    }
+                }
+            }
+        }
+        for i in 0..w * h {
+            self.tmp[i] = u8::from(self.edge[i] == 2 || valid[i] == 0 || !depth_mm[i].is_finite());
+        }
+        dilate(&self.tmp, &mut self.holes, &mut self.edge, w, h, self.params.hole_dilate_px);
+        Ok(&self.holes)
+    }
+
+    /// The last hole mask computed by `stereo_holes_into`.
+    pub fn holes(&self) -> &[u8] {
+        &self.holes
+    }
+
+    /// Chooses one candidate per pixel: against `stereo` outside `holes`
+    /// (eq. 19), against `tof` inside them or where stereo is invalid (eq. 20),
+    /// TOF alone when `stereo` is None. Pixels with weight-0 candidates take the
+    /// reference normal with `ref_weight`.
+    pub fn resolve_into(
+        &mut self,
+        cands: &NormalCandidates,
+        stereo: Option<RefField<'_>>,
+        holes: Option<&[u8]>,
+        tof: Option<RefField<'_>>,
+        out: &mut Disambiguated,
+    ) -> Result<DisambigStats, ReconError> {
+        let (w, h) = (self.width, self.height);
+        let n = w * h;
+        check_len("candidates", n, cands.cand.len())?;
+        check_len("out.normals", n, out.normals.len())?;
+        check_len("out.weight", n, out.weight.len())?;
+        check_len("out.source", n, out.source.len())?;
+        if let Some(s) = stereo {
+            check_len("stereo.normals", n, s.normals.len())?;
+            check_len("stereo.valid", n, s.valid.len())?;
+        }
+        if let Some(t) = tof {
+            check_len("tof.normals", n, t.normals.len())?;
+            check_len("tof.valid", n, t.valid.len())?;
+        }
+        if let Some(hm) = holes {
+            check_len("holes", n, hm.len())?;
+        }
+        out.width = w;
+        out.height = h;
+        let r = self.params.radius;
+        if let Some(s) = stereo {
+            smooth_ref(s, &mut self.sa, &mut self.sb, w, h, r);
+        }
+        if let Some(t) = tof {
+            smooth_ref(t, &mut self.ta, &mut self.tb, w, h, r);
+        }
+        let mut st = DisambigStats::default();
+        let p = self.params;
+        for i in 0..n {
+            let in_hole = holes.is_some_and(|hm| hm[i] != 0);
+            let stereo_ok = stereo.is_some_and(|s| s.valid[i] != 0) && !in_hole;
+            let tof_ok = tof.is_some_and(|t| t.valid[i] != 0);
+            let (rn, raw, pol_src, ref_src) = if stereo_ok {
+                (self.sb[i], stereo.map(|s| s.normals[i]), SRC_POL_STEREO, SRC_REF_STEREO)
+            } else if tof_ok {
+                (self.tb[i], tof.map(|t| t.normals[i]), SRC_POL_TOF, SRC_REF_TOF)
+            } else {
+                out.normals[i] = cands.cand[i][0];
+                out.weight[i] = 0.0;
+                out.source[i] = SRC_NONE;
+                st.none += 1;
+                continue;
+            };
+            let cw = cands.weight[i];
+            if cw <= 0.0 {
+                out.normals[i] = raw.unwrap_or(rn);
+                out.weight[i] = p.ref_weight;
+                out.source[i] = ref_src;
+                if ref_src == SRC_REF_STEREO {
+                    st.ref_stereo += 1;
+                } else {
+                    st.ref_tof += 1;
+                }
+                continue;
+            }
+            let [a, b] = cands.cand[i];
+            let da = a[0] * rn[0] + a[1] * rn[1] + a[2] * rn[2];
+            let db = b[0] * rn[0] + b[1] * rn[1] + b[2] * rn[2];
+            let margin = 0.5 * (da - db).abs();
+            out.normals[i] = if da >= db { a } else { b };
+            let m = if p.min_margin > 0.0 { (margin / p.min_margin).min(1.0) } else { 1.0 };
+            // Nearly equal candidates are nearly the same normal: a wrong pick costs little.
+            let zen = cands.zenith_rad[i].sin();
+            let ambiguity_ok = if zen > 1e-6 { m.max(1.0 - zen / 0.3).clamp(0.0, 1.0) } else { 1.0 };
+            out.weight[i] = cw * ambiguity_ok;
+            out.source[i] = pol_src;
+            if pol_src == SRC_POL_STEREO {
+                st.pol_stereo += 1;
+            } else {
+                st.pol_tof += 1;
+            }
+        }
+        Ok(st)
+    }
+}
+
+/// Window-averaged reference normal (valid pixels only), renormalised.
+fn smooth_ref(f: RefField<'_>, acc_in: &mut [[f32; 3]], acc_out: &mut [[f32; 3]], w: usize, h: usize, r: usize) {
+    // Weighted by validity; the normal's own length carries the count.
+    for i in 0..w * h {
+        acc_in[i] = if f.valid[i] != 0 { f.normals[i] } else { [0.0; 3] };
+    }
+    box_filter3(acc_in, acc_out, w, h, r);
+    for v in acc_out.iter_mut() {
+        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        *v = if l > 1e-9 { [v[0] / l, v[1] / l, v[2] / l] } else { [0.0, 0.0, -1.0] };
+    }
+}
+
+/// Square dilation of a 0/1 mask by r (separable).
+fn dilate(src: &[u8], dst: &mut [u8], tmp: &mut [u8], w: usize, h: usize, r: usize) {
+    for y in 0..h {
+        let mut last: isize = -(r as isize) - 1;
+        // Forward then backward sweep: distance to the nearest set pixel along the row.
+        for x in 0..w {
+            if src[y * w + x] != 0 {
+                last = x as isize;
+            }
+            tmp[y * w + x] = u8::from(x as isize - last <= r as isize);
+        }
+        let mut next: isize = (w + r + 1) as isize;
+        for x in (0..w).rev() {
+            if src[y * w + x] != 0 {
+                next = x as isize;
+            }
+            if next - x as isize <= r as isize {
+                tmp[y * w + x] = 1;
+            }
+        }
+    }
+    for x in 0..w {
+        let mut last: isize = -(r as isize) - 1;
+        for y in 0..h {
+            if tmp[y * w + x] != 0 {
+                last = y as isize;
+            }
+            dst[y * w + x] = u8::from(y as isize - last <= r as isize);
+        }
+        let mut next: isize = (h + r + 1) as isize;
+        for y in (0..h).rev() {
+            if tmp[y * w + x] != 0 {
+                next = y as isize;
+            }
+            if next - y as isize <= r as isize {
+                dst[y * w + x] = 1;
+            }
+        }
+    }
+}
+
+/// Normals of a depth map on the ROI grid (the stereo reference): central
+/// differences of the back-projected points over ±`radius` px, one-sided at
+/// invalid neighbours or jumps > `jump_rel`·z.
+#[allow(clippy::too_many_arguments)]
+pub fn normals_from_depth_into(
+    cam: &Pinhole,
+    roi: &Roi,
+    depth_mm: &[f32],
+    valid: &[u8],
+    radius: usize,
+    jump_rel: f32,
+    normals: &mut [[f32; 3]],
+    normals_valid: &mut [u8],
+) -> Result<(), ReconError> {
+    let (w, h) = (roi.width, roi.height);
+    for (name, len) in [("depth_mm", depth_mm.len()), ("valid", valid.len()), ("normals_valid", normals_valid.len())] {
+        check_len(name, w * h, len)?;
+    }
+    check_len("normals", w * h, normals.len())?;
+    let s = radius.max(1) as isize;
+    let point = |x: isize, y: isize| -> Option<[f32; 3]> {
+        if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+            return None;
+        }
+        let i = y as usize * w + x as usize;
+        let z = depth_mm[i];
+        if valid[i] == 0 || !z.is_finite() || z <= 0.0 {
+            return None;
+        }
+        let d = cam.ray((roi.col0 as isize + x) as f64, (roi.row0 as isize + y) as f64);
+        Some([d[0] as f32 * z, d[1] as f32 * z, z])
+    };
+    for y in 0..h as isize {
+        for x in 0..w as isize {
+            let i = y as usize * w + x as usize;
+            normals_valid[i] = 0;
+            normals[i] = [0.0, 0.0, -1.0];
+            let Some(p0) = point(x, y) else { continue };
+            let j = jump_rel * p0[2];
+            let near = |q: Option<[f32; 3]>| q.filter(|q| (q[2] - p0[2]).abs() < j);
+            let d = |a: Option<[f32; 3]>, b: Option<[f32; 3]>| match (a, b) {
+                (Some(a), Some(b)) => Some([a[0] - b[0], a[1] - b[1], a[2] - b[2]]),
+                (Some(a), None) => Some([a[0] - p0[0], a[1] - p0[1], a[2] - p0[2]]),
+                (None, Some(b)) => Some([p0[0] - b[0], p0[1] - b[1], p0[2] - b[2]]),
+                _ => None,
+            };
+            let (Some(du), Some(dv)) =
+                (d(near(point(x + s, y)), near(point(x - s, y))), d(near(point(x, y + s)), near(point(x, y - s))))
+            else {
+                continue;
+            };
+            let n = crate::prior::cross(du, dv);
+            let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            if l < 1e-12 {
+                continue;
+            }
+            let sg = if n[0] * p0[0] + n[1] * p0[1] + n[2] * p0[2] > 0.0 { -1.0 } else { 1.0 };
+            normals[i] = [sg * n[0] / l, sg * n[1] / l, sg * n[2] / l];
+            normals_valid[i] = 1;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,159 @@
+//! DCT-II Poisson solver with Neumann boundaries: the 5-point Laplacian on
+//! a w×h grid with mirrored borders has the DCT-II basis as eigenvectors and
+//! eigenvalues (2 − 2cos πk/w) + (2 − 2cos πl/h), so (−L + λ)x = b is two
+//! transforms and a division. Rows run in parallel bands, each with its own
+//! preallocated scratch (no allocation per solve).
+
+use std::sync::Arc;
+
+use rayon::prelude::*;
+use rustdct::{DctPlanner, TransformType2And3};
+
+use super::GradientField;
+use crate::{check_len, ReconError};
+
+/// Preallocated DCT Poisson solver for one grid size.
+pub struct DctPoisson {
+    width: usize,
+    height: usize,
+    row: Arc<dyn TransformType2And3<f32>>,
+    col: Arc<dyn TransformType2And3<f32>>,
+    /// Eigenvalues in the transposed layout (k·h + l).
+    eig: Vec<f32>,
+    t: Vec<f32>,
+    scratch: Vec<f32>,
+    scratch_len: usize,
+    bands: usize,
+}
+
+impl std::fmt::Debug for DctPoisson {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DctPoisson").field("width", &self.width).field("height", &self.height).finish()
+    }
+}
+
+impl DctPoisson {
+    pub fn new(width: usize, height: usize) -> Result<Self, ReconError> {
+        if width < 2 || height < 2 {
+            return Err(ReconError::RoiTooSmall { width, height, min: 2 });
+        }
+        let mut planner = DctPlanner::new();
+        let row = planner.plan_dct2(width);
+        let col = planner.plan_dct2(height);
+        let mut eig = vec![0.0; width * height];
+        for k in 0..width {
+            let ek = 2.0 - 2.0 * (std::f64::consts::PI * k as f64 / width as f64).cos();
+            for l in 0..height {
+                let el = 2.0 - 2.0 * (std::f64::consts::PI * l as f64 / height as f64).cos();
+                eig[k * height + l] = (ek + el) as f32;
+            }
+        }
+        let scratch_len = row.get_scratch_len().max(col.get_scratch_len()).max(1);
+        let bands = rayon::current_num_threads().clamp(1, 16);
+        Ok(DctPoisson {
+            width,
+            height,
+            row,
+            col,
+            eig,
+            t: vec![0.0; width * height],
+            scratch: vec![0.0; scratch_len * bands],
+            scratch_len,
+            bands,
+        })
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Solves (−L_N + λ)x = b in place (`b` becomes x). With λ = 0 the
+    /// constant mode is set to 0 (x has zero mean).
+    pub fn solve_in_place(&mut self, b: &mut [f32], lambda: f32) -> Result<(), ReconError> {
+        let (w, h) = (self.width, self.height);
+        check_len("rhs", w * h, b.len())?;
+        let (sl, bands) = (self.scratch_len, self.bands);
+        let rows_w = h.div_ceil(bands).max(1);
+        let rows_h = w.div_ceil(bands).max(1);
+        let row = &self.row;
+        let col = &self.col;
+        b.par_chunks_mut(rows_w * w).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
+            for r in blk.chunks_mut(w) {
+                row.process_dct2_with_scratch(r, sc);
+            }
+        });
+        transpose(b, &mut self.t, w, h);
+        self.t.par_chunks_mut(rows_h * h).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
+            for r in blk.chunks_mut(h) {
+                col.process_dct2_with_scratch(r, sc);
+            }
+        });
+        // DCT-III ∘ DCT-II = N/2 per dimension in rustdct.
+        let norm = 4.0 / (w as f32 * h as f32);
+        for (v, e) in self.t.iter_mut().zip(&self.eig) {
+            let d = e + lambda;
+            *v = if d > 0.0 { *v * norm / d } else { 0.0 };
+        }
+        self.t.par_chunks_mut(rows_h * h).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
+            for r in blk.chunks_mut(h) {
+                col.process_dct3_with_scratch(r, sc);
+            }
+        });
+        transpose(&self.t, b, h, w);
+        b.par_chunks_mut(rows_w * w).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
+            for r in blk.chunks_mut(w) {
+                row.process_dct3_with_scratch(r, sc);
+            }
+        });
+        Ok(())
+    }
+
+    /// The plain Neumann Poisson integration of an edge-gradient field
+    /// (weights ignored): zero-mean ℓ into `out`.
+    pub fn integrate_into(&mut self, g: &GradientField, out: &mut [f32]) -> Result<(), ReconError> {
+        check_len("gradients", self.width * self.height, g.gx.len())?;
+        divergence_rhs(g, None, out)?;
+        self.solve_in_place(out, 0.0)
+    }
+}
+
+/// b = −div(w·g) over the edges (the Neumann normal equations' right side);
+/// `weighted` = None uses weight 1 on every interior edge.
+pub fn divergence_rhs(g: &GradientField, weighted: Option<()>, b: &mut [f32]) -> Result<(), ReconError> {
+    let (w, h) = (g.width, g.height);
+    check_len("rhs", w * h, b.len())?;
+    b.fill(0.0);
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            if x + 1 < w {
+                let f = if weighted.is_some() { g.wx[i] * g.gx[i] } else { g.gx[i] };
+                b[i] -= f;
+                b[i + 1] += f;
+            }
+            if y + 1 < h {
+                let f = if weighted.is_some() { g.wy[i] * g.gy[i] } else { g.gy[i] };
+                b[i] -= f;
+                b[i + w] += f;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Blocked transpose of a w×h row-major array into h×w.
+fn transpose(src: &[f32], dst: &mut [f32], w: usize, h: usize) {
+    const B: usize = 32;
+    for y0 in (0..h).step_by(B) {
+        for x0 in (0..w).step_by(B) {
+            for y in y0..(y0 + B).min(h) {
+                for x in x0..(x0 + B).min(w) {
+                    dst[x * h + y] = src[y * w + x];
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,127 @@
+//! Normal integration to metric depth.
+//!
+//! Perspective-correct gradients: for a pinhole camera a surface point is
+//! P = z·(x, y, 1) with x = (u − cx)/fx, y = (v − cy)/fy. The tangent plane
+//! n·P = c gives z = c/(n·(x, y, 1)), so ℓ = ln z has
+//!   ∂ℓ/∂u = −n_x / (fx·d),  ∂ℓ/∂v = −n_y / (fy·d),  d = n·(x, y, 1),
+//! exact for any normal, independent of the unknown c: integrating ℓ gives
+//! the surface up to one scale factor e^c, which the depth prior fixes.
+//!
+//! Discretisation: the gradients live on the edges between pixel centres
+//! (mean of the two pixels' values), so the normal equations are the
+//! 5-point graph Laplacian with Neumann boundaries that the DCT-II
+//! diagonalises (`dct`); weighted/cut edges and a depth prior make the
+//! screened system of `screened`; `fc` is the Frankot–Chellappa baseline.
+
+pub mod dct;
+pub mod fc;
+pub mod screened;
+
+use crate::geom::{Pinhole, Roi};
+use crate::{check_len, ReconError};
+
+/// Edge gradients of ℓ = ln z and their weights on a w×h grid: index i of
+/// `gx` is the edge (i, i+1) (last column unused, weight 0), of `gy` the
+/// edge (i, i+w) (last row unused).
+#[derive(Debug, Clone)]
+pub struct GradientField {
+    pub width: usize,
+    pub height: usize,
+    pub gx: Vec<f32>,
+    pub gy: Vec<f32>,
+    pub wx: Vec<f32>,
+    pub wy: Vec<f32>,
+    /// Per-pixel gradients (for the FC baseline).
+    pub p: Vec<f32>,
+    pub q: Vec<f32>,
+}
+
+impl GradientField {
+    pub fn new(width: usize, height: usize) -> Self {
+        let n = width * height;
+        GradientField {
+            width,
+            height,
+            gx: vec![0.0; n],
+            gy: vec![0.0; n],
+            wx: vec![0.0; n],
+            wy: vec![0.0; n],
+            p: vec![0.0; n],
+            q: vec![0.0; n],
+        }
+    }
+
+    /// Fills the edge gradients from per-pixel (p, q) and pixel weights;
+    /// edges touching a `cut` pixel get weight 0.
+    pub fn edges_from_pixels(&mut self, pixel_weight: &[f32], cut: Option<&[u8]>) -> Result<(), ReconError> {
+        let (w, h) = (self.width, self.height);
+        check_len("pixel_weight", w * h, pixel_weight.len())?;
+        if let Some(c) = cut {
+            check_len("cut", w * h, c.len())?;
+        }
+        let is_cut = |i: usize| cut.is_some_and(|c| c[i] != 0);
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                if x + 1 < w {
+                    let j = i + 1;
+                    self.gx[i] = 0.5 * (self.p[i] + self.p[j]);
+                    self.wx[i] = if is_cut(i) || is_cut(j) { 0.0 } else { pixel_weight[i].min(pixel_weight[j]) };
+                } else {
+                    self.gx[i] = 0.0;
+                    self.wx[i] = 0.0;
+                }
+                if y + 1 < h {
+                    let j = i + w;
+                    self.gy[i] = 0.5 * (self.q[i] + self.q[j]);
+                    self.wy[i] = if is_cut(i) || is_cut(j) { 0.0 } else { pixel_weight[i].min(pixel_weight[j]) };
+                } else {
+                    self.gy[i] = 0.0;
+                    self.wy[i] = 0.0;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Largest |∂ℓ/∂u| accepted (a grazing normal): ln-depth change per pixel.
+pub const MAX_LOG_GRADIENT: f32 = 0.05;
+
+/// Per-pixel log-depth gradients from unit normals (camera frame, facing
+/// the camera). Returns the number of pixels whose normal was grazing or
+/// back-facing (gradient set to 0, weight to 0 in `weight`).
+pub fn log_gradients_from_normals(
+    cam: &Pinhole,
+    roi: &Roi,
+    normals: &[[f32; 3]],
+    weight: &mut [f32],
+    g: &mut GradientField,
+) -> Result<usize, ReconError> {
+    let (w, h) = (roi.width, roi.height);
+    check_len("normals", w * h, normals.len())?;
+    check_len("weight", w * h, weight.len())?;
+    check_len("gradients", w * h, g.p.len())?;
+    let (fx, fy) = (cam.fx as f32, cam.fy as f32);
+    let mut bad = 0;
+    for y in 0..h {
+        let yy = ((roi.row0 + y) as f64 - cam.cy) / cam.fy;
+        for x in 0..w {
+            let xx = ((roi.col0 + x) as f64 - cam.cx) / cam.fx;
+            let i = y * w + x;
+            let n = normals[i];
+            let d = n[0] * xx as f32 + n[1] * yy as f32 + n[2];
+            let (p, q) = if d < -1e-3 { (-n[0] / (fx * d), -n[1] / (fy * d)) } else { (f32::NAN, f32::NAN) };
+            if p.is_finite() && q.is_finite() && p.abs() <= MAX_LOG_GRADIENT && q.abs() <= MAX_LOG_GRADIENT {
+                g.p[i] = p;
+                g.q[i] = q;
+            } else {
+                g.p[i] = 0.0;
+                g.q[i] = 0.0;
+                weight[i] = 0.0;
+                bad += 1;
+            }
+        }
+    }
+    Ok(bad)
+}

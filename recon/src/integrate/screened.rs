@@ -1,0 +1,229 @@
+//! Screened Poisson with a depth prior and per-edge weights:
+//!   min Σ_e w_e (ℓ_j − ℓ_i − g_e)² + Σ_i λ_i (ℓ_i − ℓp_i)²
+//! solved by conjugate gradients preconditioned with the DCT solve of the
+//! unweighted system (−L_N + λ̄). Cut edges (w = 0, at depth jumps seen in
+//! the prior) split the grid into pieces whose relative offset only the
+//! prior fixes; CG moves such constants slowly, so each piece's offset is
+//! corrected exactly (a coarse-space step) before and after the iterations.
+
+use super::dct::{divergence_rhs, DctPoisson};
+use super::GradientField;
+use crate::{check_len, ReconError};
+
+/// Iteration limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScreenedParams {
+    pub max_iters: usize,
+    /// Stop when ‖r‖ ≤ rel_tol·‖b‖.
+    pub rel_tol: f32,
+}
+
+impl Default for ScreenedParams {
+    fn default() -> Self {
+        ScreenedParams { max_iters: 6, rel_tol: 1e-4 }
+    }
+}
+
+/// What a solve did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SolveStats {
+    pub iterations: usize,
+    pub rel_residual: f32,
+    pub pieces: usize,
+}
+
+/// Preallocated screened solver for one grid size.
+#[derive(Debug)]
+pub struct ScreenedPoisson {
+    dct: DctPoisson,
+    params: ScreenedParams,
+    b: Vec<f32>,
+    r: Vec<f32>,
+    z: Vec<f32>,
+    p: Vec<f32>,
+    ap: Vec<f32>,
+    label: Vec<u32>,
+    stack: Vec<u32>,
+    num: Vec<f64>,
+    den: Vec<f64>,
+}
+
+impl ScreenedPoisson {
+    pub fn new(width: usize, height: usize, params: ScreenedParams) -> Result<Self, ReconError> {
+        let n = width * height;
+        Ok(ScreenedPoisson {
+            dct: DctPoisson::new(width, height)?,
+            params,
+            b: vec![0.0; n],
+            r: vec![0.0; n],
+            z: vec![0.0; n],
+            p: vec![0.0; n],
+            ap: vec![0.0; n],
+            label: vec![0; n],
+            stack: Vec::with_capacity(n),
+            num: vec![0.0; n],
+            den: vec![0.0; n],
+        })
+    }
+
+    pub fn dct(&mut self) -> &mut DctPoisson {
+        &mut self.dct
+    }
+
+    /// Solves for ℓ into `x` (its content is ignored: the initial guess is the
+    /// preconditioner applied to the right side). `prior` is ℓp, `lambda` ≥ 0
+    /// its per-pixel weight (0 = no prior there).
+    pub fn solve_into(
+        &mut self,
+        g: &GradientField,
+        prior: &[f32],
+        lambda: &[f32],
+        x: &mut [f32],
+    ) -> Result<SolveStats, ReconError> {
+        let (w, h) = (self.dct.width(), self.dct.height());
+        let n = w * h;
+        check_len("gradients", n, g.gx.len())?;
+        check_len("prior", n, prior.len())?;
+        check_len("lambda", n, lambda.len())?;
+        check_len("x", n, x.len())?;
+        divergence_rhs(g, Some(()), &mut self.b)?;
+        let mut lsum = 0.0f64;
+        for i in 0..n {
+            let l = if lambda[i].is_finite() && prior[i].is_finite() { lambda[i].max(0.0) } else { 0.0 };
+            if l > 0.0 {
+                self.b[i] += l * prior[i];
+                lsum += f64::from(l);
+            }
+        }
+        // λ̄: keeps the preconditioner definite; the constant mode comes out as the prior's mean.
+        let lbar = ((lsum / n as f64) as f32).max(1e-12);
+        x.copy_from_slice(&self.b);
+        self.dct.solve_in_place(x, lbar)?;
+        let pieces = self.label_pieces(g);
+        self.correct_offsets(x, prior, lambda, pieces);
+        let bnorm = dot(&self.b, &self.b).sqrt().max(1e-30);
+        apply(g, lambda, x, &mut self.ap);
+        for i in 0..n {
+            self.r[i] = self.b[i] - self.ap[i];
+        }
+        self.z.copy_from_slice(&self.r);
+        self.dct.solve_in_place(&mut self.z, lbar)?;
+        self.p.copy_from_slice(&self.z);
+        let mut rz = dot(&self.r, &self.z);
+        let mut stats = SolveStats { iterations: 0, rel_residual: (dot(&self.r, &self.r).sqrt() / bnorm) as f32, pieces };
+        for it in 0..self.params.max_iters {
+            if stats.rel_residual <= self.params.rel_tol {
+                break;
+            }
+            apply(g, lambda, &self.p, &mut self.ap);
+            let pap = dot(&self.p, &self.ap);
+            if pap <= 0.0 || !pap.is_finite() {
+                break;
+            }
+            let alpha = (rz / pap) as f32;
+            for i in 0..n {
+                x[i] += alpha * self.p[i];
+                self.r[i] -= alpha * self.ap[i];
+            }
+            self.z.copy_from_slice(&self.r);
+            self.dct.solve_in_place(&mut self.z, lbar)?;
+            let rz_new = dot(&self.r, &self.z);
+            let beta = (rz_new / rz) as f32;
+            rz = rz_new;
+            for i in 0..n {
+                self.p[i] = self.z[i] + beta * self.p[i];
+            }
+            stats.iterations = it + 1;
+            stats.rel_residual = (dot(&self.r, &self.r).sqrt() / bnorm) as f32;
+        }
+        self.correct_offsets(x, prior, lambda, pieces);
+        Ok(stats)
+    }
+
+    /// Connected pieces over edges of weight > 0; returns their number.
+    fn label_pieces(&mut self, g: &GradientField) -> usize {
+        let (w, h) = (g.width, g.height);
+        self.label.fill(u32::MAX);
+        let mut next = 0u32;
+        for s in 0..w * h {
+            if self.label[s] != u32::MAX {
+                continue;
+            }
+            self.label[s] = next;
+            self.stack.clear();
+            self.stack.push(s as u32);
+            while let Some(i) = self.stack.pop() {
+                let i = i as usize;
+                let (x, y) = (i % w, i / w);
+                let visit = |j: usize, wt: f32, label: &mut [u32], stack: &mut Vec<u32>| {
+                    if wt > 0.0 && label[j] == u32::MAX {
+                        label[j] = next;
+                        stack.push(j as u32);
+                    }
+                };
+                if x + 1 < w {
+                    visit(i + 1, g.wx[i], &mut self.label, &mut self.stack);
+                }
+                if x > 0 {
+                    visit(i - 1, g.wx[i - 1], &mut self.label, &mut self.stack);
+                }
+                if y + 1 < h {
+                    visit(i + w, g.wy[i], &mut self.label, &mut self.stack);
+                }
+                if y > 0 {
+                    visit(i - w, g.wy[i - w], &mut self.label, &mut self.stack);
+                }
+            }
+            next += 1;
+        }
+        next as usize
+    }
+
+    /// Shifts each piece by the λ-weighted mean of (ℓp − x): the exact
+    /// minimiser over per-piece constants.
+    fn correct_offsets(&mut self, x: &mut [f32], prior: &[f32], lambda: &[f32], pieces: usize) {
+        self.num[..pieces].fill(0.0);
+        self.den[..pieces].fill(0.0);
+        for i in 0..x.len() {
+            let l = lambda[i];
+            if l > 0.0 && prior[i].is_finite() {
+                let k = self.label[i] as usize;
+                self.num[k] += f64::from(l) * f64::from(prior[i] - x[i]);
+                self.den[k] += f64::from(l);
+            }
+        }
+        for i in 0..x.len() {
+            let k = self.label[i] as usize;
+            if self.den[k] > 0.0 {
+                x[i] += (self.num[k] / self.den[k]) as f32;
+            }
+        }
+    }
+}
+
+/// y = (L_w + diag λ)·x.
+fn apply(g: &GradientField, lambda: &[f32], x: &[f32], y: &mut [f32]) {
+    let (w, h) = (g.width, g.height);
+    for i in 0..w * h {
+        y[i] = lambda[i].max(0.0) * x[i];
+    }
+    for yy in 0..h {
+        for xx in 0..w {
+            let i = yy * w + xx;
+            if xx + 1 < w {
+                let f = g.wx[i] * (x[i] - x[i + 1]);
+                y[i] += f;
+                y[i + 1] -= f;
+            }
+            if yy + 1 < h {
+                let f = g.wy[i] * (x[i] - x[i + w]);
+                y[i] += f;
+                y[i + w] -= f;
+            }
+        }
+    }
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| f64::from(*x) * f64::from(*y)).sum()
+}

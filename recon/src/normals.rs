@@ -1,0 +1,319 @@
+//! Polarization normal candidates per ROI pixel: zenith from DoP (diffuse
+//! model, seed paper eq. 18 with the physical DoP, FIELD-NOTES §3) and the
+//! two azimuth candidates φ, φ + π, in the camera frame.
+//!
+//! Perspective: the zenith is the angle between the normal and the viewing
+//! ray (not the optical axis), and the AoP is the direction of the normal's
+//! component perpendicular to the ray, projected on the sensor. So a
+//! candidate is n = cosθ·v ± sinθ·t̂ with v the unit vector to the camera and
+//! t̂ ⊥ v the unit vector whose image projection lies along (cos φ, sin φ).
+//!
+//! Noise: DoP is biased upwards by noise and the AoP noise grows as 1/DoP, so
+//! the normalised Stokes vector DoP·(cos 2φ, sin 2φ) is box-pooled (unbiased
+//! as a vector) before inversion, and pixels with little DoP get a low weight.
+
+use crate::geom::{Pinhole, Roi};
+use crate::{check_len, ReconError};
+
+/// The pixel was invalid in the input mask (dark, saturated, ...).
+pub const FLAG_INVALID: u8 = 1;
+/// DoP above the diffuse maximum: specular (azimuth φ ± 90°, zenith two-valued):
+/// no polarization normal, the reference is used there.
+pub const FLAG_SPECULAR: u8 = 2;
+/// DoP below `dop_low`: the azimuth is noise.
+pub const FLAG_LOW_DOP: u8 = 4;
+
+/// Diffuse ρ(θ) for refractive index n (eq. 18).
+pub fn diffuse_dop(theta: f64, n: f64) -> f64 {
+    let s2 = theta.sin().powi(2);
+    let a = (n - 1.0 / n).powi(2) * s2;
+    let b = 2.0 + 2.0 * n * n - (n + 1.0 / n).powi(2) * s2 + 4.0 * theta.cos() * (n * n - s2).max(0.0).sqrt();
+    a / b
+}
+
+/// ρ at θ = 90°.
+pub fn diffuse_dop_max(n: f64) -> f64 {
+    (n * n - 1.0) / (n * n + 1.0)
+}
+
+/// Closed-form inverse of `diffuse_dop` (squaring eq. 18 gives a quadratic
+/// in sin²θ; the larger root is the physical one).
+pub fn diffuse_zenith(dop: f64, n: f64) -> f64 {
+    let rho = dop.clamp(0.0, diffuse_dop_max(n));
+    let a = (n - 1.0 / n).powi(2);
+    let b = (n + 1.0 / n).powi(2);
+    let k = 2.0 + 2.0 * n * n;
+    let ab = a + rho * b;
+    let a2 = ab * ab - 16.0 * rho * rho;
+    let a1 = -2.0 * rho * k * (ab - 4.0 * rho);
+    let a0 = 4.0 * rho * rho * (n * n - 1.0).powi(2);
+    let disc = (a1 * a1 - 4.0 * a2 * a0).max(0.0);
+    let x = if a2 > 0.0 { (-a1 + disc.sqrt()) / (2.0 * a2) } else { 0.0 };
+    x.clamp(0.0, 1.0).sqrt().asin()
+}
+
+const LUT_LEN: usize = 2048;
+
+/// Settings of the normal estimator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormalParams {
+    /// Refractive index of the diffuse model (concrete, stone, wood: 1.5–1.57).
+    pub refractive_index: f32,
+    /// Multiplies the measured DoP before inversion: 1/c for an analyser
+    /// contrast c = (ER − 1)/(ER + 1).
+    pub dop_gain: f32,
+    /// Box radius (px) of the Stokes pooling; 0 = none.
+    pub pool_radius: usize,
+    /// Below this (pooled) DoP the candidates get weight 0 (`FLAG_LOW_DOP`).
+    pub dop_low: f32,
+    /// From this DoP up the weight is 1 (smooth ramp in between).
+    pub dop_full: f32,
+}
+
+impl Default for NormalParams {
+    fn default() -> Self {
+        NormalParams { refractive_index: 1.5, dop_gain: 1.0, pool_radius: 2, dop_low: 0.004, dop_full: 0.015 }
+    }
+}
+
+/// Both candidates per ROI pixel, their weight and flags.
+#[derive(Debug, Clone)]
+pub struct NormalCandidates {
+    pub width: usize,
+    pub height: usize,
+    /// [azimuth φ, azimuth φ + π], unit, camera frame.
+    pub cand: Vec<[[f32; 3]; 2]>,
+    pub zenith_rad: Vec<f32>,
+    /// 0..1: how far the azimuth can be trusted (DoP ramp; 0 when flagged).
+    pub weight: Vec<f32>,
+    pub flags: Vec<u8>,
+}
+
+impl NormalCandidates {
+    pub fn new(width: usize, height: usize) -> Self {
+        let n = width * height;
+        NormalCandidates {
+            width,
+            height,
+            cand: vec![[[0.0; 3]; 2]; n],
+            zenith_rad: vec![0.0; n],
+            weight: vec![0.0; n],
+            flags: vec![0; n],
+        }
+    }
+}
+
+/// Per-ROI estimator with its LUT, rays and pooling scratch (no allocation per frame).
+#[derive(Debug, Clone)]
+pub struct NormalEstimator {
+    cam: Pinhole,
+    roi: Roi,
+    params: NormalParams,
+    dop_max: f32,
+    lut: Vec<f32>,
+    /// Unit vector from the surface point towards the camera, per ROI pixel.
+    view: Vec<[f32; 3]>,
+    sc: Vec<[f32; 3]>,
+    acc: Vec<[f32; 3]>,
+}
+
+impl NormalEstimator {
+    pub fn new(cam: Pinhole, roi: Roi, params: NormalParams) -> Result<Self, ReconError> {
+        cam.validate()?;
+        roi.check_in(&cam)?;
+        let n = params.refractive_index;
+        if !(n > 1.0 && n <= 3.0) {
+            return Err(ReconError::Parameter { name: "refractive_index", value: f64::from(n) });
+        }
+        if !(params.dop_gain.is_finite() && params.dop_gain > 0.0) {
+            return Err(ReconError::Parameter { name: "dop_gain", value: f64::from(params.dop_gain) });
+        }
+        if !(params.dop_low >= 0.0 && params.dop_full > params.dop_low) {
+            return Err(ReconError::Parameter { name: "dop_full", value: f64::from(params.dop_full) });
+        }
+        let nd = f64::from(n);
+        let dmax = diffuse_dop_max(nd);
+        let lut = (0..=LUT_LEN)
+            .map(|i| {
+                let u = i as f64 / LUT_LEN as f64;
+                diffuse_zenith(u * u * dmax, nd) as f32
+            })
+            .collect();
+        let mut view = Vec::with_capacity(roi.len());
+        for r in 0..roi.height {
+            for c in 0..roi.width {
+                let d = cam.ray((roi.col0 + c) as f64, (roi.row0 + r) as f64);
+                let l = (d[0] * d[0] + d[1] * d[1] + 1.0).sqrt();
+                view.push([(-d[0] / l) as f32, (-d[1] / l) as f32, (-1.0 / l) as f32]);
+            }
+        }
+        Ok(NormalEstimator {
+            cam,
+            roi,
+            params,
+            dop_max: dmax as f32,
+            lut,
+            view,
+            sc: vec![[0.0; 3]; roi.len()],
+            acc: vec![[0.0; 3]; roi.len()],
+        })
+    }
+
+    pub fn roi(&self) -> Roi {
+        self.roi
+    }
+
+    /// θ from DoP through the LUT (indexed by √(ρ/ρ_max): θ is nearly linear in it).
+    #[inline]
+    pub fn zenith(&self, dop: f32) -> f32 {
+        let u = (dop.max(0.0) / self.dop_max).min(1.0).sqrt() * LUT_LEN as f32;
+        let i = (u as usize).min(LUT_LEN - 1);
+        let t = u - i as f32;
+        match (self.lut.get(i), self.lut.get(i + 1)) {
+            (Some(a), Some(b)) => a + (b - a) * t,
+            _ => std::f32::consts::FRAC_PI_2,
+        }
+    }
+
+    /// The candidates of every ROI pixel from full-image DoP, AoP and mask
+    /// planes (`cam.width × cam.height`; mask ≠ 0 = invalid).
+    pub fn estimate_into(
+        &mut self,
+        dop: &[f32],
+        aop: &[f32],
+        mask: &[u8],
+        out: &mut NormalCandidates,
+    ) -> Result<(), ReconError> {
+        let img = self.cam.width * self.cam.height;
+        check_len("dop", img, dop.len())?;
+        check_len("aop", img, aop.len())?;
+        check_len("mask", img, mask.len())?;
+        let (w, h) = (self.roi.width, self.roi.height);
+        check_len("candidates", w * h, out.cand.len())?;
+        check_len("candidates.zenith", w * h, out.zenith_rad.len())?;
+        check_len("candidates.weight", w * h, out.weight.len())?;
+        check_len("candidates.flags", w * h, out.flags.len())?;
+        out.width = w;
+        out.height = h;
+        let gain = self.params.dop_gain;
+        // Normalised Stokes (DoP cos 2φ, DoP sin 2φ, valid) per ROI pixel.
+        for r in 0..h {
+            let base = (self.roi.row0 + r) * self.cam.width + self.roi.col0;
+            for c in 0..w {
+                let k = base + c;
+                let (d, a, m) = (dop[k], aop[k], mask[k]);
+                let i = r * w + c;
+                self.sc[i] = if m == 0 && d.is_finite() && a.is_finite() {
+                    let (s, co) = (2.0 * a).sin_cos();
+                    [d * gain * co, d * gain * s, 1.0]
+                } else {
+                    [0.0; 3]
+                };
+            }
+        }
+        box_filter3(&self.sc, &mut self.acc, w, h, self.params.pool_radius);
+        let p = self.params;
+        for i in 0..w * h {
+            let own_valid = self.sc[i][2] > 0.0;
+            let [s1, s2, cnt] = self.acc[i];
+            let v = self.view[i];
+            if !own_valid || cnt <= 0.0 {
+                out.flags[i] = FLAG_INVALID;
+                out.weight[i] = 0.0;
+                out.zenith_rad[i] = 0.0;
+                out.cand[i] = [[v[0], v[1], v[2]]; 2];
+                continue;
+            }
+            let (s1, s2) = (s1 / cnt, s2 / cnt);
+            let rho = (s1 * s1 + s2 * s2).sqrt();
+            let phi = 0.5 * s2.atan2(s1);
+            let theta = self.zenith(rho);
+            let mut flags = 0u8;
+            let mut wt = ((rho - p.dop_low) / (p.dop_full - p.dop_low)).clamp(0.0, 1.0);
+            wt = wt * wt * (3.0 - 2.0 * wt);
+            if rho > self.dop_max {
+                flags |= FLAG_SPECULAR;
+                wt = 0.0;
+            } else if rho < p.dop_low {
+                flags |= FLAG_LOW_DOP;
+            }
+            // t ⊥ v with image projection along (cos φ, sin φ).
+            let (sp, cp) = phi.sin_cos();
+            let tz = -(cp * v[0] + sp * v[1]) / v[2];
+            let tl = (cp * cp + sp * sp + tz * tz).sqrt();
+            let t = [cp / tl, sp / tl, tz / tl];
+            let (st, ct) = theta.sin_cos();
+            let a = [ct * v[0] + st * t[0], ct * v[1] + st * t[1], ct * v[2] + st * t[2]];
+            let b = [ct * v[0] - st * t[0], ct * v[1] - st * t[1], ct * v[2] - st * t[2]];
+            out.cand[i] = [a, b];
+            out.zenith_rad[i] = theta;
+            out.weight[i] = wt;
+            out.flags[i] = flags;
+        }
+        Ok(())
+    }
+}
+
+/// Box sum of radius r (clamped at the borders), separable, O(1) per pixel.
+pub(crate) fn box_filter3(src: &[[f32; 3]], dst: &mut [[f32; 3]], w: usize, h: usize, r: usize) {
+    if r == 0 {
+        dst.copy_from_slice(src);
+        return;
+    }
+    // Rows into dst.
+    for row in 0..h {
+        let s = &src[row * w..(row + 1) * w];
+        let d = &mut dst[row * w..(row + 1) * w];
+        let mut acc = [0.0f32; 3];
+        for x in s.iter().take(r.min(w)) {
+            add3(&mut acc, x);
+        }
+        for c in 0..w {
+            if c + r < w {
+                add3(&mut acc, &s[c + r]);
+            }
+            if c > r {
+                sub3(&mut acc, &s[c - r - 1]);
+            }
+            d[c] = acc;
+        }
+    }
+    // Columns in place with a running sum over a small ring: use column-wise pass
+    // reading dst rows (each column independently, top to bottom).
+    for c in 0..w {
+        let mut acc = [0.0f32; 3];
+        // The column's values are overwritten as we go: keep the r+1 values
+        // that still leave the window in a ring.
+        let mut ring = [[0.0f32; 3]; 64];
+        let rr = r.min(31);
+        for row in 0..rr.min(h) {
+            add3(&mut acc, &dst[row * w + c]);
+        }
+        for row in 0..h {
+            let orig = dst[row * w + c];
+            ring[row % (2 * rr + 2)] = orig;
+            if row + rr < h {
+                let v = dst[(row + rr) * w + c];
+                add3(&mut acc, &v);
+            }
+            if row > rr {
+                let old = ring[(row - rr - 1) % (2 * rr + 2)];
+                sub3(&mut acc, &old);
+            }
+            dst[row * w + c] = acc;
+        }
+    }
+}
+
+#[inline]
+fn add3(a: &mut [f32; 3], b: &[f32; 3]) {
+    a[0] += b[0];
+    a[1] += b[1];
+    a[2] += b[2];
+}
+#[inline]
+fn sub3(a: &mut [f32; 3], b: &[f32; 3]) {
+    a[0] -= b[0];
+    a[1] -= b[1];
+    a[2] -= b[2];
+}

@@ -1,0 +1,399 @@
+//! TOF points → a depth/normal prior in the polarization camera's ROI grid.
+//!
+//! The TOF is ~4× coarser than the angle image (fx 456 vs 1846), so points
+//! are z-buffered into cells of `cell_px`² ROI pixels (the nearest surface
+//! wins; points within `zbuf_tol_mm` of it are averaged), holes are filled
+//! from their neighbours, the cell depth is smoothed within surfaces, and
+//! normals are taken from the back-projected cells. Depth jumps between
+//! cells are kept as an edge mask: the integrator must not smear them.
+
+use crate::geom::{Pinhole, RigidTransform, Roi};
+use crate::{check_len, ReconError};
+
+/// Settings of the prior.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PriorParams {
+    /// Side of a splat cell in ROI pixels (≈ fx_pol / fx_tof).
+    pub cell_px: usize,
+    /// Points farther than the cell's nearest by more than this are occluded.
+    pub zbuf_tol_mm: f32,
+    /// Passes of neighbour filling of empty cells.
+    pub fill_passes: usize,
+    /// Radius (cells) of the within-surface smoothing of depth and of the normal stencil.
+    pub smooth_cells: usize,
+    /// A jump between cells larger than max(jump_min_mm, jump_rel·z) is a discontinuity.
+    pub jump_min_mm: f32,
+    pub jump_rel: f32,
+}
+
+impl Default for PriorParams {
+    fn default() -> Self {
+        PriorParams { cell_px: 4, zbuf_tol_mm: 25.0, fill_passes: 6, smooth_cells: 2, jump_min_mm: 20.0, jump_rel: 0.025 }
+    }
+}
+
+/// The prior on the ROI grid.
+#[derive(Debug, Clone)]
+pub struct DepthPrior {
+    pub width: usize,
+    pub height: usize,
+    /// z (mm), NaN where unknown.
+    pub depth_mm: Vec<f32>,
+    /// Unit normals facing the camera; valid where `valid` ≠ 0.
+    pub normals: Vec<[f32; 3]>,
+    pub valid: Vec<u8>,
+    /// 1 where the cell had measurements, less where it was filled.
+    pub weight: Vec<f32>,
+    /// 1 at depth discontinuities seen in the prior (dilated by one cell).
+    pub edge: Vec<u8>,
+}
+
+impl DepthPrior {
+    pub fn new(width: usize, height: usize) -> Self {
+        let n = width * height;
+        DepthPrior {
+            width,
+            height,
+            depth_mm: vec![f32::NAN; n],
+            normals: vec![[0.0, 0.0, -1.0]; n],
+            valid: vec![0; n],
+            weight: vec![0.0; n],
+            edge: vec![0; n],
+        }
+    }
+}
+
+/// What a prior build saw.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PriorStats {
+    pub points_in_roi: usize,
+    pub cells_measured: usize,
+    pub cells_filled: usize,
+    pub cells_empty: usize,
+}
+
+/// Preallocated builder for one ROI.
+#[derive(Debug, Clone)]
+pub struct PriorBuilder {
+    cam: Pinhole,
+    roi: Roi,
+    pol_from_tof: RigidTransform,
+    params: PriorParams,
+    cw: usize,
+    ch: usize,
+    zmin: Vec<f32>,
+    sum: Vec<f32>,
+    cnt: Vec<f32>,
+    z: Vec<f32>,
+    tmp: Vec<f32>,
+    measured: Vec<u8>,
+    cn: Vec<[f32; 3]>,
+    cedge: Vec<u8>,
+}
+
+impl PriorBuilder {
+    pub fn new(cam: Pinhole, roi: Roi, pol_from_tof: RigidTransform, params: PriorParams) -> Result<Self, ReconError> {
+        cam.validate()?;
+        roi.check_in(&cam)?;
+        if params.cell_px == 0 || params.cell_px > 64 {
+            return Err(ReconError::Parameter { name: "cell_px", value: params.cell_px as f64 });
+        }
+        let k = params.cell_px;
+        let (cw, ch) = (roi.width.div_ceil(k), roi.height.div_ceil(k));
+        let n = cw * ch;
+        Ok(PriorBuilder {
+            cam,
+            roi,
+            pol_from_tof,
+            params,
+            cw,
+            ch,
+            zmin: vec![0.0; n],
+            sum: vec![0.0; n],
+            cnt: vec![0.0; n],
+            z: vec![0.0; n],
+            tmp: vec![0.0; n],
+            measured: vec![0; n],
+            cn: vec![[0.0; 3]; n],
+            cedge: vec![0; n],
+        })
+    }
+
+    fn jump(&self, z: f32) -> f32 {
+        self.params.jump_min_mm.max(self.params.jump_rel * z)
+    }
+
+    /// Builds the prior from TOF points in the TOF frame (mm; non-finite z = no point).
+    pub fn build_into(&mut self, points_tof_mm: &[[f32; 3]], out: &mut DepthPrior) -> Result<PriorStats, ReconError> {
+        let (w, h) = (self.roi.width, self.roi.height);
+        check_len("prior.depth_mm", w * h, out.depth_mm.len())?;
+        check_len("prior.normals", w * h, out.normals.len())?;
+        check_len("prior.valid", w * h, out.valid.len())?;
+        check_len("prior.weight", w * h, out.weight.len())?;
+        check_len("prior.edge", w * h, out.edge.len())?;
+        out.width = w;
+        out.height = h;
+        let (cw, ch, k) = (self.cw, self.ch, self.params.cell_px);
+        let mut stats = PriorStats::default();
+        self.zmin.fill(f32::INFINITY);
+        self.sum.fill(0.0);
+        self.cnt.fill(0.0);
+        let cell_of = |s: &Self, p: &[f32; 3]| -> Option<(usize, f32)> {
+            if !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
+                return None;
+            }
+            let q = s.pol_from_tof.apply([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
+            let [u, v] = s.cam.project(q)?;
+            let (u, v) = (u + 0.5 - s.roi.col0 as f64, v + 0.5 - s.roi.row0 as f64);
+            if u < 0.0 || v < 0.0 || u >= s.roi.width as f64 || v >= s.roi.height as f64 {
+                return None;
+            }
+            let (cx, cy) = (u as usize / k, v as usize / k);
+            Some((cy * s.cw + cx, q[2] as f32))
+        };
+        for p in points_tof_mm {
+            if let Some((c, z)) = cell_of(self, p) {
+                stats.points_in_roi += 1;
+                if z < self.zmin[c] {
+                    self.zmin[c] = z;
+                }
+            }
+        }
+        let tol = self.params.zbuf_tol_mm;
+        for p in points_tof_mm {
+            if let Some((c, z)) = cell_of(self, p) {
+                if z <= self.zmin[c] + tol {
+                    self.sum[c] += z;
+                    self.cnt[c] += 1.0;
+                }
+            }
+        }
+        for c in 0..cw * ch {
+            if self.cnt[c] > 0.0 {
+                self.z[c] = self.sum[c] / self.cnt[c];
+                self.measured[c] = 2;
+                stats.cells_measured += 1;
+            } else {
+                self.z[c] = f32::NAN;
+                self.measured[c] = 0;
+            }
+        }
+        // Fill empty cells from filled neighbours, pass by pass (farthest
+        // neighbour surface preferred: holes sit behind occluding edges).
+        for _ in 0..self.params.fill_passes {
+            let mut any = false;
+            self.tmp.copy_from_slice(&self.z);
+            for cy in 0..ch {
+                for cx in 0..cw {
+                    let c = cy * cw + cx;
+                    if self.z[c].is_finite() {
+                        continue;
+                    }
+                    let (mut zmax, mut s, mut n) = (f32::NEG_INFINITY, 0.0f32, 0.0f32);
+                    for (dx, dy) in NB8 {
+                        let (x, y) = (cx as isize + dx, cy as isize + dy);
+                        if x < 0 || y < 0 || x >= cw as isize || y >= ch as isize {
+                            continue;
+                        }
+                        let zn = self.z[y as usize * cw + x as usize];
+                        if zn.is_finite() {
+                            zmax = zmax.max(zn);
+                        }
+                    }
+                    if !zmax.is_finite() {
+                        continue;
+                    }
+                    let j = self.jump(zmax);
+                    for (dx, dy) in NB8 {
+                        let (x, y) = (cx as isize + dx, cy as isize + dy);
+                        if x < 0 || y < 0 || x >= cw as isize || y >= ch as isize {
+                            continue;
+                        }
+                        let zn = self.z[y as usize * cw + x as usize];
+                        if zn.is_finite() && zn >= zmax - j {
+                            s += zn;
+                            n += 1.0;
+                        }
+                    }
+                    self.tmp[c] = s / n;
+                    self.measured[c] = 1;
+                    any = true;
+                }
+            }
+            std::mem::swap(&mut self.z, &mut self.tmp);
+            if !any {
+                break;
+            }
+        }
+        // Within-surface smoothing (box, neighbours within the jump threshold).
+        let r = self.params.smooth_cells as isize;
+        self.tmp.copy_from_slice(&self.z);
+        for cy in 0..ch {
+            for cx in 0..cw {
+                let c = cy * cw + cx;
+                let z0 = self.tmp[c];
+                if !z0.is_finite() {
+                    continue;
+                }
+                let j = self.jump(z0);
+                let (mut s, mut n) = (0.0f32, 0.0f32);
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        let (x, y) = (cx as isize + dx, cy as isize + dy);
+                        if x < 0 || y < 0 || x >= cw as isize || y >= ch as isize {
+                            continue;
+                        }
+                        let zn = self.tmp[y as usize * cw + x as usize];
+                        if zn.is_finite() && (zn - z0).abs() < j {
+                            s += zn;
+                            n += 1.0;
+                        }
+                    }
+                }
+                self.z[c] = s / n;
+            }
+        }
+        // Edges and normals per cell.
+        for cy in 0..ch {
+            for cx in 0..cw {
+                let c = cy * cw + cx;
+                self.cedge[c] = 0;
+                let z0 = self.z[c];
+                if !z0.is_finite() {
+                    stats.cells_empty += 1;
+                    continue;
+                }
+                if self.measured[c] == 1 {
+                    stats.cells_filled += 1;
+                }
+                let j = self.jump(z0);
+                for (dx, dy) in NB8 {
+                    let (x, y) = (cx as isize + dx, cy as isize + dy);
+                    if x < 0 || y < 0 || x >= cw as isize || y >= ch as isize {
+                        continue;
+                    }
+                    let zn = self.z[y as usize * cw + x as usize];
+                    if zn.is_finite() && (zn - z0).abs() > j {
+                        self.cedge[c] = 1;
+                    }
+                }
+            }
+        }
+        for cy in 0..ch {
+            for cx in 0..cw {
+                let c = cy * cw + cx;
+                self.cn[c] = self.cell_normal(cx, cy).unwrap_or([0.0, 0.0, 0.0]);
+            }
+        }
+        // Upsample to the ROI: bilinear between cell centres of one surface, nearest across jumps.
+        for r in 0..h {
+            let fy = (r as f32 + 0.5) / k as f32 - 0.5;
+            let y0 = (fy.floor().max(0.0) as usize).min(ch - 1);
+            let y1 = (y0 + 1).min(ch - 1);
+            let ty = (fy - y0 as f32).clamp(0.0, 1.0);
+            for c in 0..w {
+                let fx = (c as f32 + 0.5) / k as f32 - 0.5;
+                let x0 = (fx.floor().max(0.0) as usize).min(cw - 1);
+                let x1 = (x0 + 1).min(cw - 1);
+                let tx = (fx - x0 as f32).clamp(0.0, 1.0);
+                let i = r * w + c;
+                let near = (r / k).min(ch - 1) * cw + (c / k).min(cw - 1);
+                let idx = [y0 * cw + x0, y0 * cw + x1, y1 * cw + x0, y1 * cw + x1];
+                let wts = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
+                let zn = self.z[near];
+                out.edge[i] = self.cedge[near];
+                out.weight[i] = match self.measured[near] {
+                    2 => 1.0,
+                    1 => 0.25,
+                    _ => 0.0,
+                };
+                if !zn.is_finite() {
+                    out.depth_mm[i] = f32::NAN;
+                    out.valid[i] = 0;
+                    out.normals[i] = [0.0, 0.0, -1.0];
+                    continue;
+                }
+                let j = self.jump(zn);
+                let (mut zs, mut ws) = (0.0f32, 0.0f32);
+                let mut ns = [0.0f32; 3];
+                for (q, wq) in idx.iter().zip(wts) {
+                    let zq = self.z[*q];
+                    if zq.is_finite() && (zq - zn).abs() < j {
+                        zs += wq * zq;
+                        ws += wq;
+                        let nq = self.cn[*q];
+                        ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
+                    }
+                }
+                out.depth_mm[i] = if ws > 0.0 { zs / ws } else { zn };
+                let l = (ns[0] * ns[0] + ns[1] * ns[1] + ns[2] * ns[2]).sqrt();
+                if l > 1e-6 {
+                    out.normals[i] = [ns[0] / l, ns[1] / l, ns[2] / l];
+                    out.valid[i] = 1;
+                } else {
+                    out.normals[i] = [0.0, 0.0, -1.0];
+                    out.valid[i] = 0;
+                }
+            }
+        }
+        Ok(stats)
+    }
+
+    /// Back-projected point of a cell centre.
+    fn cell_point(&self, cx: usize, cy: usize) -> Option<[f32; 3]> {
+        let z = self.z.get(cy * self.cw + cx).copied()?;
+        if !z.is_finite() {
+            return None;
+        }
+        let k = self.params.cell_px as f64;
+        let u = self.roi.col0 as f64 + (cx as f64 + 0.5) * k - 0.5;
+        let v = self.roi.row0 as f64 + (cy as f64 + 0.5) * k - 0.5;
+        let d = self.cam.ray(u, v);
+        Some([d[0] as f32 * z, d[1] as f32 * z, z])
+    }
+
+    /// Normal from central differences over ±smooth_cells within one surface (one-sided at jumps).
+    fn cell_normal(&self, cx: usize, cy: usize) -> Option<[f32; 3]> {
+        let p0 = self.cell_point(cx, cy)?;
+        let j = self.jump(p0[2]);
+        let s = self.params.smooth_cells.max(1);
+        let pick = |x: isize, y: isize| -> Option<[f32; 3]> {
+            if x < 0 || y < 0 || x >= self.cw as isize || y >= self.ch as isize {
+                return None;
+            }
+            let p = self.cell_point(x as usize, y as usize)?;
+            ((p[2] - p0[2]).abs() < j).then_some(p)
+        };
+        let diff = |a: Option<[f32; 3]>, b: Option<[f32; 3]>| -> Option<[f32; 3]> {
+            match (a, b) {
+                (Some(a), Some(b)) => Some(sub(a, b)),
+                (Some(a), None) => Some(sub(a, p0)),
+                (None, Some(b)) => Some(sub(p0, b)),
+                _ => None,
+            }
+        };
+        let (x, y) = (cx as isize, cy as isize);
+        let si = s as isize;
+        let du = diff(pick(x + si, y), pick(x - si, y))?;
+        let dv = diff(pick(x, y + si), pick(x, y - si))?;
+        let n = cross(du, dv);
+        let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        if l < 1e-9 {
+            return None;
+        }
+        // Face the camera: n·p < 0.
+        let sgn = if n[0] * p0[0] + n[1] * p0[1] + n[2] * p0[2] > 0.0 { -1.0 } else { 1.0 };
+        Some([sgn * n[0] / l, sgn * n[1] / l, sgn * n[2] / l])
+    }
+}
+
+const NB8: [(isize, isize); 8] = [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)];
+
+#[inline]
+fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+#[inline]
+pub(crate) fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}

@@ -1,0 +1,502 @@
+//! The whole chain for one ROI: normal candidates → disambiguation against
+//! stereo (eq. 19) and TOF (eq. 20) → perspective log-depth gradients →
+//! integration with the fused depth prior → metric depth (z, mm).
+//!
+//! Everything is allocated in `Reconstructor::new`; `reconstruct_into`
+//! never allocates (rayon's join inside the DCT uses stack jobs). Missing
+//! inputs degrade the result with a reason instead of failing.
+
+use crate::disambig::{normals_from_depth_into, DisambigParams, DisambigStats, Disambiguated, Disambiguator, RefField};
+use crate::geom::{Pinhole, RigidTransform, Roi};
+use crate::integrate::dct::DctPoisson;
+use crate::integrate::fc::FrankotChellappa;
+use crate::integrate::screened::{ScreenedParams, ScreenedPoisson, SolveStats};
+use crate::integrate::{log_gradients_from_normals, GradientField};
+use crate::normals::{NormalCandidates, NormalEstimator, NormalParams};
+use crate::prior::{DepthPrior, PriorBuilder, PriorParams, PriorStats};
+use crate::{check_len, ReconError};
+
+/// The integrator (the screened one is the pipeline's; the others are ablations).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Solver {
+    /// Weighted, cut at prior discontinuities, screened by the prior.
+    Screened,
+    /// Unweighted DCT Neumann Poisson; the prior only sets the scale.
+    Dct,
+    /// Periodic FFT baseline; the prior only sets the scale.
+    FrankotChellappa,
+}
+
+/// How the azimuth is chosen (ablations).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Disambiguation {
+    /// Eq. 19 against stereo, eq. 20 against TOF in the stereo holes.
+    Full,
+    /// Against stereo only (TOF ignored for the choice).
+    StereoOnly,
+    /// None: always the φ candidate (the paper's "no correction").
+    None,
+}
+
+/// Settings of the chain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReconParams {
+    pub normals: NormalParams,
+    pub prior: PriorParams,
+    pub disambig: DisambigParams,
+    pub screened: ScreenedParams,
+    pub solver: Solver,
+    pub disambiguation: Disambiguation,
+    /// σ of a polarization log-depth gradient (per px): sets how much the
+    /// prior weighs against the gradients.
+    pub grad_sigma: f32,
+    /// Relative σ of the TOF prior (σ_z / z).
+    pub tof_sigma_rel: f32,
+    /// Stereo depth σ from a disparity σ (px) and the baseline: σ_z/z = z·σ_d/(fx·B).
+    pub stereo_sigma_disp_px: f32,
+    pub stereo_baseline_mm: f32,
+    /// Stencil radius (px) of the stereo normals when the matcher gives only depth.
+    pub stereo_normal_radius: usize,
+    /// Below this fraction of ROI pixels with usable polarization: prior only.
+    pub min_pol_fraction: f32,
+    /// Cut the gradient field at depth jumps of the prior (dilated by this, px; 0 = no cut).
+    pub cut_dilate_px: usize,
+}
+
+impl Default for ReconParams {
+    fn default() -> Self {
+        ReconParams {
+            normals: NormalParams::default(),
+            prior: PriorParams::default(),
+            disambig: DisambigParams::default(),
+            screened: ScreenedParams::default(),
+            solver: Solver::Screened,
+            disambiguation: Disambiguation::Full,
+            grad_sigma: 2e-4,
+            tof_sigma_rel: 0.006,
+            stereo_sigma_disp_px: 0.3,
+            stereo_baseline_mm: 50.0,
+            stereo_normal_radius: 4,
+            min_pol_fraction: 0.05,
+            cut_dilate_px: 2,
+        }
+    }
+}
+
+/// Why a result is degraded (it is still the best available surface).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Degraded {
+    /// No right camera: TOF alone disambiguates and anchors.
+    NoRightCamera,
+    /// Stereo absent or without valid pixels: TOF only.
+    NoStereo,
+    /// Polarization unusable almost everywhere (low DoP, dark, specular): the prior itself.
+    LowDop,
+    /// No TOF points in the ROI: stereo alone.
+    NoTof,
+    /// Neither stereo nor TOF: no scale and no azimuth; no output.
+    NoReference,
+}
+
+impl Degraded {
+    pub fn reason(self) -> &'static str {
+        match self {
+            Degraded::NoRightCamera => "no right camera: TOF only",
+            Degraded::NoStereo => "no valid stereo: TOF only",
+            Degraded::LowDop => "DoP too low: prior only",
+            Degraded::NoTof => "no TOF in the ROI: stereo only",
+            Degraded::NoReference => "no stereo and no TOF: no surface",
+        }
+    }
+}
+
+/// Ok, or degraded with the first reason that applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    Ok,
+    Degraded(Degraded),
+}
+
+/// The polarization planes of the whole angle image (`cam.width × cam.height`).
+#[derive(Debug, Clone, Copy)]
+pub struct PolInput<'a> {
+    pub dop: &'a [f32],
+    pub aop: &'a [f32],
+    /// ≠ 0 = invalid pixel.
+    pub mask: &'a [u8],
+}
+
+/// The stereo matcher's output on the ROI grid.
+#[derive(Debug, Clone, Copy)]
+pub struct StereoInput<'a> {
+    pub depth_mm: &'a [f32],
+    pub valid: &'a [u8],
+    /// The matcher's own normals, if it has them; else taken from `depth_mm`.
+    pub normals: Option<RefField<'a>>,
+}
+
+/// One frame's inputs.
+#[derive(Debug, Clone, Copy)]
+pub struct ReconInput<'a> {
+    pub pol: PolInput<'a>,
+    /// TOF points in the TOF frame (mm, non-finite = none), any count.
+    pub tof_points_mm: Option<&'a [[f32; 3]]>,
+    pub stereo: Option<StereoInput<'a>>,
+    /// Whether the rig has a right camera at all (decides the degraded reason).
+    pub right_camera: bool,
+}
+
+/// Per-frame figures.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ReconStats {
+    pub prior: PriorStats,
+    pub disambig: DisambigStats,
+    pub solve: SolveStats,
+    pub pol_fraction: f32,
+    pub grazing: usize,
+}
+
+/// The result on the ROI grid.
+#[derive(Debug, Clone)]
+pub struct ReconOutput {
+    pub width: usize,
+    pub height: usize,
+    /// z in the polarization camera frame, mm; NaN where `valid` = 0.
+    pub depth_mm: Vec<f32>,
+    pub valid: Vec<u8>,
+    pub status: Status,
+    pub stats: ReconStats,
+}
+
+impl ReconOutput {
+    pub fn new(roi: &Roi) -> Self {
+        let n = roi.len();
+        ReconOutput {
+            width: roi.width,
+            height: roi.height,
+            depth_mm: vec![f32::NAN; n],
+            valid: vec![0; n],
+            status: Status::Degraded(Degraded::NoReference),
+            stats: ReconStats::default(),
+        }
+    }
+}
+
+/// The preallocated chain for one camera and ROI size.
+#[derive(Debug)]
+pub struct Reconstructor {
+    cam: Pinhole,
+    roi: Roi,
+    params: ReconParams,
+    normals: NormalEstimator,
+    cands: NormalCandidates,
+    prior_builder: PriorBuilder,
+    prior: DepthPrior,
+    dis: Disambiguator,
+    chosen: Disambiguated,
+    stereo_n: Vec<[f32; 3]>,
+    stereo_nv: Vec<u8>,
+    weight: Vec<f32>,
+    cut: Vec<u8>,
+    cut_tmp: Vec<u8>,
+    grads: GradientField,
+    lp: Vec<f32>,
+    lambda: Vec<f32>,
+    x: Vec<f32>,
+    screened: ScreenedPoisson,
+    fc: Option<FrankotChellappa>,
+    dct_only: Option<DctPoisson>,
+}
+
+impl Reconstructor {
+    /// `cam`: the polarization angle image; `roi`: the window reconstructed.
+    pub fn new(cam: Pinhole, roi: Roi, pol_from_tof: RigidTransform, params: ReconParams) -> Result<Self, ReconError> {
+        cam.validate()?;
+        roi.check_in(&cam)?;
+        for (name, v) in [
+            ("grad_sigma", params.grad_sigma),
+            ("tof_sigma_rel", params.tof_sigma_rel),
+            ("stereo_sigma_disp_px", params.stereo_sigma_disp_px),
+            ("stereo_baseline_mm", params.stereo_baseline_mm),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ReconError::Parameter { name, value: f64::from(v) });
+            }
+        }
+        let (w, h) = (roi.width, roi.height);
+        let n = w * h;
+        Ok(Reconstructor {
+            cam,
+            roi,
+            params,
+            normals: NormalEstimator::new(cam, roi, params.normals)?,
+            cands: NormalCandidates::new(w, h),
+            prior_builder: PriorBuilder::new(cam, roi, pol_from_tof, params.prior)?,
+            prior: DepthPrior::new(w, h),
+            dis: Disambiguator::new(w, h, params.disambig)?,
+            chosen: Disambiguated::new(w, h),
+            stereo_n: vec![[0.0, 0.0, -1.0]; n],
+            stereo_nv: vec![0; n],
+            weight: vec![0.0; n],
+            cut: vec![0; n],
+            cut_tmp: vec![0; n],
+            grads: GradientField::new(w, h),
+            lp: vec![0.0; n],
+            lambda: vec![0.0; n],
+            x: vec![0.0; n],
+            screened: ScreenedPoisson::new(w, h, params.screened)?,
+            fc: (params.solver == Solver::FrankotChellappa).then(|| FrankotChellappa::new(w, h)).transpose()?,
+            dct_only: (params.solver == Solver::Dct).then(|| DctPoisson::new(w, h)).transpose()?,
+        })
+    }
+
+    pub fn roi(&self) -> Roi {
+        self.roi
+    }
+    /// The last frame's candidates, prior and choices (for evaluation and display).
+    pub fn candidates(&self) -> &NormalCandidates {
+        &self.cands
+    }
+    pub fn prior(&self) -> &DepthPrior {
+        &self.prior
+    }
+    pub fn chosen(&self) -> &Disambiguated {
+        &self.chosen
+    }
+
+    /// One frame. Errors only for wrongly sized inputs; missing data degrades `out.status`.
+    pub fn reconstruct_into(&mut self, input: &ReconInput<'_>, out: &mut ReconOutput) -> Result<Status, ReconError> {
+        let (w, h) = (self.roi.width, self.roi.height);
+        let n = w * h;
+        check_len("out.depth_mm", n, out.depth_mm.len())?;
+        check_len("out.valid", n, out.valid.len())?;
+        if let Some(s) = input.stereo {
+            check_len("stereo.depth_mm", n, s.depth_mm.len())?;
+            check_len("stereo.valid", n, s.valid.len())?;
+        }
+        out.width = w;
+        out.height = h;
+        out.stats = ReconStats::default();
+        self.normals.estimate_into(input.pol.dop, input.pol.aop, input.pol.mask, &mut self.cands)?;
+
+        // TOF prior.
+        let mut tof_ok = false;
+        if let Some(pts) = input.tof_points_mm {
+            out.stats.prior = self.prior_builder.build_into(pts, &mut self.prior)?;
+            tof_ok = out.stats.prior.cells_measured > 0;
+        }
+        if !tof_ok {
+            self.prior.valid.fill(0);
+            self.prior.edge.fill(0);
+            self.prior.weight.fill(0.0);
+            self.prior.depth_mm.fill(f32::NAN);
+        }
+        // Stereo reference.
+        let mut stereo_ok = false;
+        let mut holes_ready = false;
+        if let Some(s) = input.stereo {
+            stereo_ok = s.valid.iter().zip(s.depth_mm).any(|(v, z)| *v != 0 && z.is_finite() && *z > 0.0);
+            if stereo_ok {
+                self.dis.stereo_holes_into(s.depth_mm, s.valid)?;
+                holes_ready = true;
+                match s.normals {
+                    Some(f) => {
+                        check_len("stereo.normals", n, f.normals.len())?;
+                        check_len("stereo.normals_valid", n, f.valid.len())?;
+                        self.stereo_n.copy_from_slice(f.normals);
+                        self.stereo_nv.copy_from_slice(f.valid);
+                    }
+                    None => normals_from_depth_into(
+                        &self.cam,
+                        &self.roi,
+                        s.depth_mm,
+                        s.valid,
+                        self.params.stereo_normal_radius,
+                        self.params.prior.jump_rel,
+                        &mut self.stereo_n,
+                        &mut self.stereo_nv,
+                    )?,
+                }
+            }
+        }
+        let status = if !stereo_ok && !tof_ok {
+            Status::Degraded(Degraded::NoReference)
+        } else if !input.right_camera {
+            Status::Degraded(Degraded::NoRightCamera)
+        } else if !stereo_ok {
+            Status::Degraded(Degraded::NoStereo)
+        } else if !tof_ok {
+            Status::Degraded(Degraded::NoTof)
+        } else {
+            Status::Ok
+        };
+        if status == Status::Degraded(Degraded::NoReference) {
+            out.depth_mm.fill(f32::NAN);
+            out.valid.fill(0);
+            out.status = status;
+            return Ok(status);
+        }
+
+        // Disambiguation.
+        let stereo_ref = stereo_ok.then_some(RefField { normals: &self.stereo_n, valid: &self.stereo_nv });
+        let tof_ref = tof_ok.then_some(RefField { normals: &self.prior.normals, valid: &self.prior.valid });
+        match self.params.disambiguation {
+            Disambiguation::Full => {
+                let holes = holes_ready.then(|| self.dis.holes());
+                // The hole mask is borrowed from the disambiguator itself: copy it out first.
+                let holes_copy: Option<&[u8]> = match holes {
+                    Some(hm) => {
+                        self.cut_tmp.copy_from_slice(hm);
+                        Some(&self.cut_tmp)
+                    }
+                    None => None,
+                };
+                out.stats.disambig =
+                    self.dis.resolve_into(&self.cands, stereo_ref, holes_copy, tof_ref, &mut self.chosen)?;
+            }
+            Disambiguation::StereoOnly => {
+                let r = if stereo_ok { stereo_ref } else { tof_ref };
+                out.stats.disambig = self.dis.resolve_into(&self.cands, r, None, None, &mut self.chosen)?;
+            }
+            Disambiguation::None => {
+                let r = if stereo_ok { stereo_ref } else { tof_ref };
+                out.stats.disambig = self.dis.resolve_into(&self.cands, r, None, None, &mut self.chosen)?;
+                for i in 0..n {
+                    if self.cands.weight[i] > 0.0 {
+                        self.chosen.normals[i] = self.cands.cand[i][0];
+                    }
+                }
+            }
+        }
+        let pol_px = self.cands.weight.iter().filter(|w| **w > 0.0).count();
+        out.stats.pol_fraction = pol_px as f32 / n as f32;
+        let low_dop = out.stats.pol_fraction < self.params.min_pol_fraction;
+
+        // Fused prior in ln z, with its weights relative to the gradients.
+        let g2 = self.params.grad_sigma * self.params.grad_sigma;
+        let (mut lsum, mut lw) = (0.0f64, 0.0f64);
+        for i in 0..n {
+            let (mut num, mut den) = (0.0f32, 0.0f32);
+            if tof_ok && self.prior.valid[i] != 0 {
+                let z = self.prior.depth_mm[i];
+                if z.is_finite() && z > 0.0 {
+                    let l = self.prior.weight[i] * g2 / (self.params.tof_sigma_rel * self.params.tof_sigma_rel);
+                    num += l * z.ln();
+                    den += l;
+                }
+            }
+            if let (true, Some(s)) = (stereo_ok, input.stereo) {
+                let z = s.depth_mm[i];
+                if s.valid[i] != 0 && z.is_finite() && z > 0.0 {
+                    let sr = z * self.params.stereo_sigma_disp_px / (self.cam.fx as f32 * self.params.stereo_baseline_mm);
+                    let l = g2 / (sr * sr);
+                    num += l * z.ln();
+                    den += l;
+                }
+            }
+            if den > 0.0 {
+                self.lp[i] = num / den;
+                self.lambda[i] = den;
+                lsum += f64::from(num);
+                lw += f64::from(den);
+            } else {
+                self.lp[i] = f32::NAN;
+                self.lambda[i] = 0.0;
+            }
+        }
+        let lref = if lw > 0.0 { (lsum / lw) as f32 } else { 0.0 };
+        for v in self.lp.iter_mut() {
+            *v -= lref;
+        }
+
+        if low_dop {
+            // Prior only: the fused prior depth itself.
+            for i in 0..n {
+                let ok = self.lambda[i] > 0.0;
+                out.valid[i] = u8::from(ok);
+                out.depth_mm[i] = if ok { (self.lp[i] + lref).exp() } else { f32::NAN };
+            }
+            let s = Status::Degraded(Degraded::LowDop);
+            out.status = s;
+            return Ok(s);
+        }
+
+        // Gradients, cut at the prior's depth jumps.
+        self.weight.copy_from_slice(&self.chosen.weight);
+        out.stats.grazing =
+            log_gradients_from_normals(&self.cam, &self.roi, &self.chosen.normals, &mut self.weight, &mut self.grads)?;
+        let cut = if self.params.cut_dilate_px > 0 {
+            for i in 0..n {
+                let mut c = tof_ok && self.prior.edge[i] != 0;
+                if let (true, Some(s)) = (stereo_ok, input.stereo) {
+                    // Stereo jumps between 4-neighbours.
+                    let z0 = s.depth_mm[i];
+                    let (x, y) = (i % w, i / w);
+                    if s.valid[i] != 0 && z0.is_finite() {
+                        let j = self.params.prior.jump_min_mm.max(self.params.prior.jump_rel * z0);
+                        for k in [(x + 1 < w).then(|| i + 1), (y + 1 < h).then(|| i + w)].into_iter().flatten() {
+                            if s.valid[k] != 0 && (s.depth_mm[k] - z0).abs() > j {
+                                c = true;
+                            }
+                        }
+                    }
+                }
+                self.cut_tmp[i] = u8::from(c);
+            }
+            dilate_box(&self.cut_tmp, &mut self.cut, w, h, self.params.cut_dilate_px);
+            Some(&self.cut[..])
+        } else {
+            None
+        };
+        self.grads.edges_from_pixels(&self.weight, cut)?;
+
+        match self.params.solver {
+            Solver::Screened => {
+                out.stats.solve = self.screened.solve_into(&self.grads, &self.lp, &self.lambda, &mut self.x)?;
+            }
+            Solver::Dct | Solver::FrankotChellappa => {
+                match (&mut self.dct_only, &mut self.fc) {
+                    (Some(d), _) if self.params.solver == Solver::Dct => d.integrate_into(&self.grads, &mut self.x)?,
+                    (_, Some(f)) => f.integrate_into(&self.grads, &mut self.x)?,
+                    _ => return Err(ReconError::Parameter { name: "solver", value: 0.0 }),
+                }
+                // One scale factor from the prior (a constant in ln z).
+                let (mut num, mut den) = (0.0f64, 0.0f64);
+                for i in 0..n {
+                    if self.lambda[i] > 0.0 {
+                        num += f64::from(self.lambda[i]) * f64::from(self.lp[i] - self.x[i]);
+                        den += f64::from(self.lambda[i]);
+                    }
+                }
+                let c = if den > 0.0 { (num / den) as f32 } else { 0.0 };
+                for v in self.x.iter_mut() {
+                    *v += c;
+                }
+            }
+        }
+        for i in 0..n {
+            let ok = self.chosen.source[i] != crate::disambig::SRC_NONE || self.lambda[i] > 0.0;
+            out.valid[i] = u8::from(ok && self.x[i].is_finite());
+            out.depth_mm[i] = if out.valid[i] != 0 { (self.x[i] + lref).exp() } else { f32::NAN };
+        }
+        out.status = status;
+        Ok(status)
+    }
+}
+
+/// Square dilation by r (naive, r small).
+fn dilate_box(src: &[u8], dst: &mut [u8], w: usize, h: usize, r: usize) {
+    dst.fill(0);
+    for y in 0..h {
+        for x in 0..w {
+            if src[y * w + x] == 0 {
+                continue;
+            }
+            for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+                for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
+                    dst[yy * w + xx] = 1;
+                }
+            }
+        }
+    }
+}
