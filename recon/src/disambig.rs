@@ -42,7 +42,8 @@ pub struct DisambigParams {
     /// |sinθ·t̂·n_ref| below this: the reference cannot tell the candidates
     /// apart; the weight ramps down to 0 (the candidates are nearly equal there anyway).
     pub min_margin: f32,
-    /// Weight of a pixel that takes the reference normal (no polarization).
+    /// Weight of a pixel that takes the reference normal (no polarization);
+    /// partly trusted pixels blend towards the reference and this weight.
     pub ref_weight: f32,
     /// Canny thresholds on the stereo depth gradient, relative (|∇z|/z per px).
     pub canny_low: f32,
@@ -56,7 +57,7 @@ impl Default for DisambigParams {
         DisambigParams {
             radius: 3,
             min_margin: 0.05,
-            ref_weight: 0.05,
+            ref_weight: 0.2,
             canny_low: 0.01,
             canny_high: 0.03,
             hole_dilate_px: 4,
@@ -274,7 +275,11 @@ impl Disambiguator {
         out.height = h;
         let r = self.params.radius;
         if let Some(s) = stereo {
-            smooth_ref(s, &mut self.sa, &mut self.sb, w, h, r);
+            // Hole pixels must not leak into the region averages outside the holes.
+            for i in 0..n {
+                self.tmp[i] = u8::from(s.valid[i] != 0 && !holes.is_some_and(|hm| hm[i] != 0));
+            }
+            smooth_ref(RefField { normals: s.normals, valid: &self.tmp }, &mut self.sa, &mut self.sb, w, h, r);
         }
         if let Some(t) = tof {
             smooth_ref(t, &mut self.ta, &mut self.tb, w, h, r);
@@ -298,7 +303,7 @@ impl Disambiguator {
             };
             let cw = cands.weight[i];
             if cw <= 0.0 {
-                out.normals[i] = raw.unwrap_or(rn);
+                out.normals[i] = if p.radius > 0 { rn } else { raw.unwrap_or(rn) };
                 out.weight[i] = p.ref_weight;
                 out.source[i] = ref_src;
                 if ref_src == SRC_REF_STEREO {
@@ -312,12 +317,18 @@ impl Disambiguator {
             let da = a[0] * rn[0] + a[1] * rn[1] + a[2] * rn[2];
             let db = b[0] * rn[0] + b[1] * rn[1] + b[2] * rn[2];
             let margin = 0.5 * (da - db).abs();
-            out.normals[i] = if da >= db { a } else { b };
+            let pol = if da >= db { a } else { b };
             let m = if p.min_margin > 0.0 { (margin / p.min_margin).min(1.0) } else { 1.0 };
             // Nearly equal candidates are nearly the same normal: a wrong pick costs little.
             let zen = cands.zenith_rad[i].sin();
             let ambiguity_ok = if zen > 1e-6 { m.max(1.0 - zen / 0.3).clamp(0.0, 1.0) } else { 1.0 };
-            out.weight[i] = cw * ambiguity_ok;
+            let wt = cw * ambiguity_ok;
+            // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
+            // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
+            let bl = [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
+            let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
+            out.normals[i] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
+            out.weight[i] = wt + (1.0 - wt) * p.ref_weight;
             out.source[i] = pol_src;
             if pol_src == SRC_POL_STEREO {
                 st.pol_stereo += 1;

@@ -3,7 +3,8 @@
 //! The TOF is ~4× coarser than the angle image (fx 456 vs 1846), so points
 //! are z-buffered into cells of `cell_px`² ROI pixels (the nearest surface
 //! wins; points within `zbuf_tol_mm` of it are averaged), holes are filled
-//! from their neighbours, the cell depth is smoothed within surfaces, and
+//! from their neighbours, the cell inverse depth (affine in the pixel
+//! coordinates on a plane) is fitted by local planes within surfaces, and
 //! normals are taken from the back-projected cells. Depth jumps between
 //! cells are kept as an edge mask: the integrator must not smear them.
 
@@ -225,7 +226,9 @@ impl PriorBuilder {
                 break;
             }
         }
-        // Within-surface smoothing (box, neighbours within the jump threshold).
+        // Within-surface smoothing: a least-squares plane z = a + b·dx + c·dy
+        // over the window's cells of the same surface, evaluated at the centre
+        // (unbiased on slopes, also at the ROI border where a box mean is not).
         let r = self.params.smooth_cells as isize;
         self.tmp.copy_from_slice(&self.z);
         for cy in 0..ch {
@@ -236,7 +239,7 @@ impl PriorBuilder {
                     continue;
                 }
                 let j = self.jump(z0);
-                let (mut s, mut n) = (0.0f32, 0.0f32);
+                let mut m = [0.0f64; 9];
                 for dy in -r..=r {
                     for dx in -r..=r {
                         let (x, y) = (cx as isize + dx, cy as isize + dy);
@@ -245,12 +248,21 @@ impl PriorBuilder {
                         }
                         let zn = self.tmp[y as usize * cw + x as usize];
                         if zn.is_finite() && (zn - z0).abs() < j {
-                            s += zn;
-                            n += 1.0;
+                            // Inverse depth is affine in the pixel coordinates on a plane.
+                            let (u, v, z) = (dx as f64, dy as f64, 1.0 / f64::from(zn) - 1.0 / f64::from(z0));
+                            m[0] += 1.0;
+                            m[1] += u;
+                            m[2] += v;
+                            m[3] += u * u;
+                            m[4] += v * v;
+                            m[5] += u * v;
+                            m[6] += z;
+                            m[7] += z * u;
+                            m[8] += z * v;
                         }
                     }
                 }
-                self.z[c] = s / n;
+                self.z[c] = (1.0 / (1.0 / f64::from(z0) + plane_at_centre(&m))) as f32;
             }
         }
         // Edges and normals per cell.
@@ -287,15 +299,16 @@ impl PriorBuilder {
         }
         // Upsample to the ROI: bilinear between cell centres of one surface, nearest across jumps.
         for r in 0..h {
+            // Cell-centre coordinates; beyond the outer centres the weights extrapolate linearly.
             let fy = (r as f32 + 0.5) / k as f32 - 0.5;
-            let y0 = (fy.floor().max(0.0) as usize).min(ch - 1);
+            let y0 = (fy.floor().max(0.0) as usize).min(ch.saturating_sub(2));
             let y1 = (y0 + 1).min(ch - 1);
-            let ty = (fy - y0 as f32).clamp(0.0, 1.0);
+            let ty = if y1 > y0 { fy - y0 as f32 } else { 0.0 };
             for c in 0..w {
                 let fx = (c as f32 + 0.5) / k as f32 - 0.5;
-                let x0 = (fx.floor().max(0.0) as usize).min(cw - 1);
+                let x0 = (fx.floor().max(0.0) as usize).min(cw.saturating_sub(2));
                 let x1 = (x0 + 1).min(cw - 1);
-                let tx = (fx - x0 as f32).clamp(0.0, 1.0);
+                let tx = if x1 > x0 { fx - x0 as f32 } else { 0.0 };
                 let i = r * w + c;
                 let near = (r / k).min(ch - 1) * cw + (c / k).min(cw - 1);
                 let idx = [y0 * cw + x0, y0 * cw + x1, y1 * cw + x0, y1 * cw + x1];
@@ -319,13 +332,20 @@ impl PriorBuilder {
                 for (q, wq) in idx.iter().zip(wts) {
                     let zq = self.z[*q];
                     if zq.is_finite() && (zq - zn).abs() < j {
-                        zs += wq * zq;
+                        zs += wq / zq;
                         ws += wq;
                         let nq = self.cn[*q];
                         ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
                     }
                 }
-                out.depth_mm[i] = if ws > 0.0 { zs / ws } else { zn };
+                // All four corners on the surface: the (extrapolating) bilinear value; else renormalised.
+                out.depth_mm[i] = if (ws - 1.0).abs() < 1e-4 && zs > 0.0 {
+                    1.0 / zs
+                } else if ws > 0.0 && zs > 0.0 {
+                    ws / zs
+                } else {
+                    zn
+                };
                 let l = (ns[0] * ns[0] + ns[1] * ns[1] + ns[2] * ns[2]).sqrt();
                 if l > 1e-6 {
                     out.normals[i] = [ns[0] / l, ns[1] / l, ns[2] / l];
@@ -385,6 +405,26 @@ impl PriorBuilder {
         let sgn = if n[0] * p0[0] + n[1] * p0[1] + n[2] * p0[2] > 0.0 { -1.0 } else { 1.0 };
         Some([sgn * n[0] / l, sgn * n[1] / l, sgn * n[2] / l])
     }
+}
+
+/// Value at (0, 0) of the least-squares plane from accumulated moments
+/// [n, Σu, Σv, Σu², Σv², Σuv, Σz, Σzu, Σzv]; the mean when singular.
+fn plane_at_centre(m: &[f64; 9]) -> f64 {
+    let a = [[m[0], m[1], m[2]], [m[1], m[3], m[5]], [m[2], m[5], m[4]]];
+    let b = [m[6], m[7], m[8]];
+    let det = |a: &[[f64; 3]; 3]| {
+        a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+            + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
+    };
+    let d = det(&a);
+    if d.abs() < 1e-6 * m[0].max(1.0).powi(3) {
+        return if m[0] > 0.0 { m[6] / m[0] } else { 0.0 };
+    }
+    let mut a0 = a;
+    for (row, bv) in a0.iter_mut().zip(b) {
+        row[0] = bv;
+    }
+    det(&a0) / d
 }
 
 const NB8: [(isize, isize); 8] = [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)];

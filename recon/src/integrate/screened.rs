@@ -97,8 +97,10 @@ impl ScreenedPoisson {
         }
         // λ̄: keeps the preconditioner definite; the constant mode comes out as the prior's mean.
         let lbar = ((lsum / n as f64) as f32).max(1e-12);
-        x.copy_from_slice(&self.b);
-        self.dct.solve_in_place(x, lbar)?;
+        // Initial guess: the plain (unweighted) Neumann integration, each piece
+        // shifted onto the prior; exact when gradients and prior agree.
+        divergence_rhs(g, Some(()), x)?;
+        self.dct.solve_in_place(x, 0.0)?;
         let pieces = self.label_pieces(g);
         self.correct_offsets(x, prior, lambda, pieces);
         let bnorm = dot(&self.b, &self.b).sqrt().max(1e-30);

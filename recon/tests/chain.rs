@@ -1,0 +1,306 @@
+//! Normals, disambiguation and the whole chain on small synthetic inputs
+//! made with the forward polarization model, plus bad-input handling.
+
+use stairsense_recon::disambig::{
+    normals_from_depth_into, DisambigParams, Disambiguated, Disambiguator, RefField, SRC_NONE, SRC_POL_STEREO,
+    SRC_POL_TOF,
+};
+use stairsense_recon::normals::{
+    diffuse_dop, diffuse_dop_max, diffuse_zenith, NormalCandidates, NormalEstimator, NormalParams, FLAG_INVALID,
+    FLAG_SPECULAR,
+};
+use stairsense_recon::surface::{
+    Degraded, PolInput, ReconInput, ReconOutput, ReconParams, Reconstructor, StereoInput, Status,
+};
+use stairsense_recon::{Pinhole, ReconError, RigidTransform, Roi};
+
+const CAM: Pinhole = Pinhole { width: 160, height: 120, fx: 200.0, fy: 200.0, cx: 79.5, cy: 59.5 };
+
+fn unit(v: [f64; 3]) -> [f64; 3] {
+    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    [v[0] / l, v[1] / l, v[2] / l]
+}
+
+/// DoP and AoP of a diffuse surface with normal n seen through pixel (col, row), as the synth renders them.
+fn forward(n: [f64; 3], col: f64, row: f64, ri: f64) -> (f32, f32) {
+    let d = CAM.ray(col, row);
+    let v = unit([-d[0], -d[1], -d[2]]);
+    let c = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).clamp(0.0, 1.0);
+    let dop = diffuse_dop(c.acos(), ri);
+    let (ex, ey) = (n[0] - c * v[0], n[1] - c * v[1]);
+    let mut a = ey.atan2(ex);
+    while a < 0.0 {
+        a += std::f64::consts::PI;
+    }
+    while a >= std::f64::consts::PI {
+        a -= std::f64::consts::PI;
+    }
+    (dop as f32, a as f32)
+}
+
+/// Full-image planes of a scene made of one plane per half (left/right), normals `nl`, `nr`.
+fn planes(nl: [f64; 3], nr: [f64; 3]) -> (Vec<f32>, Vec<f32>, Vec<u8>) {
+    let n = CAM.width * CAM.height;
+    let (mut dop, mut aop) = (vec![0.0; n], vec![0.0; n]);
+    for r in 0..CAM.height {
+        for c in 0..CAM.width {
+            let nn = if c < CAM.width / 2 { nl } else { nr };
+            let (d, a) = forward(nn, c as f64, r as f64, 1.5);
+            dop[r * CAM.width + c] = d;
+            aop[r * CAM.width + c] = a;
+        }
+    }
+    (dop, aop, vec![0; n])
+}
+
+fn dot(a: [f32; 3], b: [f64; 3]) -> f64 {
+    f64::from(a[0]) * b[0] + f64::from(a[1]) * b[1] + f64::from(a[2]) * b[2]
+}
+
+#[test]
+fn zenith_inverse_and_field_note_values() {
+    for deg in [5.0f64, 20.0, 45.0, 70.0, 89.0] {
+        let t = deg.to_radians();
+        assert!((diffuse_zenith(diffuse_dop(t, 1.5), 1.5) - t).abs() < 1e-9);
+    }
+    assert!((diffuse_dop(60f64.to_radians(), 1.5) - 0.096).abs() < 2e-3);
+    assert!((diffuse_dop_max(1.5) - 0.3846).abs() < 1e-3);
+}
+
+/// Off-axis pixels: one of the two candidates is the true normal (the zenith
+/// is taken from the viewing ray); an optical-axis zenith would be off by the ray angle.
+#[test]
+fn candidates_contain_the_true_normal_off_axis() {
+    let roi = Roi { col0: 0, row0: 0, width: 160, height: 120 };
+    let n = unit([0.6, -0.2, -0.75]);
+    let (dop, aop, mask) = planes(n, n);
+    let p = NormalParams { pool_radius: 0, ..NormalParams::default() };
+    let mut est = NormalEstimator::new(CAM, roi, p).unwrap();
+    let mut out = NormalCandidates::new(160, 120);
+    est.estimate_into(&dop, &aop, &mask, &mut out).unwrap();
+    let mut worst = 0.0f64;
+    for i in 0..roi.len() {
+        let [a, b] = out.cand[i];
+        let best = dot(a, n).max(dot(b, n));
+        worst = worst.max(best.clamp(-1.0, 1.0).acos().to_degrees());
+        assert_eq!(out.flags[i], 0);
+    }
+    assert!(worst < 0.05, "worst angle {worst}°");
+}
+
+#[test]
+fn specular_and_invalid_pixels_are_flagged() {
+    let roi = Roi { col0: 10, row0: 10, width: 20, height: 20 };
+    let n = CAM.width * CAM.height;
+    let mut dop = vec![0.1f32; n];
+    let aop = vec![0.3f32; n];
+    let mut mask = vec![0u8; n];
+    dop[15 * CAM.width + 15] = 0.6;
+    mask[20 * CAM.width + 20] = 1;
+    let p = NormalParams { pool_radius: 0, ..NormalParams::default() };
+    let mut est = NormalEstimator::new(CAM, roi, p).unwrap();
+    let mut out = NormalCandidates::new(20, 20);
+    est.estimate_into(&dop, &aop, &mask, &mut out).unwrap();
+    assert_eq!(out.flags[5 * 20 + 5] & FLAG_SPECULAR, FLAG_SPECULAR);
+    assert_eq!(out.weight[5 * 20 + 5], 0.0);
+    assert_eq!(out.flags[10 * 20 + 10], FLAG_INVALID);
+    assert_eq!(out.flags[0], 0);
+    assert!(out.weight[0] > 0.99);
+}
+
+/// Eq. 19 with a noisy stereo reference picks the right candidate, and eq. 20
+/// in the stereo holes picks it with the TOF reference even where the stereo reference is wrong.
+#[test]
+fn disambiguation_stereo_then_tof_in_holes() {
+    let roi = Roi { col0: 0, row0: 0, width: 160, height: 120 };
+    let (nl, nr) = (unit([0.6, 0.0, -0.8]), unit([-0.5, 0.3, -0.8]));
+    let (dop, aop, mask) = planes(nl, nr);
+    let mut est = NormalEstimator::new(CAM, roi, NormalParams { pool_radius: 0, ..NormalParams::default() }).unwrap();
+    let mut c = NormalCandidates::new(160, 120);
+    est.estimate_into(&dop, &aop, &mask, &mut c).unwrap();
+    let truth = |i: usize| if i % 160 < 80 { nl } else { nr };
+    let n = roi.len();
+    let mut state = 12345u64;
+    let mut noise = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.4
+    };
+    // Stereo: noisy truth, but wrong (mirrored) in a block that is a hole.
+    let mut stereo: Vec<[f32; 3]> = (0..n)
+        .map(|i| {
+            let t = truth(i);
+            let v = unit([t[0] + noise(), t[1] + noise(), t[2]]);
+            [v[0] as f32, v[1] as f32, v[2] as f32]
+        })
+        .collect();
+    let mut holes = vec![0u8; n];
+    for y in 40..80 {
+        for x in 20..60 {
+            let i = y * 160 + x;
+            stereo[i] = [-stereo[i][0], -stereo[i][1], stereo[i][2]];
+            holes[i] = 1;
+        }
+    }
+    let tof: Vec<[f32; 3]> = (0..n).map(|i| truth(i).map(|v| v as f32)).collect();
+    let valid = vec![1u8; n];
+    let mut d = Disambiguator::new(160, 120, DisambigParams::default()).unwrap();
+    let mut out = Disambiguated::new(160, 120);
+    let st = d
+        .resolve_into(
+            &c,
+            Some(RefField { normals: &stereo, valid: &valid }),
+            Some(&holes),
+            Some(RefField { normals: &tof, valid: &valid }),
+            &mut out,
+        )
+        .unwrap();
+    // Off the crease (where the per-region reference mixes both planes, ±radius px) all must be right.
+    let off_crease = |i: usize| (i % 160).abs_diff(80) > 4;
+    let wrong = (0..n).filter(|&i| off_crease(i) && c.weight[i] > 0.99 && dot(out.normals[i], truth(i)) < 0.999).count();
+    assert_eq!(wrong, 0);
+    assert_eq!(out.source[60 * 160 + 40], SRC_POL_TOF);
+    assert_eq!(out.source[10 * 160 + 10], SRC_POL_STEREO);
+    assert_eq!(st.pol_tof, 40 * 40);
+    // Without the hole mask the mirrored stereo block flips its pixels.
+    d.resolve_into(&c, Some(RefField { normals: &stereo, valid: &valid }), None, None, &mut out).unwrap();
+    let inner = |i: usize| (44..76).contains(&(i / 160)) && (24..56).contains(&(i % 160)) && c.weight[i] > 0.99;
+    let total = (0..n).filter(|&i| inner(i)).count();
+    let wrong = (0..n).filter(|&i| inner(i) && dot(out.normals[i], truth(i)) < 0.999).count();
+    assert!(total > 500 && wrong == total, "wrong {wrong} of {total}");
+    // No reference at all: nothing chosen.
+    d.resolve_into(&c, None, None, None, &mut out).unwrap();
+    assert!(out.source.iter().all(|s| *s == SRC_NONE));
+    assert!(out.weight.iter().all(|w| *w == 0.0));
+}
+
+/// The Canny hole region covers the invalid stereo pixels and the rims of a depth jump.
+#[test]
+fn stereo_holes_from_canny() {
+    let (w, h) = (80, 60);
+    let mut depth = vec![1000.0f32; w * h];
+    let mut valid = vec![1u8; w * h];
+    for y in 0..h {
+        for x in 50..w {
+            depth[y * w + x] = 1300.0;
+        }
+    }
+    for y in 10..20 {
+        for x in 10..20 {
+            valid[y * w + x] = 0;
+        }
+    }
+    let mut d = Disambiguator::new(w, h, DisambigParams { hole_dilate_px: 2, ..DisambigParams::default() }).unwrap();
+    let holes = d.stereo_holes_into(&depth, &valid).unwrap().to_vec();
+    assert_eq!(holes[15 * w + 15], 1);
+    assert_eq!(holes[15 * w + 21], 1, "dilated");
+    assert_eq!(holes[30 * w + 50], 1, "depth-jump rim");
+    assert_eq!(holes[30 * w + 30], 0);
+    assert_eq!(holes[30 * w + 70], 0);
+}
+
+#[test]
+fn normals_from_depth_of_a_plane() {
+    let roi = Roi { col0: 0, row0: 0, width: 160, height: 120 };
+    let n = unit([0.3, -0.4, -0.8]);
+    let mut depth = vec![0.0f32; roi.len()];
+    for y in 0..120 {
+        for x in 0..160 {
+            let r = CAM.ray(x as f64, y as f64);
+            depth[y * 160 + x] = (-500.0 / (n[0] * r[0] + n[1] * r[1] + n[2] * r[2])) as f32;
+        }
+    }
+    let valid = vec![1u8; roi.len()];
+    let mut out = vec![[0.0f32; 3]; roi.len()];
+    let mut ov = vec![0u8; roi.len()];
+    normals_from_depth_into(&CAM, &roi, &depth, &valid, 2, 0.05, &mut out, &mut ov).unwrap();
+    assert!(ov.iter().all(|v| *v == 1));
+    assert!(out.iter().all(|o| dot(*o, n) > 0.99999));
+}
+
+fn plane_points(n: [f64; 3], c: f64) -> Vec<[f32; 3]> {
+    // A TOF-like grid of points on the plane n·P = c, seen from the pol camera (identity transform).
+    let mut pts = Vec::new();
+    for v in 0..60 {
+        for u in 0..80 {
+            // Two points per cell side, centred in the 4-px cells (a cell's mean
+            // sits at its centre; with a fixed off-centre phase the prior has a slope-times-offset bias).
+            let r = CAM.ray(u as f64 * 2.0 + 0.5, v as f64 * 2.0 + 0.5);
+            let z = c / (n[0] * r[0] + n[1] * r[1] + n[2] * r[2]);
+            pts.push([(r[0] * z) as f32, (r[1] * z) as f32, z as f32]);
+        }
+    }
+    pts
+}
+
+/// The chain on a V-like pair of planes with exact inputs: metric depth,
+/// every status, and typed errors for bad sizes.
+#[test]
+fn chain_statuses_and_accuracy() {
+    let roi = Roi { col0: 20, row0: 10, width: 120, height: 100 };
+    let n = unit([0.5, 0.0, -0.85]);
+    let (dop, aop, mask) = planes(n, n);
+    let pts = plane_points(n, -500.0);
+    let mut depth = vec![0.0f32; roi.len()];
+    for y in 0..roi.height {
+        for x in 0..roi.width {
+            let r = CAM.ray((roi.col0 + x) as f64, (roi.row0 + y) as f64);
+            depth[y * roi.width + x] = (-500.0 / (n[0] * r[0] + n[1] * r[1] + n[2] * r[2])) as f32;
+        }
+    }
+    let valid = vec![1u8; roi.len()];
+    let mut rec = Reconstructor::new(CAM, roi, RigidTransform::IDENTITY, ReconParams::default()).unwrap();
+    let mut out = ReconOutput::new(&roi);
+    let pol = PolInput { dop: &dop, aop: &aop, mask: &mask };
+    let stereo = StereoInput { depth_mm: &depth, valid: &valid, normals: None };
+    let full = ReconInput { pol, tof_points_mm: Some(&pts), stereo: Some(stereo), right_camera: true };
+    assert_eq!(rec.reconstruct_into(&full, &mut out).unwrap(), Status::Ok);
+    let errs: Vec<f32> = out.depth_mm.iter().zip(&depth).map(|(a, b)| (a - b).abs()).collect();
+    let (wi, worst) = errs.iter().enumerate().fold((0, 0.0f32), |a, (i, e)| if *e > a.1 { (i, *e) } else { a });
+    let mean = errs.iter().sum::<f32>() / errs.len() as f32;
+    assert!(worst < 0.2 && mean < 0.02, "worst {worst} mm at {} {}, mean {mean}, {:?}", wi % roi.width, wi / roi.width, out.stats);
+    let tof_only = ReconInput { stereo: None, right_camera: false, ..full };
+    assert_eq!(rec.reconstruct_into(&tof_only, &mut out).unwrap(), Status::Degraded(Degraded::NoRightCamera));
+    let worst = out.depth_mm.iter().zip(&depth).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1.0, "TOF only worst {worst} mm");
+    let no_stereo = ReconInput { stereo: None, right_camera: true, ..full };
+    assert_eq!(rec.reconstruct_into(&no_stereo, &mut out).unwrap(), Status::Degraded(Degraded::NoStereo));
+    let zero = vec![0.0f32; dop.len()];
+    let low = ReconInput { pol: PolInput { dop: &zero, aop: &aop, mask: &mask }, ..full };
+    assert_eq!(rec.reconstruct_into(&low, &mut out).unwrap(), Status::Degraded(Degraded::LowDop));
+    let none = ReconInput { tof_points_mm: None, stereo: None, ..full };
+    assert_eq!(rec.reconstruct_into(&none, &mut out).unwrap(), Status::Degraded(Degraded::NoReference));
+    assert!(out.valid.iter().all(|v| *v == 0));
+    // NaN everywhere: no panic, a status.
+    let nan = vec![f32::NAN; dop.len()];
+    let nan_pts = vec![[f32::NAN; 3]; 10];
+    let bad = ReconInput { pol: PolInput { dop: &nan, aop: &nan, mask: &mask }, tof_points_mm: Some(&nan_pts), ..full };
+    assert!(rec.reconstruct_into(&bad, &mut out).is_ok());
+    // Bad sizes.
+    let short = vec![0.0f32; 5];
+    let e = rec.reconstruct_into(&ReconInput { pol: PolInput { dop: &short, aop: &aop, mask: &mask }, ..full }, &mut out);
+    assert!(matches!(e, Err(ReconError::Size { name: "dop", .. })), "{e:?}");
+    let e = rec.reconstruct_into(
+        &ReconInput { stereo: Some(StereoInput { depth_mm: &short, valid: &valid, normals: None }), ..full },
+        &mut out,
+    );
+    assert!(matches!(e, Err(ReconError::Size { .. })));
+    let mut small = ReconOutput::new(&Roi { col0: 0, row0: 0, width: 10, height: 10 });
+    assert!(matches!(rec.reconstruct_into(&full, &mut small), Err(ReconError::Size { .. })));
+}
+
+#[test]
+fn bad_construction_is_an_error() {
+    let p = ReconParams::default();
+    let t = RigidTransform::IDENTITY;
+    let outside = Roi { col0: 100, row0: 0, width: 100, height: 50 };
+    assert!(matches!(Reconstructor::new(CAM, outside, t, p), Err(ReconError::RoiOutside { .. })));
+    let tiny = Roi { col0: 0, row0: 0, width: 4, height: 50 };
+    assert!(matches!(Reconstructor::new(CAM, tiny, t, p), Err(ReconError::RoiTooSmall { .. })));
+    let ok = Roi { col0: 0, row0: 0, width: 50, height: 50 };
+    let bad_n = ReconParams { normals: NormalParams { refractive_index: 0.9, ..NormalParams::default() }, ..p };
+    assert!(matches!(Reconstructor::new(CAM, ok, t, bad_n), Err(ReconError::Parameter { .. })));
+    let bad_cam = Pinhole { fx: f64::NAN, ..CAM };
+    assert!(Reconstructor::new(bad_cam, ok, t, p).is_err());
+    let bad_s = ReconParams { grad_sigma: 0.0, ..p };
+    assert!(Reconstructor::new(CAM, ok, t, bad_s).is_err());
+}
