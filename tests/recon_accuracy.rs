@@ -31,7 +31,17 @@ fn explore(scene: Scene, seed: u64, dist: Option<f64>) {
         let e = err_stats(&out.depth_mm, &f, &roi, all);
         let ep = err_stats(&out.depth_mm, &f, &roi, plate(&f));
         let et = err_stats(&tofp, &f, &roi, all);
-        println!("  {name}: {status:?} all {e:?}\n     plate {ep:?}\n     tof prior {et:?}\n     stats {:?}", out.stats);
+        println!("  {name}: {status:?} all {e:?}\n     tof prior {et:?}\n     stats {:?}", out.stats);
+        let _ = ep;
+        let mut worst = (0.0f32, 0usize);
+        let mut over = 0;
+        for y in 0..roi.height { for x in 0..roi.width {
+            let gi = (roi.row0 + y) * f.cam.width as usize + roi.col0 + x;
+            let e = (out.depth_mm[y * roi.width + x] - f.truth_depth_mm[gi]).abs();
+            if e.is_finite() { if e > worst.0 { worst = (e, y * roi.width + x); } if e > 0.8 { over += 1; } }
+        }}
+        let inner = err_stats(&out.depth_mm, &f, &roi, |gi, _| { let (x, y) = (gi % f.cam.width as usize - roi.col0, gi / f.cam.width as usize - roi.row0); x >= 10 && y >= 10 && x + 10 < roi.width && y + 10 < roi.height });
+        println!("     worst {} at ({}, {}) src {} holes? over0.8 {over}; inner(10px border) mean {:.3} max {:.3}", worst.0, worst.1 % roi.width, worst.1 / roi.width, out.stats.pol_fraction, inner.mean_abs_mm, inner.max_abs_mm);
     }
 }
 

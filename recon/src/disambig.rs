@@ -39,8 +39,8 @@ pub struct RefField<'a> {
 pub struct DisambigParams {
     /// 0: per pixel; r: per region (reference averaged over (2r+1)²).
     pub radius: usize,
-    /// |sinθ·t̂·n_ref| below this: the reference cannot tell the candidates
-    /// apart; the weight ramps down to 0 (the candidates are nearly equal there anyway).
+    /// |t̂·n_ref| below this (the margin relative to sinθ): the reference cannot
+    /// tell the candidates apart; such pixels follow their confident neighbours.
     pub min_margin: f32,
     /// Weight of a pixel that takes the reference normal (no polarization);
     /// partly trusted pixels blend towards the reference and this weight.
@@ -109,6 +109,7 @@ pub struct Disambiguator {
     stack: Vec<u32>,
     holes: Vec<u8>,
     tmp: Vec<u8>,
+    amb: Vec<u8>,
 }
 
 impl Disambiguator {
@@ -134,6 +135,7 @@ impl Disambiguator {
             stack: Vec::with_capacity(n),
             holes: vec![0; n],
             tmp: vec![0; n],
+            amb: vec![0; n],
         })
     }
 
@@ -318,11 +320,12 @@ impl Disambiguator {
             let db = b[0] * rn[0] + b[1] * rn[1] + b[2] * rn[2];
             let margin = 0.5 * (da - db).abs();
             let pol = if da >= db { a } else { b };
-            let m = if p.min_margin > 0.0 { (margin / p.min_margin).min(1.0) } else { 1.0 };
-            // Nearly equal candidates are nearly the same normal: a wrong pick costs little.
-            let zen = cands.zenith_rad[i].sin();
-            let ambiguity_ok = if zen > 1e-6 { m.max(1.0 - zen / 0.3).clamp(0.0, 1.0) } else { 1.0 };
-            let wt = cw * ambiguity_ok;
+            // Ambiguous (the reference is nearly perpendicular to both
+            // tangents, e.g. averaged across a crease): decided in a second
+            // pass from the confident neighbours' choices.
+            let ambiguous = margin < p.min_margin * cands.zenith_rad[i].sin().min(1.0);
+            self.amb[i] = u8::from(ambiguous);
+            let wt = cw;
             // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
             // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
             let bl = [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
@@ -335,6 +338,36 @@ impl Disambiguator {
             } else {
                 st.pol_tof += 1;
             }
+        }
+        // Second pass: ambiguous pixels take the candidate closer to the mean
+        // choice of the confident ones around them (radius 2r + 2).
+        for i in 0..n {
+            self.sa[i] = if self.amb[i] == 0 && cands.weight[i] > 0.0 && out.source[i] != SRC_NONE {
+                out.normals[i]
+            } else {
+                [0.0; 3]
+            };
+        }
+        box_filter3(&self.sa, &mut self.ta, w, h, 2 * r + 2);
+        for i in 0..n {
+            if self.amb[i] == 0 || out.source[i] == SRC_NONE || cands.weight[i] <= 0.0 {
+                continue;
+            }
+            let m = self.ta[i];
+            if m[0] * m[0] + m[1] * m[1] + m[2] * m[2] < 1e-12 {
+                continue;
+            }
+            let [a, b] = cands.cand[i];
+            let da = a[0] * m[0] + a[1] * m[1] + a[2] * m[2];
+            let db = b[0] * m[0] + b[1] * m[1] + b[2] * m[2];
+            let pol = if da >= db { a } else { b };
+            let wt = cands.weight[i];
+            let rn = self.ta[i];
+            let l0 = (rn[0] * rn[0] + rn[1] * rn[1] + rn[2] * rn[2]).sqrt();
+            let rn = [rn[0] / l0, rn[1] / l0, rn[2] / l0];
+            let bl = [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
+            let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
+            out.normals[i] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
         }
         Ok(st)
     }

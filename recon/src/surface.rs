@@ -52,6 +52,8 @@ pub struct ReconParams {
     pub grad_sigma: f32,
     /// Relative σ of the TOF prior (σ_z / z).
     pub tof_sigma_rel: f32,
+    /// Factor on the TOF prior weight inside stereo holes when stereo exists.
+    pub tof_hole_scale: f32,
     /// Stereo depth σ from a disparity σ (px) and the baseline: σ_z/z = z·σ_d/(fx·B).
     pub stereo_sigma_disp_px: f32,
     pub stereo_baseline_mm: f32,
@@ -73,7 +75,8 @@ impl Default for ReconParams {
             solver: Solver::Screened,
             disambiguation: Disambiguation::Full,
             grad_sigma: 2e-4,
-            tof_sigma_rel: 0.006,
+            tof_sigma_rel: 0.02,
+            tof_hole_scale: 0.01,
             stereo_sigma_disp_px: 0.3,
             stereo_baseline_mm: 50.0,
             stereo_normal_radius: 4,
@@ -377,10 +380,22 @@ impl Reconstructor {
         let (mut lsum, mut lw) = (0.0f64, 0.0f64);
         for i in 0..n {
             let (mut num, mut den) = (0.0f32, 0.0f32);
+            // Stereo where it has a match; TOF only where it agrees with it (TOF
+            // sees past occluders from its own viewpoint and has multipath bias).
+            let zs = input.stereo.filter(|_| stereo_ok).map(|s| (s.valid[i] != 0, s.depth_mm[i]));
+            let tof_agrees = |zt: f32| match zs {
+                Some((true, z)) if z.is_finite() => {
+                    (zt - z).abs() <= self.params.prior.jump_min_mm.max(self.params.prior.jump_rel * z)
+                }
+                _ => true,
+            };
             if tof_ok && self.prior.valid[i] != 0 {
                 let z = self.prior.depth_mm[i];
-                if z.is_finite() && z > 0.0 {
-                    let l = self.prior.weight[i] * g2 / (self.params.tof_sigma_rel * self.params.tof_sigma_rel);
+                if z.is_finite() && z > 0.0 && tof_agrees(z) {
+                    // In stereo holes, with stereo elsewhere, the TOF only anchors
+                    // pieces cut off from the stereo (its bias must not bend the shape).
+                    let hole_scale = if stereo_ok && !matches!(zs, Some((true, _))) { self.params.tof_hole_scale } else { 1.0 };
+                    let l = hole_scale * self.prior.weight[i] * g2 / (self.params.tof_sigma_rel * self.params.tof_sigma_rel);
                     num += l * z.ln();
                     den += l;
                 }
@@ -427,7 +442,9 @@ impl Reconstructor {
             log_gradients_from_normals(&self.cam, &self.roi, &self.chosen.normals, &mut self.weight, &mut self.grads)?;
         let cut = if self.params.cut_dilate_px > 0 {
             for i in 0..n {
-                let mut c = tof_ok && self.prior.edge[i] != 0;
+                // TOF jumps only where stereo cannot speak (its own jumps are sharper).
+                let stereo_here = stereo_ok && input.stereo.is_some_and(|s| s.valid[i] != 0);
+                let mut c = tof_ok && self.prior.edge[i] != 0 && !stereo_here;
                 if let (true, Some(s)) = (stereo_ok, input.stereo) {
                     // Stereo jumps between 4-neighbours.
                     let z0 = s.depth_mm[i];

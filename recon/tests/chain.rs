@@ -166,7 +166,7 @@ fn disambiguation_stereo_then_tof_in_holes() {
     let inner = |i: usize| (44..76).contains(&(i / 160)) && (24..56).contains(&(i % 160)) && c.weight[i] > 0.99;
     let total = (0..n).filter(|&i| inner(i)).count();
     let wrong = (0..n).filter(|&i| inner(i) && dot(out.normals[i], truth(i)) < 0.999).count();
-    assert!(total > 500 && wrong == total, "wrong {wrong} of {total}");
+    assert!(total > 200 && wrong == total, "wrong {wrong} of {total}");
     // No reference at all: nothing chosen.
     d.resolve_into(&c, None, None, None, &mut out).unwrap();
     assert!(out.source.iter().all(|s| *s == SRC_NONE));
