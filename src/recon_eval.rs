@@ -30,6 +30,14 @@ pub enum ReconEvalError {
     Other(String),
 }
 
+/// The pipeline's defaults with the sensor's known analyser contrast
+/// (extinction ratio 300: a sensor reads DoP·c, c = 299/301) undone.
+pub fn eval_params() -> ReconParams {
+    let mut p = ReconParams::default();
+    p.normals.dop_gain = (1.0 / stairsense_hw_mocks::synth::SensorModel::IMX250MZR.contrast()) as f32;
+    p
+}
+
 /// One rendered frame, on the angle-image grid (1224×1024).
 #[derive(Debug, Clone)]
 pub struct Frame {

@@ -43,7 +43,10 @@ impl Lcg {
     }
 }
 
-fn inputs() -> (Vec<f32>, Vec<f32>, Vec<u8>, Vec<[f32; 3]>, Vec<f32>, Vec<u8>) {
+/// DoP, AoP, mask (full image), TOF points, stereo depth and validity (ROI).
+type Inputs = (Vec<f32>, Vec<f32>, Vec<u8>, Vec<[f32; 3]>, Vec<f32>, Vec<u8>);
+
+fn inputs() -> Inputs {
     let mut g = Lcg(7);
     let n = CAM.width * CAM.height;
     let (mut dop, mut aop) = (vec![0.0f32; n], vec![0.0f32; n]);

@@ -279,7 +279,7 @@ impl Disambiguator {
         if let Some(s) = stereo {
             // Hole pixels must not leak into the region averages outside the holes.
             for i in 0..n {
-                self.tmp[i] = u8::from(s.valid[i] != 0 && !holes.is_some_and(|hm| hm[i] != 0));
+                self.tmp[i] = u8::from(s.valid[i] != 0 && holes.is_none_or(|hm| hm[i] == 0));
             }
             smooth_ref(RefField { normals: s.normals, valid: &self.tmp }, &mut self.sa, &mut self.sb, w, h, r);
         }
@@ -376,8 +376,8 @@ impl Disambiguator {
 /// Window-averaged reference normal (valid pixels only), renormalised.
 fn smooth_ref(f: RefField<'_>, acc_in: &mut [[f32; 3]], acc_out: &mut [[f32; 3]], w: usize, h: usize, r: usize) {
     // Weighted by validity; the normal's own length carries the count.
-    for i in 0..w * h {
-        acc_in[i] = if f.valid[i] != 0 { f.normals[i] } else { [0.0; 3] };
+    for ((a, v), nm) in acc_in.iter_mut().zip(f.valid).zip(f.normals).take(w * h) {
+        *a = if *v != 0 { *nm } else { [0.0; 3] };
     }
     box_filter3(acc_in, acc_out, w, h, r);
     for v in acc_out.iter_mut() {

@@ -97,8 +97,8 @@ impl FrankotChellappa {
         }
         self.fft2(true, false);
         let s = 1.0 / (w * h) as f32;
-        for i in 0..w * h {
-            out[i] = self.a[i].re * s;
+        for (o, a) in out.iter_mut().zip(&self.a) {
+            *o = a.re * s;
         }
         Ok(())
     }

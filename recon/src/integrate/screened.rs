@@ -123,9 +123,11 @@ impl ScreenedPoisson {
                 break;
             }
             let alpha = (rz / pap) as f32;
-            for i in 0..n {
-                x[i] += alpha * self.p[i];
-                self.r[i] -= alpha * self.ap[i];
+            for (xi, pi) in x.iter_mut().zip(&self.p) {
+                *xi += alpha * pi;
+            }
+            for (ri, api) in self.r.iter_mut().zip(&self.ap) {
+                *ri -= alpha * api;
             }
             self.z.copy_from_slice(&self.r);
             self.dct.solve_in_place(&mut self.z, lbar)?;
@@ -194,10 +196,10 @@ impl ScreenedPoisson {
                 self.den[k] += f64::from(l);
             }
         }
-        for i in 0..x.len() {
-            let k = self.label[i] as usize;
+        for (xi, k) in x.iter_mut().zip(&self.label) {
+            let k = *k as usize;
             if self.den[k] > 0.0 {
-                x[i] += (self.num[k] / self.den[k]) as f32;
+                *xi += (self.num[k] / self.den[k]) as f32;
             }
         }
     }
