@@ -11,7 +11,7 @@
 use stairsense_drivers::dump::DenseTruth;
 use stairsense_drivers::{CameraModel, PixelFormat, Transform};
 use stairsense_hw_mocks::synth::{PolEye, PolRenderer, Scene, SceneModel, SynthConfig, TofRenderer};
-use stairsense_recon::surface::{ReconInput, ReconOutput, ReconParams, Reconstructor, StereoInput, Status};
+use stairsense_recon::surface::{ReconInput, ReconOutput, ReconParams, Reconstructor, Status, StereoInput};
 use stairsense_recon::{Pinhole, RigidTransform, Roi};
 
 use crate::depth::cloud::{Cloud, CloudBuilder, CloudOptions};
@@ -73,12 +73,19 @@ pub fn render_frame(scene: Scene, seed: u64, distance_m: Option<f64>, k: u32) ->
     let model = SceneModel::build(&cfg).map_err(|e| ReconEvalError::Synth(e.to_string()))?;
     let left = PolRenderer::new(&model, PolEye::Left).map_err(|e| ReconEvalError::Synth(e.to_string()))?;
     let mut raw = vec![0u8; left.raw_len()];
-    let mut dense = DenseTruth { frame: k as u64, width: left.width(), height: left.height(), depth_mm: vec![], normals: vec![] };
+    let mut dense =
+        DenseTruth { frame: k as u64, width: left.width(), height: left.height(), depth_mm: vec![], normals: vec![] };
     let stats = left.render(k, &mut raw, None, Some(&mut dense)).map_err(|e| ReconEvalError::Synth(e.to_string()))?;
     let (mw, mh) = (left.width() as usize, left.height() as usize);
     let view = RawView::new(&raw, left.width(), left.height(), cfg.pixel_format, cfg.layout)
         .map_err(|e| ReconEvalError::Polar(e.to_string()))?;
-    let pcfg = PolarConfig { superpixel: true, bilinear: false, newton: false, keep_angles: false, ..PolarConfig::all(mw, mh, 2) };
+    let pcfg = PolarConfig {
+        superpixel: true,
+        bilinear: false,
+        newton: false,
+        keep_angles: false,
+        ..PolarConfig::all(mw, mh, 2)
+    };
     let mut pipe = PolarPipeline::new(pcfg).map_err(|e| ReconEvalError::Polar(e.to_string()))?;
     let prod = pipe.process(&view, Method::Superpixel).map_err(|e| ReconEvalError::Polar(e.to_string()))?;
     let cam = model.rig().pol_left;
@@ -91,7 +98,12 @@ pub fn render_frame(scene: Scene, seed: u64, distance_m: Option<f64>, k: u32) ->
     let mut truth_normals = vec![[0.0f32; 3]; w * h];
     for r in 0..h {
         for c in 0..w {
-            let idx = [(2 * r) * mw + 2 * c, (2 * r) * mw + 2 * c + 1, (2 * r + 1) * mw + 2 * c, (2 * r + 1) * mw + 2 * c + 1];
+            let idx = [
+                (2 * r) * mw + 2 * c,
+                (2 * r) * mw + 2 * c + 1,
+                (2 * r + 1) * mw + 2 * c,
+                (2 * r + 1) * mw + 2 * c + 1,
+            ];
             let zs = idx.map(|i| dense.depth_mm[i]);
             let (lo, hi) = zs.iter().fold((f32::INFINITY, 0.0f32), |(a, b), z| (a.min(*z), b.max(*z)));
             let ns = idx.map(|i| [dense.normals[3 * i], dense.normals[3 * i + 1], dense.normals[3 * i + 2]]);
@@ -121,7 +133,8 @@ pub fn render_frame(scene: Scene, seed: u64, distance_m: Option<f64>, k: u32) ->
     let opts = CloudOptions { near_cut_mm: 150.0, far_cut_mm: 5000.0 };
     builder.build(&depth, &opts, None, &mut cloud).map_err(|e| ReconEvalError::Other(e.to_string()))?;
     let pol_from_tof = stats.world_from_cam.inverse().compose(&model.world_from_tof(j));
-    let v_angle_deg = model.scene_truth().params.get("scene").and_then(|s| s.get("v_angle_deg")).and_then(|v| v.as_f64());
+    let v_angle_deg =
+        model.scene_truth().params.get("scene").and_then(|s| s.get("v_angle_deg")).and_then(|v| v.as_f64());
     let v_angle_deg = v_angle_deg.or_else(|| (scene == Scene::Vplate).then(|| [30.0, 60.0, 90.0][(seed % 3) as usize]));
     Ok(Frame {
         cam,

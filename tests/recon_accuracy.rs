@@ -62,16 +62,20 @@ fn show(name: &str, e: &ErrStats) {
 #[test]
 #[ignore = "max not met: 1.85 / 1.93 mm at the apex crease (mean 0.17 mm is); run with --ignored"]
 fn vplate_90_accuracy() {
+    let mut results = Vec::new();
     for seed in [5u64, 14] {
         let c = case(Scene::Vplate, seed, None);
         assert_eq!(c.f.v_angle_deg, Some(90.0));
         let (e, status) = recon(&c, eval_params(), FULL, plate);
         println!("V-plate 90° seed {seed}, {status:?}");
         show("stereo + TOF, screened", &e);
+        results.push((seed, e, status));
+    }
+    for (seed, e, status) in results {
         assert_eq!(status, Status::Ok);
-        assert!(e.pixels > 250_000 && e.missing == 0, "{e:?}");
-        assert!(e.mean_abs_mm <= 0.3, "mean {} mm", e.mean_abs_mm);
-        assert!(e.max_abs_mm <= 0.8, "max {} mm", e.max_abs_mm);
+        assert!(e.pixels > 250_000 && e.missing == 0, "seed {seed}: {e:?}");
+        assert!(e.mean_abs_mm <= 0.3, "seed {seed}: mean {} mm", e.mean_abs_mm);
+        assert!(e.max_abs_mm <= 0.8, "seed {seed}: max {} mm", e.max_abs_mm);
     }
 }
 
@@ -79,6 +83,7 @@ fn vplate_90_accuracy() {
 #[test]
 #[ignore = "not met at 30°: TOF returns from the wall leak into stereo holes (parallax); run with --ignored"]
 fn vplate_30_60_report() {
+    let mut results = Vec::new();
     for seed in [12u64, 13] {
         let c = case(Scene::Vplate, seed, None);
         let (e, status) = recon(&c, eval_params(), FULL, plate);
@@ -86,7 +91,10 @@ fn vplate_30_60_report() {
         println!("V-plate {:?}° seed {seed}, {status:?}", c.f.v_angle_deg);
         show("stereo + TOF, screened", &e);
         show("stereo stand-in alone", &st);
-        assert!(e.rmse_mm < st.rmse_mm, "{e:?} vs stereo {st:?}");
+        results.push((seed, e, st));
+    }
+    for (seed, e, st) in results {
+        assert!(e.rmse_mm < st.rmse_mm, "seed {seed}: {e:?} vs stereo {st:?}");
     }
 }
 
@@ -95,6 +103,7 @@ fn vplate_30_60_report() {
 #[test]
 #[ignore = "not met: recon/TOF RMSE 1.12 at 1.2 m (stereo stand-in weighted too strongly at nosings); run with --ignored"]
 fn staircase_rmse_ratios() {
+    let mut results = Vec::new();
     for (seed, dist) in [(7u64, 1.2), (8, 1.8)] {
         let c = case(Scene::Upstairs, seed, Some(dist));
         let (out, tof_prior, status) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
@@ -106,9 +115,12 @@ fn staircase_rmse_ratios() {
         show("TOF alone (splat into pol grid)", &et);
         show("stereo stand-in alone", &es);
         println!("  RMSE ratio recon/TOF {:.3}, recon/stereo {:.3}", e.rmse_mm / et.rmse_mm, e.rmse_mm / es.rmse_mm);
+        results.push((seed, e, et, es, status));
+    }
+    for (seed, e, et, es, status) in results {
         assert_eq!(status, Status::Ok);
-        assert!(e.rmse_mm < 0.8 * et.rmse_mm, "recon {} vs TOF {}", e.rmse_mm, et.rmse_mm);
-        assert!(e.rmse_mm < 0.8 * es.rmse_mm, "recon {} vs stereo {}", e.rmse_mm, es.rmse_mm);
+        assert!(e.rmse_mm < 0.8 * et.rmse_mm, "seed {seed}: recon {} vs TOF {}", e.rmse_mm, et.rmse_mm);
+        assert!(e.rmse_mm < 0.8 * es.rmse_mm, "seed {seed}: recon {} vs stereo {}", e.rmse_mm, es.rmse_mm);
     }
 }
 
@@ -125,7 +137,9 @@ fn ablation_table() {
         ("stereo + TOF, screened, no cut", ReconParams { cut_dilate_px: 0, ..eval_params() }, FULL),
     ];
     let mut all_rows = Vec::new();
-    for (label, scene, seed, dist) in [("V-plate 90°", Scene::Vplate, 14u64, None), ("upstairs 1.5 m", Scene::Upstairs, 7, Some(1.5))] {
+    for (label, scene, seed, dist) in
+        [("V-plate 90°", Scene::Vplate, 14u64, None), ("upstairs 1.5 m", Scene::Upstairs, 7, Some(1.5))]
+    {
         let c = case(scene, seed, dist);
         println!("{label} seed {seed}");
         let mut rows = Vec::new();
@@ -154,14 +168,25 @@ fn explore_tuning_seeds() {
     let which: Vec<(Scene, u64, Option<f64>)> = match std::env::var("EXPLORE").as_deref() {
         Ok("v90") => vec![(Scene::Vplate, 2, None)],
         Ok("stairs") => vec![(Scene::Upstairs, 1, Some(1.5))],
-        _ => vec![(Scene::Vplate, 2, None), (Scene::Vplate, 1, None), (Scene::Vplate, 0, None), (Scene::Upstairs, 1, Some(1.5))],
+        _ => vec![
+            (Scene::Vplate, 2, None),
+            (Scene::Vplate, 1, None),
+            (Scene::Vplate, 0, None),
+            (Scene::Upstairs, 1, Some(1.5)),
+        ],
     };
     let radius: Option<usize> = std::env::var("EXPLORE_R").ok().and_then(|v| v.parse().ok());
     let stencil: Option<usize> = std::env::var("EXPLORE_S").ok().and_then(|v| v.parse().ok());
     let mut base = eval_params();
-    if let Some(r) = radius { base.disambig.radius = r; }
-    if let Some(s) = stencil { base.stereo_normal_radius = s; }
-    if let Some(g) = std::env::var("EXPLORE_G").ok().and_then(|v| v.parse().ok()) { base.grad_sigma = g; }
+    if let Some(r) = radius {
+        base.disambig.radius = r;
+    }
+    if let Some(s) = stencil {
+        base.stereo_normal_radius = s;
+    }
+    if let Some(g) = std::env::var("EXPLORE_G").ok().and_then(|v| v.parse().ok()) {
+        base.grad_sigma = g;
+    }
     for (scene, seed, dist) in which {
         let c = case(scene, seed, dist);
         println!("{scene:?} seed {seed} V {:?} roi {:?}", c.f.v_angle_deg, c.roi);
@@ -188,10 +213,13 @@ fn explore_tuning_seeds() {
             println!("    worst at ({}, {}) {:?}", worst.1 % c.roi.width, worst.1 / c.roi.width, out.stats.solve);
             // Error profile across the ROI's middle row (every 2 px around the centre column).
             let y = c.roi.height / 2;
-            let prof: Vec<String> = (c.roi.width / 2 - 16..c.roi.width / 2 + 16).step_by(2).map(|x| {
-                let gi = (c.roi.row0 + y) * c.f.cam.width as usize + c.roi.col0 + x;
-                format!("{:.2}", out.depth_mm[y * c.roi.width + x] - c.f.truth_depth_mm[gi])
-            }).collect();
+            let prof: Vec<String> = (c.roi.width / 2 - 16..c.roi.width / 2 + 16)
+                .step_by(2)
+                .map(|x| {
+                    let gi = (c.roi.row0 + y) * c.f.cam.width as usize + c.roi.col0 + x;
+                    format!("{:.2}", out.depth_mm[y * c.roi.width + x] - c.f.truth_depth_mm[gi])
+                })
+                .collect();
             println!("    row profile {}", prof.join(" "));
         }
     }

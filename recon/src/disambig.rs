@@ -176,14 +176,14 @@ impl Disambiguator {
                     - (z(x - 1, y - 1) + 2.0 * z(x, y - 1) + z(x + 1, y - 1));
                 let i = y * w + x;
                 self.mag[i] = (gx * gx + gy * gy).sqrt() / (8.0 * zref);
-                let a = gy.atan2(gx).to_degrees();
-                let a = if a < 0.0 { a + 180.0 } else { a };
-                self.dir[i] = if !(22.5..157.5).contains(&a) {
+                // Gradient direction in four sectors without atan2 (tan 22.5° = 0.4142).
+                let (ax, ay) = (gx.abs(), gy.abs());
+                self.dir[i] = if ay <= 0.414_213_57 * ax {
                     0
-                } else if a < 67.5 {
-                    1
-                } else if a < 112.5 {
+                } else if ax <= 0.414_213_57 * ay {
                     2
+                } else if (gx > 0.0) == (gy > 0.0) {
+                    1
                 } else {
                     3
                 };
@@ -328,7 +328,8 @@ impl Disambiguator {
             let wt = cw;
             // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
             // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
-            let bl = [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
+            let bl =
+                [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
             let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
             out.normals[i] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
             out.weight[i] = wt + (1.0 - wt) * p.ref_weight;
@@ -365,7 +366,8 @@ impl Disambiguator {
             let rn = self.ta[i];
             let l0 = (rn[0] * rn[0] + rn[1] * rn[1] + rn[2] * rn[2]).sqrt();
             let rn = [rn[0] / l0, rn[1] / l0, rn[2] / l0];
-            let bl = [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
+            let bl =
+                [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
             let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
             out.normals[i] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
         }

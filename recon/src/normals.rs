@@ -226,7 +226,6 @@ impl NormalEstimator {
             }
             let (s1, s2) = (s1 / cnt, s2 / cnt);
             let rho = (s1 * s1 + s2 * s2).sqrt();
-            let phi = 0.5 * s2.atan2(s1);
             let theta = self.zenith(rho);
             let mut flags = 0u8;
             let mut wt = ((rho - p.dop_low) / (p.dop_full - p.dop_low)).clamp(0.0, 1.0);
@@ -238,7 +237,10 @@ impl NormalEstimator {
                 flags |= FLAG_LOW_DOP;
             }
             // t ⊥ v with image projection along (cos φ, sin φ).
-            let (sp, cp) = phi.sin_cos();
+            // cos φ, sin φ of φ = ½·atan2(s2, s1) by the half-angle formulas (φ in [0, π)).
+            let c2 = if rho > 0.0 { s1 / rho } else { 1.0 };
+            let cp = (0.5 * (1.0 + c2)).max(0.0).sqrt();
+            let sp = (0.5 * (1.0 - c2)).max(0.0).sqrt() * if s2 < 0.0 { -1.0 } else { 1.0 };
             let tz = -(cp * v[0] + sp * v[1]) / v[2];
             let tl = (cp * cp + sp * sp + tz * tz).sqrt();
             let t = [cp / tl, sp / tl, tz / tl];

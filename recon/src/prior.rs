@@ -29,7 +29,14 @@ pub struct PriorParams {
 
 impl Default for PriorParams {
     fn default() -> Self {
-        PriorParams { cell_px: 4, zbuf_tol_mm: 25.0, fill_passes: 6, smooth_cells: 2, jump_min_mm: 20.0, jump_rel: 0.025 }
+        PriorParams {
+            cell_px: 4,
+            zbuf_tol_mm: 25.0,
+            fill_passes: 6,
+            smooth_cells: 2,
+            jump_min_mm: 20.0,
+            jump_rel: 0.025,
+        }
     }
 }
 

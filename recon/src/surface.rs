@@ -341,6 +341,27 @@ impl Reconstructor {
         }
 
         // Disambiguation.
+        // TOF sees past the plates' edges from its own viewpoint (91 mm away): in
+        // the stereo holes, TOF depths outside the stereo's depth range (± a jump)
+        // are such leaks and are dropped from the prior, the cuts and eq. 20.
+        if let (true, true, Some(s)) = (stereo_ok, tof_ok, input.stereo) {
+            let (mut lo, mut hi) = (f32::INFINITY, 0.0f32);
+            for (v, z) in s.valid.iter().zip(s.depth_mm) {
+                if *v != 0 && z.is_finite() && *z > 0.0 {
+                    lo = lo.min(*z);
+                    hi = hi.max(*z);
+                }
+            }
+            let pj = self.params.prior;
+            let (lo, hi) = (lo - pj.jump_min_mm.max(pj.jump_rel * lo), hi + pj.jump_min_mm.max(pj.jump_rel * hi));
+            for i in 0..n {
+                let z = self.prior.depth_mm[i];
+                if self.prior.valid[i] != 0 && !(z >= lo && z <= hi) {
+                    self.prior.valid[i] = 0;
+                    self.prior.edge[i] = 0;
+                }
+            }
+        }
         let stereo_ref = stereo_ok.then_some(RefField { normals: &self.stereo_n, valid: &self.stereo_nv });
         let tof_ref = tof_ok.then_some(RefField { normals: &self.prior.normals, valid: &self.prior.valid });
         match self.params.disambiguation {
@@ -394,8 +415,10 @@ impl Reconstructor {
                 if z.is_finite() && z > 0.0 && tof_agrees(z) {
                     // In stereo holes, with stereo elsewhere, the TOF only anchors
                     // pieces cut off from the stereo (its bias must not bend the shape).
-                    let hole_scale = if stereo_ok && !matches!(zs, Some((true, _))) { self.params.tof_hole_scale } else { 1.0 };
-                    let l = hole_scale * self.prior.weight[i] * g2 / (self.params.tof_sigma_rel * self.params.tof_sigma_rel);
+                    let hole_scale =
+                        if stereo_ok && !matches!(zs, Some((true, _))) { self.params.tof_hole_scale } else { 1.0 };
+                    let l = hole_scale * self.prior.weight[i] * g2
+                        / (self.params.tof_sigma_rel * self.params.tof_sigma_rel);
                     num += l * z.ln();
                     den += l;
                 }
@@ -403,7 +426,8 @@ impl Reconstructor {
             if let (true, Some(s)) = (stereo_ok, input.stereo) {
                 let z = s.depth_mm[i];
                 if s.valid[i] != 0 && z.is_finite() && z > 0.0 {
-                    let sr = z * self.params.stereo_sigma_disp_px / (self.cam.fx as f32 * self.params.stereo_baseline_mm);
+                    let sr =
+                        z * self.params.stereo_sigma_disp_px / (self.cam.fx as f32 * self.params.stereo_baseline_mm);
                     let l = g2 / (sr * sr);
                     num += l * z.ln();
                     den += l;

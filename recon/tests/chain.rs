@@ -10,7 +10,7 @@ use stairsense_recon::normals::{
     FLAG_SPECULAR,
 };
 use stairsense_recon::surface::{
-    Degraded, PolInput, ReconInput, ReconOutput, ReconParams, Reconstructor, StereoInput, Status,
+    Degraded, PolInput, ReconInput, ReconOutput, ReconParams, Reconstructor, Status, StereoInput,
 };
 use stairsense_recon::{Pinhole, ReconError, RigidTransform, Roi};
 
@@ -156,7 +156,8 @@ fn disambiguation_stereo_then_tof_in_holes() {
         .unwrap();
     // Off the crease (where the per-region reference mixes both planes, ±radius px) all must be right.
     let off_crease = |i: usize| (i % 160).abs_diff(80) > 4;
-    let wrong = (0..n).filter(|&i| off_crease(i) && c.weight[i] > 0.99 && dot(out.normals[i], truth(i)) < 0.999).count();
+    let wrong =
+        (0..n).filter(|&i| off_crease(i) && c.weight[i] > 0.99 && dot(out.normals[i], truth(i)) < 0.999).count();
     assert_eq!(wrong, 0);
     assert_eq!(out.source[60 * 160 + 40], SRC_POL_TOF);
     assert_eq!(out.source[10 * 160 + 10], SRC_POL_STEREO);
@@ -257,7 +258,13 @@ fn chain_statuses_and_accuracy() {
     let errs: Vec<f32> = out.depth_mm.iter().zip(&depth).map(|(a, b)| (a - b).abs()).collect();
     let (wi, worst) = errs.iter().enumerate().fold((0, 0.0f32), |a, (i, e)| if *e > a.1 { (i, *e) } else { a });
     let mean = errs.iter().sum::<f32>() / errs.len() as f32;
-    assert!(worst < 0.2 && mean < 0.02, "worst {worst} mm at {} {}, mean {mean}, {:?}", wi % roi.width, wi / roi.width, out.stats);
+    assert!(
+        worst < 0.2 && mean < 0.02,
+        "worst {worst} mm at {} {}, mean {mean}, {:?}",
+        wi % roi.width,
+        wi / roi.width,
+        out.stats
+    );
     let tof_only = ReconInput { stereo: None, right_camera: false, ..full };
     assert_eq!(rec.reconstruct_into(&tof_only, &mut out).unwrap(), Status::Degraded(Degraded::NoRightCamera));
     let worst = out.depth_mm.iter().zip(&depth).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
@@ -277,7 +284,8 @@ fn chain_statuses_and_accuracy() {
     assert!(rec.reconstruct_into(&bad, &mut out).is_ok());
     // Bad sizes.
     let short = vec![0.0f32; 5];
-    let e = rec.reconstruct_into(&ReconInput { pol: PolInput { dop: &short, aop: &aop, mask: &mask }, ..full }, &mut out);
+    let e =
+        rec.reconstruct_into(&ReconInput { pol: PolInput { dop: &short, aop: &aop, mask: &mask }, ..full }, &mut out);
     assert!(matches!(e, Err(ReconError::Size { name: "dop", .. })), "{e:?}");
     let e = rec.reconstruct_into(
         &ReconInput { stereo: Some(StereoInput { depth_mm: &short, valid: &valid, normals: None }), ..full },

@@ -119,7 +119,8 @@ fn ramp_neumann_exact_fc_biased() {
 #[test]
 fn cut_keeps_a_step() {
     let (w, h) = (60, 40);
-    let truth: Vec<f32> = (0..w * h).map(|i| if i % w < 30 { 0.01 * (i % w) as f32 } else { 1.0 + 0.01 * (i % w) as f32 }).collect();
+    let truth: Vec<f32> =
+        (0..w * h).map(|i| if i % w < 30 { 0.01 * (i % w) as f32 } else { 1.0 + 0.01 * (i % w) as f32 }).collect();
     let mut g = field_of(&truth, w, h);
     // The polarization gradient across a jump is unknown (a normal says nothing about it): 0 there.
     for y in 0..h {
@@ -132,10 +133,12 @@ fn cut_keeps_a_step() {
     for y in 0..h {
         g.wx[y * w + 29] = 0.0;
     }
-    let prior: Vec<f32> = truth.iter().enumerate().map(|(i, v)| v + 0.02 * ((i * 7919 % 13) as f32 / 13.0 - 0.5)).collect();
+    let prior: Vec<f32> =
+        truth.iter().enumerate().map(|(i, v)| v + 0.02 * ((i * 7919 % 13) as f32 / 13.0 - 0.5)).collect();
     let lambda = vec![1e-3f32; w * h];
     let mut x = vec![0.0; w * h];
-    let st = ScreenedPoisson::new(w, h, ScreenedParams::default()).unwrap().solve_into(&g, &prior, &lambda, &mut x).unwrap();
+    let st =
+        ScreenedPoisson::new(w, h, ScreenedParams::default()).unwrap().solve_into(&g, &prior, &lambda, &mut x).unwrap();
     assert_eq!(st.pieces, 2);
     assert!(max_diff(&x, &truth) < 0.01, "screened {}", max_diff(&x, &truth));
 }

@@ -41,7 +41,18 @@ impl FrankotChellappa {
         let s = [&fw, &fh, &iw, &ih].iter().map(|f| f.get_inplace_scratch_len()).max().unwrap_or(0).max(1);
         let n = width * height;
         let z = Complex32::new(0.0, 0.0);
-        Ok(FrankotChellappa { width, height, fw, fh, iw, ih, a: vec![z; n], b: vec![z; n], t: vec![z; n], scratch: vec![z; s] })
+        Ok(FrankotChellappa {
+            width,
+            height,
+            fw,
+            fh,
+            iw,
+            ih,
+            a: vec![z; n],
+            b: vec![z; n],
+            t: vec![z; n],
+            scratch: vec![z; s],
+        })
     }
 
     fn fft2(&mut self, which: bool, forward: bool) {

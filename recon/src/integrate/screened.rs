@@ -112,7 +112,8 @@ impl ScreenedPoisson {
         self.dct.solve_in_place(&mut self.z, lbar)?;
         self.p.copy_from_slice(&self.z);
         let mut rz = dot(&self.r, &self.z);
-        let mut stats = SolveStats { iterations: 0, rel_residual: (dot(&self.r, &self.r).sqrt() / bnorm) as f32, pieces };
+        let mut stats =
+            SolveStats { iterations: 0, rel_residual: (dot(&self.r, &self.r).sqrt() / bnorm) as f32, pieces };
         for it in 0..self.params.max_iters {
             if stats.rel_residual <= self.params.rel_tol {
                 break;
