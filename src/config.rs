@@ -26,6 +26,8 @@ pub struct Config {
     pub depth: DepthConfig,
     #[serde(default)]
     pub detector: DetectorConfig,
+    #[serde(default)]
+    pub recon: ReconConfig,
 }
 
 /// Where frames come from: a dump to replay, or the cameras.
@@ -256,6 +258,66 @@ impl Default for DetectorConfig {
     }
 }
 
+/// The polarization 3D reconstruction (issue 8).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReconConfig {
+    /// Off: no `recon` thread and no `recon` service samples.
+    pub enabled: bool,
+    /// Reconstruct every n-th polarization frame (skipped while busy anyway).
+    pub every_n_frames: u32,
+    /// The window of the angle image reconstructed, `[col0, row0, width,
+    /// height]` pixels; unset: `roi_width`×`roi_height` centred.
+    pub roi: Option<[u32; 4]>,
+    pub roi_width: u32,
+    pub roi_height: u32,
+    /// The depths stereo searches, mm.
+    pub near_mm: f32,
+    pub far_mm: f32,
+}
+
+impl Default for ReconConfig {
+    fn default() -> Self {
+        ReconConfig {
+            enabled: true,
+            every_n_frames: 3,
+            roi: None,
+            roi_width: 600,
+            roi_height: 500,
+            near_mm: 400.0,
+            far_mm: 3000.0,
+        }
+    }
+}
+
+impl ReconConfig {
+    fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !(1..=300).contains(&self.every_n_frames) {
+            return Err(("recon.every_n_frames", format!("{} is out of range; allowed: 1..=300", self.every_n_frames)));
+        }
+        if let Some(r) = self.roi {
+            if r[2] < 16 || r[3] < 16 {
+                return Err(("recon.roi", format!("{r:?}: width and height must be at least 16 pixels")));
+            }
+        }
+        for (key, v) in [("recon.roi_width", self.roi_width), ("recon.roi_height", self.roi_height)] {
+            if !(16..=4096).contains(&v) {
+                return Err((key, format!("{v} is out of range; allowed: 16..=4096")));
+            }
+        }
+        if !(self.near_mm.is_finite() && self.near_mm >= 100.0 && self.near_mm <= 5000.0) {
+            return Err(("recon.near_mm", format!("{} is out of range; allowed: 100 to 5000", self.near_mm)));
+        }
+        if !(self.far_mm.is_finite() && self.far_mm >= self.near_mm + 100.0 && self.far_mm <= 20000.0) {
+            return Err((
+                "recon.far_mm",
+                format!("{} is out of range; allowed: near_mm + 100 ({}) to 20000", self.far_mm, self.near_mm + 100.0),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl DepthConfig {
     /// The analyser's options.
     pub fn options(&self) -> DepthOptions {
@@ -390,6 +452,9 @@ impl Config {
             }
         }
         if let Err((key, reason)) = self.depth.validate() {
+            return Err(bad(key, reason));
+        }
+        if let Err((key, reason)) = self.recon.validate() {
             return Err(bad(key, reason));
         }
         if !(self.publish.health_hz > 0.0 && self.publish.health_hz <= 100.0) {

@@ -12,6 +12,7 @@ pub mod listen;
 pub mod pipeline;
 pub mod polar;
 pub mod publish;
+pub mod recon;
 pub mod recon_eval;
 pub mod replay_report;
 pub mod sources;

@@ -382,6 +382,14 @@ fn sinks(
     ))
 }
 
+/// Where reconstructions go: the `recon` service, or nowhere when publishing is off.
+fn recon_sink(cfg: &Config, publish: bool) -> Result<Box<dyn ReconSink>> {
+    if !publish || !cfg.publish.enabled {
+        return Ok(Box::new(NullSink));
+    }
+    Ok(Box::new(NullSink))
+}
+
 fn synth_cmd(a: SynthArgs) -> Result<()> {
     let scene: Scene = a.scene.parse().with_context(|| format!("--scene {}", a.scene))?;
     let cfg = SynthConfig {
@@ -564,7 +572,8 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     };
     let popts = PipelineOptions { rig: pipeline_rig(&cfg, dump_rig)?, ..pipeline_options(&cfg) };
     let (polar_sink, output_sink) = sinks(&cfg, true)?;
-    let pipeline = Pipeline::start(sources, popts, polar_sink, output_sink)?;
+    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink(&cfg, true)?, None, false);
+    let pipeline = Pipeline::start_with(sources, popts, polar_sink, output_sink, recon)?;
     let summary = daemon::supervise(pipeline, None)?;
     tracing::info!(frames = summary.frames, "stopped");
     if let Some(rec) = recorder {
@@ -732,9 +741,15 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
         ..pipeline_options(&cfg)
     };
     let (polar_sink, output_sink) = sinks(&cfg, !a.no_publish)?;
-    let pipeline = Pipeline::start(vec![source], popts, polar_sink, output_sink)?;
+    // Dense truth for `recon_error_mm`, from a second reader of the dump.
+    let truth: Option<stairsense::recon::TruthLookup> = DumpReader::open(&a.dump).ok().map(|r| {
+        Box::new(move |seq: u64| r.dense_truth(seq).ok().flatten()) as stairsense::recon::TruthLookup
+    });
+    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink(&cfg, !a.no_publish)?, truth, true);
+    let pipeline = Pipeline::start_with(vec![source], popts, polar_sink, output_sink, recon.clone())?;
     let summary = daemon::supervise(pipeline, None)?;
-    let report = ReplayReport::new(a.dump.display().to_string(), scene, &truths, summary);
+    let report =
+        ReplayReport::new(a.dump.display().to_string(), scene, &truths, summary).with_recon(&recon_log(recon));
     if let Some(path) = &a.report {
         let json = serde_json::to_string_pretty(&report)?;
         std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
@@ -747,6 +762,33 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
     Ok(())
 }
 
+/// The reconstruction stage for `rig`, when `[recon]` enables it; a setup
+/// failure leaves the daemon running without it (logged, and in health).
+fn recon_stage(
+    cfg: &Config,
+    rig: Option<&stairsense_drivers::Rig>,
+    sink: Box<dyn ReconSink>,
+    truth: Option<stairsense::recon::TruthLookup>,
+    keep_log: bool,
+) -> Option<Arc<ReconStage>> {
+    let rig = rig?;
+    if !cfg.recon.enabled {
+        return None;
+    }
+    match ReconStage::start(rig, &cfg.recon, sink, truth, keep_log) {
+        Ok(s) => Some(Arc::new(s)),
+        Err(e) => {
+            tracing::warn!(error = %e, "reconstruction off");
+            None
+        }
+    }
+}
+
+/// The reconstructions a stage kept, once the pipeline (its only other holder) has ended.
+fn recon_log(stage: Option<Arc<ReconStage>>) -> Vec<stairsense::recon::ReconSummary> {
+    stage.and_then(|s| Arc::try_unwrap(s).ok()).map(ReconStage::finish).unwrap_or_default()
+}
+
 /// Discards results (publishing comes with the iceoryx2 services).
 struct NullSink;
 
@@ -757,6 +799,12 @@ impl PolarSink for NullSink {
         _: &StageTimes,
         _: &stairsense::polar::Products,
     ) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
+
+impl ReconSink for NullSink {
+    fn publish(&mut self, _: &stairsense::recon::ReconFrame<'_>) -> Result<(), SinkError> {
         Ok(())
     }
 }

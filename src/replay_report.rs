@@ -10,6 +10,7 @@ use stairsense_drivers::StreamId;
 use stairsense_msgs::StairsMsg;
 
 use crate::pipeline::{FrameRecord, PipelineSummary, Stage};
+use crate::recon::{ReconError, ReconSummary};
 
 /// One step as the `stairs` message has it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -96,6 +97,46 @@ pub struct FrameReport {
     pub stairs: StairsReport,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<FrameTruth>,
+    /// The reconstruction built from this frame (every n-th frame, when the
+    /// stage runs), with `recon_error_mm` against the dump's dense truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recon: Option<ReconSummary>,
+}
+
+/// The reconstructions over the replay.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ReconReport {
+    pub frames: usize,
+    pub ok: usize,
+    pub degraded: usize,
+    /// Frames with dense truth, and the error over all their pixels.
+    pub with_truth: usize,
+    pub recon_error_mm: Option<ReconError>,
+    pub stereo_us_mean: f64,
+    pub recon_us_mean: f64,
+}
+
+impl ReconReport {
+    fn of(all: &[ReconSummary]) -> ReconReport {
+        let k = all.len().max(1) as f64;
+        let errs: Vec<ReconError> = all.iter().filter_map(|r| r.recon_error_mm).collect();
+        let px: usize = errs.iter().map(|e| e.pixels).sum();
+        let recon_error_mm = (px > 0).then(|| ReconError {
+            pixels: px,
+            mean: errs.iter().map(|e| e.mean * e.pixels as f64).sum::<f64>() / px as f64,
+            rmse: (errs.iter().map(|e| e.rmse * e.rmse * e.pixels as f64).sum::<f64>() / px as f64).sqrt(),
+            max: errs.iter().map(|e| e.max).fold(0.0, f64::max),
+        });
+        ReconReport {
+            frames: all.len(),
+            ok: all.iter().filter(|r| r.status == "ok").count(),
+            degraded: all.iter().filter(|r| r.status != "ok").count(),
+            with_truth: errs.len(),
+            recon_error_mm,
+            stereo_us_mean: all.iter().map(|r| f64::from(r.stereo_us)).sum::<f64>() / k,
+            recon_us_mean: all.iter().map(|r| f64::from(r.recon_us)).sum::<f64>() / k,
+        }
+    }
 }
 
 /// The replay report (`--report FILE.json`).
@@ -105,6 +146,8 @@ pub struct ReplayReport {
     pub scene: Option<SceneTruth>,
     pub frames: Vec<FrameReport>,
     pub summary: PipelineSummary,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recon: Option<ReconReport>,
 }
 
 impl ReplayReport {
@@ -117,10 +160,20 @@ impl ReplayReport {
                 latency_us: record.times.duration_ns(Stage::EndToEnd) as f64 / 1e3,
                 stairs: StairsReport::new(&record.stairs, record.stairs_tof_seq),
                 truth: truths.iter().find(|t| t.frame == record.seq).cloned(),
+                recon: None,
                 record,
             })
             .collect();
-        ReplayReport { dump, scene, frames, summary }
+        ReplayReport { dump, scene, frames, summary, recon: None }
+    }
+
+    /// Joins the reconstructions (by polarization frame) and summarises them.
+    pub fn with_recon(mut self, all: &[ReconSummary]) -> Self {
+        for f in self.frames.iter_mut().filter(|f| f.record.stream == StreamId::PolLeft) {
+            f.recon = all.iter().find(|r| r.polar_seq == f.record.seq).copied();
+        }
+        self.recon = Some(ReconReport::of(all));
+        self
     }
 }
 
@@ -222,6 +275,27 @@ impl fmt::Display for ReplayReport {
                 };
                 let tread = if s.tread_measured { format!("{:.0} mm", s.tread_mm) } else { "—".into() };
                 writeln!(f, "    step {}: riser {:.0} mm, tread {tread}, {edge}", i + 1, s.riser_mm)?;
+            }
+        }
+        if let Some(r) = &self.recon {
+            writeln!(
+                f,
+                "  reconstruction: {} frames ({} ok, {} degraded), stereo {:.1} ms, surface {:.1} ms",
+                r.frames,
+                r.ok,
+                r.degraded,
+                r.stereo_us_mean / 1e3,
+                r.recon_us_mean / 1e3
+            )?;
+            if let Some(e) = &r.recon_error_mm {
+                writeln!(
+                    f,
+                    "    against dense truth ({} frames, {} px): mean {:.2} mm, rmse {:.2} mm, max {:.1} mm",
+                    r.with_truth, e.pixels, e.mean, e.rmse, e.max
+                )?;
+            }
+            if let Some(reason) = self.frames.iter().rev().find_map(|f| f.recon.and_then(|r| r.reason)) {
+                writeln!(f, "    last degraded reason: {reason}")?;
             }
         }
         if let Some(e) = &h.last_error {

@@ -28,6 +28,7 @@ use crate::depth::{DepthAnalyzer, DepthOptions, DepthResult, Verdict};
 use crate::detect::fusion::PlaneInput;
 use crate::detect::stage::{DetectorState, LatestDetection};
 
+use crate::recon::ReconStage;
 use crate::polar::{Method, PolarConfig, PolarPipeline, Products, RawView, MASK_DARK, MASK_SATURATED};
 use pairing::{Pair, Pairer, PairingStats};
 pub use stairsense_msgs::monotonic_ns;
@@ -274,6 +275,17 @@ impl Pipeline {
         polar_sink: PolarSinkFactory,
         output_sink: OutputSinkFactory,
     ) -> Result<Pipeline, PipelineError> {
+        Pipeline::start_with(sources, opts, polar_sink, output_sink, None)
+    }
+
+    /// As `start`, with the reconstruction stage fed from the polar stage.
+    pub fn start_with(
+        sources: Vec<Box<dyn FrameSource>>,
+        opts: PipelineOptions,
+        polar_sink: PolarSinkFactory,
+        output_sink: OutputSinkFactory,
+        recon: Option<Arc<ReconStage>>,
+    ) -> Result<Pipeline, PipelineError> {
         let shared = Arc::new(Shared {
             stop: AtomicBool::new(false),
             sources: sources
@@ -335,7 +347,9 @@ impl Pipeline {
         }
         {
             let (sh, threads, det) = (shared.clone(), opts.polar_threads, detector.clone());
-            stages.push(spawn("polar", move || polar_stage(&polar_rx, &depth_tx, &sh, threads, polar_sink, &det))?);
+            stages.push(spawn("polar", move || {
+                polar_stage(&polar_rx, &depth_tx, &sh, threads, polar_sink, &det, recon.as_deref())
+            })?);
         }
         {
             let (sh, rig, depth, det) = (shared.clone(), opts.rig.clone(), opts.depth, detector.clone());
@@ -452,10 +466,17 @@ fn pair_stage(
     wait_ns: u64,
 ) {
     let mut pairer = Pairer::new(tolerance_ns);
+    // The right camera's latest frame, attached to the next left frame
+    // within the tolerance (the stereo pair is triggered together).
+    let mut right: Option<Frame> = None;
     // Acquisition times of pending frames, by stream and seq (bounded by the pairer).
     let mut acquired: [(u64, u64); pairing::PENDING * 2] = [(u64::MAX, 0); pairing::PENDING * 2];
     let mut slot = 0usize;
-    let forward = |pair: Pair, acquired: &[(u64, u64)]| {
+    let forward = |mut pair: Pair, acquired: &[(u64, u64)], right: &mut Option<Frame>| {
+        let near = |r: &Frame| r.meta.host_rx_ns.abs_diff(pair.pol.meta.host_rx_ns) <= tolerance_ns;
+        if right.as_ref().is_some_and(near) {
+            pair.right = right.take();
+        }
         let start = monotonic_ns();
         let acq = acquired.iter().find(|(seq, _)| *seq == pair.pol.meta.seq).map_or(start, |(_, t)| *t);
         let times =
@@ -474,7 +495,7 @@ fn pair_stage(
             Err(RecvTimeoutError::Timeout) => {
                 pairer.expire(|f| waited(&acquired, f, now, wait_ns), &mut emit);
                 for p in out.drain(..) {
-                    forward(p, &acquired);
+                    forward(p, &acquired, &mut right);
                 }
                 // On stop, acquisition ends first and closes the edge: the queues drain.
                 continue;
@@ -488,18 +509,19 @@ fn pair_stage(
                 pairer.push_pol(frame, &mut emit);
             }
             StreamId::TofDepth => pairer.push_tof(frame, &mut emit),
-            // The right camera feeds stereo (a later stage); IR is not used yet.
-            StreamId::PolRight | StreamId::TofIr => {}
+            // The right camera feeds stereo (the recon stage); IR is not used yet.
+            StreamId::PolRight => right = Some(frame),
+            StreamId::TofIr => {}
         }
         pairer.expire(|f| waited(&acquired, f, now, wait_ns), &mut emit);
         for p in out.drain(..) {
-            forward(p, &acquired);
+            forward(p, &acquired, &mut right);
         }
         sh.set_pairing(&pairer.stats);
     }
     pairer.flush(&mut |p| out.push(p));
     for p in out.drain(..) {
-        forward(p, &acquired);
+        forward(p, &acquired, &mut right);
     }
     sh.set_pairing(&pairer.stats);
 }
@@ -517,6 +539,7 @@ fn polar_stage(
     threads: usize,
     sink: PolarSinkFactory,
     detector: &DetectorState,
+    recon: Option<&ReconStage>,
 ) {
     let mut sink = match sink() {
         Ok(s) => s,
@@ -527,6 +550,8 @@ fn polar_stage(
         }
     };
     let mut pipe: Option<PolarPipeline> = None;
+    // The right camera's frames are decoded only for the recon stage.
+    let mut pipe_right: Option<PolarPipeline> = None;
     let mut warned_sink = false;
     let mut layout_checked = false;
     let mut tof_scratch: Vec<u16> = Vec::new();
@@ -611,6 +636,13 @@ fn polar_stage(
                     }
                     sh.error(e.to_string());
                 }
+                if let (Some(r), StreamId::PolLeft) = (recon, meta.stream) {
+                    if r.wants(meta.seq) {
+                        let right = pair.right.as_ref().and_then(|f| decode_right(f, &mut pipe_right, threads, sh));
+                        let tof = pair.tof.as_ref().map(|t| (t.meta.seq, t.data()));
+                        r.offer(meta.seq, meta.host_rx_ns, products, right, tof);
+                    }
+                }
             }
             Ok(None) => {}
             Err(e) => {
@@ -620,10 +652,44 @@ fn polar_stage(
                 sh.error(format!("{} frame {}: {e}", meta.stream, meta.seq));
             }
         }
-        // The polarization frame's buffer goes back to its pool here.
+        // The polarization frames' buffers go back to their pools here.
         drop(pair.pol);
+        drop(pair.right);
         if tx.send((record, pair.tof)).is_err() {
             break;
+        }
+    }
+}
+
+/// The right camera's products (superpixel), for stereo; errors are counted.
+fn decode_right<'a>(
+    f: &Frame,
+    pipe: &'a mut Option<PolarPipeline>,
+    threads: usize,
+    sh: &Shared,
+) -> Option<&'a Products> {
+    let raw = match RawView::from_frame(&f.meta, f.data()) {
+        Ok(r) => r,
+        Err(e) => {
+            sh.bad_frames.fetch_add(1, Ordering::Relaxed);
+            sh.error(format!("{} frame {}: {e}", f.meta.stream, f.meta.seq));
+            return None;
+        }
+    };
+    let fits = pipe.as_ref().is_some_and(|p| p.config().width == raw.width() && p.config().height == raw.height());
+    if !fits {
+        let mut cfg = PolarConfig::all(raw.width(), raw.height(), threads);
+        cfg.bilinear = false;
+        cfg.newton = false;
+        cfg.keep_angles = false;
+        *pipe = PolarPipeline::new(cfg).ok();
+    }
+    match pipe.as_mut()?.process(&raw, Method::Superpixel) {
+        Ok(p) => Some(p),
+        Err(e) => {
+            sh.bad_frames.fetch_add(1, Ordering::Relaxed);
+            sh.error(format!("{} frame {}: {e}", f.meta.stream, f.meta.seq));
+            None
         }
     }
 }

@@ -18,6 +18,9 @@ pub const PENDING: usize = 8;
 pub struct Pair {
     pub pol: Frame,
     pub tof: Option<Frame>,
+    /// The right polarization camera's frame nearest in time, within the
+    /// tolerance (stereo); attached by the pairing stage.
+    pub right: Option<Frame>,
 }
 
 /// Pairing counters.
@@ -51,7 +54,7 @@ impl Pairer {
         if self.pol.len() == PENDING {
             if let Some(p) = self.pol.pop_front() {
                 self.stats.unpaired_pol += 1;
-                out(Pair { pol: p, tof: None });
+                out(Pair { pol: p, tof: None, right: None });
             }
         }
         self.pol.push_back(f);
@@ -76,7 +79,7 @@ impl Pairer {
             }
             if let Some(p) = self.pol.pop_front() {
                 self.stats.unpaired_pol += 1;
-                out(Pair { pol: p, tof: None });
+                out(Pair { pol: p, tof: None, right: None });
             }
         }
     }
@@ -85,7 +88,7 @@ impl Pairer {
     pub fn flush(&mut self, out: &mut impl FnMut(Pair)) {
         while let Some(p) = self.pol.pop_front() {
             self.stats.unpaired_pol += 1;
-            out(Pair { pol: p, tof: None });
+            out(Pair { pol: p, tof: None, right: None });
         }
         self.stats.unpaired_tof += self.tof.len() as u64;
         self.tof.clear();
@@ -104,7 +107,7 @@ impl Pairer {
                 // No TOF frame will come close to this polarization frame any more.
                 if let Some(p) = self.pol.pop_front() {
                     self.stats.unpaired_pol += 1;
-                    out(Pair { pol: p, tof: None });
+                    out(Pair { pol: p, tof: None, right: None });
                 }
             } else {
                 // Within tolerance; but a later polarization frame may be nearer.
@@ -112,7 +115,7 @@ impl Pairer {
                     if next.meta.host_rx_ns.abs_diff(tt) < pt.abs_diff(tt) {
                         if let Some(p) = self.pol.pop_front() {
                             self.stats.unpaired_pol += 1;
-                            out(Pair { pol: p, tof: None });
+                            out(Pair { pol: p, tof: None, right: None });
                         }
                         continue;
                     }
@@ -125,7 +128,7 @@ impl Pairer {
                 }
                 if let (Some(p), Some(t)) = (self.pol.pop_front(), self.tof.pop_front()) {
                     self.stats.paired += 1;
-                    out(Pair { pol: p, tof: Some(t) });
+                    out(Pair { pol: p, tof: Some(t), right: None });
                 }
             }
         }

@@ -1,0 +1,532 @@
+//! The reconstruction stage (issue 8) on its own `recon` thread: the left
+//! camera's DoP/AoP, both cameras' intensity and the paired TOF depth of
+//! every n-th polarization frame go through the stereo matcher and
+//! `stairsense_recon::surface::Reconstructor` into a metric depth map of the
+//! configured ROI, published as the `recon` slice service.
+//!
+//! It never holds the pipeline up: frames are copied into one of two
+//! preallocated slots circulating between the polar stage and the worker; a
+//! frame offered off the rate or while the worker is busy is skipped and
+//! counted. The worker owns every buffer it needs (allocated at start).
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
+use serde::Serialize;
+use stairsense_drivers::dump::DenseTruth;
+use stairsense_drivers::{CameraModel, Rig, Transform};
+use stairsense_recon::stereo::{self, Rectification, StereoDepth, StereoMatcher, StereoParams};
+use stairsense_recon::surface::{
+    Degraded, PolInput, ReconInput, ReconOutput, ReconParams, Reconstructor, Status, StereoInput,
+};
+use stairsense_recon::{Pinhole, RigidTransform, Roi};
+
+use crate::config::ReconConfig;
+use crate::depth::{Cloud, CloudBuilder, CloudOptions};
+use crate::pipeline::SinkError;
+use crate::polar::planes::Products;
+
+/// Why the stage could not start (the daemon then runs without it, and says so).
+#[derive(Debug, thiserror::Error)]
+pub enum ReconSetupError {
+    #[error("recon.roi {roi:?} does not fit the {width}x{height} angle image")]
+    Roi { roi: [u32; 4], width: u32, height: u32 },
+    #[error("stereo: {0}")]
+    Stereo(#[from] stereo::StereoError),
+    #[error("reconstruction: {0}")]
+    Recon(#[from] stairsense_recon::ReconError),
+    #[error("cannot start the recon thread: {0}")]
+    Thread(String),
+}
+
+/// What one reconstruction gave (the `recon` sample's header, and the
+/// replay report's per-frame entry).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ReconSummary {
+    /// The polarization frame it was built from, and the TOF frame paired with it.
+    pub polar_seq: u64,
+    pub tof_seq: Option<u64>,
+    pub capture_ns: u64,
+    pub status: &'static str,
+    /// The degraded reason, when degraded.
+    pub reason: Option<&'static str>,
+    pub roi: [u32; 4],
+    /// ROI pixels with a depth, and the stereo matcher's coverage of the ROI.
+    pub valid_fraction: f32,
+    pub stereo_coverage: f32,
+    pub stereo_us: u32,
+    pub recon_us: u32,
+    /// Against the dump's dense truth, when it has some for this frame.
+    pub recon_error_mm: Option<ReconError>,
+}
+
+/// |z − z_true| over the ROI pixels that have both, mm.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ReconError {
+    pub pixels: usize,
+    pub mean: f64,
+    pub rmse: f64,
+    pub max: f64,
+}
+
+/// The published result: header fields and the depth map (row-major over the ROI).
+pub struct ReconFrame<'a> {
+    pub summary: &'a ReconSummary,
+    /// The angle image's camera model (the depth map's pixels are its pixels).
+    pub camera: &'a CameraModel,
+    pub depth_mm: &'a [f32],
+    pub start_ns: u64,
+    pub end_ns: u64,
+}
+
+/// Receives each reconstruction (the `recon` service).
+pub trait ReconSink: Send {
+    fn publish(&mut self, frame: &ReconFrame<'_>) -> Result<(), SinkError>;
+}
+
+/// Dense truth by polarization frame seq (replay with a report).
+pub type TruthLookup = Box<dyn FnMut(u64) -> Option<DenseTruth> + Send>;
+
+struct Slot {
+    polar_seq: u64,
+    capture_ns: u64,
+    tof_seq: Option<u64>,
+    dop: Vec<f32>,
+    aop: Vec<f32>,
+    mask: Vec<u8>,
+    left: Vec<f32>,
+    right: Vec<f32>,
+    has_right: bool,
+    tof: Vec<u16>,
+    has_tof: bool,
+}
+
+#[derive(Default)]
+struct Counters {
+    offered: AtomicU64,
+    skipped_rate: AtomicU64,
+    skipped_busy: AtomicU64,
+    done: AtomicU64,
+    failed: AtomicU64,
+}
+
+struct Shared {
+    counters: Counters,
+    latest: Mutex<Option<ReconSummary>>,
+    log: Mutex<Vec<ReconSummary>>,
+    keep_log: bool,
+    last_error: Mutex<Option<String>>,
+}
+
+/// Counters for health and the summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct ReconCounts {
+    pub offered: u64,
+    pub skipped_rate: u64,
+    pub skipped_busy: u64,
+    pub done: u64,
+    pub failed: u64,
+}
+
+/// The running stage. Dropping it (or `finish`) stops the thread.
+pub struct ReconStage {
+    tx: Option<Sender<Slot>>,
+    free: Receiver<Slot>,
+    free_tx: Sender<Slot>,
+    shared: Arc<Shared>,
+    every_n: u64,
+    worker: Option<JoinHandle<()>>,
+}
+
+const SLOTS: usize = 2;
+
+/// The angle image's default ROI: `width`×`height` centred (clamped to the image).
+fn default_roi(cam: &CameraModel, width: u32, height: u32) -> [u32; 4] {
+    let (w, h) = (width.min(cam.width), height.min(cam.height));
+    [(cam.width - w) / 2, (cam.height - h) / 2, w, h]
+}
+
+fn pinhole(c: &CameraModel) -> Pinhole {
+    Pinhole { width: c.width as usize, height: c.height as usize, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy }
+}
+
+fn stereo_pinhole(c: &CameraModel) -> stereo::Pinhole {
+    stereo::Pinhole {
+        width: c.width,
+        height: c.height,
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        distortion: c.distortion,
+    }
+}
+
+fn isometry(t: &Transform) -> nalgebra::Isometry3<f64> {
+    let r = nalgebra::Matrix3::from_fn(|i, j| t.rotation[i][j]);
+    let rot = nalgebra::UnitQuaternion::from_matrix(&r);
+    let tr = nalgebra::Translation3::new(t.translation_mm[0], t.translation_mm[1], t.translation_mm[2]);
+    nalgebra::Isometry3::from_parts(tr, rot)
+}
+
+/// Everything the worker owns.
+struct Worker {
+    cam: CameraModel,
+    roi: [u32; 4],
+    recon: Reconstructor,
+    out: ReconOutput,
+    stereo: Option<(StereoMatcher, StereoDepth, stereo::DisparityRange)>,
+    cloud_builder: CloudBuilder,
+    cloud: Cloud,
+    cloud_opts: CloudOptions,
+    sink: Box<dyn ReconSink>,
+    truth: Option<TruthLookup>,
+    warned: bool,
+}
+
+impl ReconStage {
+    /// Builds the matcher (when the rig has a right camera) and the
+    /// reconstructor for the configured ROI, and starts the `recon` thread.
+    pub fn start(
+        rig: &Rig,
+        cfg: &ReconConfig,
+        sink: Box<dyn ReconSink>,
+        truth: Option<TruthLookup>,
+        keep_log: bool,
+    ) -> Result<ReconStage, ReconSetupError> {
+        let cam = rig.pol_left;
+        let roi = cfg.roi.unwrap_or_else(|| default_roi(&cam, cfg.roi_width, cfg.roi_height));
+        let fits = roi[2] > 0
+            && roi[3] > 0
+            && roi[0].checked_add(roi[2]).is_some_and(|e| e <= cam.width)
+            && roi[1].checked_add(roi[3]).is_some_and(|e| e <= cam.height);
+        if !fits {
+            return Err(ReconSetupError::Roi { roi, width: cam.width, height: cam.height });
+        }
+        let rroi = Roi { col0: roi[0] as usize, row0: roi[1] as usize, width: roi[2] as usize, height: roi[3] as usize };
+        let params = ReconParams {
+            stereo_baseline_mm: rig
+                .right_from_left
+                .map_or(50.0, |t| nalgebra::Vector3::from(t.translation_mm).norm() as f32),
+            ..ReconParams::default()
+        };
+        // TOF points arrive in the polarization frame (the depth stage's cloud builder).
+        let recon = Reconstructor::new(pinhole(&cam), rroi, RigidTransform::IDENTITY, params)?;
+        let out = ReconOutput::new(&rroi);
+        let stereo = match (rig.pol_right, rig.right_from_left) {
+            (Some(right), Some(rfl)) => {
+                let rect = Rectification::new(&stereo_pinhole(&cam), &stereo_pinhole(&right), &isometry(&rfl), 2)?;
+                let range = rect.disparity_range(f64::from(cfg.near_mm), f64::from(cfg.far_mm))?;
+                let m = StereoMatcher::new(rect, StereoParams::default(), roi[2], roi[3], range.count() as u32)?;
+                Some((m, StereoDepth::new(roi[2], roi[3]), range))
+            }
+            _ => None,
+        };
+        let (tw, th) = (rig.tof.width as usize, rig.tof.height as usize);
+        let mut worker = Worker {
+            cam,
+            roi,
+            recon,
+            out,
+            stereo,
+            cloud_builder: CloudBuilder::new(&rig.tof, &rig.pol_from_tof),
+            cloud: Cloud::new(tw, th),
+            cloud_opts: CloudOptions::default(),
+            sink,
+            truth,
+            warned: false,
+        };
+        let (tx, rx) = bounded::<Slot>(1);
+        let (free_tx, free) = bounded::<Slot>(SLOTS);
+        let n = cam.width as usize * cam.height as usize;
+        for _ in 0..SLOTS {
+            let slot = Slot {
+                polar_seq: 0,
+                capture_ns: 0,
+                tof_seq: None,
+                dop: vec![0.0; n],
+                aop: vec![0.0; n],
+                mask: vec![0; n],
+                left: vec![0.0; n],
+                right: vec![0.0; n],
+                has_right: false,
+                tof: vec![0; tw * th],
+                has_tof: false,
+            };
+            let _ = free_tx.try_send(slot);
+        }
+        let shared = Arc::new(Shared {
+            counters: Counters::default(),
+            latest: Mutex::new(None),
+            log: Mutex::new(Vec::new()),
+            keep_log,
+            last_error: Mutex::new(None),
+        });
+        let sh = Arc::clone(&shared);
+        let back = free_tx.clone();
+        let handle = std::thread::Builder::new()
+            .name("recon".into())
+            .spawn(move || {
+                for slot in rx {
+                    worker.run(&slot, &sh);
+                    if back.try_send(slot).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| ReconSetupError::Thread(e.to_string()))?;
+        Ok(ReconStage {
+            tx: Some(tx),
+            free,
+            free_tx,
+            shared,
+            every_n: u64::from(cfg.every_n_frames.max(1)),
+            worker: Some(handle),
+        })
+    }
+
+    /// Whether a frame of this seq would be taken now (on the rate, a slot
+    /// free): the polar stage decodes the right camera's frame only then.
+    pub fn wants(&self, polar_seq: u64) -> bool {
+        polar_seq.is_multiple_of(self.every_n) && !self.free.is_empty()
+    }
+
+    /// Offers one left frame's products, the right camera's (when paired)
+    /// and the TOF depth (raw u16 mm). Never blocks.
+    pub fn offer(
+        &self,
+        polar_seq: u64,
+        capture_ns: u64,
+        left: &Products,
+        right: Option<&Products>,
+        tof: Option<(u64, &[u8])>,
+    ) -> bool {
+        let c = &self.shared.counters;
+        c.offered.fetch_add(1, Ordering::Relaxed);
+        if !polar_seq.is_multiple_of(self.every_n) {
+            c.skipped_rate.fetch_add(1, Ordering::Relaxed);
+            return false;
+        }
+        let Ok(mut slot) = self.free.try_recv() else {
+            c.skipped_busy.fetch_add(1, Ordering::Relaxed);
+            return false;
+        };
+        let n = slot.dop.len();
+        let sized = |p: &Products| p.dop.len() == n && p.aop.len() == n && p.intensity.len() == n && p.mask.len() == n;
+        if !sized(left) {
+            c.failed.fetch_add(1, Ordering::Relaxed);
+            let _ = self.free_tx.try_send(slot);
+            return false;
+        }
+        slot.dop.copy_from_slice(&left.dop);
+        slot.aop.copy_from_slice(&left.aop);
+        slot.mask.copy_from_slice(&left.mask);
+        slot.left.copy_from_slice(&left.intensity);
+        slot.has_right = false;
+        if let Some(r) = right.filter(|r| sized(r)) {
+            slot.right.copy_from_slice(&r.intensity);
+            slot.has_right = true;
+        }
+        slot.has_tof = false;
+        slot.tof_seq = None;
+        if let Some((seq, bytes)) = tof.filter(|(_, b)| b.len() == 2 * slot.tof.len()) {
+            for (d, b) in slot.tof.iter_mut().zip(bytes.chunks_exact(2)) {
+                *d = u16::from_le_bytes([b[0], b[1]]);
+            }
+            slot.has_tof = true;
+            slot.tof_seq = Some(seq);
+        }
+        (slot.polar_seq, slot.capture_ns) = (polar_seq, capture_ns);
+        let Some(tx) = self.tx.as_ref() else { return false };
+        match tx.try_send(slot) {
+            Ok(()) => true,
+            Err(TrySendError::Full(slot) | TrySendError::Disconnected(slot)) => {
+                c.skipped_busy.fetch_add(1, Ordering::Relaxed);
+                let _ = self.free_tx.try_send(slot);
+                false
+            }
+        }
+    }
+
+    /// The latest reconstruction, if any.
+    pub fn latest(&self) -> Option<ReconSummary> {
+        self.shared.latest.lock().ok().and_then(|g| *g)
+    }
+
+    pub fn counts(&self) -> ReconCounts {
+        let c = &self.shared.counters;
+        let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        ReconCounts {
+            offered: l(&c.offered),
+            skipped_rate: l(&c.skipped_rate),
+            skipped_busy: l(&c.skipped_busy),
+            done: l(&c.done),
+            failed: l(&c.failed),
+        }
+    }
+
+    pub fn last_error(&self) -> Option<String> {
+        self.shared.last_error.lock().ok().and_then(|g| g.clone())
+    }
+
+    /// Stops the thread after the frame in hand and returns every summary
+    /// (when the log is kept).
+    pub fn finish(mut self) -> Vec<ReconSummary> {
+        self.stop();
+        self.shared.log.lock().map(|mut g| std::mem::take(&mut *g)).unwrap_or_default()
+    }
+
+    fn stop(&mut self) {
+        self.tx = None;
+        if let Some(w) = self.worker.take() {
+            let _ = w.join();
+        }
+    }
+}
+
+impl Drop for ReconStage {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn status_names(s: Status) -> (&'static str, Option<&'static str>) {
+    match s {
+        Status::Ok => ("ok", None),
+        Status::Degraded(Degraded::NoReference) => ("none", Some(Degraded::NoReference.reason())),
+        Status::Degraded(d) => ("degraded", Some(d.reason())),
+    }
+}
+
+impl Worker {
+    fn run(&mut self, slot: &Slot, sh: &Shared) {
+        let start_ns = stairsense_msgs::monotonic_ns();
+        let t0 = std::time::Instant::now();
+        let [c0, r0, w, h] = self.roi;
+        // Stereo, when both cameras gave a frame.
+        let mut stereo_cov = 0.0f32;
+        let mut stereo_ok = false;
+        if let (Some((m, depth, range)), true) = (self.stereo.as_mut(), slot.has_right) {
+            let roi = stereo::Roi { x: c0, y: r0, width: w, height: h };
+            match m.compute_into(&slot.left, &slot.right, roi, *range, depth) {
+                Ok(_) => {
+                    stereo_cov = depth.coverage() as f32;
+                    stereo_ok = true;
+                }
+                Err(e) => self.error(sh, format!("stereo, frame {}: {e}", slot.polar_seq)),
+            }
+        }
+        let stereo_us = t0.elapsed().as_micros().min(u32::MAX as u128) as u32;
+        let t1 = std::time::Instant::now();
+        let tof_points = if slot.has_tof {
+            match self.cloud_builder.build(&slot.tof, &self.cloud_opts, None, &mut self.cloud) {
+                Ok(_) => Some(&self.cloud.points[..]),
+                Err(e) => {
+                    self.error(sh, format!("TOF frame {:?}: {e}", slot.tof_seq));
+                    None
+                }
+            }
+        } else {
+            None
+        };
+        let stereo_in = match (&self.stereo, stereo_ok) {
+            (Some((_, d, _)), true) => Some(StereoInput { depth_mm: d.depth_mm(), valid: d.valid(), normals: None }),
+            _ => None,
+        };
+        let input = ReconInput {
+            pol: PolInput { dop: &slot.dop, aop: &slot.aop, mask: &slot.mask },
+            tof_points_mm: tof_points,
+            stereo: stereo_in,
+            right_camera: self.stereo.is_some(),
+        };
+        let status = match self.recon.reconstruct_into(&input, &mut self.out) {
+            Ok(s) => s,
+            Err(e) => {
+                sh.counters.failed.fetch_add(1, Ordering::Relaxed);
+                self.error(sh, format!("reconstruction, frame {}: {e}", slot.polar_seq));
+                return;
+            }
+        };
+        let recon_us = t1.elapsed().as_micros().min(u32::MAX as u128) as u32;
+        let valid = self.out.valid.iter().filter(|v| **v != 0).count();
+        let (status, reason) = status_names(status);
+        let recon_error_mm = self.truth.as_mut().and_then(|t| t(slot.polar_seq)).and_then(|t| self.error_vs(&t));
+        let summary = ReconSummary {
+            polar_seq: slot.polar_seq,
+            tof_seq: slot.tof_seq,
+            capture_ns: slot.capture_ns,
+            status,
+            reason,
+            roi: self.roi,
+            valid_fraction: valid as f32 / self.out.valid.len().max(1) as f32,
+            stereo_coverage: stereo_cov,
+            stereo_us,
+            recon_us,
+            recon_error_mm,
+        };
+        let frame = ReconFrame {
+            summary: &summary,
+            camera: &self.cam,
+            depth_mm: &self.out.depth_mm,
+            start_ns,
+            end_ns: stairsense_msgs::monotonic_ns(),
+        };
+        if let Err(e) = self.sink.publish(&frame) {
+            self.error(sh, e.to_string());
+        }
+        sh.counters.done.fetch_add(1, Ordering::Relaxed);
+        if let Ok(mut g) = sh.latest.lock() {
+            *g = Some(summary);
+        }
+        if sh.keep_log {
+            if let Ok(mut g) = sh.log.lock() {
+                g.push(summary);
+            }
+        }
+    }
+
+    /// The depth map against dense truth at full mosaic resolution: each
+    /// angle-image pixel's truth is the mean of its 2×2 cell's hits.
+    fn error_vs(&self, t: &DenseTruth) -> Option<ReconError> {
+        let [c0, r0, w, h] = self.roi.map(|v| v as usize);
+        let tw = t.width as usize;
+        if tw < 2 * (c0 + w) || (t.height as usize) < 2 * (r0 + h) {
+            return None;
+        }
+        let (mut n, mut sum, mut sq, mut max) = (0usize, 0.0f64, 0.0f64, 0.0f64);
+        for r in 0..h {
+            for c in 0..w {
+                let z = self.out.depth_mm[r * w + c];
+                if self.out.valid[r * w + c] == 0 || !z.is_finite() {
+                    continue;
+                }
+                let (mr, mc) = (2 * (r0 + r), 2 * (c0 + c));
+                let cell = [t.depth_mm[mr * tw + mc], t.depth_mm[mr * tw + mc + 1], t.depth_mm[(mr + 1) * tw + mc], t.depth_mm[(mr + 1) * tw + mc + 1]];
+                // Only cells wholly on one surface (no silhouette edge inside).
+                if cell.iter().any(|v| *v <= 0.0) {
+                    continue;
+                }
+                let zt = cell.iter().map(|v| f64::from(*v)).sum::<f64>() / 4.0;
+                let e = (f64::from(z) - zt).abs();
+                n += 1;
+                sum += e;
+                sq += e * e;
+                max = max.max(e);
+            }
+        }
+        (n > 0).then(|| ReconError { pixels: n, mean: sum / n as f64, rmse: (sq / n as f64).sqrt(), max })
+    }
+
+    /// Kept for health; logged once (the same failure tends to repeat every frame).
+    fn error(&mut self, sh: &Shared, msg: String) {
+        if !self.warned {
+            tracing::warn!("recon: {msg} (warning once)");
+            self.warned = true;
+        }
+        if let Ok(mut g) = sh.last_error.lock() {
+            *g = Some(msg);
+        }
+    }
+}
