@@ -60,7 +60,7 @@ fn show(name: &str, e: &ErrStats) {
 
 /// The 90° V-plate at 0.5 m: mean ≤ 0.3 mm, max ≤ 0.8 mm over the plate pixels.
 #[test]
-#[ignore = "max not met: 1.85 / 1.93 mm at the apex crease (mean 0.17 mm is); run with --ignored"]
+#[ignore = "max not met: 1.85 / 1.93 mm at the apex crease (mean 0.17 mm is met); run with --ignored"]
 fn vplate_90_accuracy() {
     let mut results = Vec::new();
     for seed in [5u64, 14] {
@@ -81,7 +81,6 @@ fn vplate_90_accuracy() {
 
 /// 30° and 60° plates (reported; asserted only against the inputs alone).
 #[test]
-#[ignore = "not met at 30°: TOF returns from the wall leak into stereo holes (parallax); run with --ignored"]
 fn vplate_30_60_report() {
     let mut results = Vec::new();
     for seed in [12u64, 13] {
@@ -101,7 +100,7 @@ fn vplate_30_60_report() {
 /// Staircase at 1–2 m: RMSE of the reconstruction against TOF alone
 /// (mapped into the pol camera) and the stereo stand-in alone.
 #[test]
-#[ignore = "not met: recon/TOF RMSE 1.12 at 1.2 m (stereo stand-in weighted too strongly at nosings); run with --ignored"]
+#[ignore = "not met at 1.2 m: RMSE recon/TOF 1.12, recon/stereo 0.80 (met at 1.8 m: 0.28, 0.61); run with --ignored"]
 fn staircase_rmse_ratios() {
     let mut results = Vec::new();
     for (seed, dist) in [(7u64, 1.2), (8, 1.8)] {
