@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -9,6 +10,7 @@ use stairsense::config::{Config, ConfigError};
 use stairsense::pipeline::{
     FrameRecord, HealthSnapshot, OutputSink, Pipeline, PipelineOptions, PolarSink, SinkError, StageTimes,
 };
+use stairsense::recon::{ReconSink, ReconStage};
 use stairsense::replay_report::ReplayReport;
 use stairsense::sources::SourcesError;
 use stairsense::{daemon, inspect, polar};
