@@ -574,7 +574,7 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     };
     let popts = PipelineOptions { rig: pipeline_rig(&cfg, dump_rig)?, ..pipeline_options(&cfg) };
     let (polar_sink, output_sink) = sinks(&cfg, true)?;
-    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink(&cfg, true)?, None, false);
+    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink(&cfg, true)?, None, false, false);
     let pipeline = Pipeline::start_with(sources, popts, polar_sink, output_sink, recon)?;
     let summary = daemon::supervise(pipeline, None)?;
     tracing::info!(frames = summary.frames, "stopped");
@@ -744,14 +744,13 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
     };
     let (polar_sink, output_sink) = sinks(&cfg, !a.no_publish)?;
     // Dense truth for `recon_error_mm`, from a second reader of the dump.
-    let truth: Option<stairsense::recon::TruthLookup> = DumpReader::open(&a.dump).ok().map(|r| {
-        Box::new(move |seq: u64| r.dense_truth(seq).ok().flatten()) as stairsense::recon::TruthLookup
-    });
-    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink(&cfg, !a.no_publish)?, truth, true);
+    let truth: Option<stairsense::recon::TruthLookup> = DumpReader::open(&a.dump)
+        .ok()
+        .map(|r| Box::new(move |seq: u64| r.dense_truth(seq).ok().flatten()) as stairsense::recon::TruthLookup);
+    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink(&cfg, !a.no_publish)?, truth, true, a.fast);
     let pipeline = Pipeline::start_with(vec![source], popts, polar_sink, output_sink, recon.clone())?;
     let summary = daemon::supervise(pipeline, None)?;
-    let report =
-        ReplayReport::new(a.dump.display().to_string(), scene, &truths, summary).with_recon(&recon_log(recon));
+    let report = ReplayReport::new(a.dump.display().to_string(), scene, &truths, summary).with_recon(&recon_log(recon));
     if let Some(path) = &a.report {
         let json = serde_json::to_string_pretty(&report)?;
         std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
@@ -772,12 +771,13 @@ fn recon_stage(
     sink: Box<dyn ReconSink>,
     truth: Option<stairsense::recon::TruthLookup>,
     keep_log: bool,
+    blocking: bool,
 ) -> Option<Arc<ReconStage>> {
     let rig = rig?;
     if !cfg.recon.enabled {
         return None;
     }
-    match ReconStage::start(rig, &cfg.recon, sink, truth, keep_log) {
+    match ReconStage::start(rig, &cfg.recon, sink, truth, keep_log, blocking) {
         Ok(s) => Some(Arc::new(s)),
         Err(e) => {
             tracing::warn!(error = %e, "reconstruction off");

@@ -137,6 +137,8 @@ pub struct ReconStage {
     free_tx: Sender<Slot>,
     shared: Arc<Shared>,
     every_n: u64,
+    /// Lossless replay: wait for a free slot instead of skipping (same dump, same output).
+    blocking: bool,
     worker: Option<JoinHandle<()>>,
 }
 
@@ -195,6 +197,7 @@ impl ReconStage {
         sink: Box<dyn ReconSink>,
         truth: Option<TruthLookup>,
         keep_log: bool,
+        blocking: bool,
     ) -> Result<ReconStage, ReconSetupError> {
         let cam = rig.pol_left;
         let roi = cfg.roi.unwrap_or_else(|| default_roi(&cam, cfg.roi_width, cfg.roi_height));
@@ -205,7 +208,8 @@ impl ReconStage {
         if !fits {
             return Err(ReconSetupError::Roi { roi, width: cam.width, height: cam.height });
         }
-        let rroi = Roi { col0: roi[0] as usize, row0: roi[1] as usize, width: roi[2] as usize, height: roi[3] as usize };
+        let rroi =
+            Roi { col0: roi[0] as usize, row0: roi[1] as usize, width: roi[2] as usize, height: roi[3] as usize };
         let params = ReconParams {
             stereo_baseline_mm: rig
                 .right_from_left
@@ -283,6 +287,7 @@ impl ReconStage {
             free_tx,
             shared,
             every_n: u64::from(cfg.every_n_frames.max(1)),
+            blocking,
             worker: Some(handle),
         })
     }
@@ -290,7 +295,7 @@ impl ReconStage {
     /// Whether a frame of this seq would be taken now (on the rate, a slot
     /// free): the polar stage decodes the right camera's frame only then.
     pub fn wants(&self, polar_seq: u64) -> bool {
-        polar_seq.is_multiple_of(self.every_n) && !self.free.is_empty()
+        polar_seq.is_multiple_of(self.every_n) && (self.blocking || !self.free.is_empty())
     }
 
     /// Offers one left frame's products, the right camera's (when paired)
@@ -309,7 +314,8 @@ impl ReconStage {
             c.skipped_rate.fetch_add(1, Ordering::Relaxed);
             return false;
         }
-        let Ok(mut slot) = self.free.try_recv() else {
+        let slot = if self.blocking { self.free.recv().ok() } else { self.free.try_recv().ok() };
+        let Some(mut slot) = slot else {
             c.skipped_busy.fetch_add(1, Ordering::Relaxed);
             return false;
         };
@@ -340,6 +346,9 @@ impl ReconStage {
         }
         (slot.polar_seq, slot.capture_ns) = (polar_seq, capture_ns);
         let Some(tx) = self.tx.as_ref() else { return false };
+        if self.blocking {
+            return tx.send(slot).is_ok();
+        }
         match tx.try_send(slot) {
             Ok(()) => true,
             Err(TrySendError::Full(slot) | TrySendError::Disconnected(slot)) => {
@@ -503,7 +512,12 @@ impl Worker {
                     continue;
                 }
                 let (mr, mc) = (2 * (r0 + r), 2 * (c0 + c));
-                let cell = [t.depth_mm[mr * tw + mc], t.depth_mm[mr * tw + mc + 1], t.depth_mm[(mr + 1) * tw + mc], t.depth_mm[(mr + 1) * tw + mc + 1]];
+                let cell = [
+                    t.depth_mm[mr * tw + mc],
+                    t.depth_mm[mr * tw + mc + 1],
+                    t.depth_mm[(mr + 1) * tw + mc],
+                    t.depth_mm[(mr + 1) * tw + mc + 1],
+                ];
                 // Only cells wholly on one surface (no silhouette edge inside).
                 if cell.iter().any(|v| *v <= 0.0) {
                     continue;

@@ -28,8 +28,8 @@ use crate::depth::{DepthAnalyzer, DepthOptions, DepthResult, Verdict};
 use crate::detect::fusion::PlaneInput;
 use crate::detect::stage::{DetectorState, LatestDetection};
 
-use crate::recon::ReconStage;
 use crate::polar::{Method, PolarConfig, PolarPipeline, Products, RawView, MASK_DARK, MASK_SATURATED};
+use crate::recon::ReconStage;
 use pairing::{Pair, Pairer, PairingStats};
 pub use stairsense_msgs::monotonic_ns;
 pub use stats::{LatencySummary, Stage, StageLatencies, StageTimes};
@@ -555,6 +555,9 @@ fn polar_stage(
     let mut warned_sink = false;
     let mut layout_checked = false;
     let mut tof_scratch: Vec<u16> = Vec::new();
+    // The latest TOF frame (seq, capture, raw bytes) for the recon stage:
+    // TOF runs at half the polarization rate, so most frames pair with none.
+    let mut last_tof: (u64, u64, Vec<u8>) = (0, 0, Vec::new());
     while let Ok((pair, mut times)) = rx.recv() {
         times.polar_start_ns = monotonic_ns();
         let meta = pair.pol.meta;
@@ -637,9 +640,17 @@ fn polar_stage(
                     sh.error(e.to_string());
                 }
                 if let (Some(r), StreamId::PolLeft) = (recon, meta.stream) {
+                    if let Some(t) = pair.tof.as_ref() {
+                        last_tof.0 = t.meta.seq;
+                        last_tof.1 = t.meta.host_rx_ns;
+                        last_tof.2.clear();
+                        last_tof.2.extend_from_slice(t.data());
+                    }
                     if r.wants(meta.seq) {
                         let right = pair.right.as_ref().and_then(|f| decode_right(f, &mut pipe_right, threads, sh));
-                        let tof = pair.tof.as_ref().map(|t| (t.meta.seq, t.data()));
+                        // The latest TOF frame within two TOF periods (≈ 130 ms at 15 fps).
+                        let fresh = !last_tof.2.is_empty() && last_tof.1.abs_diff(meta.host_rx_ns) <= 140_000_000;
+                        let tof = fresh.then(|| (last_tof.0, &last_tof.2[..]));
                         r.offer(meta.seq, meta.host_rx_ns, products, right, tof);
                     }
                 }
