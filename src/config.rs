@@ -579,6 +579,10 @@ mod tests {
             ("[depth]\ndecimate = 3\n", "depth.decimate", "allowed: 1 or 2"),
             ("[depth]\nriser_min_mm = 200.0\nriser_max_mm = 150.0\n", "depth.riser_max_mm", "out of range"),
             ("[depth]\nstable = 3\n", "depth.stable", "unknown field `stable`"),
+            ("[recon]\nevery_n_frames = 0\n", "recon.every_n_frames", "allowed: 1..=300"),
+            ("[recon]\nroi = [0, 0, 8, 600]\n", "recon.roi", "at least 16 pixels"),
+            ("[recon]\nnear_mm = 900.0\nfar_mm = 950.0\n", "recon.far_mm", "allowed: near_mm + 100"),
+            ("[recon]\nroi_size = 3\n", "recon.roi_size", "unknown field `roi_size`"),
             ("[sensors.polarization]\nfps = 0\n", "sensors.polarization.fps", "0 < fps"),
             (
                 "[sensors.polarization]\nroi = { offset_x = 1, offset_y = 0, width = 8, height = 8 }\n",
@@ -647,5 +651,7 @@ mod tests {
         assert_eq!(det.runtime_library.as_deref(), Some(Path::new(crate::detect::PACKAGED_LIBRARY)));
         assert!(det.model.is_some() && det.fusion_model.is_some());
         assert_eq!(det.every_n_frames, default_every_n_frames());
+        assert_eq!(cfg.recon.roi, Some([312, 262, 600, 500]));
+        assert_eq!(ReconConfig { roi: None, ..cfg.recon }, ReconConfig::default());
     }
 }

@@ -1,0 +1,101 @@
+//! The reconstruction stage through the binary: a synthetic stereo dump with
+//! dense truth replayed losslessly, its `recon` entries in the report, and
+//! the degraded paths (no right camera).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_stairsense"))
+}
+
+fn synth(dir: &Path, name: &str, extra: &[&str]) -> PathBuf {
+    let out = dir.join(name);
+    let st = bin()
+        .args(["synth", "--scene", "upstairs", "--frames", "12", "--seed", "31", "--dense-every", "3"])
+        .args(extra)
+        .arg("-o")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(st.success(), "synth {name}");
+    out
+}
+
+fn replay(dump: &Path, report: &Path) -> (Value, String) {
+    let out = bin().args(["replay", "--fast", "--no-publish", "--report"]).arg(report).arg(dump).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&std::fs::read(report).unwrap()).unwrap();
+    (v, String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// The per-frame recon entries without their timings.
+fn recon_entries(v: &Value) -> Vec<Value> {
+    v["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|f| f.get("recon").cloned())
+        .map(|mut r| {
+            let o = r.as_object_mut().unwrap();
+            o.remove("stereo_us");
+            o.remove("recon_us");
+            r
+        })
+        .collect()
+}
+
+#[test]
+fn a_stereo_dump_is_reconstructed_every_third_frame_with_its_error_against_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let dump = synth(dir.path(), "stereo.mcap", &["--right"]);
+    let (v, text) = replay(&dump, &dir.path().join("a.json"));
+    let r = &v["recon"];
+    // 12 frames, every 3rd: 0, 3, 6, 9 (lossless replay waits for the stage).
+    assert_eq!(r["frames"], 4, "{r}");
+    assert!(r["ok"].as_u64().unwrap() >= 2, "{r}");
+    let entries = recon_entries(&v);
+    let seqs: Vec<u64> = entries.iter().map(|e| e["polar_seq"].as_u64().unwrap()).collect();
+    assert_eq!(seqs, [0, 3, 6, 9]);
+    for e in &entries {
+        let status = e["status"].as_str().unwrap();
+        let reason = e["reason"].as_str();
+        match status {
+            "ok" => {
+                assert!(reason.is_none(), "{e}");
+                assert!(e["stereo_coverage"].as_f64().unwrap() > 0.5, "{e}");
+                assert!(e["valid_fraction"].as_f64().unwrap() > 0.95, "{e}");
+                // Dense truth every 3rd frame: measured 3.2 and 4.4 mm mean on these frames.
+                let err = &e["recon_error_mm"];
+                assert!(err["pixels"].as_u64().unwrap() > 200_000, "{e}");
+                assert!(err["mean"].as_f64().unwrap() < 8.0, "{e}");
+            }
+            "degraded" | "none" => assert!(reason.is_some(), "{e}"),
+            other => panic!("unexpected status {other}: {e}"),
+        }
+    }
+    assert!(r["recon_error_mm"]["rmse"].as_f64().unwrap() > 0.0, "{r}");
+    assert!(text.contains("reconstruction: 4 frames") && text.contains("against dense truth"), "{text}");
+    // Deterministic: the same dump gives the same reconstructions.
+    let (v2, _) = replay(&dump, &dir.path().join("b.json"));
+    assert_eq!(recon_entries(&v2), entries);
+}
+
+#[test]
+fn without_a_right_camera_the_surface_comes_from_tof_alone_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let dump = synth(dir.path(), "mono.mcap", &[]);
+    let (v, _) = replay(&dump, &dir.path().join("m.json"));
+    let entries = recon_entries(&v);
+    assert_eq!(entries.len(), 4);
+    let with_tof: Vec<&Value> = entries.iter().filter(|e| !e["tof_seq"].is_null()).collect();
+    assert!(!with_tof.is_empty());
+    for e in with_tof {
+        assert_eq!(e["status"], "degraded", "{e}");
+        assert_eq!(e["reason"], "no right camera: TOF only", "{e}");
+        assert_eq!(e["stereo_coverage"], 0.0, "{e}");
+        assert!(e["valid_fraction"].as_f64().unwrap() > 0.5, "{e}");
+    }
+}
