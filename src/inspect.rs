@@ -26,6 +26,8 @@ pub enum InspectError {
     Io { path: PathBuf, detail: String },
     #[error("depth stage: {0}")]
     Depth(#[from] crate::depth::cloud::CloudError),
+    #[error("reconstruction: {0}")]
+    Recon(#[from] crate::recon::ReconSetupError),
 }
 
 /// One stream, as `inspect` reports it.
@@ -211,6 +213,7 @@ pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<V
     // The pol frame, the TOF frames nearest in capture time, and the truth.
     let mut pol: Option<(FrameMeta, Vec<u8>)> = None;
     let mut tof: BTreeMap<StreamId, (FrameMeta, Vec<u8>)> = BTreeMap::new();
+    let mut right: Option<(FrameMeta, Vec<u8>)> = None;
     let mut truth: Option<FrameTruth> = None;
     let mut pol_index = 0u64;
     let mut cur = reader.cursor();
@@ -221,6 +224,19 @@ pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<V
                     pol = Some((meta, data.to_vec()));
                 }
                 pol_index += 1;
+            }
+            DumpRecord::Frame { meta, data } if meta.stream == StreamId::PolRight => {
+                // The right frame of the same exposure (the pair shares its capture time).
+                let better = match (&pol, &right) {
+                    (_, None) => true,
+                    (Some((p, _)), Some((old, _))) => {
+                        meta.host_rx_ns.abs_diff(p.host_rx_ns) < old.host_rx_ns.abs_diff(p.host_rx_ns)
+                    }
+                    (None, Some(_)) => true,
+                };
+                if better {
+                    right = Some((meta, data.to_vec()));
+                }
             }
             DumpRecord::Frame { meta, data } if matches!(meta.stream, StreamId::TofDepth | StreamId::TofIr) => {
                 let better = match (&pol, tof.get(&meta.stream)) {
@@ -313,6 +329,22 @@ pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<V
             written.push(p);
         }
     }
+    // The reconstruction of this frame, and its error against the dense truth.
+    if let Some(rig) = reader.info().rig.as_ref() {
+        let right_prod = match right.as_ref().filter(|(m, _)| m.host_rx_ns.abs_diff(meta.host_rx_ns) <= 20_000_000) {
+            Some((m, d)) => {
+                let raw = RawView::from_frame(m, d)?;
+                let mut cfg = PolarConfig::all(raw.width(), raw.height(), 1);
+                (cfg.bilinear, cfg.newton, cfg.keep_angles) = (false, false, false);
+                let mut pipe = PolarPipeline::new(cfg)?;
+                Some(pipe.process(&raw, Method::Superpixel)?.clone())
+            }
+            None => None,
+        };
+        let dense = reader.dense_truth(frame)?;
+        let tof_depth = tof.get(&StreamId::TofDepth).map(|(m, d)| (m.seq, &d[..]));
+        written.extend(draw_recon(rig, frame, prod, right_prod.as_ref(), tof_depth, dense, &name)?);
+    }
     if let Some((m, d)) = tof.get(&StreamId::TofIr) {
         let ir: Vec<f32> = d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]) as f32).collect();
         let p = name("tof_ir");
@@ -323,6 +355,80 @@ pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<V
             png::ColorType::Grayscale,
             &viz::normalize_to_u8(&ir, 0.01, 0.99),
         )?;
+        written.push(p);
+    }
+    Ok(written)
+}
+
+/// The reconstruction of one frame (the daemon's stage, run once): its depth
+/// map in a colour map over the ROI, and |z − z_true| (0–20 mm) when the
+/// dump has dense truth for the frame.
+fn draw_recon(
+    rig: &Rig,
+    frame: u64,
+    left: &crate::polar::Products,
+    right: Option<&crate::polar::Products>,
+    tof: Option<(u64, &[u8])>,
+    truth: Option<stairsense_drivers::dump::DenseTruth>,
+    name: &dyn Fn(&str) -> PathBuf,
+) -> Result<Vec<PathBuf>, InspectError> {
+    use crate::recon::{ReconFrame, ReconSink, ReconStage};
+    use std::sync::{Arc, Mutex};
+    type Captured = Arc<Mutex<Option<([u32; 4], Vec<f32>, Option<&'static str>)>>>;
+    struct Capture(Captured);
+    impl ReconSink for Capture {
+        fn publish(&mut self, f: &ReconFrame<'_>) -> Result<(), crate::pipeline::SinkError> {
+            if let Ok(mut g) = self.0.lock() {
+                *g = Some((f.summary.roi, f.depth_mm.to_vec(), f.summary.reason));
+            }
+            Ok(())
+        }
+    }
+    let captured: Captured = Arc::default();
+    let cfg = crate::config::ReconConfig { every_n_frames: 1, ..Default::default() };
+    let stage = ReconStage::start(rig, &cfg, Box::new(Capture(captured.clone())), None, false, true)?;
+    stage.offer(0, 0, left, right, tof);
+    let _ = stage.finish();
+    let Some((roi, depth, reason)) = captured.lock().ok().and_then(|mut g| g.take()) else { return Ok(Vec::new()) };
+    if let Some(r) = reason {
+        tracing::info!(frame, "reconstruction degraded: {r}");
+    }
+    let (w, h) = (roi[2] as usize, roi[3] as usize);
+    let mut finite: Vec<f32> = depth.iter().copied().filter(|z| z.is_finite()).collect();
+    if finite.is_empty() {
+        return Ok(Vec::new());
+    }
+    finite.sort_unstable_by(f32::total_cmp);
+    let (lo, hi) = (finite[finite.len() / 100], finite[finite.len() * 99 / 100].max(finite[0] + 1.0));
+    let paint = |v: &[f32], lo: f32, hi: f32| Rgb {
+        width: w,
+        height: h,
+        data: v
+            .iter()
+            .flat_map(
+                |z| if z.is_finite() { viz::turbo(((z - lo) / (hi - lo)).clamp(0.0, 1.0) as f64) } else { [0; 3] },
+            )
+            .collect(),
+    };
+    let mut written = Vec::new();
+    let p = name("recon");
+    paint(&depth, lo, hi).write_png(&p)?;
+    written.push(p);
+    if let Some(t) = truth {
+        let tw = t.width as usize;
+        let err: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let (r, c) = (2 * (roi[1] as usize + i / w), 2 * (roi[0] as usize + i % w));
+                let cell = [r * tw + c, r * tw + c + 1, (r + 1) * tw + c, (r + 1) * tw + c + 1];
+                let zt: Vec<f32> = cell.iter().filter_map(|&k| t.depth_mm.get(k).copied()).collect();
+                if zt.len() < 4 || zt.iter().any(|v| *v <= 0.0) || !depth[i].is_finite() {
+                    return f32::NAN;
+                }
+                (depth[i] - zt.iter().sum::<f32>() / 4.0).abs()
+            })
+            .collect();
+        let p = name("recon_error");
+        paint(&err, 0.0, 20.0).write_png(&p)?;
         written.push(p);
     }
     Ok(written)
