@@ -256,8 +256,9 @@ impl LevelLut {
     #[inline]
     fn level_of(&self, h_mm: f32) -> Option<usize> {
         let b = h_mm - self.lo_mm;
-        // Also false for NaN; above 0 the cast truncates = floors.
-        if !(b >= 0.0) {
+        // NaN (an invalid point) and heights below the span have no bin;
+        // above 0 the cast truncates, which floors.
+        if b.is_nan() || b < 0.0 {
             return None;
         }
         let l = *self.bins.get(b as usize)? as usize;
@@ -383,6 +384,7 @@ impl ModelFitter {
     /// `last_row_nearest` says which way the image rows run (true: the last
     /// row is nearest, the usual mount).
     /// `only` limits the search to one direction.
+    #[allow(clippy::too_many_arguments)]
     pub fn fit(
         &mut self,
         cloud: &Cloud,
