@@ -515,7 +515,7 @@ impl ModelFitter {
             let after = after.into_iter().find(|&i| heights[i].is_finite()).map(xyh);
             if let Some(q) = after {
                 if height - q[2] >= 0.5 * opts.bounds.riser_min_mm && q[1] > e[1] {
-                    self.down_hits[lv as usize].push([e[0], e[1]]);
+                    self.down_hits[lv as usize].push(onto_level(e, height));
                 }
             }
         }
@@ -741,6 +741,21 @@ impl ModelFitter {
         model.width_mm = width;
         model.confidence = confidence;
         Ok(())
+    }
+}
+
+/// A drop edge's pixel (a run's far end) moved along its ray onto its
+/// level's plane: at a drop, TOF pixels mix the edge with the surface far
+/// below it and lie on the ray beyond the edge, a little below the level
+/// (yet within its tolerance); where the ray meets the level is where the
+/// edge is. (Nosings seen from the front are not moved: there the mixing is
+/// with the riser, on the near side.)
+fn onto_level(p: V3, level_mm: f32) -> [f32; 2] {
+    let k = level_mm / p[2];
+    if p[2].abs() > 100.0 && (0.8..=1.25).contains(&k) {
+        [p[0] * k, p[1] * k]
+    } else {
+        [p[0], p[1]]
     }
 }
 
