@@ -274,6 +274,8 @@ pub struct ReconConfig {
     /// The depths stereo searches, mm.
     pub near_mm: f32,
     pub far_mm: f32,
+    /// Threads of the reconstruction's own pool (run at a lower priority).
+    pub threads: usize,
 }
 
 impl Default for ReconConfig {
@@ -286,6 +288,7 @@ impl Default for ReconConfig {
             roi_height: 500,
             near_mm: 400.0,
             far_mm: 3000.0,
+            threads: 2,
         }
     }
 }
@@ -304,6 +307,9 @@ impl ReconConfig {
             if !(16..=4096).contains(&v) {
                 return Err((key, format!("{v} is out of range; allowed: 16..=4096")));
             }
+        }
+        if !(1..=16).contains(&self.threads) {
+            return Err(("recon.threads", format!("{} is out of range; allowed: 1..=16", self.threads)));
         }
         if !(self.near_mm.is_finite() && self.near_mm >= 100.0 && self.near_mm <= 5000.0) {
             return Err(("recon.near_mm", format!("{} is out of range; allowed: 100 to 5000", self.near_mm)));

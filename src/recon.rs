@@ -144,6 +144,22 @@ pub struct ReconStage {
 
 const SLOTS: usize = 2;
 
+/// The recon threads' nice value (the pipeline's stages run at 0).
+const RECON_NICE: libc::c_int = 10;
+
+/// Lowers the calling thread's priority; where that is refused it runs at
+/// the default, which is only slower for the other stages.
+fn lower_priority(nice: libc::c_int) {
+    // SAFETY: plain syscalls on the calling thread (Linux: per-thread nice by tid).
+    let ok = unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, nice) == 0
+    };
+    if !ok {
+        tracing::debug!("recon: could not lower the thread's priority");
+    }
+}
+
 /// The angle image's default ROI: `width`×`height` centred (clamped to the image).
 fn default_roi(cam: &CameraModel, width: u32, height: u32) -> [u32; 4] {
     let (w, h) = (width.min(cam.width), height.min(cam.height));
@@ -270,11 +286,21 @@ impl ReconStage {
         });
         let sh = Arc::clone(&shared);
         let back = free_tx.clone();
+        // Its own pool (the matcher and the solver split rows across it),
+        // every thread at a lower priority: the reconstruction is best
+        // effort and must not delay the stairs verdict on shared cores.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(cfg.threads)
+            .thread_name(|i| format!("recon-{i}"))
+            .start_handler(|_| lower_priority(RECON_NICE))
+            .build()
+            .map_err(|e| ReconSetupError::Thread(e.to_string()))?;
         let handle = std::thread::Builder::new()
             .name("recon".into())
             .spawn(move || {
+                lower_priority(RECON_NICE);
                 for slot in rx {
-                    worker.run(&slot, &sh);
+                    pool.install(|| worker.run(&slot, &sh));
                     if back.try_send(slot).is_err() {
                         break;
                     }
