@@ -22,8 +22,9 @@ use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe 
 use iceoryx2::waitset::WaitSetRunResult;
 use serde_json::json;
 use stairsense_msgs::{
-    monotonic_ns, sensor_state_name, HealthMsg, PolarHeader, StairsMsg, EVENT_PUBLISHER_DEAD, EVENT_PUBLISHER_GONE,
-    PLANE_AOP, PLANE_DOP, PLANE_INTENSITY, SENSOR_NAMES, SERVICE_EVENTS, SERVICE_HEALTH, SERVICE_POLAR, SERVICE_STAIRS,
+    monotonic_ns, sensor_state_name, DepthStats, HealthMsg, PolarHeader, ReconHeader, StairsMsg, EVENT_PUBLISHER_DEAD,
+    EVENT_PUBLISHER_GONE, PLANE_AOP, PLANE_DOP, PLANE_INTENSITY, SENSOR_NAMES, SERVICE_EVENTS, SERVICE_HEALTH,
+    SERVICE_POLAR, SERVICE_RECON, SERVICE_STAIRS,
 };
 
 /// Longest single WaitSet wait. iceoryx2 records SIGINT/SIGTERM in a flag that
@@ -40,6 +41,7 @@ pub enum Service {
     Polar,
     Stairs,
     Health,
+    Recon,
     All,
 }
 
@@ -56,8 +58,9 @@ impl std::str::FromStr for Service {
             "polar" => Ok(Service::Polar),
             "stairs" => Ok(Service::Stairs),
             "health" => Ok(Service::Health),
+            "recon" => Ok(Service::Recon),
             "all" => Ok(Service::All),
-            _ => Err(format!("unknown service {s:?} (polar, stairs, health, all)")),
+            _ => Err(format!("unknown service {s:?} (polar, stairs, health, recon, all)")),
         }
     }
 }
@@ -75,7 +78,7 @@ pub struct ListenOptions {
     /// Stop when no sample arrived for this long (also the wait for the services
     /// to appear); `Duration::ZERO` = wait forever.
     pub timeout: Duration,
-    /// Also print a CRC-32 (zlib's) of each polar payload's bytes (costs ~10 ms per full frame).
+    /// Also print a CRC-32 (zlib's) of each polar and recon payload's bytes (costs ~10 ms per full polar frame).
     pub checksum: bool,
 }
 
@@ -154,6 +157,7 @@ pub struct ListenSummary {
     pub polar: ServiceSummary,
     pub stairs: ServiceSummary,
     pub health: ServiceSummary,
+    pub recon: ServiceSummary,
     /// Times the event service reported the publisher dead (`EVENT_PUBLISHER_DEAD`).
     pub publisher_dead_events: u64,
     /// Times the publisher left cleanly (`EVENT_PUBLISHER_GONE`).
@@ -182,16 +186,19 @@ pub enum ListenError {
 type PolarFactory = pubsub_factory::PortFactory<ipc::Service, [f32], PolarHeader>;
 type StairsFactory = pubsub_factory::PortFactory<ipc::Service, StairsMsg, ()>;
 type HealthFactory = pubsub_factory::PortFactory<ipc::Service, HealthMsg, ()>;
+type ReconFactory = pubsub_factory::PortFactory<ipc::Service, [f32], ReconHeader>;
 
 struct Ports {
     polar: Option<Subscriber<ipc::Service, [f32], PolarHeader>>,
     stairs: Option<Subscriber<ipc::Service, StairsMsg, ()>>,
     health: Option<Subscriber<ipc::Service, HealthMsg, ()>>,
+    recon: Option<Subscriber<ipc::Service, [f32], ReconHeader>>,
     listener: Listener<ipc::Service>,
     // Services outlive their ports (declared after them: dropped later).
     _polar: Option<PolarFactory>,
     _stairs: Option<StairsFactory>,
     _health: Option<HealthFactory>,
+    _recon: Option<ReconFactory>,
     _events: event_factory::PortFactory<ipc::Service>,
 }
 
@@ -212,6 +219,7 @@ fn open_ports(node: &Node<ipc::Service>, opts: &ListenOptions) -> Result<OpenOut
     let polar_name = name(&opts.prefix, SERVICE_POLAR)?;
     let stairs_name = name(&opts.prefix, SERVICE_STAIRS)?;
     let health_name = name(&opts.prefix, SERVICE_HEALTH)?;
+    let recon_name = name(&opts.prefix, SERVICE_RECON)?;
     loop {
         // Open without QoS requirements: whatever the daemon created is fine.
         let attempt = (|| -> Result<Box<Ports>, (String, String)> {
@@ -245,6 +253,16 @@ fn open_ports(node: &Node<ipc::Service>, opts: &ListenOptions) -> Result<OpenOut
                 ),
                 false => None,
             };
+            let recon = match opts.service.includes(Service::Recon) {
+                true => Some(
+                    node.service_builder(&recon_name)
+                        .publish_subscribe::<[f32]>()
+                        .user_header::<ReconHeader>()
+                        .open()
+                        .map_err(|e| err(&recon_name, &e))?,
+                ),
+                false => None,
+            };
             let port_err = |n: &ServiceName, e: &dyn std::fmt::Debug| (n.to_string(), format!("port: {e:?}"));
             // Listener first: an event notified after this point wakes the WaitSet.
             let listener = events.listener_builder().create().map_err(|e| port_err(&events_name, &e))?;
@@ -260,14 +278,20 @@ fn open_ports(node: &Node<ipc::Service>, opts: &ListenOptions) -> Result<OpenOut
                 Some(s) => Some(s.subscriber_builder().create().map_err(|e| port_err(&health_name, &e))?),
                 None => None,
             };
+            let recon_sub = match &recon {
+                Some(s) => Some(s.subscriber_builder().create().map_err(|e| port_err(&recon_name, &e))?),
+                None => None,
+            };
             Ok(Box::new(Ports {
                 polar: polar_sub,
                 stairs: stairs_sub,
                 health: health_sub,
+                recon: recon_sub,
                 listener,
                 _polar: polar,
                 _stairs: stairs,
                 _health: health,
+                _recon: recon,
                 _events: events,
             }))
         })();
@@ -471,6 +495,77 @@ impl Printer<'_> {
         Ok(())
     }
 
+    fn recon(&mut self, h: &ReconHeader, data: &[f32], recv_ns: u64, missing: u64) -> Result<(), ListenError> {
+        let latency = recv_ns.saturating_sub(h.publish_ns);
+        let valid = h.payload_len() == data.len();
+        // Recomputed from the payload: a subscriber-side check of the header's stats.
+        let stats = DepthStats::of(data);
+        let crc = self.checksum.then(|| crc32_f32(data));
+        // JSON has no NaN: invalid stats are null.
+        let num = |x: f32| if x.is_finite() { json!(x) } else { serde_json::Value::Null };
+        if self.json {
+            let mut v = json!({
+                "service": "recon", "seq": h.seq, "polar_seq": h.polar_seq,
+                "tof_seq": if h.has_tof() { json!(h.tof_seq) } else { serde_json::Value::Null },
+                "capture_ns": h.capture_ns, "publish_ns": h.publish_ns, "receive_ns": recv_ns,
+                "latency_us": latency as f64 / 1e3,
+                "capture_to_receive_us": recv_ns.saturating_sub(h.capture_ns) as f64 / 1e3,
+                "gap": missing, "version": h.version,
+                "status": ReconHeader::status_name(h.status), "status_code": h.status,
+                "reason": ReconHeader::reason_name(h.reason), "reason_code": h.reason, "reason_flags": h.reason_flags,
+                "image_width": h.image_width, "image_height": h.image_height,
+                "roi_col0": h.roi_col0, "roi_row0": h.roi_row0, "width": h.width, "height": h.height,
+                "fx": h.fx, "fy": h.fy, "cx": h.cx, "cy": h.cy, "distortion": h.distortion,
+                "stage_start_ns": h.stage_start_ns, "stage_end_ns": h.stage_end_ns,
+                "valid_count": h.valid_count, "valid_fraction": h.valid_fraction,
+                "stereo_coverage": h.stereo_coverage,
+                "depth_min_mm": num(h.depth_min_mm), "depth_max_mm": num(h.depth_max_mm),
+                "depth_mean_mm": num(h.depth_mean_mm),
+                "elements": data.len(), "valid": valid,
+                "payload_valid_count": stats.valid_count, "payload_min_mm": num(stats.min_mm),
+                "payload_max_mm": num(stats.max_mm), "payload_mean_mm": num(stats.mean_mm),
+            });
+            if let Some(c) = crc {
+                v["crc32"] = json!(c);
+            }
+            writeln!(self.out, "{v}")?;
+        } else {
+            let state = match h.reason {
+                0 => ReconHeader::status_name(h.status).to_owned(),
+                r => format!("{}/{}", ReconHeader::status_name(h.status), ReconHeader::reason_name(r)),
+            };
+            let depth_range = match h.valid_count {
+                0 => "none".to_owned(),
+                _ => format!("{:.0}..{:.0} mm", h.depth_min_mm, h.depth_max_mm),
+            };
+            write!(
+                self.out,
+                "recon  seq {:>6} polar_seq {:>6} {:<20} roi {},{} {}x{} valid {:>5.1}% depth {} latency {:>8.1} us",
+                h.seq,
+                h.polar_seq,
+                state,
+                h.roi_col0,
+                h.roi_row0,
+                h.width,
+                h.height,
+                h.valid_fraction * 100.0,
+                depth_range,
+                latency as f64 / 1e3
+            )?;
+            if let Some(c) = crc {
+                write!(self.out, "  crc32 {c:08x}")?;
+            }
+            if !valid {
+                write!(self.out, "  INVALID ({} elements)", data.len())?;
+            }
+            if missing > 0 {
+                write!(self.out, "  GAP {missing}")?;
+            }
+            writeln!(self.out)?;
+        }
+        Ok(())
+    }
+
     fn event(&mut self, what: &str) -> Result<(), ListenError> {
         if self.json {
             writeln!(self.out, "{}", json!({ "event": what, "receive_ns": monotonic_ns() }))?;
@@ -497,6 +592,7 @@ pub fn run(opts: &ListenOptions, out: &mut dyn Write) -> Result<ListenSummary, L
         polar: ServiceSummary::default(),
         stairs: ServiceSummary::default(),
         health: ServiceSummary::default(),
+        recon: ServiceSummary::default(),
         publisher_dead_events: 0,
         publisher_gone_events: 0,
     };
@@ -629,6 +725,19 @@ fn drain(
                 progress = true;
             }
         }
+        if full(summary) {
+            break;
+        }
+        if let Some(sub) = &ports.recon {
+            if let Some(sample) = sub.receive().map_err(recv_err(SERVICE_RECON))? {
+                let recv_ns = monotonic_ns();
+                let h = *sample.user_header();
+                let missing = summary.recon.record(h.seq, recv_ns.saturating_sub(h.publish_ns));
+                summary.received += 1;
+                printer.recon(&h, sample.payload(), recv_ns, missing)?;
+                progress = true;
+            }
+        }
         if progress {
             *last_data = Instant::now();
             printer.out.flush()?;
@@ -662,6 +771,8 @@ mod tests {
     #[test]
     fn service_parses() {
         assert_eq!("polar".parse::<Service>(), Ok(Service::Polar));
+        assert_eq!("recon".parse::<Service>(), Ok(Service::Recon));
+        assert!(Service::All.includes(Service::Recon) && !Service::Polar.includes(Service::Recon));
         assert!("x".parse::<Service>().is_err());
     }
 }

@@ -1,5 +1,5 @@
 //! Heap allocations per `publish_polar` / `publish_stairs` / `publish_health`
-//! in steady state, counted by a global allocator on the publishing thread,
+//! / `publish_recon` in steady state, counted by a global allocator on the publishing thread,
 //! with a live subscriber receiving every sample.
 //!
 //! Our code allocates nothing per frame. iceoryx2 0.10 itself allocates one
@@ -110,10 +110,17 @@ fn publish_allocates_nothing_per_frame() {
         .unwrap();
     let stairs_svc = node.service_builder(&name(SERVICE_STAIRS)).publish_subscribe::<StairsMsg>().open().unwrap();
     let health_svc = node.service_builder(&name(SERVICE_HEALTH)).publish_subscribe::<HealthMsg>().open().unwrap();
+    let recon_svc = node
+        .service_builder(&name(SERVICE_RECON))
+        .publish_subscribe::<[f32]>()
+        .user_header::<ReconHeader>()
+        .open()
+        .unwrap();
     let events_svc = node.service_builder(&name(SERVICE_EVENTS)).event().open().unwrap();
     let polar_sub = polar_svc.subscriber_builder().create().unwrap();
     let stairs_sub = stairs_svc.subscriber_builder().create().unwrap();
     let health_sub = health_svc.subscriber_builder().create().unwrap();
+    let recon_sub = recon_svc.subscriber_builder().create().unwrap();
     let listener = events_svc.listener_builder().create().unwrap();
 
     let mut products = Products::new(W, H);
@@ -125,6 +132,32 @@ fn publish_allocates_nothing_per_frame() {
     health.stage_count = 1;
     health.stages[0].set_name("polar");
 
+    // The largest ROI the default config allows, with holes (0 and NaN) that
+    // the publisher turns into NaN while it copies.
+    let (rw, rh) = (cfg.recon_max_width, cfg.recon_max_height);
+    assert_eq!((rw, rh), (640, 512), "default maximum ROI");
+    let depth: Vec<f32> = (0..rw * rh)
+        .map(|i| match i % 7 {
+            0 => f32::NAN,
+            1 => 0.0,
+            k => 500.0 + (i % 3000) as f32 + k as f32,
+        })
+        .collect();
+    let expected_valid = (0..rw * rh).filter(|i| i % 7 >= 2).count();
+    let recon_base = ReconHeader {
+        status: RECON_STATUS_DEGRADED,
+        reason: RECON_REASON_NO_TOF,
+        width: rw as u32,
+        height: rh as u32,
+        image_width: 1224,
+        image_height: 1024,
+        fx: 1400.0,
+        fy: 1400.0,
+        cx: 612.0,
+        cy: 512.0,
+        ..ReconHeader::ZERO
+    };
+
     let mut per_frame = Vec::new();
     for seq in 0..60u64 {
         let header = PolarHeader { seq, capture_ns: monotonic_ns(), ..PolarHeader::ZERO };
@@ -133,9 +166,11 @@ fn publish_allocates_nothing_per_frame() {
         let (p, np) = counted(|| pubs.publish_polar(&header, &products));
         let (s, ns) = counted(|| pubs.publish_stairs(&stairs));
         let (h, nh) = counted(|| pubs.publish_health(&health));
-        let (p, s, h) = (p.unwrap(), s.unwrap(), h.unwrap());
-        assert_eq!((p.subscribers, s.subscribers, h.subscribers, p.listeners), (1, 1, 1, 1));
-        per_frame.push([np, ns, nh]);
+        let recon = ReconHeader { seq, polar_seq: seq, ..recon_base };
+        let (r, nr) = counted(|| pubs.publish_recon(&recon, &depth));
+        let (p, s, h, r) = (p.unwrap(), s.unwrap(), h.unwrap(), r.unwrap());
+        assert_eq!((p.subscribers, s.subscribers, h.subscribers, r.subscribers, p.listeners), (1, 1, 1, 1, 1));
+        per_frame.push([np, ns, nh, nr]);
 
         let sample = polar_sub.receive().unwrap().unwrap();
         assert_eq!(sample.user_header().seq, seq);
@@ -144,14 +179,20 @@ fn publish_allocates_nothing_per_frame() {
         drop(sample);
         assert_eq!(stairs_sub.receive().unwrap().unwrap().payload().seq, seq);
         assert_eq!(health_sub.receive().unwrap().unwrap().payload().stages[0].name_str(), "polar");
+        let sample = recon_sub.receive().unwrap().unwrap();
+        assert_eq!(sample.user_header().seq, seq);
+        assert_eq!(sample.payload().len(), rw * rh);
+        assert_eq!(sample.user_header().valid_count as usize, expected_valid);
+        assert!(sample.payload()[1].is_nan() && sample.payload()[2] == depth[2]);
+        drop(sample);
         let mut ids = Vec::new();
         listener.try_wait(|e| ids.push(e.id.as_value())).unwrap();
-        assert_eq!(ids.len(), 3, "one event per publish: {ids:?}");
+        assert_eq!(ids.len(), 4, "one event per publish: {ids:?}");
     }
     // The first frames may set up connections (iceoryx2 connects lazily).
     let steady = &per_frame[10..];
     for (k, calls) in steady.iter().enumerate() {
-        for (c, what) in calls.iter().zip(["publish_polar", "publish_stairs", "publish_health"]) {
+        for (c, what) in calls.iter().zip(["publish_polar", "publish_stairs", "publish_health", "publish_recon"]) {
             assert!(
                 c.allocs <= ICEORYX2_ALLOCS_PER_LOAN
                     && c.frees == c.allocs
@@ -162,5 +203,5 @@ fn publish_allocates_nothing_per_frame() {
             );
         }
     }
-    println!("steady-state allocations per call [polar, stairs, health]: {:?}", steady[0]);
+    println!("steady-state allocations per call [polar, stairs, health, recon]: {:?}", steady[0]);
 }

@@ -24,6 +24,9 @@ const CHILD_ENV: &str = "STAIRSENSE_IPC_CHILD";
 const W: usize = 64;
 const H: usize = 48;
 const LONG: Duration = Duration::from_secs(30);
+/// Largest recon ROI of the test config.
+const RECON_MAX_W: usize = 48;
+const RECON_MAX_H: usize = 32;
 
 fn unique_prefix(test: &str) -> String {
     static N: AtomicU32 = AtomicU32::new(0);
@@ -40,6 +43,9 @@ fn test_config(prefix: &str) -> IpcConfig {
         polar_buffer: 32,
         subscriber_buffer: 32,
         history: 0,
+        recon_max_width: RECON_MAX_W,
+        recon_max_height: RECON_MAX_H,
+        recon_buffer: 32,
         ..IpcConfig::default()
     }
 }
@@ -84,6 +90,138 @@ fn stairs_msg(seq: u64) -> StairsMsg {
         s.edge_right_mm = [400.0, 300.0, 1000.0 + k as f32];
     }
     m
+}
+
+/// A recon header and depth map for `seq`: the ROI size, status, reason and
+/// TOF use vary with `seq`; seq 5 is an empty ROI with no reconstruction.
+/// The map has NaN and 0 holes (0 becomes NaN on publishing).
+fn recon_input(seq: u64) -> (ReconHeader, Vec<f32>) {
+    let (w, h) = if seq == 5 { (0, 0) } else { (16 + (seq % 5) as usize * 8, 8 + (seq % 4) as usize * 8) };
+    let (status, reason, flags) = match seq % 3 {
+        0 => (RECON_STATUS_OK, RECON_REASON_NONE, 0),
+        1 => (RECON_STATUS_DEGRADED, RECON_REASON_NO_TOF, ReconHeader::reason_flag(RECON_REASON_LOW_DOP)),
+        _ => (RECON_STATUS_DEGRADED, RECON_REASON_NO_STEREO, 0),
+    };
+    let (status, reason) = if seq == 5 { (RECON_STATUS_NONE, RECON_REASON_NO_REFERENCE) } else { (status, reason) };
+    let mut hdr = ReconHeader {
+        status,
+        reason,
+        reason_flags: flags,
+        seq,
+        polar_seq: 100 + 3 * seq,
+        tof_seq: if seq % 2 == 0 { 7000 + seq } else { RECON_SEQ_NONE },
+        capture_ns: 1_000_000 + seq,
+        image_width: 1224,
+        image_height: 1024,
+        roi_col0: 300 + seq as u32,
+        roi_row0: 200 + 2 * seq as u32,
+        width: w as u32,
+        height: h as u32,
+        fx: 1401.25,
+        fy: 1399.5,
+        cx: 611.75 + seq as f64 * 0.125,
+        cy: 512.5,
+        distortion: [-0.125, 0.0625, 0.001, -0.002, 0.0],
+        stereo_coverage: 0.25 + seq as f32 / 64.0,
+        // Fields the publisher overwrites: garbage here must not come through.
+        valid_count: 999,
+        valid_fraction: 2.0,
+        depth_min_mm: -1.0,
+        depth_max_mm: -1.0,
+        depth_mean_mm: -1.0,
+        _reserved1: 77,
+        ..ReconHeader::ZERO
+    };
+    hdr.stage_start_ns[RECON_STAGE_STEREO] = 10 + seq;
+    hdr.stage_end_ns[RECON_STAGE_STEREO] = 20 + seq;
+    hdr.stage_start_ns[RECON_STAGE_RECONSTRUCTION] = 30 + seq;
+    hdr.stage_end_ns[RECON_STAGE_RECONSTRUCTION] = 40 + seq;
+    let depth = (0..w * h)
+        .map(|i| match (i % 11, i % 13) {
+            (0, _) => f32::NAN,
+            (_, 0) => 0.0,
+            _ => 800.0 + i as f32 * 0.5 + seq as f32 * 10.0,
+        })
+        .collect();
+    (hdr, depth)
+}
+
+/// What a subscriber must receive for `recon_input(seq)`: the payload with
+/// holes as NaN, its CRC-32, and its stats (computed here independently).
+fn expected_recon(seq: u64) -> (Vec<f32>, u32, u32, f32, f32, f64) {
+    let (_, depth) = recon_input(seq);
+    let out: Vec<f32> = depth.iter().map(|&z| if z.is_finite() && z > 0.0 { z } else { f32::NAN }).collect();
+    let valid: Vec<f32> = out.iter().copied().filter(|z| !z.is_nan()).collect();
+    let min = valid.iter().copied().fold(f32::INFINITY, f32::min);
+    let max = valid.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mean = valid.iter().map(|&z| z as f64).sum::<f64>() / valid.len() as f64;
+    let crc = listen::crc32_f32(&out);
+    (out, crc, valid.len() as u32, min, max, mean)
+}
+
+/// Checks one JSON line of a recon sample (from `stairsense listen` or listen.py) against `recon_input(seq)`.
+fn check_recon_line(who: &str, v: &Value, seq: u64) {
+    let (h, _) = recon_input(seq);
+    let (out, crc, valid, min, max, mean) = expected_recon(seq);
+    let f32_of = |key: &str| v[key].as_f64().unwrap_or_else(|| panic!("{who}: {key} in {v}")) as f32;
+    assert_eq!(v["seq"], seq, "{who}: {v}");
+    assert_eq!(v["version"], MSG_VERSION, "{who}: {v}");
+    assert_eq!(v["polar_seq"], h.polar_seq, "{who}: {v}");
+    if h.has_tof() {
+        assert_eq!(v["tof_seq"], h.tof_seq, "{who}: {v}");
+    } else {
+        assert!(v["tof_seq"].is_null(), "{who}: {v}");
+    }
+    assert_eq!(v["capture_ns"], h.capture_ns, "{who}: {v}");
+    assert_eq!(v["status"], ReconHeader::status_name(h.status), "{who}: {v}");
+    assert_eq!(v["status_code"], h.status, "{who}: {v}");
+    assert_eq!(v["reason"], ReconHeader::reason_name(h.reason), "{who}: {v}");
+    assert_eq!(v["reason_flags"], h.reason_flags | ReconHeader::reason_flag(h.reason), "{who}: {v}");
+    for (key, want) in [
+        ("image_width", h.image_width),
+        ("image_height", h.image_height),
+        ("roi_col0", h.roi_col0),
+        ("roi_row0", h.roi_row0),
+        ("width", h.width),
+        ("height", h.height),
+    ] {
+        assert_eq!(v[key], want, "{who}: {key} in {v}");
+    }
+    for (key, want) in [("fx", h.fx), ("fy", h.fy), ("cx", h.cx), ("cy", h.cy)] {
+        assert_eq!(v[key].as_f64().unwrap(), want, "{who}: {key} in {v}");
+    }
+    let dist: Vec<f64> = v["distortion"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    assert_eq!(dist, h.distortion.to_vec(), "{who}: {v}");
+    for st in [RECON_STAGE_STEREO, RECON_STAGE_RECONSTRUCTION] {
+        assert_eq!(v["stage_start_ns"][st], h.stage_start_ns[st], "{who}: {v}");
+        assert_eq!(v["stage_end_ns"][st], h.stage_end_ns[st], "{who}: {v}");
+    }
+    let publish_ns = v["publish_ns"].as_u64().unwrap();
+    let pub_start = v["stage_start_ns"][RECON_STAGE_PUBLISH].as_u64().unwrap();
+    assert_eq!(v["stage_end_ns"][RECON_STAGE_PUBLISH], publish_ns, "{who}: {v}");
+    assert!(pub_start > 0 && pub_start <= publish_ns, "{who}: {v}");
+    assert_eq!(f32_of("stereo_coverage"), h.stereo_coverage, "{who}: {v}");
+    // Payload: element count, exact bytes, and the header stats the publisher computed.
+    assert_eq!(v["elements"], out.len(), "{who}: {v}");
+    assert_eq!(v["crc32"], crc, "{who}: {v}");
+    assert_eq!(v["valid_count"], valid, "{who}: {v}");
+    assert_eq!(v["payload_valid_count"], valid, "{who}: {v}");
+    if valid == 0 {
+        assert_eq!(f32_of("valid_fraction"), 0.0, "{who}: {v}");
+        for key in ["depth_min_mm", "depth_max_mm", "depth_mean_mm"] {
+            assert!(v[key].is_null(), "{who}: {key} in {v}");
+        }
+    } else {
+        assert_eq!(f32_of("valid_fraction"), (valid as f64 / out.len() as f64) as f32, "{who}: {v}");
+        assert_eq!(f32_of("depth_min_mm"), min, "{who}: {v}");
+        assert_eq!(f32_of("depth_max_mm"), max, "{who}: {v}");
+        assert_eq!(f32_of("depth_mean_mm"), mean as f32, "{who}: {v}");
+        assert_eq!(f32_of("payload_min_mm"), min, "{who}: {v}");
+        assert_eq!(f32_of("payload_max_mm"), max, "{who}: {v}");
+        assert!((v["payload_mean_mm"].as_f64().unwrap() - mean).abs() < 1e-3, "{who}: {v}");
+    }
+    assert_eq!(v["gap"], 0, "{who}: {v}");
+    assert!(v["latency_us"].as_f64().unwrap() >= 0.0, "{who}: {v}");
 }
 
 // ------------------------------------------------------------ child processes
@@ -364,6 +502,121 @@ fn roundtrip_to_rust_and_python_subscribers() {
     }
 }
 
+/// `recon` end to end, as the daemon runs it: `ThreadsafePublishers` moved
+/// to a publishing thread (the recon thread), a Rust subscriber process
+/// (`stairsense listen`'s `run`) and a Python one (`listen.py`). Each gets
+/// every sample in seq order with the exact header fields and payload bytes
+/// (CRC-32), ROIs of varying size, NaN holes, and an empty ROI.
+#[test]
+fn recon_roundtrip_to_rust_and_python_subscribers() {
+    const N: u64 = 12;
+    let prefix = unique_prefix("recon");
+    let pubs = stairsense::ipc::ThreadsafePublishers::new(&test_config(&prefix)).unwrap();
+    assert_eq!(pubs.recon_max_size(), (RECON_MAX_W, RECON_MAX_H));
+    let py = python();
+    let rust = Proc::rust_listener(&prefix, "recon", Some(N), LONG);
+    let pyproc = py.as_ref().map(|py| python_listener(py, &prefix, "recon", N));
+    let subs = 1 + pyproc.is_some() as usize;
+    let publisher = std::thread::spawn(move || {
+        wait_until("recon subscribers to connect", LONG, || {
+            let c = pubs.connections();
+            c.recon_subscribers == subs && c.listeners == subs
+        });
+        let inputs: Vec<_> = (0..N).map(recon_input).collect();
+        for (hdr, depth) in &inputs {
+            let p = pubs.publish_recon(hdr, depth).unwrap();
+            assert_eq!((p.subscribers, p.listeners), (subs, subs));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        pubs
+    });
+    let pubs = publisher.join().unwrap();
+
+    let mut outputs = vec![("rust", rust.finish(LONG))];
+    if let Some(p) = pyproc {
+        outputs.push(("python", p.finish(LONG)));
+    }
+    drop(pubs);
+    for (who, (code, lines)) in &outputs {
+        assert_eq!(*code, 0, "{who} subscriber exit status; output {lines:#?}");
+        let recon = samples(lines, "recon");
+        let seqs: Vec<u64> = recon.iter().map(|v| v["seq"].as_u64().unwrap_or(u64::MAX)).collect();
+        assert_eq!(seqs, (0..N).collect::<Vec<_>>(), "{who}: every sample, in order");
+        for (seq, v) in recon.iter().enumerate() {
+            check_recon_line(who, v, seq as u64);
+        }
+        if *who == "python" {
+            for v in &recon {
+                assert_eq!(v["errors"], serde_json::json!([]), "{v}");
+            }
+        }
+        let summary = lines.iter().find(|v| v.get("summary").is_some()).unwrap();
+        assert_eq!(summary["summary"]["stop"], "count", "{who}: {summary}");
+        assert_eq!(summary["summary"]["recon"]["gaps"], 0, "{who}: {summary}");
+    }
+}
+
+/// A too-large ROI, a depth map of the wrong length and unknown codes are
+/// typed errors; nothing is sent or notified for them, and the publisher
+/// goes on publishing afterwards.
+#[test]
+fn recon_rejects_bad_input_without_sending() {
+    let prefix = unique_prefix("reconbad");
+    let pubs = IpcPublishers::new(&test_config(&prefix)).unwrap();
+    let node = iceoryx2::prelude::NodeBuilder::new()
+        .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
+        .create::<iceoryx2::prelude::ipc::Service>()
+        .unwrap();
+    let name = |s: &str| iceoryx2::prelude::ServiceName::new(&service_name(&prefix, s)).unwrap();
+    let svc =
+        node.service_builder(&name(SERVICE_RECON)).publish_subscribe::<[f32]>().user_header::<ReconHeader>().open().unwrap();
+    let sub = svc.subscriber_builder().create().unwrap();
+    let events = node.service_builder(&name(SERVICE_EVENTS)).event().open().unwrap();
+    let listener = events.listener_builder().create().unwrap();
+
+    let (w, h) = (RECON_MAX_W as u32, RECON_MAX_H as u32);
+    let too_wide = ReconHeader { width: w + 1, height: 1, ..ReconHeader::ZERO };
+    let err = pubs.publish_recon(&too_wide, &vec![1000.0; (w + 1) as usize]).unwrap_err();
+    assert!(
+        matches!(err, stairsense::ipc::IpcError::ReconTooLarge { width, height: 1, max_width, max_height }
+            if width == RECON_MAX_W + 1 && max_width == RECON_MAX_W && max_height == RECON_MAX_H),
+        "{err}"
+    );
+    let too_high = ReconHeader { width: 1, height: h + 1, ..ReconHeader::ZERO };
+    let err = pubs.publish_recon(&too_high, &vec![1000.0; (h + 1) as usize]).unwrap_err();
+    assert!(matches!(err, stairsense::ipc::IpcError::ReconTooLarge { .. }), "{err}");
+    // A realistic 600×500 ROI against the small test maximum: an error, not a panic.
+    let big = ReconHeader { width: 600, height: 500, ..ReconHeader::ZERO };
+    let err = pubs.publish_recon(&big, &vec![1000.0; 600 * 500]).unwrap_err();
+    assert!(matches!(err, stairsense::ipc::IpcError::ReconTooLarge { .. }), "{err}");
+    let short = ReconHeader { width: 4, height: 4, ..ReconHeader::ZERO };
+    let err = pubs.publish_recon(&short, &[1000.0; 15]).unwrap_err();
+    assert!(matches!(err, stairsense::ipc::IpcError::ReconBadLength { width: 4, height: 4, len: 15 }), "{err}");
+    let bad_status = ReconHeader { status: 3, ..short };
+    let err = pubs.publish_recon(&bad_status, &[1000.0; 16]).unwrap_err();
+    assert!(matches!(err, stairsense::ipc::IpcError::ReconBadCode { status: 3, .. }), "{err}");
+    let bad_reason = ReconHeader { reason: RECON_REASON_MAX + 1, ..short };
+    let err = pubs.publish_recon(&bad_reason, &[1000.0; 16]).unwrap_err();
+    assert!(matches!(err, stairsense::ipc::IpcError::ReconBadCode { .. }), "{err}");
+
+    assert!(sub.receive().unwrap().is_none(), "nothing was sent for the rejected calls");
+    let mut ids = Vec::new();
+    listener.try_wait(|e| ids.push(e.id.as_value())).unwrap();
+    assert!(ids.is_empty(), "no event for the rejected calls: {ids:?}");
+
+    // The largest allowed ROI still goes through.
+    let ok = ReconHeader { seq: 1, status: RECON_STATUS_OK, width: w, height: h, ..ReconHeader::ZERO };
+    let depth: Vec<f32> = (0..w * h).map(|i| 500.0 + i as f32).collect();
+    assert_eq!(pubs.publish_recon(&ok, &depth).unwrap().subscribers, 1);
+    let sample = sub.receive().unwrap().unwrap();
+    assert_eq!(sample.user_header().seq, 1);
+    assert_eq!(sample.user_header().valid_count, w * h);
+    assert_eq!(sample.user_header().valid_fraction, 1.0);
+    assert_eq!(sample.payload(), &depth[..]);
+    listener.try_wait(|e| ids.push(e.id.as_value())).unwrap();
+    assert_eq!(ids, vec![EVENT_RECON]);
+}
+
 /// The Python ctypes mirrors have the Rust layout (size, alignment, offsets).
 #[test]
 fn python_mirrors_match_rust_layout() {
@@ -459,6 +712,43 @@ fn python_mirrors_match_rust_layout() {
             _reserved1
         ]
     );
+    check!(
+        ReconHeader,
+        TYPE_NAME_RECON_HEADER,
+        [
+            version,
+            status,
+            reason,
+            _reserved0,
+            reason_flags,
+            valid_count,
+            seq,
+            polar_seq,
+            tof_seq,
+            capture_ns,
+            publish_ns,
+            stage_start_ns,
+            stage_end_ns,
+            image_width,
+            image_height,
+            roi_col0,
+            roi_row0,
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion,
+            valid_fraction,
+            stereo_coverage,
+            depth_min_mm,
+            depth_max_mm,
+            depth_mean_mm,
+            _reserved1
+        ]
+    );
+    assert_eq!(v.as_object().unwrap().len(), 7, "one mirror per type: {v}");
 }
 
 /// A subscriber SIGKILLed mid-stream: the publisher keeps publishing without
@@ -577,7 +867,7 @@ fn listen_text_output_all_services() {
         let opts = ListenOptions {
             prefix: p,
             service: Service::All,
-            count: Some(3),
+            count: Some(4),
             json: false,
             timeout: LONG,
             checksum: true,
@@ -588,7 +878,7 @@ fn listen_text_output_all_services() {
     });
     wait_until("listener", LONG, || {
         let c = pubs.connections();
-        c.polar_subscribers == 1 && c.health_subscribers == 1 && c.listeners == 1
+        c.polar_subscribers == 1 && c.health_subscribers == 1 && c.recon_subscribers == 1 && c.listeners == 1
     });
     let mut health = HealthMsg { seq: 7, uptime_ns: 2_500_000_000, ..HealthMsg::ZERO };
     health.sensors[SENSOR_POL_LEFT].present = 1;
@@ -600,9 +890,21 @@ fn listen_text_output_all_services() {
     pubs.publish_health(&health).unwrap();
     pubs.publish_stairs(&stairs_msg(3)).unwrap();
     pubs.publish_polar(&polar_header(9), &products(9)).unwrap();
+    let (recon, depth) = recon_input(4); // degraded / no_tof, 48x8
+    pubs.publish_recon(&recon, &depth).unwrap();
     let (summary, text) = listener.join().unwrap();
     assert_eq!(summary.stop, listen::StopReason::Count);
-    assert_eq!((summary.polar.received, summary.stairs.received, summary.health.received), (1, 1, 1));
+    assert_eq!(
+        (summary.polar.received, summary.stairs.received, summary.health.received, summary.recon.received),
+        (1, 1, 1, 1)
+    );
+    let r = text.lines().find(|l| l.starts_with("recon")).unwrap_or_else(|| panic!("{text}"));
+    let (_, crc, valid, min, max, _) = expected_recon(4);
+    assert!(r.contains("seq      4 polar_seq    112 degraded/no_tof"), "{r}");
+    assert!(r.contains("roi 304,208 48x8"), "{r}");
+    assert!(r.contains(&format!("valid {:>5.1}%", (valid as f64 / (48.0 * 8.0)) as f32 * 100.0)), "{r}");
+    assert!(r.contains(&format!("depth {min:.0}..{max:.0} mm")), "{r}");
+    assert!(r.contains(&format!("crc32 {crc:08x}")), "{r}");
     let line = |prefix: &str| text.lines().find(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("{text}"));
     let h = line("health");
     assert!(h.contains("seq      7") && h.contains("pol_left streaming 30.0 fps"), "{h}");

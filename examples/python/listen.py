@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Python subscriber of the stairsense daemon (PyPI `iceoryx2==0.10.0`).
 
-Receives `polar` and `stairs` (and `health`) samples zero-copy through
+Receives `polar`, `stairs`, `health` and `recon` samples zero-copy through
 ctypes mirrors of the Rust `#[repr(C)]` types in `msgs/src/lib.rs` (same
 iceoryx2 type names, sizes and alignments), validates them and prints one
 line per sample, JSON lines with `--json`. It blocks in a WaitSet on the
@@ -15,12 +15,13 @@ never appeared, 1 when a sample failed validation.
 
 Note the binding's bug in 0.10.0: for a slice of elements larger than one
 byte, `sample.payload().len()` returns bytes, not elements. This script sizes
-the `polar` payload from `sample.header().number_of_elements` instead.
+the `polar` and `recon` payloads from `sample.header.number_of_elements` instead.
 """
 
 import argparse
 import ctypes
 import json
+import math
 import sys
 import time
 import zlib
@@ -36,12 +37,15 @@ MSG_VERSION = 2
 SERVICE_POLAR = "polar"
 SERVICE_STAIRS = "stairs"
 SERVICE_HEALTH = "health"
+SERVICE_RECON = "recon"
 SERVICE_EVENTS = "events"
 EVENT_POLAR = 1
 EVENT_STAIRS = 2
 EVENT_HEALTH = 3
+EVENT_RECON = 4
 EVENT_PUBLISHER_GONE = 14
 EVENT_PUBLISHER_DEAD = 15
+EVENT_ID_MAX = 15
 POLAR_STAGES = 4
 MAX_STEPS = 16
 MAX_SENSORS = 4
@@ -49,6 +53,17 @@ MAX_STAGES = 8
 VERDICTS = {0: "unknown", 1: "none", 2: "upstairs", 3: "downstairs"}
 SENSOR_NAMES = ["pol_left", "pol_right", "tof_depth", "tof_ir"]
 SENSOR_STATES = {0: "idle", 1: "streaming", 2: "stalled", 3: "disconnected", 4: "reconnecting", 5: "ended"}
+RECON_STAGES = 3
+RECON_STATUS_NONE, RECON_STATUS_OK, RECON_STATUS_DEGRADED = 0, 1, 2
+RECON_STATUSES = {RECON_STATUS_NONE: "none", RECON_STATUS_OK: "ok", RECON_STATUS_DEGRADED: "degraded"}
+RECON_REASON_NONE = 0
+RECON_REASON_NO_RIGHT_CAMERA = 1
+RECON_REASON_NO_STEREO = 2
+RECON_REASON_LOW_DOP = 3
+RECON_REASON_NO_TOF = 4
+RECON_REASON_NO_REFERENCE = 5
+RECON_REASONS = {0: "none", 1: "no_right_camera", 2: "no_stereo", 3: "low_dop", 4: "no_tof", 5: "no_reference"}
+RECON_SEQ_NONE = 2**64 - 1
 
 
 class PolarHeader(ctypes.Structure):
@@ -180,7 +195,48 @@ class HealthMsg(ctypes.Structure):
         return "stairsense/v2/HealthMsg"
 
 
-MIRRORS = [PolarHeader, StairStep, StairsMsg, SensorHealth, StageHealth, HealthMsg]
+class ReconHeader(ctypes.Structure):
+    """User header of a `recon` sample (msgs::ReconHeader); payload: width*height f32 z mm, NaN = invalid."""
+
+    _fields_ = [
+        ("version", ctypes.c_uint32),
+        ("status", ctypes.c_uint8),
+        ("reason", ctypes.c_uint8),
+        ("_reserved0", ctypes.c_uint8 * 2),
+        ("reason_flags", ctypes.c_uint32),
+        ("valid_count", ctypes.c_uint32),
+        ("seq", ctypes.c_uint64),
+        ("polar_seq", ctypes.c_uint64),
+        ("tof_seq", ctypes.c_uint64),
+        ("capture_ns", ctypes.c_uint64),
+        ("publish_ns", ctypes.c_uint64),
+        ("stage_start_ns", ctypes.c_uint64 * RECON_STAGES),
+        ("stage_end_ns", ctypes.c_uint64 * RECON_STAGES),
+        ("image_width", ctypes.c_uint32),
+        ("image_height", ctypes.c_uint32),
+        ("roi_col0", ctypes.c_uint32),
+        ("roi_row0", ctypes.c_uint32),
+        ("width", ctypes.c_uint32),
+        ("height", ctypes.c_uint32),
+        ("fx", ctypes.c_double),
+        ("fy", ctypes.c_double),
+        ("cx", ctypes.c_double),
+        ("cy", ctypes.c_double),
+        ("distortion", ctypes.c_double * 5),
+        ("valid_fraction", ctypes.c_float),
+        ("stereo_coverage", ctypes.c_float),
+        ("depth_min_mm", ctypes.c_float),
+        ("depth_max_mm", ctypes.c_float),
+        ("depth_mean_mm", ctypes.c_float),
+        ("_reserved1", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "stairsense/v2/ReconHeader"
+
+
+MIRRORS = [PolarHeader, StairStep, StairsMsg, SensorHealth, StageHealth, HealthMsg, ReconHeader]
 
 
 def layout() -> dict:
@@ -326,6 +382,66 @@ def handle_health(sample, track, args, out):
     return not errors
 
 
+def finite_or_none(x: float):
+    return x if math.isfinite(x) else None
+
+
+def depth_stats(data):
+    """(valid_count, min, max, mean) of the finite z > 0 values, like msgs::DepthStats."""
+    if np is not None:
+        arr = np.frombuffer(data, dtype=np.float32) if len(data) else np.zeros(0, dtype=np.float32)
+        valid = arr[np.isfinite(arr) & (arr > 0)]
+        if valid.size == 0:
+            return 0, None, None, None
+        return int(valid.size), float(valid.min()), float(valid.max()), float(valid.mean(dtype=np.float64))
+    valid = [z for z in data if math.isfinite(z) and z > 0]
+    if not valid:
+        return 0, None, None, None
+    return len(valid), min(valid), max(valid), sum(valid) / len(valid)
+
+
+def handle_recon(sample, track, args, out):
+    h = sample.user_header().contents
+    recv_ns = monotonic_ns()
+    # As for polar: size the payload from the sample header, not payload().len().
+    elements = sample.header.number_of_elements
+    data = (ctypes.c_float * elements).from_address(sample.payload_ptr) if elements else (ctypes.c_float * 0)()
+    errors = []
+    if h.version != MSG_VERSION:
+        errors.append(f"version {h.version}")
+    if elements != h.width * h.height:
+        errors.append(f"{elements} elements for {h.width}x{h.height}")
+    if h.status not in RECON_STATUSES:
+        errors.append(f"status {h.status}")
+    if h.reason not in RECON_REASONS:
+        errors.append(f"reason {h.reason}")
+    count, zmin, zmax, zmean = depth_stats(data) if not errors else (0, None, None, None)
+    if not errors and count != h.valid_count:
+        errors.append(f"valid_count {h.valid_count} but {count} valid elements")
+    missing = track.record(h.seq)
+    line = {
+        "service": "recon", "seq": h.seq, "polar_seq": h.polar_seq,
+        "tof_seq": None if h.tof_seq == RECON_SEQ_NONE else h.tof_seq,
+        "capture_ns": h.capture_ns, "publish_ns": h.publish_ns, "receive_ns": recv_ns,
+        "latency_us": (recv_ns - h.publish_ns) / 1e3, "gap": missing, "version": h.version,
+        "status": RECON_STATUSES.get(h.status, "invalid"), "status_code": h.status,
+        "reason": RECON_REASONS.get(h.reason, "invalid"), "reason_code": h.reason, "reason_flags": h.reason_flags,
+        "image_width": h.image_width, "image_height": h.image_height,
+        "roi_col0": h.roi_col0, "roi_row0": h.roi_row0, "width": h.width, "height": h.height,
+        "fx": h.fx, "fy": h.fy, "cx": h.cx, "cy": h.cy, "distortion": list(h.distortion),
+        "stage_start_ns": list(h.stage_start_ns), "stage_end_ns": list(h.stage_end_ns),
+        "valid_count": h.valid_count, "valid_fraction": h.valid_fraction, "stereo_coverage": h.stereo_coverage,
+        "depth_min_mm": finite_or_none(h.depth_min_mm), "depth_max_mm": finite_or_none(h.depth_max_mm),
+        "depth_mean_mm": finite_or_none(h.depth_mean_mm), "elements": elements,
+        "payload_valid_count": count, "payload_min_mm": zmin, "payload_max_mm": zmax, "payload_mean_mm": zmean,
+        "errors": errors,
+    }
+    if args.checksum:
+        line["crc32"] = zlib.crc32(memoryview(data).cast("B")) if elements else 0
+    emit(line, args, out)
+    return not errors
+
+
 def emit(line: dict, args, out):
     if args.json:
         out.write(json.dumps(line) + "\n")
@@ -338,6 +454,12 @@ def emit(line: dict, args, out):
             extra = f"{line['verdict']} steps {line['step_count']}"
         elif svc == "health":
             extra = " ".join(f"{s['sensor']}={s['state']}" for s in line["sensors"])
+        elif svc == "recon":
+            depth = (f"{line['depth_min_mm']:.0f}..{line['depth_max_mm']:.0f} mm"
+                     if line["valid_count"] else "none")
+            extra = (f"polar_seq {line['polar_seq']} {line['status']}/{line['reason']} "
+                     f"roi {line['roi_col0']},{line['roi_row0']} {line['width']}x{line['height']} "
+                     f"valid {100 * line['valid_fraction']:.1f}% depth {depth}")
         else:
             extra = line.get("event", "")
         gap = f" GAP {line['gap']}" if line.get("gap") else ""
@@ -350,7 +472,7 @@ def emit(line: dict, args, out):
 
 def open_services(node, args, deadline):
     """Opens the events service and the wanted services; retries until they exist."""
-    wanted = {"polar", "stairs", "health"} if args.service == "all" else {args.service}
+    wanted = {"polar", "stairs", "health", "recon"} if args.service == "all" else {args.service}
     last_error = None
     while True:
         try:
@@ -372,6 +494,12 @@ def open_services(node, args, deadline):
                        .publish_subscribe(HealthMsg)
                        .open())
                 subs["health"] = (svc, svc.subscriber_builder().create())
+            if "recon" in wanted:
+                svc = (node.service_builder(iox2.ServiceName.new(args.prefix + SERVICE_RECON))
+                       .publish_subscribe(iox2.Slice[ctypes.c_float])
+                       .user_header(ReconHeader)
+                       .open())
+                subs["recon"] = (svc, svc.subscriber_builder().create())
             listener = events.listener_builder().create()
             return events, listener, subs
         except Exception as e:  # noqa: BLE001 - the binding raises one class per failure
@@ -387,11 +515,11 @@ def open_services(node, args, deadline):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--prefix", default="stairsense/", help="service prefix (default stairsense/)")
-    ap.add_argument("--service", default="all", choices=["polar", "stairs", "health", "all"])
+    ap.add_argument("--service", default="all", choices=["polar", "stairs", "health", "recon", "all"])
     ap.add_argument("--count", type=int, default=None, help="stop after this many samples")
     ap.add_argument("--json", action="store_true", help="JSON lines")
     ap.add_argument("--timeout", type=float, default=5.0, help="seconds without data before stopping (0 = forever)")
-    ap.add_argument("--checksum", action="store_true", help="CRC-32 of each polar payload")
+    ap.add_argument("--checksum", action="store_true", help="CRC-32 of each polar and recon payload")
     ap.add_argument("--layout", action="store_true", help="print the ctypes mirrors' layout as JSON and exit")
     args = ap.parse_args()
 
@@ -417,7 +545,7 @@ def main() -> int:
                .signal_handling_mode(iox2.SignalHandlingMode.HandleTerminationRequests)
                .create(iox2.ServiceType.Ipc))
     guard = waitset.attach_notification(listener)
-    handlers = {"polar": handle_polar, "stairs": handle_stairs, "health": handle_health}
+    handlers = {"polar": handle_polar, "stairs": handle_stairs, "health": handle_health, "recon": handle_recon}
     tracks = {name: Track() for name in subs}
     received = 0
     invalid = 0

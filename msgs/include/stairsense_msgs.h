@@ -1,6 +1,6 @@
 /*
  * stairsense_msgs.h — C/C++ mirror of the `stairsense-msgs` Rust crate
- * (msgs/src/lib.rs), message layout version 1.
+ * (msgs/src/lib.rs), message layout version 2 (STAIRSENSE_MSG_VERSION).
  *
  * Every struct has the exact layout of its `#[repr(C)]` Rust twin: fixed-width
  * types, natural alignment, and no implicit padding (padding is spelled out as
@@ -14,7 +14,8 @@
  * STAIRSENSE_TYPE_NAME_* strings: in C++ the wrapper structs at the end carry
  * them as IOX2_TYPE_NAME; in C pass them to the type-detail setters.
  * The `polar` payload is a slice of `float` (iceoryx2 type name "f32") with a
- * stairsense_polar_header_t user header.
+ * stairsense_polar_header_t user header; the `recon` payload is a slice of
+ * `float` (z in mm, NaN = invalid) with a stairsense_recon_header_t user header.
  *
  * All *_ns timestamps are CLOCK_MONOTONIC nanoseconds of the daemon's host.
  */
@@ -35,20 +36,25 @@ extern "C" {
 #define STAIRSENSE_SERVICE_POLAR "polar"
 #define STAIRSENSE_SERVICE_STAIRS "stairs"
 #define STAIRSENSE_SERVICE_HEALTH "health"
+#define STAIRSENSE_SERVICE_RECON "recon"
 #define STAIRSENSE_SERVICE_EVENTS "events"
 
 /* Event ids notified on the "events" service. */
 #define STAIRSENSE_EVENT_POLAR 1u
 #define STAIRSENSE_EVENT_STAIRS 2u
 #define STAIRSENSE_EVENT_HEALTH 3u
+#define STAIRSENSE_EVENT_RECON 4u
 #define STAIRSENSE_EVENT_PUBLISHER_GONE 14u
 #define STAIRSENSE_EVENT_PUBLISHER_DEAD 15u
+#define STAIRSENSE_EVENT_ID_MAX 15u
 
 /* iceoryx2 type names. */
 #define STAIRSENSE_TYPE_NAME_POLAR_HEADER "stairsense/v2/PolarHeader"
 #define STAIRSENSE_TYPE_NAME_STAIRS_MSG "stairsense/v2/StairsMsg"
 #define STAIRSENSE_TYPE_NAME_HEALTH_MSG "stairsense/v2/HealthMsg"
+#define STAIRSENSE_TYPE_NAME_RECON_HEADER "stairsense/v2/ReconHeader"
 #define STAIRSENSE_TYPE_NAME_POLAR_ELEMENT "f32"
+#define STAIRSENSE_TYPE_NAME_RECON_ELEMENT "f32"
 
 /* ------------------------------------------------------------ polar */
 
@@ -199,6 +205,66 @@ typedef struct stairsense_health_msg {
     uint32_t _reserved1;
 } stairsense_health_msg_t;
 
+/* ------------------------------------------------------------ recon */
+
+#define STAIRSENSE_RECON_STATUS_NONE 0u
+#define STAIRSENSE_RECON_STATUS_OK 1u
+#define STAIRSENSE_RECON_STATUS_DEGRADED 2u
+
+#define STAIRSENSE_RECON_REASON_NONE 0u
+#define STAIRSENSE_RECON_REASON_NO_RIGHT_CAMERA 1u
+#define STAIRSENSE_RECON_REASON_NO_STEREO 2u
+#define STAIRSENSE_RECON_REASON_LOW_DOP 3u
+#define STAIRSENSE_RECON_REASON_NO_TOF 4u
+#define STAIRSENSE_RECON_REASON_NO_REFERENCE 5u
+#define STAIRSENSE_RECON_REASON_MAX 5u
+
+/* tof_seq when no TOF frame was used. */
+#define STAIRSENSE_RECON_SEQ_NONE UINT64_MAX
+
+#define STAIRSENSE_RECON_STAGE_STEREO 0
+#define STAIRSENSE_RECON_STAGE_RECONSTRUCTION 1
+#define STAIRSENSE_RECON_STAGE_PUBLISH 2
+#define STAIRSENSE_RECON_STAGES 3
+
+/* User header of a `recon` sample; the payload is width*height floats, z in mm
+ * along the left polarization camera's optical axis, row-major, NaN = invalid.
+ * Element r*width+c is angle-image pixel (u, v) = (roi_col0+c, roi_row0+r);
+ * back-project with ((u-cx)/fx, (v-cy)/fy), undistorted with `distortion`
+ * (k1 k2 p1 p2 k3, OpenCV order; all 0 = none), times z. */
+typedef struct stairsense_recon_header {
+    uint32_t version;        /* STAIRSENSE_MSG_VERSION */
+    uint8_t status;          /* STAIRSENSE_RECON_STATUS_* */
+    uint8_t reason;          /* STAIRSENSE_RECON_REASON_*: main reason when degraded/none */
+    uint8_t _reserved0[2];
+    uint32_t reason_flags;   /* every reason that applies: bits 1u << STAIRSENSE_RECON_REASON_* */
+    uint32_t valid_count;    /* payload elements with a depth (finite, > 0) */
+    uint64_t seq;            /* +1 per recon sample */
+    uint64_t polar_seq;      /* seq of the polar frame it was built from */
+    uint64_t tof_seq;        /* TOF frame used, STAIRSENSE_RECON_SEQ_NONE without one */
+    uint64_t capture_ns;     /* host receive time of that polar frame */
+    uint64_t publish_ns;     /* just before send */
+    uint64_t stage_start_ns[STAIRSENSE_RECON_STAGES]; /* by STAIRSENSE_RECON_STAGE_*, 0 = not run */
+    uint64_t stage_end_ns[STAIRSENSE_RECON_STAGES];
+    uint32_t image_width;    /* the full angle image the ROI refers to */
+    uint32_t image_height;
+    uint32_t roi_col0;       /* ROI in angle-image pixels */
+    uint32_t roi_row0;
+    uint32_t width;          /* = depth map width */
+    uint32_t height;         /* = depth map height */
+    double fx;               /* left angle image camera model, pixels */
+    double fy;
+    double cx;
+    double cy;
+    double distortion[5];    /* k1 k2 p1 p2 k3 */
+    float valid_fraction;    /* valid_count / (width*height) */
+    float stereo_coverage;   /* fraction of the ROI with a stereo depth */
+    float depth_min_mm;      /* of the valid elements; NaN when none */
+    float depth_max_mm;
+    float depth_mean_mm;
+    uint32_t _reserved1;
+} stairsense_recon_header_t;
+
 /* ------------------------------------------------------------ layout contract */
 
 #ifdef __cplusplus
@@ -289,6 +355,38 @@ STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, last_error, 616);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, detector, 744);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, _reserved1, 748);
 
+STAIRSENSE_CHECK_SIZE(stairsense_recon_header_t, 224, 8);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, version, 0);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, status, 4);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, reason, 5);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, _reserved0, 6);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, reason_flags, 8);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, valid_count, 12);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, seq, 16);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, polar_seq, 24);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, tof_seq, 32);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, capture_ns, 40);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, publish_ns, 48);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, stage_start_ns, 56);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, stage_end_ns, 80);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, image_width, 104);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, image_height, 108);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, roi_col0, 112);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, roi_row0, 116);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, width, 120);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, height, 124);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, fx, 128);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, fy, 136);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, cx, 144);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, cy, 152);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, distortion, 160);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, valid_fraction, 200);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, stereo_coverage, 204);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, depth_min_mm, 208);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, depth_max_mm, 212);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, depth_mean_mm, 216);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, _reserved1, 220);
+
 #ifdef __cplusplus
 } /* extern "C" */
 
@@ -304,9 +402,13 @@ struct StairsMsg : stairsense_stairs_msg_t {
 struct HealthMsg : stairsense_health_msg_t {
     static constexpr const char* IOX2_TYPE_NAME = STAIRSENSE_TYPE_NAME_HEALTH_MSG;
 };
+struct ReconHeader : stairsense_recon_header_t {
+    static constexpr const char* IOX2_TYPE_NAME = STAIRSENSE_TYPE_NAME_RECON_HEADER;
+};
 static_assert(sizeof(PolarHeader) == 120, "PolarHeader");
 static_assert(sizeof(StairsMsg) == 888, "StairsMsg");
 static_assert(sizeof(HealthMsg) == 752, "HealthMsg");
+static_assert(sizeof(ReconHeader) == 224, "ReconHeader");
 } /* namespace stairsense */
 #endif
 

@@ -15,7 +15,8 @@
 //! | [`SERVICE_POLAR`] | `[f32]`: [`PolarHeader::planes`] planes of `width*height` f32, row-major, in the order [`PLANE_INTENSITY`], [`PLANE_DOP`], [`PLANE_AOP`] | [`PolarHeader`] |
 //! | [`SERVICE_STAIRS`] | [`StairsMsg`] | none |
 //! | [`SERVICE_HEALTH`] | [`HealthMsg`] | none |
-//! | [`SERVICE_EVENTS`] | event service: after each sample the daemon notifies [`EVENT_POLAR`], [`EVENT_STAIRS`] or [`EVENT_HEALTH`] | |
+//! | [`SERVICE_RECON`] | `[f32]`: [`ReconHeader::width`]` * `[`ReconHeader::height`] depth values z in mm over the ROI of the left polarization angle image, row-major, NaN = invalid (see [`ReconHeader`] for back-projection) | [`ReconHeader`] |
+//! | [`SERVICE_EVENTS`] | event service: after each sample the daemon notifies [`EVENT_POLAR`], [`EVENT_STAIRS`], [`EVENT_HEALTH`] or [`EVENT_RECON`] | |
 //!
 //! # Layout rules
 //!
@@ -51,6 +52,8 @@ pub const SERVICE_POLAR: &str = "polar";
 pub const SERVICE_STAIRS: &str = "stairs";
 /// Service of the daemon's health ([`HealthMsg`]).
 pub const SERVICE_HEALTH: &str = "health";
+/// Service of the polarization 3-D reconstruction (`[f32]` depth slice + [`ReconHeader`]).
+pub const SERVICE_RECON: &str = "recon";
 /// Event service: woken after every publish on the other services.
 pub const SERVICE_EVENTS: &str = "events";
 
@@ -60,11 +63,13 @@ pub const EVENT_POLAR: usize = 1;
 pub const EVENT_STAIRS: usize = 2;
 /// Event id notified after a `health` sample was sent.
 pub const EVENT_HEALTH: usize = 3;
+/// Event id notified after a `recon` sample was sent.
+pub const EVENT_RECON: usize = 4;
 /// Event id iceoryx2 emits when a notifier (the daemon) was dropped cleanly.
 pub const EVENT_PUBLISHER_GONE: usize = 14;
 /// Event id iceoryx2 emits when a notifier's process died (found by dead-node cleanup).
 pub const EVENT_PUBLISHER_DEAD: usize = 15;
-/// Largest event id used on [`SERVICE_EVENTS`].
+/// Largest event id used on [`SERVICE_EVENTS`] (ids 5..=13 are free for new services).
 pub const EVENT_ID_MAX: usize = 15;
 
 /// iceoryx2 type name of [`PolarHeader`].
@@ -73,8 +78,12 @@ pub const TYPE_NAME_POLAR_HEADER: &str = "stairsense/v2/PolarHeader";
 pub const TYPE_NAME_STAIRS_MSG: &str = "stairsense/v2/StairsMsg";
 /// iceoryx2 type name of [`HealthMsg`].
 pub const TYPE_NAME_HEALTH_MSG: &str = "stairsense/v2/HealthMsg";
+/// iceoryx2 type name of [`ReconHeader`].
+pub const TYPE_NAME_RECON_HEADER: &str = "stairsense/v2/ReconHeader";
 /// iceoryx2 type name of the `polar` slice element (Rust's name of `f32`).
 pub const TYPE_NAME_POLAR_ELEMENT: &str = "f32";
+/// iceoryx2 type name of the `recon` slice element (Rust's name of `f32`).
+pub const TYPE_NAME_RECON_ELEMENT: &str = "f32";
 
 /// `service_name(prefix, SERVICE_POLAR)` → `"stairsense/polar"`.
 pub fn service_name(prefix: &str, service: &str) -> String {
@@ -577,6 +586,286 @@ fn read_nul_padded(src: &[u8]) -> &str {
     std::str::from_utf8(&src[..end]).unwrap_or("")
 }
 
+// ---------------------------------------------------------------- recon
+
+/// [`ReconHeader::status`]: no depth map this time (the payload may be
+/// empty or all NaN); `reason` says why.
+pub const RECON_STATUS_NONE: u8 = 0;
+/// Full-quality reconstruction.
+pub const RECON_STATUS_OK: u8 = 1;
+/// A depth map, but built without some input; `reason` says which.
+pub const RECON_STATUS_DEGRADED: u8 = 2;
+
+/// [`ReconHeader::reason`]: nothing missing (0 whenever `status` is OK).
+pub const RECON_REASON_NONE: u8 = 0;
+/// The right polarization camera is absent or not delivering.
+pub const RECON_REASON_NO_RIGHT_CAMERA: u8 = 1;
+/// Stereo matching gave no (or too little) depth.
+pub const RECON_REASON_NO_STEREO: u8 = 2;
+/// Degree of polarization too low in the ROI for shape from polarization.
+pub const RECON_REASON_LOW_DOP: u8 = 3;
+/// No TOF depth frame was paired with the polarization frame.
+pub const RECON_REASON_NO_TOF: u8 = 4;
+/// No metric reference (neither stereo nor TOF) to scale the reconstruction.
+pub const RECON_REASON_NO_REFERENCE: u8 = 5;
+/// Largest `RECON_REASON_*` value.
+pub const RECON_REASON_MAX: u8 = 5;
+
+/// [`ReconHeader::tof_seq`] when no TOF frame went into the reconstruction.
+pub const RECON_SEQ_NONE: u64 = u64::MAX;
+
+/// Stages timed in [`ReconHeader`]: index into `stage_start_ns` / `stage_end_ns`.
+/// Stereo matching of the left/right angle images.
+pub const RECON_STAGE_STEREO: usize = 0;
+/// The polarization reconstruction (normals, integration, metric scale).
+pub const RECON_STAGE_RECONSTRUCTION: usize = 1;
+/// Writing into shared memory and sending (filled by the publisher).
+pub const RECON_STAGE_PUBLISH: usize = 2;
+/// Number of timed stages in [`ReconHeader`].
+pub const RECON_STAGES: usize = 3;
+
+/// User header of every `recon` sample: a metric depth map of a region of
+/// interest (ROI) of the left polarization camera's angle image.
+///
+/// The payload is a `[f32]` slice of `width * height` z values in mm (depth
+/// along the optical axis of the left polarization camera, not range), rows
+/// top to bottom, pixels left to right; NaN where there is no depth. Element
+/// `r * width + c` belongs to the angle-image pixel `(u, v) = (roi_col0 + c,
+/// roi_row0 + r)` (pixel centres at integer coordinates).
+///
+/// Back-projection to a 3-D point in the left polarization camera's optical
+/// frame (x right, y down, z forward, mm), with the camera model carried here
+/// (Brown–Conrady distortion, OpenCV order k1, k2, p1, p2, k3):
+/// `(xd, yd) = ((u - cx) / fx, (v - cy) / fy)`, undistort `(xd, yd)` to
+/// `(x, y)` (identity when `distortion` is all zero), then `P = z * (x, y, 1)`.
+///
+/// `valid_count`, `valid_fraction` and `depth_*_mm` are computed by the
+/// daemon's publisher from the very payload it sends.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("stairsense/v2/ReconHeader")]
+pub struct ReconHeader {
+    /// [`MSG_VERSION`] of the publisher.
+    pub version: u32,
+    /// One of `RECON_STATUS_*`.
+    pub status: u8,
+    /// One of `RECON_REASON_*`: the main reason for a degraded or missing
+    /// reconstruction; [`RECON_REASON_NONE`] when `status` is OK.
+    pub reason: u8,
+    /// Always 0.
+    pub _reserved0: [u8; 2],
+    /// Every reason that applies, as bits `1 << RECON_REASON_*` (includes `reason`'s bit).
+    pub reason_flags: u32,
+    /// Elements of the payload with a depth (finite, > 0).
+    pub valid_count: u32,
+    /// Sequence number of the `recon` sample, +1 per sample (a gap means samples were skipped or lost).
+    pub seq: u64,
+    /// `seq` of the polarization frame ([`PolarHeader::seq`]) the depth map was built from.
+    pub polar_seq: u64,
+    /// Sequence number of the TOF depth frame used, [`RECON_SEQ_NONE`] without one.
+    pub tof_seq: u64,
+    /// `CLOCK_MONOTONIC` ns when the host received that polarization frame (its `capture_ns`).
+    pub capture_ns: u64,
+    /// `CLOCK_MONOTONIC` ns just before the sample was sent.
+    pub publish_ns: u64,
+    /// `CLOCK_MONOTONIC` ns when each stage started, by `RECON_STAGE_*` index; 0 = not run.
+    pub stage_start_ns: [u64; RECON_STAGES],
+    /// `CLOCK_MONOTONIC` ns when each stage ended, by `RECON_STAGE_*` index; 0 = not run.
+    pub stage_end_ns: [u64; RECON_STAGES],
+    /// Size of the full angle image the ROI and the camera model refer to, pixels (1224×1024 for the IMX250MZR).
+    pub image_width: u32,
+    pub image_height: u32,
+    /// First column and row of the ROI in the angle image, pixels.
+    pub roi_col0: u32,
+    pub roi_row0: u32,
+    /// Width and height of the ROI = of the depth map, pixels.
+    pub width: u32,
+    pub height: u32,
+    /// Focal lengths of the left angle image, pixels.
+    pub fx: f64,
+    pub fy: f64,
+    /// Principal point of the left angle image, pixels.
+    pub cx: f64,
+    pub cy: f64,
+    /// Lens distortion k1, k2, p1, p2, k3 (OpenCV order); all 0 = none.
+    pub distortion: [f64; 5],
+    /// `valid_count / (width * height)`, 0..1 (0 for an empty ROI).
+    pub valid_fraction: f32,
+    /// Fraction of the ROI where stereo gave a depth, 0..1 (0 without stereo).
+    pub stereo_coverage: f32,
+    /// Smallest, largest and mean z of the valid elements, mm; NaN when none is valid.
+    pub depth_min_mm: f32,
+    pub depth_max_mm: f32,
+    pub depth_mean_mm: f32,
+    /// Always 0.
+    pub _reserved1: u32,
+}
+
+impl ReconHeader {
+    pub const ZERO: ReconHeader = ReconHeader {
+        version: MSG_VERSION,
+        status: RECON_STATUS_NONE,
+        reason: RECON_REASON_NONE,
+        _reserved0: [0; 2],
+        reason_flags: 0,
+        valid_count: 0,
+        seq: 0,
+        polar_seq: 0,
+        tof_seq: RECON_SEQ_NONE,
+        capture_ns: 0,
+        publish_ns: 0,
+        stage_start_ns: [0; RECON_STAGES],
+        stage_end_ns: [0; RECON_STAGES],
+        image_width: 0,
+        image_height: 0,
+        roi_col0: 0,
+        roi_row0: 0,
+        width: 0,
+        height: 0,
+        fx: 0.0,
+        fy: 0.0,
+        cx: 0.0,
+        cy: 0.0,
+        distortion: [0.0; 5],
+        valid_fraction: 0.0,
+        stereo_coverage: 0.0,
+        depth_min_mm: f32::NAN,
+        depth_max_mm: f32::NAN,
+        depth_mean_mm: f32::NAN,
+        _reserved1: 0,
+    };
+
+    /// Elements of the payload (`width * height`).
+    pub fn payload_len(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+
+    /// Whether a TOF frame went into the reconstruction.
+    pub fn has_tof(&self) -> bool {
+        self.tof_seq != RECON_SEQ_NONE
+    }
+
+    /// The bit of a `RECON_REASON_*` value in [`ReconHeader::reason_flags`] (0 for `RECON_REASON_NONE`
+    /// and for values above [`RECON_REASON_MAX`]).
+    pub fn reason_flag(reason: u8) -> u32 {
+        if reason == RECON_REASON_NONE || reason > RECON_REASON_MAX {
+            0
+        } else {
+            1 << reason
+        }
+    }
+
+    /// Name of a `RECON_STATUS_*` value ("none", "ok", "degraded", "invalid").
+    pub fn status_name(status: u8) -> &'static str {
+        match status {
+            RECON_STATUS_NONE => "none",
+            RECON_STATUS_OK => "ok",
+            RECON_STATUS_DEGRADED => "degraded",
+            _ => "invalid",
+        }
+    }
+
+    /// Name of a `RECON_REASON_*` value ("none", "no_right_camera", …, "invalid").
+    pub fn reason_name(reason: u8) -> &'static str {
+        match reason {
+            RECON_REASON_NONE => "none",
+            RECON_REASON_NO_RIGHT_CAMERA => "no_right_camera",
+            RECON_REASON_NO_STEREO => "no_stereo",
+            RECON_REASON_LOW_DOP => "low_dop",
+            RECON_REASON_NO_TOF => "no_tof",
+            RECON_REASON_NO_REFERENCE => "no_reference",
+            _ => "invalid",
+        }
+    }
+}
+
+impl Default for ReconHeader {
+    fn default() -> Self {
+        Self::ZERO
+    }
+}
+
+/// Summary of a `recon` depth payload: what the publisher writes into
+/// [`ReconHeader`] and what a subscriber can recompute to check it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DepthStats {
+    /// Elements that are finite and > 0.
+    pub valid_count: u32,
+    /// `valid_count / len` (0 for an empty slice).
+    pub valid_fraction: f32,
+    /// Of the valid elements, mm; NaN when none is valid.
+    pub min_mm: f32,
+    pub max_mm: f32,
+    /// Mean (accumulated in f64), mm; NaN when none is valid.
+    pub mean_mm: f32,
+}
+
+/// Whether a `recon` depth value is valid (finite and > 0).
+#[inline]
+pub fn depth_valid(z_mm: f32) -> bool {
+    z_mm.is_finite() && z_mm > 0.0
+}
+
+impl DepthStats {
+    /// The stats of a whole payload.
+    pub fn of(depth_mm: &[f32]) -> DepthStats {
+        let mut acc = DepthStatsAcc::new();
+        for &z in depth_mm {
+            acc.add(z);
+        }
+        acc.finish(depth_mm.len())
+    }
+}
+
+/// Running accumulator of [`DepthStats`], for a single pass that also copies.
+#[derive(Debug, Clone, Copy)]
+pub struct DepthStatsAcc {
+    count: u32,
+    min_mm: f32,
+    max_mm: f32,
+    sum_mm: f64,
+}
+
+impl DepthStatsAcc {
+    pub fn new() -> Self {
+        DepthStatsAcc { count: 0, min_mm: f32::INFINITY, max_mm: f32::NEG_INFINITY, sum_mm: 0.0 }
+    }
+
+    /// Adds `z_mm` if it is valid; returns whether it was.
+    #[inline]
+    pub fn add(&mut self, z_mm: f32) -> bool {
+        if depth_valid(z_mm) {
+            self.count += 1;
+            self.min_mm = self.min_mm.min(z_mm);
+            self.max_mm = self.max_mm.max(z_mm);
+            self.sum_mm += z_mm as f64;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// The stats of `len` elements seen (valid or not).
+    pub fn finish(&self, len: usize) -> DepthStats {
+        if self.count == 0 {
+            return DepthStats { valid_count: 0, valid_fraction: 0.0, min_mm: f32::NAN, max_mm: f32::NAN, mean_mm: f32::NAN };
+        }
+        DepthStats {
+            valid_count: self.count,
+            valid_fraction: (self.count as f64 / len as f64) as f32,
+            min_mm: self.min_mm,
+            max_mm: self.max_mm,
+            mean_mm: (self.sum_mm / self.count as f64) as f32,
+        }
+    }
+}
+
+impl Default for DepthStatsAcc {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 // ---------------------------------------------------------------- layout
 
 /// Sizes and alignments that `include/stairsense_msgs.h` states too.
@@ -587,6 +876,7 @@ pub mod layout {
     pub const SENSOR_HEALTH_SIZE: usize = 48;
     pub const STAGE_HEALTH_SIZE: usize = 48;
     pub const HEALTH_MSG_SIZE: usize = 752;
+    pub const RECON_HEADER_SIZE: usize = 224;
 }
 
 const _: () = {
@@ -603,6 +893,8 @@ const _: () = {
     assert!(align_of::<StageHealth>() == 8);
     assert!(size_of::<HealthMsg>() == layout::HEALTH_MSG_SIZE);
     assert!(align_of::<HealthMsg>() == 8);
+    assert!(size_of::<ReconHeader>() == layout::RECON_HEADER_SIZE);
+    assert!(align_of::<ReconHeader>() == 8);
 };
 
 #[cfg(test)]
@@ -616,9 +908,13 @@ mod tests {
             assert_eq!(<PolarHeader as ZeroCopySend>::type_name(), TYPE_NAME_POLAR_HEADER);
             assert_eq!(<StairsMsg as ZeroCopySend>::type_name(), TYPE_NAME_STAIRS_MSG);
             assert_eq!(<HealthMsg as ZeroCopySend>::type_name(), TYPE_NAME_HEALTH_MSG);
+            assert_eq!(<ReconHeader as ZeroCopySend>::type_name(), TYPE_NAME_RECON_HEADER);
             assert_eq!(<f32 as ZeroCopySend>::type_name(), TYPE_NAME_POLAR_ELEMENT);
+            assert_eq!(<f32 as ZeroCopySend>::type_name(), TYPE_NAME_RECON_ELEMENT);
         }
-        assert!(TYPE_NAME_POLAR_HEADER.contains(&format!("/v{MSG_VERSION}/")));
+        for name in [TYPE_NAME_POLAR_HEADER, TYPE_NAME_STAIRS_MSG, TYPE_NAME_HEALTH_MSG, TYPE_NAME_RECON_HEADER] {
+            assert!(name.contains(&format!("/v{MSG_VERSION}/")), "{name}");
+        }
     }
 
     #[test]
@@ -634,6 +930,57 @@ mod tests {
         assert_eq!(h.last_error_ns, 7);
         h.set_last_error(&"x".repeat(300), 8);
         assert_eq!(h.last_error_str().len(), LAST_ERROR_LEN);
+    }
+
+    #[test]
+    fn event_ids_are_distinct_and_in_range() {
+        let ids = [EVENT_POLAR, EVENT_STAIRS, EVENT_HEALTH, EVENT_RECON, EVENT_PUBLISHER_GONE, EVENT_PUBLISHER_DEAD];
+        for (i, a) in ids.iter().enumerate() {
+            assert!(*a <= EVENT_ID_MAX, "{a}");
+            assert!(ids[i + 1..].iter().all(|b| b != a), "{a} twice");
+        }
+    }
+
+    #[test]
+    fn recon_names_and_flags() {
+        let reasons = [
+            (RECON_REASON_NONE, "none"),
+            (RECON_REASON_NO_RIGHT_CAMERA, "no_right_camera"),
+            (RECON_REASON_NO_STEREO, "no_stereo"),
+            (RECON_REASON_LOW_DOP, "low_dop"),
+            (RECON_REASON_NO_TOF, "no_tof"),
+            (RECON_REASON_NO_REFERENCE, "no_reference"),
+        ];
+        for (i, (r, name)) in reasons.iter().enumerate() {
+            assert_eq!(*r as usize, i, "reasons are 0..=MAX without holes");
+            assert_eq!(ReconHeader::reason_name(*r), *name);
+        }
+        assert_eq!(reasons.len() - 1, RECON_REASON_MAX as usize);
+        assert_eq!(ReconHeader::reason_name(RECON_REASON_MAX + 1), "invalid");
+        assert_eq!(ReconHeader::status_name(RECON_STATUS_NONE), "none");
+        assert_eq!(ReconHeader::status_name(RECON_STATUS_OK), "ok");
+        assert_eq!(ReconHeader::status_name(RECON_STATUS_DEGRADED), "degraded");
+        assert_eq!(ReconHeader::status_name(3), "invalid");
+        assert_eq!(ReconHeader::reason_flag(RECON_REASON_NONE), 0);
+        assert_eq!(ReconHeader::reason_flag(RECON_REASON_NO_TOF), 1 << 4);
+        assert_eq!(ReconHeader::reason_flag(RECON_REASON_MAX + 1), 0);
+        let h = ReconHeader::ZERO;
+        assert!(!h.has_tof() && h.payload_len() == 0 && h.version == MSG_VERSION);
+        assert!(h.depth_min_mm.is_nan());
+    }
+
+    #[test]
+    fn depth_stats_ignore_invalid_values() {
+        let s = DepthStats::of(&[f32::NAN, 1000.0, 0.0, 3000.0, -5.0, f32::INFINITY, 2000.0, f32::NAN]);
+        assert_eq!(s.valid_count, 3);
+        assert_eq!(s.valid_fraction, 3.0 / 8.0);
+        assert_eq!((s.min_mm, s.max_mm, s.mean_mm), (1000.0, 3000.0, 2000.0));
+        let none = DepthStats::of(&[f32::NAN, 0.0]);
+        assert_eq!((none.valid_count, none.valid_fraction), (0, 0.0));
+        assert!(none.min_mm.is_nan() && none.max_mm.is_nan() && none.mean_mm.is_nan());
+        let empty = DepthStats::of(&[]);
+        assert_eq!(empty.valid_count, 0);
+        assert_eq!(empty.valid_fraction, 0.0);
     }
 
     #[test]

@@ -156,8 +156,47 @@ fn header_matches_rust_layout() {
             _reserved1,
         ]
     );
+    check_type!(
+        st,
+        seen,
+        "stairsense_recon_header_t",
+        ReconHeader,
+        [
+            version,
+            status,
+            reason,
+            _reserved0,
+            reason_flags,
+            valid_count,
+            seq,
+            polar_seq,
+            tof_seq,
+            capture_ns,
+            publish_ns,
+            stage_start_ns,
+            stage_end_ns,
+            image_width,
+            image_height,
+            roi_col0,
+            roi_row0,
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion,
+            valid_fraction,
+            stereo_coverage,
+            depth_min_mm,
+            depth_max_mm,
+            depth_mean_mm,
+            _reserved1,
+        ]
+    );
     assert_eq!(seen.len(), st.offsets.len(), "every offset the header states is checked");
-    assert_eq!(st.sizes.len(), 6);
+    assert_eq!(st.sizes.len(), 7);
+    assert_eq!(size_of::<ReconHeader>(), layout::RECON_HEADER_SIZE);
 }
 
 #[test]
@@ -181,15 +220,36 @@ fn header_constants_match_rust_constants() {
     assert_eq!(string("SERVICE_STAIRS"), SERVICE_STAIRS);
     assert_eq!(string("SERVICE_HEALTH"), SERVICE_HEALTH);
     assert_eq!(string("SERVICE_EVENTS"), SERVICE_EVENTS);
+    assert_eq!(string("SERVICE_RECON"), SERVICE_RECON);
     assert_eq!(num("EVENT_POLAR"), EVENT_POLAR as u64);
     assert_eq!(num("EVENT_STAIRS"), EVENT_STAIRS as u64);
     assert_eq!(num("EVENT_HEALTH"), EVENT_HEALTH as u64);
     assert_eq!(num("EVENT_PUBLISHER_GONE"), EVENT_PUBLISHER_GONE as u64);
     assert_eq!(num("EVENT_PUBLISHER_DEAD"), EVENT_PUBLISHER_DEAD as u64);
+    assert_eq!(num("EVENT_RECON"), EVENT_RECON as u64);
+    assert_eq!(num("EVENT_ID_MAX"), EVENT_ID_MAX as u64);
     assert_eq!(string("TYPE_NAME_POLAR_HEADER"), TYPE_NAME_POLAR_HEADER);
     assert_eq!(string("TYPE_NAME_STAIRS_MSG"), TYPE_NAME_STAIRS_MSG);
     assert_eq!(string("TYPE_NAME_HEALTH_MSG"), TYPE_NAME_HEALTH_MSG);
     assert_eq!(string("TYPE_NAME_POLAR_ELEMENT"), TYPE_NAME_POLAR_ELEMENT);
+    assert_eq!(string("TYPE_NAME_RECON_HEADER"), TYPE_NAME_RECON_HEADER);
+    assert_eq!(string("TYPE_NAME_RECON_ELEMENT"), TYPE_NAME_RECON_ELEMENT);
+    assert_eq!(num("RECON_STATUS_NONE"), RECON_STATUS_NONE as u64);
+    assert_eq!(num("RECON_STATUS_OK"), RECON_STATUS_OK as u64);
+    assert_eq!(num("RECON_STATUS_DEGRADED"), RECON_STATUS_DEGRADED as u64);
+    assert_eq!(num("RECON_REASON_NONE"), RECON_REASON_NONE as u64);
+    assert_eq!(num("RECON_REASON_NO_RIGHT_CAMERA"), RECON_REASON_NO_RIGHT_CAMERA as u64);
+    assert_eq!(num("RECON_REASON_NO_STEREO"), RECON_REASON_NO_STEREO as u64);
+    assert_eq!(num("RECON_REASON_LOW_DOP"), RECON_REASON_LOW_DOP as u64);
+    assert_eq!(num("RECON_REASON_NO_TOF"), RECON_REASON_NO_TOF as u64);
+    assert_eq!(num("RECON_REASON_NO_REFERENCE"), RECON_REASON_NO_REFERENCE as u64);
+    assert_eq!(num("RECON_REASON_MAX"), RECON_REASON_MAX as u64);
+    assert_eq!(d("RECON_SEQ_NONE"), "UINT64_MAX");
+    assert_eq!(RECON_SEQ_NONE, u64::MAX);
+    assert_eq!(num("RECON_STAGE_STEREO"), RECON_STAGE_STEREO as u64);
+    assert_eq!(num("RECON_STAGE_RECONSTRUCTION"), RECON_STAGE_RECONSTRUCTION as u64);
+    assert_eq!(num("RECON_STAGE_PUBLISH"), RECON_STAGE_PUBLISH as u64);
+    assert_eq!(num("RECON_STAGES"), RECON_STAGES as u64);
     assert_eq!(num("PLANE_INTENSITY"), PLANE_INTENSITY as u64);
     assert_eq!(num("PLANE_DOP"), PLANE_DOP as u64);
     assert_eq!(num("PLANE_AOP"), PLANE_AOP as u64);

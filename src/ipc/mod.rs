@@ -1,6 +1,6 @@
 //! The daemon's publishing side of the zero-copy IPC (iceoryx2).
 //!
-//! [`Publishers::new`] creates one iceoryx2 node and the four services of
+//! [`Publishers::new`] creates one iceoryx2 node and the five services of
 //! `stairsense-msgs` under [`IpcConfig::prefix`]:
 //!
 //! | service | payload | QoS |
@@ -8,7 +8,8 @@
 //! | `polar` | `[f32]` + [`PolarHeader`] user header | `polar_max_subscribers`, buffer `polar_buffer`, history 0, one borrowed sample per subscriber |
 //! | `stairs` | [`StairsMsg`] | `max_subscribers`, buffer `subscriber_buffer`, history `history` |
 //! | `health` | [`HealthMsg`] | as `stairs` |
-//! | `events` | event ids `EVENT_POLAR/STAIRS/HEALTH` after every send | listeners for all subscribers; `EVENT_PUBLISHER_DEAD` when the daemon was found dead |
+//! | `recon` | `[f32]` depth map (z mm, NaN = invalid) + [`ReconHeader`] user header | `recon_max_subscribers`, buffer `recon_buffer`, history 0, one borrowed sample per subscriber |
+//! | `events` | event ids `EVENT_POLAR/STAIRS/HEALTH/RECON` after every send | listeners for all subscribers; `EVENT_PUBLISHER_DEAD` when the daemon was found dead |
 //!
 //! Every publish-subscribe service has **safe overflow** on: the publisher
 //! never blocks on a slow subscriber, the subscriber's oldest sample is
@@ -19,7 +20,9 @@
 //! For `polar` at 1224×1024×3 f32 (15 MB a sample) with 4 subscribers and
 //! buffer 2 that is 13 samples, about 195 MB of `/dev/shm` (tmpfs pages,
 //! touched as they are used); size `polar_max_subscribers`/`polar_buffer`
-//! deliberately.
+//! deliberately. `recon` at its default maximum ROI of 640×512 f32 (1.3 MB a
+//! sample, `recon_max_width × recon_max_height`) with 4 subscribers and buffer
+//! 2 is 13 samples too, about 17 MB.
 //!
 //! # Threads
 //!
@@ -42,6 +45,10 @@
 //!
 //! `publish_*` loan a sample in the preallocated shared memory, write into it
 //! and send: no heap allocation per call (checked by `tests/ipc_alloc.rs`).
+//! `publish_recon` is called from the reconstruction thread a few times a
+//! second: use [`ThreadsafePublishers`] (the daemon shares one behind an `Arc`);
+//! its ports are mutex-protected, so it may be called concurrently with the
+//! other `publish_*`.
 
 use std::mem::MaybeUninit;
 use std::time::Duration;
@@ -56,10 +63,12 @@ use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateE
 use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as pubsub_factory};
 
 use crate::polar::planes::Products;
-pub use stairsense_msgs::{HealthMsg, PolarHeader, StairsMsg};
+pub use stairsense_msgs::{HealthMsg, PolarHeader, ReconHeader, StairsMsg};
 use stairsense_msgs::{
-    EVENT_HEALTH, EVENT_ID_MAX, EVENT_POLAR, EVENT_PUBLISHER_DEAD, EVENT_PUBLISHER_GONE, EVENT_STAIRS, MSG_VERSION,
-    POLAR_PLANES, SERVICE_EVENTS, SERVICE_HEALTH, SERVICE_POLAR, SERVICE_STAIRS, STAGE_PUBLISH,
+    DepthStatsAcc, EVENT_HEALTH, EVENT_ID_MAX, EVENT_POLAR, EVENT_PUBLISHER_DEAD, EVENT_PUBLISHER_GONE, EVENT_RECON,
+    EVENT_STAIRS, MSG_VERSION, POLAR_PLANES, RECON_REASON_MAX, RECON_REASON_NONE, RECON_STAGE_PUBLISH,
+    RECON_STATUS_DEGRADED, RECON_STATUS_NONE, RECON_STATUS_OK, SERVICE_EVENTS, SERVICE_HEALTH, SERVICE_POLAR,
+    SERVICE_RECON, SERVICE_STAIRS, STAGE_PUBLISH,
 };
 
 /// Publishers on `ipc::Service`: not `Send`, create them on the thread that publishes.
@@ -91,6 +100,14 @@ pub struct IpcConfig {
     /// Publishers per service: 1 daemon, plus one spare so that a restarted
     /// daemon can come up while the dead one's slot still awaits cleanup.
     pub max_publishers: usize,
+    /// Largest `recon` depth map (ROI) the slice holds, pixels; a larger ROI
+    /// is refused by `publish_recon` with [`IpcError::ReconTooLarge`].
+    pub recon_max_width: usize,
+    pub recon_max_height: usize,
+    /// Subscribers the `recon` service supports (each costs `recon_buffer + 1` depth maps of shm).
+    pub recon_max_subscribers: usize,
+    /// Depth maps a `recon` subscriber queues before the oldest is overwritten.
+    pub recon_buffer: usize,
 }
 
 impl Default for IpcConfig {
@@ -106,6 +123,10 @@ impl Default for IpcConfig {
             max_width: 1224,
             max_height: 1024,
             max_publishers: 2,
+            recon_max_width: 640,
+            recon_max_height: 512,
+            recon_max_subscribers: 4,
+            recon_buffer: 2,
         }
     }
 }
@@ -114,6 +135,11 @@ impl IpcConfig {
     /// Elements of the largest `polar` slice (planes × width × height).
     pub fn max_polar_len(&self) -> usize {
         POLAR_PLANES as usize * self.max_width * self.max_height
+    }
+
+    /// Elements of the largest `recon` slice (width × height).
+    pub fn max_recon_len(&self) -> usize {
+        self.recon_max_width * self.recon_max_height
     }
 }
 
@@ -138,6 +164,12 @@ pub enum IpcError {
     FrameTooLarge { width: usize, height: usize, max_width: usize, max_height: usize },
     #[error("polar products are inconsistent: {width}x{height} but planes of {intensity}/{dop}/{aop} elements")]
     BadProducts { width: usize, height: usize, intensity: usize, dop: usize, aop: usize },
+    #[error("recon ROI {width}x{height} exceeds the configured maximum of {max_width}x{max_height}")]
+    ReconTooLarge { width: usize, height: usize, max_width: usize, max_height: usize },
+    #[error("recon depth map is {width}x{height} but has {len} elements")]
+    ReconBadLength { width: usize, height: usize, len: usize },
+    #[error("recon header has status {status} / reason {reason}, not a RECON_STATUS_* / RECON_REASON_* value")]
+    ReconBadCode { status: u8, reason: u8 },
     #[error("cannot loan a sample on {service}: {source:?}")]
     Loan { service: &'static str, source: LoanError },
     #[error("cannot send on {service}: {source:?}")]
@@ -163,6 +195,7 @@ pub struct Connections {
     pub polar_subscribers: usize,
     pub stairs_subscribers: usize,
     pub health_subscribers: usize,
+    pub recon_subscribers: usize,
     pub listeners: usize,
 }
 
@@ -172,14 +205,18 @@ pub struct Publishers<S: Service> {
     polar: Publisher<S, [f32], PolarHeader>,
     stairs: Publisher<S, StairsMsg, ()>,
     health: Publisher<S, HealthMsg, ()>,
+    recon: Publisher<S, [f32], ReconHeader>,
     notifier: Notifier<S>,
     polar_service: pubsub_factory::PortFactory<S, [f32], PolarHeader>,
     stairs_service: pubsub_factory::PortFactory<S, StairsMsg, ()>,
     health_service: pubsub_factory::PortFactory<S, HealthMsg, ()>,
+    recon_service: pubsub_factory::PortFactory<S, [f32], ReconHeader>,
     events_service: event_factory::PortFactory<S>,
     max_polar_len: usize,
     max_width: usize,
     max_height: usize,
+    recon_max_width: usize,
+    recon_max_height: usize,
     node: Node<S>,
 }
 
@@ -189,7 +226,7 @@ fn service_name(prefix: &str, service: &str) -> Result<ServiceName, IpcError> {
 }
 
 impl<S: Service> Publishers<S> {
-    /// Creates the node, opens or creates the four services and their ports.
+    /// Creates the node, opens or creates the five services and their ports.
     /// A service left by a dead daemon is reclaimed: opening it cleans up the
     /// dead node first (iceoryx2 `cleanup_dead_nodes_on_open`).
     pub fn new(cfg: &IpcConfig) -> Result<Self, IpcError> {
@@ -203,6 +240,12 @@ impl<S: Service> Publishers<S> {
         }
         if cfg.subscriber_buffer == 0 || cfg.polar_buffer == 0 {
             return Err(IpcError::InvalidConfig("subscriber_buffer and polar_buffer must be > 0".into()));
+        }
+        if cfg.recon_max_width == 0 || cfg.recon_max_height == 0 || cfg.recon_max_subscribers == 0 || cfg.recon_buffer == 0
+        {
+            return Err(IpcError::InvalidConfig(
+                "recon_max_width, recon_max_height, recon_max_subscribers and recon_buffer must be > 0".into(),
+            ));
         }
         let node_name = NodeName::new(&cfg.node_name)
             .map_err(|e| IpcError::InvalidName { name: cfg.node_name.clone(), reason: format!("{e:?}") })?;
@@ -270,12 +313,34 @@ impl<S: Service> Publishers<S> {
             .create()
             .map_err(|source| IpcError::Publisher { service: health_name.to_string(), source })?;
 
+        let recon_name = service_name(&cfg.prefix, SERVICE_RECON)?;
+        let recon_service = node
+            .service_builder(&recon_name)
+            .publish_subscribe::<[f32]>()
+            .user_header::<ReconHeader>()
+            .enable_safe_overflow(true)
+            .max_publishers(cfg.max_publishers)
+            .max_subscribers(cfg.recon_max_subscribers)
+            .subscriber_max_buffer_size(cfg.recon_buffer)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .open_or_create()
+            .map_err(|source| IpcError::PubSubService { service: recon_name.to_string(), source })?;
+        let recon = recon_service
+            .publisher_builder()
+            .initial_max_slice_len(cfg.max_recon_len())
+            // As `polar`: one static segment for the largest ROI, no reallocation.
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|source| IpcError::Publisher { service: recon_name.to_string(), source })?;
+
         let events_name = service_name(&cfg.prefix, SERVICE_EVENTS)?;
         let events_service = node
             .service_builder(&events_name)
             .event()
             .max_notifiers(cfg.max_publishers)
-            .max_listeners(cfg.max_subscribers + cfg.polar_max_subscribers)
+            .max_listeners(cfg.max_subscribers + cfg.polar_max_subscribers + cfg.recon_max_subscribers)
             .event_id_max_value(EVENT_ID_MAX)
             .notifier_dropped_event(EventId::new(EVENT_PUBLISHER_GONE))
             .notifier_dead_event(EventId::new(EVENT_PUBLISHER_DEAD))
@@ -290,14 +355,18 @@ impl<S: Service> Publishers<S> {
             polar,
             stairs,
             health,
+            recon,
             notifier,
             polar_service,
             stairs_service,
             health_service,
+            recon_service,
             events_service,
             max_polar_len,
             max_width: cfg.max_width,
             max_height: cfg.max_height,
+            recon_max_width: cfg.recon_max_width,
+            recon_max_height: cfg.recon_max_height,
             node,
         })
     }
@@ -319,6 +388,7 @@ impl<S: Service> Publishers<S> {
             polar_subscribers: self.polar_service.dynamic_config().number_of_subscribers(),
             stairs_subscribers: self.stairs_service.dynamic_config().number_of_subscribers(),
             health_subscribers: self.health_service.dynamic_config().number_of_subscribers(),
+            recon_subscribers: self.recon_service.dynamic_config().number_of_subscribers(),
             listeners: self.events_service.dynamic_config().number_of_listeners(),
         }
     }
@@ -410,6 +480,83 @@ impl<S: Service> Publishers<S> {
         let sample = unsafe { sample.assume_init() };
         let subscribers = sample.send().map_err(|source| IpcError::Send { service: SERVICE_HEALTH, source })?;
         let listeners = self.notify(EVENT_HEALTH)?;
+        Ok(Published { publish_ns, subscribers, listeners })
+    }
+
+    /// Largest `recon` ROI this publisher can send, (width, height) pixels.
+    pub fn recon_max_size(&self) -> (usize, usize) {
+        (self.recon_max_width, self.recon_max_height)
+    }
+
+    /// Publishes one depth map of the polarization reconstruction on `recon`.
+    ///
+    /// `header` gives `seq`, `polar_seq`, `tof_seq`, `capture_ns`, `status`,
+    /// `reason`/`reason_flags`, the stereo and reconstruction stage times, the
+    /// ROI (`roi_col0`, `roi_row0`, `width`, `height`), the image size, the
+    /// camera model and `stereo_coverage`. `depth_mm` is the `width * height`
+    /// depth map, row-major, z in mm. This copies `depth_mm` straight into the
+    /// loaned shared memory, writing NaN for every value that is not a finite
+    /// z > 0 (so 0-filled holes need no conversion), computes `valid_count`,
+    /// `valid_fraction` and `depth_min/max/mean_mm` from what it wrote, sets
+    /// `version`, `publish_ns`, the reserved fields, the bit of `reason` in
+    /// `reason_flags` and the publish stage's start and end (the end is
+    /// `publish_ns`), sends and notifies `EVENT_RECON`.
+    ///
+    /// Errors, with nothing sent: [`IpcError::ReconTooLarge`] for an ROI
+    /// beyond `recon_max_width × recon_max_height`,
+    /// [`IpcError::ReconBadLength`] when `depth_mm.len() != width * height`,
+    /// [`IpcError::ReconBadCode`] for an unknown status or reason. An empty
+    /// ROI (0×0, e.g. with `RECON_STATUS_NONE`) is sent as an empty slice.
+    pub fn publish_recon(&self, header: &ReconHeader, depth_mm: &[f32]) -> Result<Published, IpcError> {
+        let start_ns = stairsense_msgs::monotonic_ns();
+        let (w, h) = (header.width as usize, header.height as usize);
+        if w > self.recon_max_width || h > self.recon_max_height {
+            return Err(IpcError::ReconTooLarge {
+                width: w,
+                height: h,
+                max_width: self.recon_max_width,
+                max_height: self.recon_max_height,
+            });
+        }
+        let n = w * h;
+        if depth_mm.len() != n {
+            return Err(IpcError::ReconBadLength { width: w, height: h, len: depth_mm.len() });
+        }
+        if !matches!(header.status, RECON_STATUS_NONE | RECON_STATUS_OK | RECON_STATUS_DEGRADED)
+            || header.reason > RECON_REASON_MAX
+        {
+            return Err(IpcError::ReconBadCode { status: header.status, reason: header.reason });
+        }
+        let mut sample =
+            self.recon.loan_slice_uninit(n).map_err(|source| IpcError::Loan { service: SERVICE_RECON, source })?;
+        let mut acc = DepthStatsAcc::new();
+        for (d, &z) in sample.payload_mut().iter_mut().zip(depth_mm) {
+            d.write(if acc.add(z) { z } else { f32::NAN });
+        }
+        let stats = acc.finish(n);
+        // SAFETY: the loop above wrote all `n` elements (`depth_mm.len() == n`).
+        let mut sample = unsafe { sample.assume_init() };
+        let publish_ns = stairsense_msgs::monotonic_ns();
+        {
+            let hdr = sample.user_header_mut();
+            *hdr = *header;
+            hdr.version = MSG_VERSION;
+            hdr._reserved0 = [0; 2];
+            hdr._reserved1 = 0;
+            if header.reason != RECON_REASON_NONE {
+                hdr.reason_flags |= ReconHeader::reason_flag(header.reason);
+            }
+            hdr.valid_count = stats.valid_count;
+            hdr.valid_fraction = stats.valid_fraction;
+            hdr.depth_min_mm = stats.min_mm;
+            hdr.depth_max_mm = stats.max_mm;
+            hdr.depth_mean_mm = stats.mean_mm;
+            hdr.stage_start_ns[RECON_STAGE_PUBLISH] = start_ns;
+            hdr.stage_end_ns[RECON_STAGE_PUBLISH] = publish_ns;
+            hdr.publish_ns = publish_ns;
+        }
+        let subscribers = sample.send().map_err(|source| IpcError::Send { service: SERVICE_RECON, source })?;
+        let listeners = self.notify(EVENT_RECON)?;
         Ok(Published { publish_ns, subscribers, listeners })
     }
 
