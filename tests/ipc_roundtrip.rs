@@ -502,35 +502,53 @@ fn roundtrip_to_rust_and_python_subscribers() {
     }
 }
 
-/// `recon` end to end, as the daemon runs it: `ThreadsafePublishers` moved
-/// to a publishing thread (the recon thread), a Rust subscriber process
-/// (`stairsense listen`'s `run`) and a Python one (`listen.py`). Each gets
-/// every sample in seq order with the exact header fields and payload bytes
-/// (CRC-32), ROIs of varying size, NaN holes, and an empty ROI.
+/// `recon` end to end, as the daemon runs it: one `ThreadsafePublishers`
+/// shared (`Arc`) by a recon thread and a thread publishing `stairs` at the
+/// same time, a Rust subscriber process (`stairsense listen`'s `run`) and a
+/// Python one (`listen.py`). Each gets every recon sample in seq order with
+/// the exact header fields and payload bytes (CRC-32), ROIs of varying size,
+/// NaN and 0 holes, and an empty ROI.
 #[test]
 fn recon_roundtrip_to_rust_and_python_subscribers() {
     const N: u64 = 12;
     let prefix = unique_prefix("recon");
-    let pubs = stairsense::ipc::ThreadsafePublishers::new(&test_config(&prefix)).unwrap();
+    let pubs = std::sync::Arc::new(stairsense::ipc::ThreadsafePublishers::new(&test_config(&prefix)).unwrap());
     assert_eq!(pubs.recon_max_size(), (RECON_MAX_W, RECON_MAX_H));
     let py = python();
     let rust = Proc::rust_listener(&prefix, "recon", Some(N), LONG);
     let pyproc = py.as_ref().map(|py| python_listener(py, &prefix, "recon", N));
     let subs = 1 + pyproc.is_some() as usize;
-    let publisher = std::thread::spawn(move || {
-        wait_until("recon subscribers to connect", LONG, || {
-            let c = pubs.connections();
-            c.recon_subscribers == subs && c.listeners == subs
-        });
-        let inputs: Vec<_> = (0..N).map(recon_input).collect();
-        for (hdr, depth) in &inputs {
-            let p = pubs.publish_recon(hdr, depth).unwrap();
-            assert_eq!((p.subscribers, p.listeners), (subs, subs));
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        pubs
+    wait_until("recon subscribers to connect", LONG, || {
+        let c = pubs.connections();
+        c.recon_subscribers == subs && c.listeners == subs
     });
-    let pubs = publisher.join().unwrap();
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stairs_thread = {
+        let (pubs, done) = (pubs.clone(), done.clone());
+        std::thread::spawn(move || {
+            let mut seq = 0;
+            while !done.load(Ordering::Relaxed) {
+                pubs.publish_stairs(&stairs_msg(seq)).unwrap();
+                seq += 1;
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            seq
+        })
+    };
+    let recon_thread = {
+        let pubs = pubs.clone();
+        std::thread::spawn(move || {
+            let inputs: Vec<_> = (0..N).map(recon_input).collect();
+            for (hdr, depth) in &inputs {
+                let p = pubs.publish_recon(hdr, depth).unwrap();
+                assert_eq!((p.subscribers, p.listeners), (subs, subs));
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        })
+    };
+    recon_thread.join().unwrap();
+    done.store(true, Ordering::Relaxed);
+    assert!(stairs_thread.join().unwrap() > 0, "stairs was published concurrently");
 
     let mut outputs = vec![("rust", rust.finish(LONG))];
     if let Some(p) = pyproc {
@@ -568,8 +586,12 @@ fn recon_rejects_bad_input_without_sending() {
         .create::<iceoryx2::prelude::ipc::Service>()
         .unwrap();
     let name = |s: &str| iceoryx2::prelude::ServiceName::new(&service_name(&prefix, s)).unwrap();
-    let svc =
-        node.service_builder(&name(SERVICE_RECON)).publish_subscribe::<[f32]>().user_header::<ReconHeader>().open().unwrap();
+    let svc = node
+        .service_builder(&name(SERVICE_RECON))
+        .publish_subscribe::<[f32]>()
+        .user_header::<ReconHeader>()
+        .open()
+        .unwrap();
     let sub = svc.subscriber_builder().create().unwrap();
     let events = node.service_builder(&name(SERVICE_EVENTS)).event().open().unwrap();
     let listener = events.listener_builder().create().unwrap();

@@ -848,7 +848,13 @@ impl DepthStatsAcc {
     /// The stats of `len` elements seen (valid or not).
     pub fn finish(&self, len: usize) -> DepthStats {
         if self.count == 0 {
-            return DepthStats { valid_count: 0, valid_fraction: 0.0, min_mm: f32::NAN, max_mm: f32::NAN, mean_mm: f32::NAN };
+            return DepthStats {
+                valid_count: 0,
+                valid_fraction: 0.0,
+                min_mm: f32::NAN,
+                max_mm: f32::NAN,
+                mean_mm: f32::NAN,
+            };
         }
         DepthStats {
             valid_count: self.count,

@@ -63,13 +63,13 @@ use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateE
 use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as pubsub_factory};
 
 use crate::polar::planes::Products;
-pub use stairsense_msgs::{HealthMsg, PolarHeader, ReconHeader, StairsMsg};
 use stairsense_msgs::{
     DepthStatsAcc, EVENT_HEALTH, EVENT_ID_MAX, EVENT_POLAR, EVENT_PUBLISHER_DEAD, EVENT_PUBLISHER_GONE, EVENT_RECON,
     EVENT_STAIRS, MSG_VERSION, POLAR_PLANES, RECON_REASON_MAX, RECON_REASON_NONE, RECON_STAGE_PUBLISH,
     RECON_STATUS_DEGRADED, RECON_STATUS_NONE, RECON_STATUS_OK, SERVICE_EVENTS, SERVICE_HEALTH, SERVICE_POLAR,
     SERVICE_RECON, SERVICE_STAIRS, STAGE_PUBLISH,
 };
+pub use stairsense_msgs::{HealthMsg, PolarHeader, ReconHeader, StairsMsg};
 
 /// Publishers on `ipc::Service`: not `Send`, create them on the thread that publishes.
 pub type IpcPublishers = Publishers<ipc::Service>;
@@ -241,7 +241,10 @@ impl<S: Service> Publishers<S> {
         if cfg.subscriber_buffer == 0 || cfg.polar_buffer == 0 {
             return Err(IpcError::InvalidConfig("subscriber_buffer and polar_buffer must be > 0".into()));
         }
-        if cfg.recon_max_width == 0 || cfg.recon_max_height == 0 || cfg.recon_max_subscribers == 0 || cfg.recon_buffer == 0
+        if cfg.recon_max_width == 0
+            || cfg.recon_max_height == 0
+            || cfg.recon_max_subscribers == 0
+            || cfg.recon_buffer == 0
         {
             return Err(IpcError::InvalidConfig(
                 "recon_max_width, recon_max_height, recon_max_subscribers and recon_buffer must be > 0".into(),
@@ -594,8 +597,11 @@ fn copy_into(dst: &mut [MaybeUninit<f32>], src: &[f32]) {
     }
 }
 
-// `ThreadsafePublishers` may move to the publishing thread.
+// `ThreadsafePublishers` may move to the publishing thread, and be shared
+// (`Arc`) by several publishing threads.
 const _: () = {
     fn assert_send<T: Send>() {}
+    fn assert_sync<T: Sync>() {}
     let _ = assert_send::<ThreadsafePublishers>;
+    let _ = assert_sync::<ThreadsafePublishers>;
 };
