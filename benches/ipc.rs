@@ -9,7 +9,9 @@
 //!    Latency = receive `CLOCK_MONOTONIC` − the message's `publish_ns`.
 //!    Messages are paced (one every `STAIRSENSE_IPC_PERIOD_US`, default
 //!    200 µs) so that it measures latency, not queueing. Target: p99 ≤ 50 µs.
-//!    Also the per-call cost of `publish_polar` for a full 1224×1024×3 frame.
+//!    Also the per-call cost of `publish_polar` for a full 1224×1024×3 frame
+//!    and of `publish_recon` for the largest default ROI (640×512 f32, 1/7
+//!    holes: the copy, NaN normalisation and stats pass).
 //! 2. Criterion means: `publish_stairs`, `publish_polar` (full and half size).
 //!
 //! `STAIRSENSE_IPC_SAMPLES` sets the latency sample count (default 20000).
@@ -120,6 +122,7 @@ fn percentile_pass() {
         stairs_latency(n, period, wait, what);
     }
     polar_cost();
+    recon_cost();
 }
 
 /// `stairs`: publish -> receive latency, subscriber on another thread.
@@ -190,6 +193,23 @@ fn polar_cost() {
         ),
         cost,
     );
+}
+
+/// `recon`: cost of publishing the largest default depth map (640x512 f32, 1.3 MB).
+fn recon_cost() {
+    let p = prefix("recon");
+    let cfg = IpcConfig { prefix: p, recon_max_subscribers: 1, recon_buffer: 2, ..IpcConfig::default() };
+    let pubs = IpcPublishers::new(&cfg).unwrap();
+    let (w, h) = (cfg.recon_max_width, cfg.recon_max_height);
+    let depth: Vec<f32> = (0..w * h).map(|i| if i % 7 == 0 { f32::NAN } else { 500.0 + (i % 3000) as f32 }).collect();
+    let mut cost = Vec::new();
+    for seq in 0..env_usize("STAIRSENSE_IPC_RECON_FRAMES", 500) as u64 {
+        let hdr = ReconHeader { seq, status: RECON_STATUS_OK, width: w as u32, height: h as u32, ..ReconHeader::ZERO };
+        let t = Instant::now();
+        pubs.publish_recon(&hdr, &depth).unwrap();
+        cost.push(t.elapsed().as_nanos() as u64);
+    }
+    report(&format!("publish_recon {w}x{h} f32 ({:.1} MB)", (w * h * 4) as f64 / 1e6), cost);
 }
 
 fn criterion_benches(c: &mut Criterion) {

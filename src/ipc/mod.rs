@@ -64,7 +64,7 @@ use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe 
 
 use crate::polar::planes::Products;
 use stairsense_msgs::{
-    DepthStatsAcc, EVENT_HEALTH, EVENT_ID_MAX, EVENT_POLAR, EVENT_PUBLISHER_DEAD, EVENT_PUBLISHER_GONE, EVENT_RECON,
+    DepthStats, EVENT_HEALTH, EVENT_ID_MAX, EVENT_POLAR, EVENT_PUBLISHER_DEAD, EVENT_PUBLISHER_GONE, EVENT_RECON,
     EVENT_STAIRS, MSG_VERSION, POLAR_PLANES, RECON_REASON_MAX, RECON_REASON_NONE, RECON_STAGE_PUBLISH,
     RECON_STATUS_DEGRADED, RECON_STATUS_NONE, RECON_STATUS_OK, SERVICE_EVENTS, SERVICE_HEALTH, SERVICE_POLAR,
     SERVICE_RECON, SERVICE_STAIRS, STAGE_PUBLISH,
@@ -532,13 +532,13 @@ impl<S: Service> Publishers<S> {
         }
         let mut sample =
             self.recon.loan_slice_uninit(n).map_err(|source| IpcError::Loan { service: SERVICE_RECON, source })?;
-        let mut acc = DepthStatsAcc::new();
         for (d, &z) in sample.payload_mut().iter_mut().zip(depth_mm) {
-            d.write(if acc.add(z) { z } else { f32::NAN });
+            d.write(stairsense_msgs::depth_or_nan(z));
         }
-        let stats = acc.finish(n);
         // SAFETY: the loop above wrote all `n` elements (`depth_mm.len() == n`).
         let mut sample = unsafe { sample.assume_init() };
+        // From what was written (still in cache): the stats describe the payload exactly.
+        let stats = DepthStats::of(sample.payload());
         let publish_ns = stairsense_msgs::monotonic_ns();
         {
             let hdr = sample.user_header_mut();
