@@ -113,7 +113,7 @@ def main():
             rmse_left = float(np.sqrt(np.mean((zl[ok] - zt[ok]) ** 2))) if ok.any() else float("nan")
             rows.append(dict(scene=scene, seed=seed, rust=mr, ocv=mo, rust_ms=meta["rust_ms_median"],
                              rust_ms_min=meta["rust_ms_min"], rust_cpu=meta["rust_cpu_ms_per_frame"],
-                             stages=meta["stage_us_last"], ocv_ms=ocv_med, ocv_ms_min=ocv_min,
+                             stages=meta.get("stage_us_median", meta["stage_us_last"]), ocv_ms=ocv_med, ocv_ms_min=ocv_min,
                              rmse_left=rmse_left, cov_left=float(ok.sum() / max(np.isfinite(zt).sum(), 1)),
                              disp=(meta["min_disp"], meta["max_disp"]), window=meta["window"]))
     print(f"pairs in {work}; ROI 600x500 angle-image px, matching at 1/2, 2 threads each, {args.reps} reps, medians")
@@ -128,7 +128,7 @@ def main():
               f"{r['rust_ms'] / r['ocv_ms']:7.2f} | {a['coverage']:8.3f} {o['coverage']:6.3f} | {a['bad1']:6.3f} "
               f"{o['bad1']:7.3f} | {a['bad05']:8.3f} {o['bad05']:9.3f} | {a['rmse_mm']:7.1f} {o['rmse_mm']:7.1f} | "
               f"{a['med_mm']:9.2f} {o['med_mm']:6.2f} | {r['rmse_left']:14.1f} {r['cov_left']:5.3f}")
-    print("\nRust per-stage wall time of the last rep, ms (remap, census+cost, SGM, WTA+LR, speckle, depth+normals), "
+    print("\nRust per-stage wall time, median over the reps, ms (remap, census+cost, SGM, WTA+LR, speckle, depth+normals), "
           "and Rust process CPU ms per frame:")
     for r in rows:
         st = " ".join(f"{x / 1000:5.1f}" for x in r["stages"])

@@ -154,18 +154,28 @@ fn main() -> Res<()> {
     let mut depth = StereoDepth::new(rw, rh);
     let threads: usize = std::env::var("STEREO_THREADS").ok().and_then(|v| v.parse().ok()).unwrap_or(2);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
-    let (st, times, cpu_ms_per_frame) = pool.install(|| -> Res<_> {
+    let (st, times, cpu_ms_per_frame, stages) = pool.install(|| -> Res<_> {
         let mut st = m.compute_into(&il, &ir, roi, range, &mut depth)?;
         let mut times = Vec::with_capacity(reps);
+        let mut stages = Vec::with_capacity(reps);
         let cpu0 = cpu_ms();
         for _ in 0..reps {
             let t0 = Instant::now();
             st = m.compute_into(&il, &ir, roi, range, &mut depth)?;
             times.push(t0.elapsed().as_secs_f64() * 1e3);
+            stages.push(st.stage_us);
         }
         let cpu = (cpu_ms() - cpu0) / reps as f64;
-        Ok((st, times, cpu))
+        Ok((st, times, cpu, stages))
     })?;
+    // Per-stage medians over the reps (the shared VM is noisy: one rep is not a measurement).
+    let stage_us_median: Vec<u32> = (0..6)
+        .map(|k| {
+            let mut v: Vec<u32> = stages.iter().map(|s| s[k]).collect();
+            v.sort_unstable();
+            v[v.len() / 2]
+        })
+        .collect();
     let mut sorted = times.clone();
     sorted.sort_by(|a, b| a.total_cmp(b));
     let median_ms = sorted[sorted.len() / 2];
@@ -250,7 +260,7 @@ fn main() -> Res<()> {
         "f_px": c.f_px, "baseline_mm": rect.baseline_mm(), "downscale": rect.downscale(),
         "window": [rd.x0, rd.y0, rd.width, rd.height],
         "rust_ms_median": median_ms, "rust_cpu_ms_per_frame": cpu_ms_per_frame, "rust_ms_min": min_ms, "reps": reps, "threads": threads,
-        "coverage_left_grid": st.coverage, "stage_us_last": st.stage_us,
+        "coverage_left_grid": st.coverage, "stage_us_last": st.stage_us, "stage_us_median": stage_us_median,
         "params": format!("{params:?}"),
     });
     std::fs::write(out.join("meta.json"), serde_json::to_string_pretty(&meta)?)?;
