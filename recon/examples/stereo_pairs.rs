@@ -176,6 +176,7 @@ fn main() -> Res<()> {
             v[v.len() / 2]
         })
         .collect();
+    let stage_us_min: Vec<u32> = (0..6).map(|k| stages.iter().map(|s| s[k]).min().unwrap_or(0)).collect();
     let mut sorted = times.clone();
     sorted.sort_by(|a, b| a.total_cmp(b));
     let median_ms = sorted[sorted.len() / 2];
@@ -260,7 +261,7 @@ fn main() -> Res<()> {
         "f_px": c.f_px, "baseline_mm": rect.baseline_mm(), "downscale": rect.downscale(),
         "window": [rd.x0, rd.y0, rd.width, rd.height],
         "rust_ms_median": median_ms, "rust_cpu_ms_per_frame": cpu_ms_per_frame, "rust_ms_min": min_ms, "reps": reps, "threads": threads,
-        "coverage_left_grid": st.coverage, "stage_us_last": st.stage_us, "stage_us_median": stage_us_median,
+        "coverage_left_grid": st.coverage, "stage_us_last": st.stage_us, "stage_us_median": stage_us_median, "stage_us_min": stage_us_min,
         "params": format!("{params:?}"),
     });
     std::fs::write(out.join("meta.json"), serde_json::to_string_pretty(&meta)?)?;
