@@ -5,6 +5,9 @@ use rayon::prelude::*;
 use super::rectify::Rectification;
 use super::Roi;
 
+/// Row bands of the vertical box-sum pass (a few per core).
+const VERTICAL_BANDS: usize = 4;
+
 /// Stereo depth over an ROI of the left original image (row-major, ROI size).
 #[derive(Debug, Clone)]
 pub struct StereoDepth {
@@ -33,7 +36,7 @@ impl StereoDepth {
             has_normals: false,
             sums_h: vec![[0.0; 4]; capacity],
             sums: vec![[0.0; 4]; capacity],
-            col_acc: vec![[0.0; 4]; max_width as usize],
+            col_acc: vec![[0.0; 4]; VERTICAL_BANDS * max_width as usize],
         }
     }
 
@@ -165,28 +168,38 @@ impl StereoDepth {
                 }
             }
         });
-        // Vertical running sums, vectorised across the row.
-        let col = &mut self.col_acc[..w];
-        col.fill([0.0; 4]);
-        let add = |col: &mut [[f64; 4]], row: &[[f32; 4]], sign: f64| {
-            for (a, p) in col.iter_mut().zip(row) {
-                (0..4).for_each(|c| a[c] += sign * p[c] as f64);
-            }
-        };
-        for j in 0..(r + 1).min(h) {
-            add(col, &self.sums_h[j * w..(j + 1) * w], 1.0);
-        }
-        for j in 0..h {
-            for (o, a) in self.sums[j * w..(j + 1) * w].iter_mut().zip(col.iter()) {
-                *o = [a[0] as f32, a[1] as f32, a[2] as f32, a[3] as f32];
-            }
-            if j + r + 1 < h {
-                add(col, &self.sums_h[(j + r + 1) * w..(j + r + 2) * w], 1.0);
-            }
-            if j >= r {
-                add(col, &self.sums_h[(j - r) * w..(j - r + 1) * w], -1.0);
-            }
-        }
+        // Vertical running sums, vectorised across the row, in bands of rows
+        // (one running column sum each) so that both cores share the pass.
+        let bands = VERTICAL_BANDS.min(h);
+        let band_rows = h.div_ceil(bands);
+        let sums_h = &self.sums_h[..n];
+        self.sums[..n].par_chunks_mut(band_rows * w).zip(self.col_acc.par_chunks_mut(w)).enumerate().for_each(
+            |(b, (out, col))| {
+                let add = |col: &mut [[f64; 4]], row: &[[f32; 4]], sign: f64| {
+                    for (a, p) in col.iter_mut().zip(row) {
+                        (0..4).for_each(|c| a[c] += sign * p[c] as f64);
+                    }
+                };
+                let j0 = b * band_rows;
+                // The window of output row j is rows j − r ..= j + r, clipped.
+                col.fill([0.0; 4]);
+                for jj in j0.saturating_sub(r)..(j0 + r + 1).min(h) {
+                    add(col, &sums_h[jj * w..(jj + 1) * w], 1.0);
+                }
+                for (dj, orow) in out.chunks_exact_mut(w).enumerate() {
+                    let j = j0 + dj;
+                    for (o, a) in orow.iter_mut().zip(col.iter()) {
+                        *o = [a[0] as f32, a[1] as f32, a[2] as f32, a[3] as f32];
+                    }
+                    if j + r + 1 < h {
+                        add(col, &sums_h[(j + r + 1) * w..(j + r + 2) * w], 1.0);
+                    }
+                    if j >= r {
+                        add(col, &sums_h[(j - r) * w..(j - r + 1) * w], -1.0);
+                    }
+                }
+            },
+        );
         let min_count = ((2 * r + 1) * (2 * r + 1) / 2) as f32;
         // Sums → means once per pixel (count kept; 0 where too few points).
         self.sums[..n].par_chunks_mut(w).for_each(|row| {
@@ -226,7 +239,8 @@ impl StereoDepth {
                 if nv[0] * c[0] + nv[1] * c[1] + nv[2] * c[2] > 0.0 {
                     nv = [-nv[0], -nv[1], -nv[2]];
                 }
-                *nrm = [nv[0] / len, nv[1] / len, nv[2] / len];
+                let inv = 1.0 / len;
+                *nrm = [nv[0] * inv, nv[1] * inv, nv[2] * inv];
             }
         });
         self.has_normals = true;
@@ -239,7 +253,9 @@ fn sample(disp: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32 {
     if !(x > -0.5 && y > -0.5 && x < w as f32 - 0.5 && y < h as f32 - 0.5) {
         return f32::NAN;
     }
-    let (x0, y0) = (x.floor().max(0.0) as usize, y.floor().max(0.0) as usize);
+    // x, y > −0.5: truncation then clamping at 0 is the floor clamped at 0
+    // (without SSE4.1, `floor` is a libm call per pixel).
+    let (x0, y0) = (x.max(0.0) as usize, y.max(0.0) as usize);
     let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
     let q = [disp[y0 * w + x0], disp[y0 * w + x1], disp[y1 * w + x0], disp[y1 * w + x1]];
     let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
@@ -254,6 +270,15 @@ fn sample(disp: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32 {
         let bot = q[2] + fx * (q[3] - q[2]);
         return top + fy * (bot - top);
     }
-    let (xn, yn) = ((x.round().max(0.0) as usize).min(w - 1), (y.round().max(0.0) as usize).min(h - 1));
+    let (xn, yn) = (round_nonneg(x).min(w - 1), round_nonneg(y).min(h - 1));
     disp[yn * w + xn]
+}
+
+/// `x.round().max(0.0) as usize` for x > −0.5, exactly, without the libm
+/// call: the fraction x − trunc(x) of a non-negative float is exact.
+#[inline(always)]
+fn round_nonneg(x: f32) -> usize {
+    let x = x.max(0.0);
+    let t = x as usize;
+    t + (x - t as f32 >= 0.5) as usize
 }

@@ -40,8 +40,9 @@ pub struct Rectification {
     coarse: RectifiedPinhole,
     downscale: u32,
     /// Fine rectified pixel → source pixel (u, v) of the left / right camera.
-    lut_left: Vec<[f32; 2]>,
-    lut_right: Vec<[f32; 2]>,
+    /// (as bilinear taps: the source offset and weights, resolved once).
+    lut_left: Vec<Tap>,
+    lut_right: Vec<Tap>,
     /// Left original pixel → (fine rectified u, v, z_left / z_rect).
     inv_left: Vec<[f32; 3]>,
     /// Left original pixel → undistorted normalised ray (x/z, y/z).
@@ -114,8 +115,8 @@ impl Rectification {
                 })
                 .collect()
         };
-        let lut_left = build_lut(left, rect_from_left.inverse());
-        let lut_right = build_lut(right, rect_from_right.inverse());
+        let lut_left = taps(&build_lut(left, rect_from_left.inverse()), left);
+        let lut_right = taps(&build_lut(right, rect_from_right.inverse()), right);
         let lw = left.width as usize;
         let (inv_left, rays_left): (Vec<[f32; 3]>, Vec<[f32; 2]>) = (0..lw * left.height as usize)
             .into_par_iter()
@@ -289,52 +290,95 @@ impl Rectification {
             Eye::Left => (&self.left, &self.lut_left),
             Eye::Right => (&self.right, &self.lut_right),
         };
-        let (sw, sh) = (cam.width as usize, cam.height as usize);
-        let (fw, fh) = (self.fine.width as i64, self.fine.height as i64);
+        let sw = cam.width as usize;
+        let src = &src[..sw * cam.height as usize];
+        let fw = self.fine.width as usize;
+        let fh = self.fine.height as i64;
         let s = self.downscale as i64;
-        let inv_n = 1.0 / (s * s) as f32;
+        // Matching columns whose s fine columns are all on the fine grid.
+        let i_lo = (-(x0 as i64)).clamp(0, w as i64) as usize;
+        let i_hi = ((fw as i64 / s) - x0 as i64).clamp(i_lo as i64, w as i64) as usize;
         out[..w * h].par_chunks_mut(w).zip(valid[..w * h].par_chunks_mut(w)).enumerate().for_each(
             |(j, (orow, vrow))| {
-                let yc = y0 as i64 + j as i64;
-                for (i, (o, v)) in orow.iter_mut().zip(vrow.iter_mut()).enumerate() {
-                    let xc = x0 as i64 + i as i64;
-                    let mut acc = 0.0f32;
-                    let mut ok = true;
-                    'samples: for b in 0..s {
-                        for a in 0..s {
-                            let (xf, yf) = (xc * s + a, yc * s + b);
-                            if xf < 0 || yf < 0 || xf >= fw || yf >= fh {
-                                ok = false;
-                                break 'samples;
-                            }
-                            let [su, sv] = lut[(yf * fw + xf) as usize];
-                            match bilinear(src, sw, sh, su, sv) {
-                                Some(val) => acc += val,
-                                None => {
-                                    ok = false;
-                                    break 'samples;
-                                }
-                            }
-                        }
-                    }
-                    *o = if ok { acc * inv_n } else { 0.0 };
-                    *v = ok as u8;
+                let yf0 = (y0 as i64 + j as i64) * s;
+                orow.fill(0.0);
+                vrow.fill(0);
+                if yf0 < 0 || yf0 + s > fh {
+                    return;
+                }
+                let xf0 = ((x0 as i64 + i_lo as i64) * s) as usize;
+                let lut = &lut[yf0 as usize * fw..];
+                let (orow, vrow) = (&mut orow[i_lo..i_hi], &mut vrow[i_lo..i_hi]);
+                match s {
+                    1 => remap_row::<1>(src, sw, lut, fw, xf0, orow, vrow),
+                    2 => remap_row::<2>(src, sw, lut, fw, xf0, orow, vrow),
+                    3 => remap_row::<3>(src, sw, lut, fw, xf0, orow, vrow),
+                    _ => remap_row::<4>(src, sw, lut, fw, xf0, orow, vrow),
                 }
             },
         );
     }
 }
 
-/// Bilinear sample at (u, v); `None` outside the pixel-centre hull.
-#[inline]
-fn bilinear(src: &[f32], w: usize, h: usize, u: f32, v: f32) -> Option<f32> {
-    if !(u >= 0.0 && v >= 0.0 && u <= (w - 1) as f32 && v <= (h - 1) as f32) {
-        return None;
+/// A fine rectified pixel's bilinear source: the top-left source offset
+/// and the weights; `idx == u32::MAX` where the sample is outside the
+/// source's pixel-centre hull.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Tap {
+    idx: u32,
+    fu: f32,
+    fv: f32,
+}
+
+/// Resolves the (u, v) LUT into taps (exactly the old per-sample arithmetic).
+fn taps(lut: &[[f32; 2]], cam: &Pinhole) -> Vec<Tap> {
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    lut.par_iter()
+        .map(|&[u, v]| {
+            if !(u >= 0.0 && v >= 0.0 && u <= (w - 1) as f32 && v <= (h - 1) as f32) {
+                return Tap { idx: u32::MAX, fu: 0.0, fv: 0.0 };
+            }
+            let (iu, iv) = ((u as usize).min(w - 2), (v as usize).min(h - 2));
+            Tap { idx: (iv * w + iu) as u32, fu: u - iu as f32, fv: v - iv as f32 }
+        })
+        .collect()
+}
+
+/// One matching row: each pixel the mean of its S × S fine pixels' bilinear
+/// samples (`lut` starts at the first fine row, `xf0` the first fine column).
+#[inline(always)]
+fn remap_row<const S: usize>(
+    src: &[f32],
+    sw: usize,
+    lut: &[Tap],
+    fw: usize,
+    xf0: usize,
+    orow: &mut [f32],
+    vrow: &mut [u8],
+) {
+    let inv_n = 1.0 / (S * S) as f32;
+    for (i, (o, v)) in orow.iter_mut().zip(vrow.iter_mut()).enumerate() {
+        let xf = xf0 + i * S;
+        let mut acc = 0.0f32;
+        let mut ok = true;
+        for b in 0..S {
+            for a in 0..S {
+                let t = lut[b * fw + xf + a];
+                if t.idx == u32::MAX {
+                    ok = false;
+                    continue;
+                }
+                // Always inside (the tap's top-left is at most (w − 2, h − 2)).
+                let Some(q) = src.get(t.idx as usize..t.idx as usize + sw + 2) else {
+                    ok = false;
+                    continue;
+                };
+                let top = q[0] + t.fu * (q[1] - q[0]);
+                let bot = q[sw] + t.fu * (q[sw + 1] - q[sw]);
+                acc += top + t.fv * (bot - top);
+            }
+        }
+        *o = if ok { acc * inv_n } else { 0.0 };
+        *v = ok as u8;
     }
-    let (iu, iv) = ((u as usize).min(w - 2), (v as usize).min(h - 2));
-    let (fu, fv) = (u - iu as f32, v - iv as f32);
-    let i = iv * w + iu;
-    let top = src[i] + fu * (src[i + 1] - src[i]);
-    let bot = src[i + w] + fu * (src[i + w + 1] - src[i + w]);
-    Some(top + fv * (bot - top))
 }

@@ -285,30 +285,35 @@ unsafe fn wta_row_avx2(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u
 #[inline(always)]
 fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32]) {
     let (w, wr, d) = (inp.w, inp.wr, inp.d);
+    // The right row is kept mirrored (`rrow[wr − 1 − j]` for right column j)
+    // so that each left pixel's run of right columns is ascending in k and
+    // the running minimum vectorises.
     rrow.fill(u32::MAX);
-    let mut sums = [0u32; MAX_D];
+    // Aggregated costs fit in u16: each of ≤ 8 paths is ≤ 48 + P2 ≤ 2048.
+    let mut sums = [0u16; MAX_D];
     for i in 0..w {
         let o = (y * w + i) * inp.stride;
         let (f, b) = (&inp.fwd[o..o + d], &inp.bwd[o..o + d]);
         let sums = &mut sums[..d];
         for k in 0..d {
-            sums[k] = f[k] as u32 + b[k] as u32;
+            sums[k] = f[k].wrapping_add(b[k]);
         }
-        let best = sums.iter().copied().min().unwrap_or(u32::MAX);
+        let best = sums.iter().fold(u16::MAX, |a, &c| a.min(c));
         let kb = sums.iter().position(|&c| c == best).unwrap_or(0);
+        let best = best as u32;
         // The right image's winner among the left pixels that see it
-        // (right column i + d − 1 − k: a reversed run of the row).
-        let rs = &mut rrow[i..i + d];
+        // (right column i + d − 1 − k, mirrored: wr − d − i + k).
+        let rs = &mut rrow[wr - d - i..wr - i];
         for k in 0..d {
-            let packed = (sums[k] << 16) | k as u32;
-            let r = &mut rs[d - 1 - k];
-            *r = (*r).min(packed);
+            let packed = ((sums[k] as u32) << 16) | k as u32;
+            rs[k] = rs[k].min(packed);
         }
         let base = i + d - 1;
         krow[i] = kb as u16;
-        let below = sums[..kb.saturating_sub(1)].iter().copied().min().unwrap_or(u32::MAX);
-        let above = sums.get(kb + 2..).and_then(|s| s.iter().copied().min()).unwrap_or(u32::MAX);
-        let second = below.min(above);
+        let below = sums[..kb.saturating_sub(1)].iter().fold(u16::MAX, |a, &c| a.min(c));
+        let above = sums.get(kb + 2..).map_or(u16::MAX, |s| s.iter().fold(u16::MAX, |a, &c| a.min(c)));
+        // u32::MAX where there is no other candidate (as before: always unique).
+        let second = if kb <= 1 && kb + 2 >= d { u32::MAX } else { below.min(above) as u32 };
         let unique = second as u64 * 100 > best as u64 * (100 + inp.uniqueness_percent) as u64;
         let inside = kb > 0 && kb + 1 < d;
         let ok = inp.left_valid[y * w + i] != 0 && inp.right_valid[y * wr + base - kb] != 0;
@@ -347,7 +352,7 @@ fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rr
             continue;
         }
         let kb = krow[i] as i64;
-        let kr = (rrow[i + d - 1 - kb as usize] & 0xffff) as i64;
+        let kr = (rrow[wr - d - i + kb as usize] & 0xffff) as i64;
         if (kb - kr).unsigned_abs() > inp.lr_max_diff as u64 {
             drow[i] = f32::NAN;
         }
