@@ -88,9 +88,10 @@ def main():
     ap.add_argument("--scenes", nargs="+", default=["upstairs", "vplate"])
     ap.add_argument("--reps", type=int, default=20)
     ap.add_argument("--keep", help="directory to keep the pairs in")
+    ap.add_argument("--exe", help="a prebuilt stereo_pairs binary (e.g. an older build, for before/after) instead of building")
     args = ap.parse_args()
     cv2.setNumThreads(2)
-    exe = build()
+    exe = args.exe or build()
     work = args.keep or tempfile.mkdtemp(prefix="stereo_compare_")
     rows = []
     for scene in args.scenes:

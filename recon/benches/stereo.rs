@@ -67,9 +67,16 @@ fn bench(c: &mut Criterion) {
         ("half_4paths_400-3000mm", 2, SgmPaths::Four, 400.0, 3000.0),
         ("half_8paths_500-1600mm", 2, SgmPaths::Eight, 500.0, 1600.0),
         ("full_8paths_500-1600mm", 1, SgmPaths::Eight, 500.0, 1600.0),
+        // What the daemon runs: the ROI's TOF band (here 1–2 m) ± 15 %.
+        ("half_8paths_tof_1000-2000mm", 2, SgmPaths::Eight, 1000.0, 2000.0),
+        ("half_4paths_tof_1000-2000mm", 2, SgmPaths::Four, 1000.0, 2000.0),
     ] {
         let rect = Rectification::new(&cam(), &cam(), &iso, s).unwrap();
-        let range = rect.disparity_range(near, far).unwrap();
+        let range = if name.contains("tof") {
+            rect.tof_disparity_range(near, far, 0.15).unwrap()
+        } else {
+            rect.disparity_range(near, far).unwrap()
+        };
         let params = StereoParams { paths, ..StereoParams::default() };
         let mut m = StereoMatcher::new(rect, params, roi.width, roi.height, range.count() as u32).unwrap();
         let mut out = StereoDepth::new(roi.width, roi.height);

@@ -111,7 +111,6 @@ fn main() -> Res<()> {
         Scene::Vplate => (300.0, 1500.0),
         _ => (800.0, 6000.0),
     };
-    let range = rect.disparity_range(near_mm, far_mm)?;
 
     // ROI: 600×500 around the stair / target (angle-image pixels).
     let (aw, ah) = (left_cam.width, left_cam.height);
@@ -123,6 +122,23 @@ fn main() -> Res<()> {
     let rx = (cx - rw as f64 / 2.0).clamp(0.0, (aw - rw) as f64) as u32;
     let ry = (cy - rh as f64 / 2.0).clamp(0.0, (ah - rh) as f64) as u32;
     let roi = Roi { x: rx, y: ry, width: rw, height: rh };
+    // STEREO_TOF=<margin>: the range a TOF prior would give for this ROI
+    // instead (the truth's 2nd..98th depth percentiles in the ROI, ± margin).
+    let tof_margin: Option<f64> = std::env::var("STEREO_TOF").ok().map(|v| v.parse()).transpose()?;
+    let (range, tof_band_mm) = match tof_margin {
+        Some(margin) => {
+            let mut zs: Vec<f32> = (roi.y..roi.y + roi.height)
+                .flat_map(|v| (roi.x..roi.x + roi.width).map(move |u| (u, v)))
+                .map(|(u, v)| dense.depth_mm[(2 * v as usize) * mw + 2 * u as usize])
+                .filter(|&z| z > 0.0)
+                .collect();
+            zs.sort_by(|a, b| a.total_cmp(b));
+            let q = |f: f64| zs.get(((zs.len() as f64 - 1.0) * f) as usize).copied().unwrap_or(1000.0) as f64;
+            let (lo, hi) = (q(0.02), q(0.98));
+            (rect.tof_disparity_range(lo, hi, margin)?, Some((lo, hi)))
+        }
+        None => (rect.disparity_range(near_mm, far_mm)?, None),
+    };
 
     // Overrides for experiments (the comparison runs the defaults).
     let mut params = StereoParams::default();
@@ -257,7 +273,7 @@ fn main() -> Res<()> {
 
     let meta = serde_json::json!({
         "scene": args[1], "seed": seed, "roi": [roi.x, roi.y, roi.width, roi.height],
-        "near_mm": near_mm, "far_mm": far_mm, "min_disp": range.min_px, "max_disp": range.max_px,
+        "near_mm": near_mm, "far_mm": far_mm, "tof_margin": tof_margin, "tof_band_mm": tof_band_mm, "min_disp": range.min_px, "max_disp": range.max_px,
         "f_px": c.f_px, "baseline_mm": rect.baseline_mm(), "downscale": rect.downscale(),
         "window": [rd.x0, rd.y0, rd.width, rd.height],
         "rust_ms_median": median_ms, "rust_cpu_ms_per_frame": cpu_ms_per_frame, "rust_ms_min": min_ms, "reps": reps, "threads": threads,

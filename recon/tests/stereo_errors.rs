@@ -139,3 +139,18 @@ fn roi_at_the_image_corner_works() {
         }
     }
 }
+
+#[test]
+fn tof_disparity_range_widens_and_validates() {
+    let m = matcher(300, 200);
+    let plain = m.disparity_range(1000.0, 2000.0).unwrap();
+    let tof = m.tof_disparity_range(1000.0, 2000.0, 0.15).unwrap();
+    assert!(tof.min_px <= plain.min_px && tof.max_px >= plain.max_px, "{tof:?} vs {plain:?}");
+    assert_eq!(m.tof_disparity_range(1000.0, 2000.0, 0.0).unwrap(), plain);
+    // A single TOF depth still gives at least 3 disparities.
+    assert!(m.tof_disparity_range(5000.0, 5000.0, 0.0).unwrap().count() >= 3);
+    for bad in [-0.1, 0.95, f64::NAN] {
+        assert!(matches!(m.tof_disparity_range(1000.0, 2000.0, bad), Err(StereoError::BadParameter(_))));
+    }
+    assert!(matches!(m.tof_disparity_range(2000.0, 1000.0, 0.1), Err(StereoError::EmptyDisparityRange { .. })));
+}

@@ -147,6 +147,16 @@ impl StereoMatcher {
         self.rect.disparity_range(near_mm, far_mm)
     }
 
+    /// Disparities for a TOF depth band ± `margin_frac` (see [`Rectification::tof_disparity_range`]).
+    pub fn tof_disparity_range(
+        &self,
+        tof_near_mm: f64,
+        tof_far_mm: f64,
+        margin_frac: f64,
+    ) -> Result<DisparityRange, StereoError> {
+        self.rect.tof_disparity_range(tof_near_mm, tof_far_mm, margin_frac)
+    }
+
     /// The matching-grid disparity of the last `compute_into` (None before the first).
     pub fn rect_disparity(&self) -> Option<RectDisparity<'_>> {
         let (x0, y0, width, height) = self.last?;

@@ -18,9 +18,10 @@
 //! `StereoMatcher::new(rect, params, max_roi_w, max_roi_h, max_disparities)`
 //! and `StereoDepth::new(max_roi_w, max_roi_h)` once, then per frame
 //! `matcher.compute_into(left_plane, right_plane, roi, range, &mut depth)`
-//! with `range = matcher.disparity_range(near_mm, far_mm)?` (narrow it from
-//! the TOF when there is one: the cost is proportional to the disparity
-//! count). `compute_into` allocates nothing when called from inside a rayon
+//! with `range = matcher.disparity_range(near_mm, far_mm)?`, or better
+//! `matcher.tof_disparity_range(tof_near_mm, tof_far_mm, 0.15)?` from the
+//! ROI's TOF depth band (the census, SGM and WTA costs are proportional to
+//! the disparity count, padded to a multiple of 16). `compute_into` allocates nothing when called from inside a rayon
 //! pool (`ThreadPool::install`); called from outside, rayon's own global
 //! queue allocates a block every 63 injected jobs.
 

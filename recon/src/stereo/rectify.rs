@@ -193,6 +193,30 @@ impl Rectification {
         Ok(DisparityRange { min_px: min as u32, max_px: max as u32 })
     }
 
+    /// The disparity range for a depth band measured by the TOF prior
+    /// (`tof_near_mm..=tof_far_mm`, e.g. the ROI's TOF depth percentiles),
+    /// widened by `margin_frac` of the depth each side (near × (1 − m), far ×
+    /// (1 + m)) for TOF error and the scene beyond its coverage, and to at
+    /// least 3 disparities. The matching cost is proportional to the count.
+    pub fn tof_disparity_range(
+        &self,
+        tof_near_mm: f64,
+        tof_far_mm: f64,
+        margin_frac: f64,
+    ) -> Result<DisparityRange, StereoError> {
+        if !(margin_frac.is_finite() && (0.0..0.9).contains(&margin_frac)) {
+            return Err(StereoError::BadParameter("margin_frac"));
+        }
+        let mut r = self.disparity_range(tof_near_mm * (1.0 - margin_frac), tof_far_mm * (1.0 + margin_frac))?;
+        if r.count() < 3 {
+            r.max_px = r.min_px + 2;
+            if r.max_px as f64 > self.coarse.width as f64 {
+                return Err(StereoError::EmptyDisparityRange { near_mm: tof_near_mm, far_mm: tof_far_mm });
+            }
+        }
+        Ok(r)
+    }
+
     /// Depth along the rectified z of a matching-grid disparity.
     pub fn rect_depth_mm(&self, disparity_px: f32) -> f32 {
         (self.coarse.f_px * self.baseline_mm) as f32 / disparity_px

@@ -242,16 +242,35 @@ fn box_cost3(inp: &WtaInput, i: usize, y: usize, kb: usize) -> (f32, f32, f32) {
     let (x0, x1) = (i.saturating_sub(r), (i + r).min(inp.w - 1));
     let (y0, y1) = (y.saturating_sub(r), (y + r).min(inp.h - 1));
     let (mut a, mut b, mut c) = (0u32, 0u32, 0u32);
+    let (st, n) = (inp.stride, x1 - x0 + 1);
     for yy in y0..=y1 {
-        for xx in x0..=x1 {
-            let o = (yy * inp.w + xx) * inp.stride + kb - 1;
-            let q = &inp.cost[o..o + 3];
-            a += q[0] as u32;
-            b += q[1] as u32;
-            c += q[2] as u32;
+        // The row's run of pixels from disparity kb − 1 on: one bounds check.
+        let o = (yy * inp.w + x0) * st + kb - 1;
+        let Some(run) = inp.cost.get(o..o + (n - 1) * st + 3) else { continue };
+        for q in run.chunks(st) {
+            if let [qa, qb, qc, ..] = *q {
+                a += qa as u32;
+                b += qb as u32;
+                c += qc as u32;
+            }
         }
     }
     (a as f32, b as f32, c as f32)
+}
+
+/// The first k with `v[k] == x` (0 if none): whole 16-lane chunks are tested
+/// with a vectorised any() before the scalar search inside the hit.
+#[inline(always)]
+fn first_index_of(v: &[u16], x: u16) -> usize {
+    let mut chunks = v.chunks_exact(16);
+    let mut base = 0;
+    for c in chunks.by_ref() {
+        if c.iter().fold(false, |a, &e| a | (e == x)) {
+            return base + c.iter().position(|&e| e == x).unwrap_or(0);
+        }
+        base += 16;
+    }
+    chunks.remainder().iter().position(|&e| e == x).map_or(0, |p| base + p)
 }
 
 /// Left disparity (NaN = hole) of every window pixel, after uniqueness and
@@ -299,7 +318,7 @@ fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rr
             sums[k] = f[k].wrapping_add(b[k]);
         }
         let best = sums.iter().fold(u16::MAX, |a, &c| a.min(c));
-        let kb = sums.iter().position(|&c| c == best).unwrap_or(0);
+        let kb = first_index_of(sums, best);
         let best = best as u32;
         // The right image's winner among the left pixels that see it
         // (right column i + d − 1 − k, mirrored: wr − d − i + k).
