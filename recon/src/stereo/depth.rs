@@ -8,6 +8,9 @@ use super::Roi;
 /// Row bands of the vertical box-sum pass (a few per core).
 const VERTICAL_BANDS: usize = 4;
 
+/// Largest normals radius (`StereoParams::normals_radius_px` is checked against it).
+pub(crate) const MAX_NORMALS_RADIUS: usize = 32;
+
 /// Stereo depth over an ROI of the left original image (row-major, ROI size).
 #[derive(Debug, Clone)]
 pub struct StereoDepth {
@@ -17,10 +20,12 @@ pub struct StereoDepth {
     valid: Vec<u8>,
     normals: Vec<[f32; 3]>,
     has_normals: bool,
-    /// Box-filter scratch: (Σx, Σy, Σz, count) per pixel, two stages.
-    sums_h: Vec<[f32; 4]>,
+    max_width: usize,
+    /// Box-filter means (x̄, ȳ, z̄, 1 or 0 where too few points) per pixel.
     sums: Vec<[f32; 4]>,
+    /// Per row band: the running column sums and the ring of horizontal sums.
     col_acc: Vec<[f64; 4]>,
+    ring: Vec<[f32; 4]>,
 }
 
 impl StereoDepth {
@@ -34,9 +39,10 @@ impl StereoDepth {
             valid: vec![0; capacity],
             normals: vec![[0.0; 3]; capacity],
             has_normals: false,
-            sums_h: vec![[0.0; 4]; capacity],
+            max_width: max_width as usize,
             sums: vec![[0.0; 4]; capacity],
             col_acc: vec![[0.0; 4]; VERTICAL_BANDS * max_width as usize],
+            ring: vec![[0.0; 4]; VERTICAL_BANDS * (2 * MAX_NORMALS_RADIUS + 2) * max_width as usize],
         }
     }
 
@@ -74,8 +80,9 @@ impl StereoDepth {
         self.valid().iter().filter(|&&v| v != 0).count() as f64 / n as f64
     }
 
-    pub(crate) fn capacity(&self) -> usize {
-        self.capacity
+    /// Whether an ROI fits the preallocated planes (area and row width).
+    pub(crate) fn fits(&self, roi: Roi) -> bool {
+        roi.len() <= self.capacity && roi.width as usize <= self.max_width
     }
 
     pub(crate) fn clear(&mut self, roi: Roi) {
@@ -104,18 +111,15 @@ impl StereoDepth {
         self.roi = roi;
         let n = roi.len();
         let lw = rect.left().width as usize;
-        let inv = rect.inv_left();
-        let s = rect.downscale() as f32;
-        let half = 0.5 * (s - 1.0);
+        let cells = rect.cell_left();
+        let (x0f, y0f) = (x0 as f32, y0 as f32);
         let fb = (rect.rectified().f_px * rect.baseline_mm()) as f32;
         let rw = roi.width as usize;
         self.depth_mm[..n].par_chunks_mut(rw).zip(self.valid[..n].par_chunks_mut(rw)).enumerate().for_each(
             |(j, (drow, vrow))| {
-                let v = roi.y as usize + j;
-                for (i, (dz, ok)) in drow.iter_mut().zip(vrow.iter_mut()).enumerate() {
-                    let [xf, yf, g] = inv[v * lw + roi.x as usize + i];
-                    let xc = (xf - half) / s - x0 as f32;
-                    let yc = (yf - half) / s - y0 as f32;
+                let c0 = (roi.y as usize + j) * lw + roi.x as usize;
+                for ((dz, ok), &[xs, ys, g]) in drow.iter_mut().zip(vrow.iter_mut()).zip(&cells[c0..c0 + rw]) {
+                    let (xc, yc) = (xs - x0f, ys - y0f);
                     let d = sample(disp, w, h, xc, yc);
                     if d > 0.0 {
                         *dz = fb / d * g;
@@ -138,9 +142,9 @@ impl StereoDepth {
         let n = w * h;
         let lw = rect.left().width as usize;
         let rays = rect.rays_left();
-        // Horizontal running sums of (x, y, z, 1) over valid pixels.
         let (depth, valid) = (&self.depth_mm[..n], &self.valid[..n]);
-        self.sums_h[..n].par_chunks_mut(w).enumerate().for_each(|(j, out)| {
+        // Horizontal running sums of (x, y, z, 1) over the valid pixels of row j.
+        let hrow = |j: usize, out: &mut [[f32; 4]]| {
             let v = roi.y as usize + j;
             let point = |i: usize| -> [f64; 4] {
                 let k = j * w + i;
@@ -167,51 +171,63 @@ impl StereoDepth {
                     (0..4).for_each(|c| acc[c] -= p[c]);
                 }
             }
-        });
-        // Vertical running sums, vectorised across the row, in bands of rows
-        // (one running column sum each) so that both cores share the pass.
+        };
+        // Vertical running sums in bands of rows (both cores share the pass),
+        // each band with its own running column sum and a ring of the
+        // 2r + 2 horizontal rows in flight (cache-resident: no full-size
+        // intermediate plane), written out directly as means (count 1; 0
+        // where too few points).
+        let min_count = ((2 * r + 1) * (2 * r + 1) / 2) as f32;
         let bands = VERTICAL_BANDS.min(h);
         let band_rows = h.div_ceil(bands);
-        let sums_h = &self.sums_h[..n];
-        self.sums[..n].par_chunks_mut(band_rows * w).zip(self.col_acc.par_chunks_mut(w)).enumerate().for_each(
-            |(b, (out, col))| {
-                let add = |col: &mut [[f64; 4]], row: &[[f32; 4]], sign: f64| {
-                    for (a, p) in col.iter_mut().zip(row) {
-                        (0..4).for_each(|c| a[c] += sign * p[c] as f64);
+        let slots = 2 * r + 2;
+        let ring_len = (2 * MAX_NORMALS_RADIUS + 2) * self.max_width;
+        self.sums[..n]
+            .par_chunks_mut(band_rows * w)
+            .zip(self.col_acc.par_chunks_mut(self.max_width))
+            .zip(self.ring.par_chunks_mut(ring_len))
+            .enumerate()
+            .for_each(|(b, ((out, col), ring))| {
+                let col = &mut col[..w];
+                let ring = &mut ring[..slots * w];
+                let mut add = |col: &mut [[f64; 4]], jj: usize, fresh: bool| {
+                    let row = &mut ring[(jj % slots) * w..(jj % slots + 1) * w];
+                    if fresh {
+                        hrow(jj, row);
+                        for (a, p) in col.iter_mut().zip(row.iter()) {
+                            (0..4).for_each(|c| a[c] += p[c] as f64);
+                        }
+                    } else {
+                        for (a, p) in col.iter_mut().zip(row.iter()) {
+                            (0..4).for_each(|c| a[c] -= p[c] as f64);
+                        }
                     }
                 };
                 let j0 = b * band_rows;
                 // The window of output row j is rows j − r ..= j + r, clipped.
                 col.fill([0.0; 4]);
                 for jj in j0.saturating_sub(r)..(j0 + r + 1).min(h) {
-                    add(col, &sums_h[jj * w..(jj + 1) * w], 1.0);
+                    add(col, jj, true);
                 }
                 for (dj, orow) in out.chunks_exact_mut(w).enumerate() {
                     let j = j0 + dj;
                     for (o, a) in orow.iter_mut().zip(col.iter()) {
-                        *o = [a[0] as f32, a[1] as f32, a[2] as f32, a[3] as f32];
+                        let s = [a[0] as f32, a[1] as f32, a[2] as f32, a[3] as f32];
+                        *o = if s[3] >= min_count {
+                            let inv = 1.0 / s[3];
+                            [s[0] * inv, s[1] * inv, s[2] * inv, 1.0]
+                        } else {
+                            [s[0], s[1], s[2], 0.0]
+                        };
                     }
                     if j + r + 1 < h {
-                        add(col, &sums_h[(j + r + 1) * w..(j + r + 2) * w], 1.0);
+                        add(col, j + r + 1, true);
                     }
                     if j >= r {
-                        add(col, &sums_h[(j - r) * w..(j - r + 1) * w], -1.0);
+                        add(col, j - r, false);
                     }
                 }
-            },
-        );
-        let min_count = ((2 * r + 1) * (2 * r + 1) / 2) as f32;
-        // Sums → means once per pixel (count kept; 0 where too few points).
-        self.sums[..n].par_chunks_mut(w).for_each(|row| {
-            for s in row {
-                if s[3] >= min_count {
-                    let inv = 1.0 / s[3];
-                    *s = [s[0] * inv, s[1] * inv, s[2] * inv, 1.0];
-                } else {
-                    s[3] = 0.0;
-                }
-            }
-        });
+            });
         let sums = &self.sums[..n];
         let mean = |i: usize, j: usize| -> Option<[f32; 3]> {
             let s = sums[j * w + i];

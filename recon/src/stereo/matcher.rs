@@ -6,10 +6,10 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::cost::{census, cost_volume};
-use super::depth::StereoDepth;
+use super::depth::{StereoDepth, MAX_NORMALS_RADIUS};
 use super::filter::filter_speckles;
 use super::rectify::{Eye, Rectification};
-use super::sgm::{scan, wta, ScanBufs, ScanInput, WtaInput};
+use super::sgm::{scan, wta, ScanBufs, ScanInput, WtaInput, WTA_BANDS};
 use super::{DisparityRange, Roi, SgmPaths, StereoError, StereoParams};
 
 /// The disparity of the last frame on the matching grid (rectified, left
@@ -68,6 +68,8 @@ pub struct StereoMatcher {
     disp: Vec<f32>,
     kbest: Vec<u16>,
     right_best: Vec<u32>,
+    /// Per WTA band: vertical sums of the raw costs (`w × d` padded).
+    wta_colsum: Vec<u16>,
     labels: Vec<u8>,
     members: Vec<u32>,
     last: Option<(i32, i32, usize, usize)>,
@@ -127,6 +129,7 @@ impl StereoMatcher {
             disp: vec![f32::NAN; n],
             kbest: vec![0; n],
             right_best: vec![0; wr_cap * h_cap],
+            wta_colsum: vec![0; WTA_BANDS * w_cap * d_pad],
             labels: vec![0; n],
             members: Vec::with_capacity(n),
             last: None,
@@ -182,7 +185,7 @@ impl StereoMatcher {
         if !in_bounds {
             return Err(StereoError::RoiOutOfBounds { roi, width: lc.width, height: lc.height });
         }
-        if roi.width > self.max_roi.0 || roi.height > self.max_roi.1 || roi.len() > out.capacity() {
+        if roi.width > self.max_roi.0 || roi.height > self.max_roi.1 || !out.fits(roi) {
             return Err(StereoError::RoiTooLarge { roi });
         }
         if range.max_px < range.min_px + 2 {
@@ -285,7 +288,7 @@ impl StereoMatcher {
             cost: &self.cost[..w * h * dp],
             refine_radius: p.subpixel_radius_px as usize,
         };
-        wta(&wi, &mut self.disp, &mut self.kbest, &mut self.right_best);
+        wta(&wi, &mut self.disp, &mut self.kbest, &mut self.right_best, &mut self.wta_colsum);
         let valid_frac = |disp: &[f32]| disp.iter().filter(|v| !v.is_nan()).count() as f64 / (w * h) as f64;
         let before = valid_frac(&self.disp[..w * h]);
         lap(3);
@@ -410,7 +413,8 @@ fn check_params(p: &StereoParams) -> Result<(), StereoError> {
     if p.subpixel_radius_px > 16 {
         return Err(StereoError::BadParameter("subpixel_radius_px"));
     }
-    if p.uniqueness_percent > 1000 || p.aggregation_margin_px > 256 || p.normals_radius_px > 32 {
+    if p.uniqueness_percent > 1000 || p.aggregation_margin_px > 256 || p.normals_radius_px as usize > MAX_NORMALS_RADIUS
+    {
         return Err(StereoError::BadParameter("uniqueness/margin/normals radius"));
     }
     Ok(())

@@ -45,6 +45,8 @@ pub struct Rectification {
     lut_right: Vec<Tap>,
     /// Left original pixel → (fine rectified u, v, z_left / z_rect).
     inv_left: Vec<[f32; 3]>,
+    /// The same on the matching grid: ((u − (s − 1)/2) / s, (v − …) / s, z ratio).
+    cell_left: Vec<[f32; 3]>,
     /// Left original pixel → undistorted normalised ray (x/z, y/z).
     rays_left: Vec<[f32; 2]>,
 }
@@ -127,6 +129,8 @@ impl Rectification {
                 ([xr as f32, yr as f32, (1.0 / p.z) as f32], [ray.x as f32, ray.y as f32])
             })
             .unzip();
+        let (sf, half) = (downscale as f32, 0.5 * (downscale as f32 - 1.0));
+        let cell_left = inv_left.iter().map(|&[xf, yf, g]| [(xf - half) / sf, (yf - half) / sf, g]).collect();
         Ok(Rectification {
             left: *left,
             right: *right,
@@ -139,6 +143,7 @@ impl Rectification {
             lut_left,
             lut_right,
             inv_left,
+            cell_left,
             rays_left,
         })
     }
@@ -252,6 +257,11 @@ impl Rectification {
     /// The LUT entry of a left original pixel: (fine rectified u, v, z_left / z_rect).
     pub(crate) fn inv_left(&self) -> &[[f32; 3]] {
         &self.inv_left
+    }
+
+    /// [`Self::inv_left`] on the matching grid (divided once, not per frame).
+    pub(crate) fn cell_left(&self) -> &[[f32; 3]] {
+        &self.cell_left
     }
 
     pub(crate) fn rays_left(&self) -> &[[f32; 2]] {

@@ -234,19 +234,16 @@ pub(crate) struct WtaInput<'a> {
 }
 
 /// Raw costs at disparity indices kb − 1, kb, kb + 1 summed over the
-/// refinement box (clipped at the window border). Only for pixels that won:
-/// cheaper than filtering the whole volume, and no extra buffer.
+/// refinement box (clipped at the window border), from the row's vertical
+/// sums `col` (`w × stride`). Only for pixels that won.
 #[inline(always)]
-fn box_cost3(inp: &WtaInput, i: usize, y: usize, kb: usize) -> (f32, f32, f32) {
+fn box_cost3(inp: &WtaInput, col: &[u16], i: usize, kb: usize) -> (f32, f32, f32) {
     let r = inp.refine_radius;
     let (x0, x1) = (i.saturating_sub(r), (i + r).min(inp.w - 1));
-    let (y0, y1) = (y.saturating_sub(r), (y + r).min(inp.h - 1));
+    let st = inp.stride;
     let (mut a, mut b, mut c) = (0u32, 0u32, 0u32);
-    let (st, n) = (inp.stride, x1 - x0 + 1);
-    for yy in y0..=y1 {
-        // The row's run of pixels from disparity kb − 1 on: one bounds check.
-        let o = (yy * inp.w + x0) * st + kb - 1;
-        let Some(run) = inp.cost.get(o..o + (n - 1) * st + 3) else { continue };
+    let o = x0 * st + kb - 1;
+    if let Some(run) = col.get(o..o + (x1 - x0) * st + 3) {
         for q in run.chunks(st) {
             if let [qa, qb, qc, ..] = *q {
                 a += qa as u32;
@@ -273,36 +270,85 @@ fn first_index_of(v: &[u16], x: u16) -> usize {
     chunks.remainder().iter().position(|&e| e == x).map_or(0, |p| base + p)
 }
 
+/// Row bands of the WTA (a few per core): each slides its own vertical sum
+/// of the raw costs for the sub-pixel box.
+pub(crate) const WTA_BANDS: usize = 8;
+
 /// Left disparity (NaN = hole) of every window pixel, after uniqueness and
 /// left–right checks. `kbest` and `right_best` are per-row scratch
-/// (`h × w`, `h × wr`).
-pub(crate) fn wta(inp: &WtaInput, disp: &mut [f32], kbest: &mut [u16], right_best: &mut [u32]) {
+/// (`h × w`, `h × wr`); `colsum` holds `WTA_BANDS × w × stride`.
+pub(crate) fn wta(inp: &WtaInput, disp: &mut [f32], kbest: &mut [u16], right_best: &mut [u32], colsum: &mut [u16]) {
     let (w, wr, h) = (inp.w, inp.wr, inp.h);
+    let band_rows = h.div_ceil(WTA_BANDS.min(h));
     disp[..w * h]
-        .par_chunks_mut(w)
-        .zip(kbest[..w * h].par_chunks_mut(w))
-        .zip(right_best[..wr * h].par_chunks_mut(wr))
+        .par_chunks_mut(band_rows * w)
+        .zip(kbest[..w * h].par_chunks_mut(band_rows * w))
+        .zip(right_best[..wr * h].par_chunks_mut(band_rows * wr))
+        .zip(colsum.par_chunks_mut(w * inp.stride))
         .enumerate()
-        .for_each(|(y, ((drow, krow), rrow))| wta_row(inp, y, drow, krow, rrow));
+        .for_each(|(b, (((dband, kband), rband), col))| {
+            wta_band(inp, b * band_rows, dband, kband, rband, &mut col[..w * inp.stride])
+        });
 }
 
-fn wta_row(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32]) {
+fn wta_band(inp: &WtaInput, y0: usize, dband: &mut [f32], kband: &mut [u16], rband: &mut [u32], col: &mut [u16]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above).
-        return unsafe { wta_row_avx2(inp, y, drow, krow, rrow) };
+        return unsafe { wta_band_avx2(inp, y0, dband, kband, rband, col) };
     }
-    wta_row_body(inp, y, drow, krow, rrow);
+    wta_band_body(inp, y0, dband, kband, rband, col);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
-unsafe fn wta_row_avx2(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32]) {
-    wta_row_body(inp, y, drow, krow, rrow);
+unsafe fn wta_band_avx2(
+    inp: &WtaInput,
+    y0: usize,
+    dband: &mut [f32],
+    kband: &mut [u16],
+    rband: &mut [u32],
+    col: &mut [u16],
+) {
+    wta_band_body(inp, y0, dband, kband, rband, col);
+}
+
+/// Rows `y0..` of the band; `col` is kept at the raw costs summed over rows
+/// y − r ..= y + r (clipped) for the row y being decided.
+#[inline(always)]
+fn wta_band_body(inp: &WtaInput, y0: usize, dband: &mut [f32], kband: &mut [u16], rband: &mut [u32], col: &mut [u16]) {
+    let (w, wr, h, r) = (inp.w, inp.wr, inp.h, inp.refine_radius);
+    let n = w * inp.stride;
+    let row = |y: usize| &inp.cost[y * n..(y + 1) * n];
+    // Raw costs ≤ 48, at most 33 rows: u16 holds the sums.
+    let slide = |col: &mut [u16], y: usize, add: bool| {
+        for (c, &x) in col.iter_mut().zip(row(y)) {
+            *c = if add { c.wrapping_add(x as u16) } else { c.wrapping_sub(x as u16) };
+        }
+    };
+    if r > 0 {
+        col.fill(0);
+        for y in y0.saturating_sub(r)..(y0 + r + 1).min(h) {
+            slide(col, y, true);
+        }
+    }
+    for (dy, ((drow, krow), rrow)) in dband.chunks_mut(w).zip(kband.chunks_mut(w)).zip(rband.chunks_mut(wr)).enumerate()
+    {
+        let y = y0 + dy;
+        wta_row_body(inp, y, drow, krow, rrow, col);
+        if r > 0 {
+            if y + r + 1 < h {
+                slide(col, y + r + 1, true);
+            }
+            if y >= r {
+                slide(col, y - r, false);
+            }
+        }
+    }
 }
 
 #[inline(always)]
-fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32]) {
+fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rrow: &mut [u32], col: &[u16]) {
     let (w, wr, d) = (inp.w, inp.wr, inp.d);
     // The right row is kept mirrored (`rrow[wr − 1 − j]` for right column j)
     // so that each left pixel's run of right columns is ascending in k and
@@ -338,7 +384,7 @@ fn wta_row_body(inp: &WtaInput, y: usize, drow: &mut [f32], krow: &mut [u16], rr
         let ok = inp.left_valid[y * w + i] != 0 && inp.right_valid[y * wr + base - kb] != 0;
         drow[i] = if unique && inside && ok {
             let (cm, c0, cp) = if inp.refine_radius > 0 {
-                box_cost3(inp, i, y, kb)
+                box_cost3(inp, col, i, kb)
             } else {
                 ((f[kb - 1] + b[kb - 1]) as f32, best as f32, (f[kb + 1] + b[kb + 1]) as f32)
             };
