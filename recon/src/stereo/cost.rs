@@ -146,11 +146,12 @@ fn cost_row_body(l: &[u64], lv: &[u8], r: &[u64], rv: &[u8], d: usize, stride: u
             continue;
         }
         let cl = l[i];
-        // Right columns i + d − 1 − k for k = 0..d: a reversed contiguous run.
+        // Right columns i + d − 1 − k for k = 0..d: a reversed contiguous run
+        // (iterated, not indexed: no bounds checks, and the select is branch-free).
         let (rs, rvs) = (&r[i..i + d], &rv[i..i + d]);
-        for (k, c) in px.iter_mut().enumerate() {
-            let j = d - 1 - k;
-            *c = if rvs[j] != 0 { (cl ^ rs[j]).count_ones() as u8 } else { max_bits };
+        for ((c, &rc), &ok) in px.iter_mut().zip(rs.iter().rev()).zip(rvs.iter().rev()) {
+            let bits = (cl ^ rc).count_ones() as u8;
+            *c = if ok != 0 { bits } else { max_bits };
         }
     }
 }
