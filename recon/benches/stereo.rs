@@ -5,11 +5,17 @@
 //! Measured 2026-12-13 on the shared 2-core dev VM (load average ≈ 5 from
 //! other engineers' builds, so these are pessimistic and noisy), global rayon
 //! pool, whole `compute_into` (remap from the original planes → depth and
-//! normals in the left grid):
+//! normals in the left grid), before the speed-ups:
 //!   half_8paths_400-3000mm (104 disparities)   98 ms  [90, 115]
 //!   half_4paths_400-3000mm (104)               86 ms  [81, 93]
 //!   half_8paths_500-1600mm (68)                48 ms  [45, 56]
 //!   full_8paths_500-1600mm (131, full res)    191 ms  [186, 196]
+//! After (10:06 UTC, load average 6–7, the old and new bench binaries run
+//! alternately, two rounds each, medians old → new):
+//!   half_8paths_500-1600mm (68)                 82 / 98 → 67 / 82 ms
+//!   half_8paths_tof_1000-2000mm (38)            67 / 86 → 45 / 58 ms
+//!   half_4paths_tof_1000-2000mm (38)            68 / 82 → 44 / 60 ms
+//! (absolute values 2–4× what a quiet machine gives; read the ratios).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Rotation3, Translation3, Vector3};
@@ -34,18 +40,18 @@ fn tex(p: &Vector3<f64>) -> f64 {
     h(q.x.floor(), q.y.floor(), q.z.floor()) + 0.5 * h((q.x * 2.0).floor(), (q.y * 2.0).floor(), (q.z * 2.0).floor())
 }
 
-/// V-plate (apex 600 mm) in front of a wall at 1500 mm.
-fn render(c: &Pinhole, origin_x: f64) -> Vec<f32> {
+/// V-plate (apex `apex_mm`) in front of a wall at `wall_mm`.
+fn render(c: &Pinhole, origin_x: f64, apex_mm: f64, wall_mm: f64) -> Vec<f32> {
     let w = c.width as usize;
     (0..w * c.height as usize)
         .into_par_iter()
         .map(|i| {
             let d = c.ray((i % w) as f64, (i / w) as f64);
             let o = Vector3::new(origin_x, 0.0, 0.0);
-            // z = 600 + |x| on |x| < 300, else the wall.
-            let mut best = 1500.0 / d.z;
+            // z = apex + |x| on |x| < 300, else the wall.
+            let mut best = wall_mm / d.z;
             for s in [-1.0f64, 1.0] {
-                let t = (600.0 + s * o.x) / (d.z - s * d.x);
+                let t = (apex_mm + s * o.x) / (d.z - s * d.x);
                 let p = o + d * t;
                 if t > 0.0 && t < best && s * p.x >= 0.0 && p.x.abs() < 300.0 {
                     best = t;
@@ -58,7 +64,10 @@ fn render(c: &Pinhole, origin_x: f64) -> Vec<f32> {
 
 fn bench(c: &mut Criterion) {
     let iso = Isometry3::from_parts(Translation3::new(-50.0, 0.0, 0.0), Rotation3::identity().into());
-    let (l, r) = (render(&cam(), 0.0), render(&cam(), 50.0));
+    let (l, r) = (render(&cam(), 0.0, 600.0, 1500.0), render(&cam(), 50.0, 600.0, 1500.0));
+    // The TOF-range cases: the same plate pushed back to 1.1–1.4 m before a
+    // wall at 1.9 m, matched over the TOF band 1–2 m ± 15 % (38 disparities).
+    let (lf, rf) = (render(&cam(), 0.0, 1100.0, 1900.0), render(&cam(), 50.0, 1100.0, 1900.0));
     let roi = Roi { x: 312, y: 262, width: 600, height: 500 };
     let mut g = c.benchmark_group("stereo_600x500");
     g.sample_size(10);
@@ -80,12 +89,13 @@ fn bench(c: &mut Criterion) {
         let params = StereoParams { paths, ..StereoParams::default() };
         let mut m = StereoMatcher::new(rect, params, roi.width, roi.height, range.count() as u32).unwrap();
         let mut out = StereoDepth::new(roi.width, roi.height);
-        let st = m.compute_into(&l, &r, roi, range, &mut out).unwrap();
+        let (l, r) = if name.contains("tof") { (&lf, &rf) } else { (&l, &r) };
+        let st = m.compute_into(l, r, roi, range, &mut out).unwrap();
         println!(
             "{name}: window {}×{} × {} disparities, coverage {:.3}",
             st.window_width, st.window_height, st.disparities, st.coverage
         );
-        g.bench_function(name, |b| b.iter(|| m.compute_into(&l, &r, roi, range, &mut out).unwrap()));
+        g.bench_function(name, |b| b.iter(|| m.compute_into(l, r, roi, range, &mut out).unwrap()));
     }
     g.finish();
 }
