@@ -111,7 +111,6 @@ fn main() -> Res<()> {
         Scene::Vplate => (300.0, 1500.0),
         _ => (800.0, 6000.0),
     };
-    let range = rect.disparity_range(near_mm, far_mm)?;
 
     // ROI: 600×500 around the stair / target (angle-image pixels).
     let (aw, ah) = (left_cam.width, left_cam.height);
@@ -123,6 +122,23 @@ fn main() -> Res<()> {
     let rx = (cx - rw as f64 / 2.0).clamp(0.0, (aw - rw) as f64) as u32;
     let ry = (cy - rh as f64 / 2.0).clamp(0.0, (ah - rh) as f64) as u32;
     let roi = Roi { x: rx, y: ry, width: rw, height: rh };
+    // STEREO_TOF=<margin>: the range a TOF prior would give for this ROI
+    // instead (the truth's 2nd..98th depth percentiles in the ROI, ± margin).
+    let tof_margin: Option<f64> = std::env::var("STEREO_TOF").ok().map(|v| v.parse()).transpose()?;
+    let (range, tof_band_mm) = match tof_margin {
+        Some(margin) => {
+            let mut zs: Vec<f32> = (roi.y..roi.y + roi.height)
+                .flat_map(|v| (roi.x..roi.x + roi.width).map(move |u| (u, v)))
+                .map(|(u, v)| dense.depth_mm[(2 * v as usize) * mw + 2 * u as usize])
+                .filter(|&z| z > 0.0)
+                .collect();
+            zs.sort_by(|a, b| a.total_cmp(b));
+            let q = |f: f64| zs.get(((zs.len() as f64 - 1.0) * f) as usize).copied().unwrap_or(1000.0) as f64;
+            let (lo, hi) = (q(0.02), q(0.98));
+            (rect.tof_disparity_range(lo, hi, margin)?, Some((lo, hi)))
+        }
+        None => (rect.disparity_range(near_mm, far_mm)?, None),
+    };
 
     // Overrides for experiments (the comparison runs the defaults).
     let mut params = StereoParams::default();
@@ -154,18 +170,29 @@ fn main() -> Res<()> {
     let mut depth = StereoDepth::new(rw, rh);
     let threads: usize = std::env::var("STEREO_THREADS").ok().and_then(|v| v.parse().ok()).unwrap_or(2);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
-    let (st, times, cpu_ms_per_frame) = pool.install(|| -> Res<_> {
+    let (st, times, cpu_ms_per_frame, stages) = pool.install(|| -> Res<_> {
         let mut st = m.compute_into(&il, &ir, roi, range, &mut depth)?;
         let mut times = Vec::with_capacity(reps);
+        let mut stages = Vec::with_capacity(reps);
         let cpu0 = cpu_ms();
         for _ in 0..reps {
             let t0 = Instant::now();
             st = m.compute_into(&il, &ir, roi, range, &mut depth)?;
             times.push(t0.elapsed().as_secs_f64() * 1e3);
+            stages.push(st.stage_us);
         }
         let cpu = (cpu_ms() - cpu0) / reps as f64;
-        Ok((st, times, cpu))
+        Ok((st, times, cpu, stages))
     })?;
+    // Per-stage medians over the reps (the shared VM is noisy: one rep is not a measurement).
+    let stage_us_median: Vec<u32> = (0..6)
+        .map(|k| {
+            let mut v: Vec<u32> = stages.iter().map(|s| s[k]).collect();
+            v.sort_unstable();
+            v[v.len() / 2]
+        })
+        .collect();
+    let stage_us_min: Vec<u32> = (0..6).map(|k| stages.iter().map(|s| s[k]).min().unwrap_or(0)).collect();
     let mut sorted = times.clone();
     sorted.sort_by(|a, b| a.total_cmp(b));
     let median_ms = sorted[sorted.len() / 2];
@@ -246,11 +273,11 @@ fn main() -> Res<()> {
 
     let meta = serde_json::json!({
         "scene": args[1], "seed": seed, "roi": [roi.x, roi.y, roi.width, roi.height],
-        "near_mm": near_mm, "far_mm": far_mm, "min_disp": range.min_px, "max_disp": range.max_px,
+        "near_mm": near_mm, "far_mm": far_mm, "tof_margin": tof_margin, "tof_band_mm": tof_band_mm, "min_disp": range.min_px, "max_disp": range.max_px,
         "f_px": c.f_px, "baseline_mm": rect.baseline_mm(), "downscale": rect.downscale(),
         "window": [rd.x0, rd.y0, rd.width, rd.height],
         "rust_ms_median": median_ms, "rust_cpu_ms_per_frame": cpu_ms_per_frame, "rust_ms_min": min_ms, "reps": reps, "threads": threads,
-        "coverage_left_grid": st.coverage, "stage_us_last": st.stage_us,
+        "coverage_left_grid": st.coverage, "stage_us_last": st.stage_us, "stage_us_median": stage_us_median, "stage_us_min": stage_us_min,
         "params": format!("{params:?}"),
     });
     std::fs::write(out.join("meta.json"), serde_json::to_string_pretty(&meta)?)?;
