@@ -97,6 +97,26 @@ fn bench(c: &mut Criterion) {
         stereo: Some(StereoInput { depth_mm: &sd, valid: &sv, normals: None }),
         right_camera: true,
     };
+    // Per-stage times (µs, median of 30 frames), printed before criterion's figures.
+    for (name, inp) in [("stereo+tof", input), ("tof only", ReconInput { stereo: None, right_camera: false, ..input })] {
+        let mut t: Vec<[u32; 8]> = (0..30)
+            .map(|_| {
+                rec.reconstruct_into(&inp, &mut out).unwrap();
+                let s = out.stats.times;
+                [s.normals_us, s.prior_us, s.stereo_us, s.disambig_us, s.fuse_us, s.gradients_us, s.solve_us, s.total_us]
+            })
+            .collect();
+        let med: Vec<u32> = (0..8)
+            .map(|k| {
+                t.sort_by_key(|r| r[k]);
+                t[15][k]
+            })
+            .collect();
+        println!(
+            "stages {name}: normals {} prior {} stereo {} disambig {} fuse {} gradients {} solve {} total {} us ({:?})",
+            med[0], med[1], med[2], med[3], med[4], med[5], med[6], med[7], out.stats.solve
+        );
+    }
     c.bench_function("reconstruct_600x500_stereo_tof", |b| b.iter(|| rec.reconstruct_into(&input, &mut out).unwrap()));
     let tof_only = ReconInput { stereo: None, right_camera: false, ..input };
     c.bench_function("reconstruct_600x500_tof_only", |b| b.iter(|| rec.reconstruct_into(&tof_only, &mut out).unwrap()));

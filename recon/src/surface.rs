@@ -149,9 +149,36 @@ pub struct ReconInput<'a> {
     pub right_camera: bool,
 }
 
+/// Wall time per stage of one `reconstruct_into` call (µs; 0 = stage skipped).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StageTimes {
+    /// Normal candidates from DoP/AoP (pooling, zenith LUT).
+    pub normals_us: u32,
+    /// TOF prior (splat, hole fill, plane fits, upsampling).
+    pub prior_us: u32,
+    /// Stereo holes (Canny) and stereo normals.
+    pub stereo_us: u32,
+    /// Eq. 19/20 disambiguation (with the TOF leak check).
+    pub disambig_us: u32,
+    /// Fused ln z prior and its weights.
+    pub fuse_us: u32,
+    /// Log-depth gradients, cuts and edge weights.
+    pub gradients_us: u32,
+    /// Integration (screened Poisson or ablation solver).
+    pub solve_us: u32,
+    /// The whole call.
+    pub total_us: u32,
+}
+
+/// Microseconds since `t0`, saturating.
+fn us_since(t0: std::time::Instant) -> u32 {
+    u32::try_from(t0.elapsed().as_micros()).unwrap_or(u32::MAX)
+}
+
 /// Per-frame figures.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ReconStats {
+    pub times: StageTimes,
     pub prior: PriorStats,
     pub disambig: DisambigStats,
     pub solve: SolveStats,
@@ -280,7 +307,10 @@ impl Reconstructor {
         out.width = w;
         out.height = h;
         out.stats = ReconStats::default();
+        let t_start = std::time::Instant::now();
         self.normals.estimate_into(input.pol.dop, input.pol.aop, input.pol.mask, &mut self.cands)?;
+        out.stats.times.normals_us = us_since(t_start);
+        let t = std::time::Instant::now();
 
         // TOF prior.
         let mut tof_ok = false;
@@ -294,6 +324,8 @@ impl Reconstructor {
             self.prior.weight.fill(0.0);
             self.prior.depth_mm.fill(f32::NAN);
         }
+        out.stats.times.prior_us = us_since(t);
+        let t = std::time::Instant::now();
         // Stereo reference.
         let mut stereo_ok = false;
         let mut holes_ready = false;
@@ -322,6 +354,8 @@ impl Reconstructor {
                 }
             }
         }
+        out.stats.times.stereo_us = us_since(t);
+        let t = std::time::Instant::now();
         let status = if !stereo_ok && !tof_ok {
             Status::Degraded(Degraded::NoReference)
         } else if !input.right_camera {
@@ -337,6 +371,7 @@ impl Reconstructor {
             out.depth_mm.fill(f32::NAN);
             out.valid.fill(0);
             out.status = status;
+            out.stats.times.total_us = us_since(t_start);
             return Ok(status);
         }
 
@@ -395,6 +430,8 @@ impl Reconstructor {
         let pol_px = self.cands.weight.iter().filter(|w| **w > 0.0).count();
         out.stats.pol_fraction = pol_px as f32 / n as f32;
         let low_dop = out.stats.pol_fraction < self.params.min_pol_fraction;
+        out.stats.times.disambig_us = us_since(t);
+        let t = std::time::Instant::now();
 
         // Fused prior in ln z, with its weights relative to the gradients.
         let g2 = self.params.grad_sigma * self.params.grad_sigma;
@@ -457,9 +494,13 @@ impl Reconstructor {
             }
             let s = Status::Degraded(Degraded::LowDop);
             out.status = s;
+            out.stats.times.fuse_us = us_since(t);
+            out.stats.times.total_us = us_since(t_start);
             return Ok(s);
         }
 
+        out.stats.times.fuse_us = us_since(t);
+        let t = std::time::Instant::now();
         // Gradients, cut at the prior's depth jumps.
         self.weight.copy_from_slice(&self.chosen.weight);
         out.stats.grazing =
@@ -490,6 +531,8 @@ impl Reconstructor {
             None
         };
         self.grads.edges_from_pixels(&self.weight, cut)?;
+        out.stats.times.gradients_us = us_since(t);
+        let t = std::time::Instant::now();
 
         match self.params.solver {
             Solver::Screened => {
@@ -515,12 +558,14 @@ impl Reconstructor {
                 }
             }
         }
+        out.stats.times.solve_us = us_since(t);
         for i in 0..n {
             let ok = self.chosen.source[i] != crate::disambig::SRC_NONE || self.lambda[i] > 0.0;
             out.valid[i] = u8::from(ok && self.x[i].is_finite());
             out.depth_mm[i] = if out.valid[i] != 0 { (self.x[i] + lref).exp() } else { f32::NAN };
         }
         out.status = status;
+        out.stats.times.total_us = us_since(t_start);
         Ok(status)
     }
 }
