@@ -12,6 +12,8 @@
 //! the normalised Stokes vector DoP·(cos 2φ, sin 2φ) is box-pooled (unbiased
 //! as a vector) before inversion, and pixels with little DoP get a low weight.
 
+use rayon::prelude::*;
+
 use crate::geom::{Pinhole, Roi};
 use crate::{check_len, ReconError};
 
@@ -175,6 +177,49 @@ impl NormalEstimator {
         }
     }
 
+    /// One pixel's candidates from the pooled Stokes sums.
+    #[inline]
+    fn candidate(&self, i: usize, cand: &mut [[f32; 3]; 2], zen: &mut f32, weight: &mut f32, flags_out: &mut u8) {
+        let p = self.params;
+        let own_valid = self.sc[i][2] > 0.0;
+        let [s1, s2, cnt] = self.acc[i];
+        let v = self.view[i];
+        if !own_valid || cnt <= 0.0 {
+            *flags_out = FLAG_INVALID;
+            *weight = 0.0;
+            *zen = 0.0;
+            *cand = [[v[0], v[1], v[2]]; 2];
+            return;
+        }
+        let (s1, s2) = (s1 / cnt, s2 / cnt);
+        let rho = (s1 * s1 + s2 * s2).sqrt();
+        let theta = self.zenith(rho);
+        let mut flags = 0u8;
+        let mut wt = ((rho - p.dop_low) / (p.dop_full - p.dop_low)).clamp(0.0, 1.0);
+        wt = wt * wt * (3.0 - 2.0 * wt);
+        if rho > self.dop_max {
+            flags |= FLAG_SPECULAR;
+            wt = 0.0;
+        } else if rho < p.dop_low {
+            flags |= FLAG_LOW_DOP;
+        }
+        // t ⊥ v with image projection along (cos φ, sin φ).
+        // cos φ, sin φ of φ = ½·atan2(s2, s1) by the half-angle formulas (φ in [0, π)).
+        let c2 = if rho > 0.0 { s1 / rho } else { 1.0 };
+        let cp = (0.5 * (1.0 + c2)).max(0.0).sqrt();
+        let sp = (0.5 * (1.0 - c2)).max(0.0).sqrt() * if s2 < 0.0 { -1.0 } else { 1.0 };
+        let tz = -(cp * v[0] + sp * v[1]) / v[2];
+        let tl = (cp * cp + sp * sp + tz * tz).sqrt();
+        let t = [cp / tl, sp / tl, tz / tl];
+        let (st, ct) = theta.sin_cos();
+        let a = [ct * v[0] + st * t[0], ct * v[1] + st * t[1], ct * v[2] + st * t[2]];
+        let b = [ct * v[0] - st * t[0], ct * v[1] - st * t[1], ct * v[2] - st * t[2]];
+        *cand = [a, b];
+        *zen = theta;
+        *weight = wt;
+        *flags_out = flags;
+    }
+
     /// The candidates of every ROI pixel from full-image DoP, AoP and mask
     /// planes (`cam.width × cam.height`; mask ≠ 0 = invalid).
     pub fn estimate_into(
@@ -197,114 +242,107 @@ impl NormalEstimator {
         out.height = h;
         let gain = self.params.dop_gain;
         // Normalised Stokes (DoP cos 2φ, DoP sin 2φ, valid) per ROI pixel.
-        for r in 0..h {
-            let base = (self.roi.row0 + r) * self.cam.width + self.roi.col0;
-            for c in 0..w {
+        let (cam_w, col0, row0) = (self.cam.width, self.roi.col0, self.roi.row0);
+        self.sc.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
+            let base = (row0 + r) * cam_w + col0;
+            for (c, sc) in row.iter_mut().enumerate() {
                 let k = base + c;
                 let (d, a, m) = (dop[k], aop[k], mask[k]);
-                let i = r * w + c;
-                self.sc[i] = if m == 0 && d.is_finite() && a.is_finite() {
+                *sc = if m == 0 && d.is_finite() && a.is_finite() {
                     let (s, co) = (2.0 * a).sin_cos();
                     [d * gain * co, d * gain * s, 1.0]
                 } else {
                     [0.0; 3]
                 };
             }
-        }
+        });
         box_filter3(&self.sc, &mut self.acc, w, h, self.params.pool_radius);
-        let p = self.params;
-        for i in 0..w * h {
-            let own_valid = self.sc[i][2] > 0.0;
-            let [s1, s2, cnt] = self.acc[i];
-            let v = self.view[i];
-            if !own_valid || cnt <= 0.0 {
-                out.flags[i] = FLAG_INVALID;
-                out.weight[i] = 0.0;
-                out.zenith_rad[i] = 0.0;
-                out.cand[i] = [[v[0], v[1], v[2]]; 2];
-                continue;
-            }
-            let (s1, s2) = (s1 / cnt, s2 / cnt);
-            let rho = (s1 * s1 + s2 * s2).sqrt();
-            let theta = self.zenith(rho);
-            let mut flags = 0u8;
-            let mut wt = ((rho - p.dop_low) / (p.dop_full - p.dop_low)).clamp(0.0, 1.0);
-            wt = wt * wt * (3.0 - 2.0 * wt);
-            if rho > self.dop_max {
-                flags |= FLAG_SPECULAR;
-                wt = 0.0;
-            } else if rho < p.dop_low {
-                flags |= FLAG_LOW_DOP;
-            }
-            // t ⊥ v with image projection along (cos φ, sin φ).
-            // cos φ, sin φ of φ = ½·atan2(s2, s1) by the half-angle formulas (φ in [0, π)).
-            let c2 = if rho > 0.0 { s1 / rho } else { 1.0 };
-            let cp = (0.5 * (1.0 + c2)).max(0.0).sqrt();
-            let sp = (0.5 * (1.0 - c2)).max(0.0).sqrt() * if s2 < 0.0 { -1.0 } else { 1.0 };
-            let tz = -(cp * v[0] + sp * v[1]) / v[2];
-            let tl = (cp * cp + sp * sp + tz * tz).sqrt();
-            let t = [cp / tl, sp / tl, tz / tl];
-            let (st, ct) = theta.sin_cos();
-            let a = [ct * v[0] + st * t[0], ct * v[1] + st * t[1], ct * v[2] + st * t[2]];
-            let b = [ct * v[0] - st * t[0], ct * v[1] - st * t[1], ct * v[2] - st * t[2]];
-            out.cand[i] = [a, b];
-            out.zenith_rad[i] = theta;
-            out.weight[i] = wt;
-            out.flags[i] = flags;
-        }
+        let this = &*self;
+        let chunk = w * ROW_BAND;
+        out.cand
+            .par_chunks_mut(chunk)
+            .zip(out.zenith_rad.par_chunks_mut(chunk))
+            .zip(out.weight.par_chunks_mut(chunk))
+            .zip(out.flags.par_chunks_mut(chunk))
+            .enumerate()
+            .for_each(|(band, (((cand, zen), wts), flg))| {
+                let i0 = band * chunk;
+                for (k, (((cd, zr), wo), fo)) in
+                    cand.iter_mut().zip(zen.iter_mut()).zip(wts.iter_mut()).zip(flg.iter_mut()).enumerate()
+                {
+                    this.candidate(i0 + k, cd, zr, wo, fo);
+                }
+            });
         Ok(())
     }
 }
 
-/// Box sum of radius r (clamped at the borders), separable, O(1) per pixel.
+/// Rows per parallel band of the per-pixel loops.
+pub(crate) const ROW_BAND: usize = 16;
+
+/// Box sum of radius r (clamped at the borders), separable, O(1) per pixel:
+/// columns first (running sums down bands of rows, in parallel), then rows
+/// in place (each row in parallel, a small ring keeps the values leaving the window).
 pub(crate) fn box_filter3(src: &[[f32; 3]], dst: &mut [[f32; 3]], w: usize, h: usize, r: usize) {
     if r == 0 {
         dst.copy_from_slice(src);
         return;
     }
-    // Rows into dst.
-    for row in 0..h {
-        let s = &src[row * w..(row + 1) * w];
-        let d = &mut dst[row * w..(row + 1) * w];
+    let n = w * h;
+    // Each band's first row: the full window sum.
+    dst[..n].par_chunks_mut(w * ROW_BAND).enumerate().for_each(|(band, blk)| {
+        let y = band * ROW_BAND;
+        let drow = &mut blk[..w];
+        drow.fill([0.0; 3]);
+        for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+            for (d, s) in drow.iter_mut().zip(&src[yy * w..(yy + 1) * w]) {
+                add3(d, s);
+            }
+        }
+    });
+    // The rows after each band's first: from the previous row (sequential inside a band).
+    dst[..n].par_chunks_mut(w * ROW_BAND).enumerate().for_each(|(band, blk)| {
+        let y0 = band * ROW_BAND;
+        let rows = blk.len() / w;
+        for k in 1..rows {
+            let y = y0 + k;
+            let (head, tail) = blk.split_at_mut(k * w);
+            let prev = &head[(k - 1) * w..];
+            let cur = &mut tail[..w];
+            cur.copy_from_slice(prev);
+            if y + r < h {
+                for (d, s) in cur.iter_mut().zip(&src[(y + r) * w..(y + r + 1) * w]) {
+                    add3(d, s);
+                }
+            }
+            if y > r {
+                for (d, s) in cur.iter_mut().zip(&src[(y - r - 1) * w..(y - r) * w]) {
+                    sub3(d, s);
+                }
+            }
+        }
+    });
+    // Rows in place.
+    let rr = r.min(31);
+    dst[..n].par_chunks_mut(w).for_each(|row| {
+        let mut ring = [[0.0f32; 3]; 64];
         let mut acc = [0.0f32; 3];
-        for x in s.iter().take(r.min(w)) {
+        for x in row.iter().take(rr.min(w)) {
             add3(&mut acc, x);
         }
         for c in 0..w {
-            if c + r < w {
-                add3(&mut acc, &s[c + r]);
-            }
-            if c > r {
-                sub3(&mut acc, &s[c - r - 1]);
-            }
-            d[c] = acc;
-        }
-    }
-    // Columns in place with a running sum over a small ring: use column-wise pass
-    // reading dst rows (each column independently, top to bottom).
-    for c in 0..w {
-        let mut acc = [0.0f32; 3];
-        // The column's values are overwritten as we go: keep the r+1 values
-        // that still leave the window in a ring.
-        let mut ring = [[0.0f32; 3]; 64];
-        let rr = r.min(31);
-        for row in 0..rr.min(h) {
-            add3(&mut acc, &dst[row * w + c]);
-        }
-        for row in 0..h {
-            let orig = dst[row * w + c];
-            ring[row % (2 * rr + 2)] = orig;
-            if row + rr < h {
-                let v = dst[(row + rr) * w + c];
+            ring[c % (2 * rr + 2)] = row[c];
+            if c + rr < w {
+                let v = row[c + rr];
                 add3(&mut acc, &v);
             }
-            if row > rr {
-                let old = ring[(row - rr - 1) % (2 * rr + 2)];
+            if c > rr {
+                let old = ring[(c - rr - 1) % (2 * rr + 2)];
                 sub3(&mut acc, &old);
             }
-            dst[row * w + c] = acc;
+            row[c] = acc;
         }
-    }
+    });
 }
 
 #[inline]

@@ -93,10 +93,12 @@ impl DctPoisson {
         });
         // DCT-III ∘ DCT-II = N/2 per dimension in rustdct.
         let norm = 4.0 / (w as f32 * h as f32);
-        for (v, e) in self.t.iter_mut().zip(&self.eig) {
-            let d = e + lambda;
-            *v = if d > 0.0 { *v * norm / d } else { 0.0 };
-        }
+        self.t.par_chunks_mut(rows_h * h).zip(self.eig.par_chunks(rows_h * h)).for_each(|(blk, eb)| {
+            for (v, e) in blk.iter_mut().zip(eb) {
+                let d = e + lambda;
+                *v = if d > 0.0 { *v * norm / d } else { 0.0 };
+            }
+        });
         self.t.par_chunks_mut(rows_h * h).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
             for r in blk.chunks_mut(h) {
                 col.process_dct3_with_scratch(r, sc);
@@ -125,35 +127,47 @@ impl DctPoisson {
 pub fn divergence_rhs(g: &GradientField, weighted: Option<()>, b: &mut [f32]) -> Result<(), ReconError> {
     let (w, h) = (g.width, g.height);
     check_len("rhs", w * h, b.len())?;
-    b.fill(0.0);
-    for y in 0..h {
-        for x in 0..w {
+    let fx = |i: usize| if weighted.is_some() { g.wx[i] * g.gx[i] } else { g.gx[i] };
+    let fy = |i: usize| if weighted.is_some() { g.wy[i] * g.gy[i] } else { g.gy[i] };
+    // Gathered per pixel in the order the edge scatter would add them (up,
+    // left, own x, own y): the same sums, rows in parallel.
+    b.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, bi) in row.iter_mut().enumerate() {
             let i = y * w + x;
+            let mut v = 0.0f32;
+            if y > 0 {
+                v += fy(i - w);
+            }
+            if x > 0 {
+                v += fx(i - 1);
+            }
             if x + 1 < w {
-                let f = if weighted.is_some() { g.wx[i] * g.gx[i] } else { g.gx[i] };
-                b[i] -= f;
-                b[i + 1] += f;
+                v -= fx(i);
             }
             if y + 1 < h {
-                let f = if weighted.is_some() { g.wy[i] * g.gy[i] } else { g.gy[i] };
-                b[i] -= f;
-                b[i + w] += f;
+                v -= fy(i);
             }
+            *bi = v;
         }
-    }
+    });
     Ok(())
 }
 
-/// Blocked transpose of a w×h row-major array into h×w.
+/// Blocked transpose of a w×h row-major array into h×w (bands of
+/// destination rows in parallel).
 fn transpose(src: &[f32], dst: &mut [f32], w: usize, h: usize) {
     const B: usize = 32;
-    for y0 in (0..h).step_by(B) {
-        for x0 in (0..w).step_by(B) {
+    // Destination row x holds source column x: a band of B destination rows.
+    dst.par_chunks_mut(B * h).enumerate().for_each(|(band, blk)| {
+        let x0 = band * B;
+        let xn = blk.len() / h;
+        for y0 in (0..h).step_by(B) {
             for y in y0..(y0 + B).min(h) {
-                for x in x0..(x0 + B).min(w) {
-                    dst[x * h + y] = src[y * w + x];
+                let srow = &src[y * w + x0..y * w + x0 + xn];
+                for (dx, v) in srow.iter().enumerate() {
+                    blk[dx * h + y] = *v;
                 }
             }
         }
-    }
+    });
 }

@@ -7,6 +7,8 @@
 //! corrected exactly (a coarse-space step) before and after the iterations.
 
 use super::dct::{divergence_rhs, DctPoisson};
+use rayon::prelude::*;
+
 use super::GradientField;
 use crate::{check_len, ReconError};
 
@@ -105,9 +107,7 @@ impl ScreenedPoisson {
         self.correct_offsets(x, prior, lambda, pieces);
         let bnorm = dot(&self.b, &self.b).sqrt().max(1e-30);
         apply(g, lambda, x, &mut self.ap);
-        for i in 0..n {
-            self.r[i] = self.b[i] - self.ap[i];
-        }
+        self.r.par_iter_mut().zip(self.b.par_iter().zip(&self.ap)).for_each(|(r, (b, a))| *r = b - a);
         self.z.copy_from_slice(&self.r);
         self.dct.solve_in_place(&mut self.z, lbar)?;
         self.p.copy_from_slice(&self.z);
@@ -124,20 +124,14 @@ impl ScreenedPoisson {
                 break;
             }
             let alpha = (rz / pap) as f32;
-            for (xi, pi) in x.iter_mut().zip(&self.p) {
-                *xi += alpha * pi;
-            }
-            for (ri, api) in self.r.iter_mut().zip(&self.ap) {
-                *ri -= alpha * api;
-            }
+            x.par_iter_mut().zip(&self.p).for_each(|(xi, pi)| *xi += alpha * pi);
+            self.r.par_iter_mut().zip(&self.ap).for_each(|(ri, api)| *ri -= alpha * api);
             self.z.copy_from_slice(&self.r);
             self.dct.solve_in_place(&mut self.z, lbar)?;
             let rz_new = dot(&self.r, &self.z);
             let beta = (rz_new / rz) as f32;
             rz = rz_new;
-            for i in 0..n {
-                self.p[i] = self.z[i] + beta * self.p[i];
-            }
+            self.p.par_iter_mut().zip(&self.z).for_each(|(pi, zi)| *pi = zi + beta * *pi);
             stats.iterations = it + 1;
             stats.rel_residual = (dot(&self.r, &self.r).sqrt() / bnorm) as f32;
         }
@@ -206,29 +200,42 @@ impl ScreenedPoisson {
     }
 }
 
-/// y = (L_w + diag λ)·x.
+/// y = (L_w + diag λ)·x, gathered per pixel in the order an edge scatter
+/// would add the terms (up, left, own x, own y); rows in parallel.
 fn apply(g: &GradientField, lambda: &[f32], x: &[f32], y: &mut [f32]) {
     let (w, h) = (g.width, g.height);
-    for i in 0..w * h {
-        y[i] = lambda[i].max(0.0) * x[i];
-    }
-    for yy in 0..h {
-        for xx in 0..w {
+    y[..w * h].par_chunks_mut(w).enumerate().for_each(|(yy, row)| {
+        for (xx, yi) in row.iter_mut().enumerate() {
             let i = yy * w + xx;
+            let mut v = lambda[i].max(0.0) * x[i];
+            if yy > 0 {
+                v -= g.wy[i - w] * (x[i - w] - x[i]);
+            }
+            if xx > 0 {
+                v -= g.wx[i - 1] * (x[i - 1] - x[i]);
+            }
             if xx + 1 < w {
-                let f = g.wx[i] * (x[i] - x[i + 1]);
-                y[i] += f;
-                y[i + 1] -= f;
+                v += g.wx[i] * (x[i] - x[i + 1]);
             }
             if yy + 1 < h {
-                let f = g.wy[i] * (x[i] - x[i + w]);
-                y[i] += f;
-                y[i + w] -= f;
+                v += g.wy[i] * (x[i] - x[i + w]);
             }
+            *yi = v;
         }
-    }
+    });
 }
 
+/// Chunk of the parallel reductions (fixed, so the sums do not depend on the thread count).
+const RED_CHUNK: usize = 16384;
+
+/// Σ a·b in f64, halved recursively by index (a fixed tree: the result does
+/// not depend on how rayon schedules the halves).
 fn dot(a: &[f32], b: &[f32]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| f64::from(*x) * f64::from(*y)).sum()
+    let n = a.len().min(b.len());
+    if n <= RED_CHUNK {
+        return a[..n].iter().zip(&b[..n]).map(|(x, y)| f64::from(*x) * f64::from(*y)).sum();
+    }
+    let m = n / 2;
+    let (l, r) = rayon::join(|| dot(&a[..m], &b[..m]), || dot(&a[m..n], &b[m..n]));
+    l + r
 }
