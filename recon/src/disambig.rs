@@ -11,6 +11,8 @@
 //! reference is averaged over the window first, so one noisy reference pixel
 //! cannot flip a pixel whose neighbours agree.
 
+use rayon::prelude::*;
+
 use crate::geom::{Pinhole, Roi};
 use crate::normals::{box_filter3, NormalCandidates};
 use crate::{check_len, ReconError};
@@ -167,18 +169,20 @@ impl Disambiguator {
             }
         }
         let zref = if n > 0 { (s / n as f64) as f32 } else { 1.0 };
-        self.mag.fill(0.0);
-        for y in 1..h - 1 {
+        self.mag.par_chunks_mut(w).zip(self.dir.par_chunks_mut(w)).enumerate().for_each(|(y, (mrow, drow))| {
+            mrow.fill(0.0);
+            if y == 0 || y + 1 >= h {
+                return;
+            }
             for x in 1..w - 1 {
                 let gx = (z(x + 1, y - 1) + 2.0 * z(x + 1, y) + z(x + 1, y + 1))
                     - (z(x - 1, y - 1) + 2.0 * z(x - 1, y) + z(x - 1, y + 1));
                 let gy = (z(x - 1, y + 1) + 2.0 * z(x, y + 1) + z(x + 1, y + 1))
                     - (z(x - 1, y - 1) + 2.0 * z(x, y - 1) + z(x + 1, y - 1));
-                let i = y * w + x;
-                self.mag[i] = (gx * gx + gy * gy).sqrt() / (8.0 * zref);
+                mrow[x] = (gx * gx + gy * gy).sqrt() / (8.0 * zref);
                 // Gradient direction in four sectors without atan2 (tan 22.5° = 0.4142).
                 let (ax, ay) = (gx.abs(), gy.abs());
-                self.dir[i] = if ay <= 0.414_213_57 * ax {
+                drow[x] = if ay <= 0.414_213_57 * ax {
                     0
                 } else if ax <= 0.414_213_57 * ay {
                     2
@@ -188,7 +192,7 @@ impl Disambiguator {
                     3
                 };
             }
-        }
+        });
         // Non-maximum suppression and hysteresis.
         let (lo, hi) = (self.params.canny_low, self.params.canny_high);
         self.edge.fill(0);
@@ -278,99 +282,132 @@ impl Disambiguator {
         let r = self.params.radius;
         if let Some(s) = stereo {
             // Hole pixels must not leak into the region averages outside the holes.
-            for i in 0..n {
-                self.tmp[i] = u8::from(s.valid[i] != 0 && holes.is_none_or(|hm| hm[i] == 0));
-            }
+            self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
+                *t = u8::from(s.valid[i] != 0 && holes.is_none_or(|hm| hm[i] == 0));
+            });
             smooth_ref(RefField { normals: s.normals, valid: &self.tmp }, &mut self.sa, &mut self.sb, w, h, r);
         }
         if let Some(t) = tof {
             smooth_ref(t, &mut self.ta, &mut self.tb, w, h, r);
         }
-        let mut st = DisambigStats::default();
         let p = self.params;
-        for i in 0..n {
-            let in_hole = holes.is_some_and(|hm| hm[i] != 0);
-            let stereo_ok = stereo.is_some_and(|s| s.valid[i] != 0) && !in_hole;
-            let tof_ok = tof.is_some_and(|t| t.valid[i] != 0);
-            let (rn, raw, pol_src, ref_src) = if stereo_ok {
-                (self.sb[i], stereo.map(|s| s.normals[i]), SRC_POL_STEREO, SRC_REF_STEREO)
-            } else if tof_ok {
-                (self.tb[i], tof.map(|t| t.normals[i]), SRC_POL_TOF, SRC_REF_TOF)
-            } else {
-                out.normals[i] = cands.cand[i][0];
-                out.weight[i] = 0.0;
-                out.source[i] = SRC_NONE;
-                st.none += 1;
-                continue;
-            };
-            let cw = cands.weight[i];
-            if cw <= 0.0 {
-                out.normals[i] = if p.radius > 0 { rn } else { raw.unwrap_or(rn) };
-                out.weight[i] = p.ref_weight;
-                out.source[i] = ref_src;
-                if ref_src == SRC_REF_STEREO {
-                    st.ref_stereo += 1;
-                } else {
-                    st.ref_tof += 1;
+        let (sb, tb) = (&self.sb, &self.tb);
+        let chunk = w * crate::normals::ROW_BAND;
+        let st = out
+            .normals
+            .par_chunks_mut(chunk)
+            .zip(out.weight.par_chunks_mut(chunk))
+            .zip(out.source.par_chunks_mut(chunk))
+            .zip(self.amb.par_chunks_mut(chunk))
+            .enumerate()
+            .map(|(band, (((on, ow), os), am))| {
+                let mut st = DisambigStats::default();
+                for k in 0..on.len() {
+                    let i = band * chunk + k;
+                    let in_hole = holes.is_some_and(|hm| hm[i] != 0);
+                    let stereo_ok = stereo.is_some_and(|s| s.valid[i] != 0) && !in_hole;
+                    let tof_ok = tof.is_some_and(|t| t.valid[i] != 0);
+                    let (rn, raw, pol_src, ref_src) = if stereo_ok {
+                        (sb[i], stereo.map(|s| s.normals[i]), SRC_POL_STEREO, SRC_REF_STEREO)
+                    } else if tof_ok {
+                        (tb[i], tof.map(|t| t.normals[i]), SRC_POL_TOF, SRC_REF_TOF)
+                    } else {
+                        on[k] = cands.cand[i][0];
+                        ow[k] = 0.0;
+                        os[k] = SRC_NONE;
+                        st.none += 1;
+                        continue;
+                    };
+                    let cw = cands.weight[i];
+                    if cw <= 0.0 {
+                        on[k] = if p.radius > 0 { rn } else { raw.unwrap_or(rn) };
+                        ow[k] = p.ref_weight;
+                        os[k] = ref_src;
+                        if ref_src == SRC_REF_STEREO {
+                            st.ref_stereo += 1;
+                        } else {
+                            st.ref_tof += 1;
+                        }
+                        continue;
+                    }
+                    let [a, b] = cands.cand[i];
+                    let da = a[0] * rn[0] + a[1] * rn[1] + a[2] * rn[2];
+                    let db = b[0] * rn[0] + b[1] * rn[1] + b[2] * rn[2];
+                    let margin = 0.5 * (da - db).abs();
+                    let pol = if da >= db { a } else { b };
+                    // Ambiguous (the reference is nearly perpendicular to both
+                    // tangents, e.g. averaged across a crease): decided in a second
+                    // pass from the confident neighbours' choices.
+                    let ambiguous = margin < p.min_margin * cands.zenith_rad[i].sin().min(1.0);
+                    am[k] = u8::from(ambiguous);
+                    let wt = cw;
+                    // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
+                    // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
+                    let bl = [
+                        wt * pol[0] + (1.0 - wt) * rn[0],
+                        wt * pol[1] + (1.0 - wt) * rn[1],
+                        wt * pol[2] + (1.0 - wt) * rn[2],
+                    ];
+                    let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
+                    on[k] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
+                    ow[k] = wt + (1.0 - wt) * p.ref_weight;
+                    os[k] = pol_src;
+                    if pol_src == SRC_POL_STEREO {
+                        st.pol_stereo += 1;
+                    } else {
+                        st.pol_tof += 1;
+                    }
                 }
-                continue;
-            }
-            let [a, b] = cands.cand[i];
-            let da = a[0] * rn[0] + a[1] * rn[1] + a[2] * rn[2];
-            let db = b[0] * rn[0] + b[1] * rn[1] + b[2] * rn[2];
-            let margin = 0.5 * (da - db).abs();
-            let pol = if da >= db { a } else { b };
-            // Ambiguous (the reference is nearly perpendicular to both
-            // tangents, e.g. averaged across a crease): decided in a second
-            // pass from the confident neighbours' choices.
-            let ambiguous = margin < p.min_margin * cands.zenith_rad[i].sin().min(1.0);
-            self.amb[i] = u8::from(ambiguous);
-            let wt = cw;
-            // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
-            // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
-            let bl =
-                [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
-            let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
-            out.normals[i] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
-            out.weight[i] = wt + (1.0 - wt) * p.ref_weight;
-            out.source[i] = pol_src;
-            if pol_src == SRC_POL_STEREO {
-                st.pol_stereo += 1;
-            } else {
-                st.pol_tof += 1;
-            }
-        }
+                st
+            })
+            .reduce(DisambigStats::default, |a, b| DisambigStats {
+                pol_stereo: a.pol_stereo + b.pol_stereo,
+                pol_tof: a.pol_tof + b.pol_tof,
+                ref_stereo: a.ref_stereo + b.ref_stereo,
+                ref_tof: a.ref_tof + b.ref_tof,
+                none: a.none + b.none,
+            });
         // Second pass: ambiguous pixels take the candidate closer to the mean
         // choice of the confident ones around them (radius 2r + 2).
-        for i in 0..n {
-            self.sa[i] = if self.amb[i] == 0 && cands.weight[i] > 0.0 && out.source[i] != SRC_NONE {
-                out.normals[i]
-            } else {
-                [0.0; 3]
-            };
-        }
+        let amb = &self.amb;
+        self.sa.par_chunks_mut(chunk).enumerate().for_each(|(band, sa)| {
+            for (k, v) in sa.iter_mut().enumerate() {
+                let i = band * chunk + k;
+                *v = if amb[i] == 0 && cands.weight[i] > 0.0 && out.source[i] != SRC_NONE {
+                    out.normals[i]
+                } else {
+                    [0.0; 3]
+                };
+            }
+        });
         box_filter3(&self.sa, &mut self.ta, w, h, 2 * r + 2);
-        for i in 0..n {
-            if self.amb[i] == 0 || out.source[i] == SRC_NONE || cands.weight[i] <= 0.0 {
-                continue;
+        let ta = &self.ta;
+        out.normals.par_chunks_mut(chunk).zip(out.source.par_chunks(chunk)).enumerate().for_each(|(band, (on, os))| {
+            for k in 0..on.len() {
+                let i = band * chunk + k;
+                if amb[i] == 0 || os[k] == SRC_NONE || cands.weight[i] <= 0.0 {
+                    continue;
+                }
+                let m = ta[i];
+                if m[0] * m[0] + m[1] * m[1] + m[2] * m[2] < 1e-12 {
+                    continue;
+                }
+                let [a, b] = cands.cand[i];
+                let da = a[0] * m[0] + a[1] * m[1] + a[2] * m[2];
+                let db = b[0] * m[0] + b[1] * m[1] + b[2] * m[2];
+                let pol = if da >= db { a } else { b };
+                let wt = cands.weight[i];
+                let l0 = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
+                let rn = [m[0] / l0, m[1] / l0, m[2] / l0];
+                let bl = [
+                    wt * pol[0] + (1.0 - wt) * rn[0],
+                    wt * pol[1] + (1.0 - wt) * rn[1],
+                    wt * pol[2] + (1.0 - wt) * rn[2],
+                ];
+                let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
+                on[k] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
             }
-            let m = self.ta[i];
-            if m[0] * m[0] + m[1] * m[1] + m[2] * m[2] < 1e-12 {
-                continue;
-            }
-            let [a, b] = cands.cand[i];
-            let da = a[0] * m[0] + a[1] * m[1] + a[2] * m[2];
-            let db = b[0] * m[0] + b[1] * m[1] + b[2] * m[2];
-            let pol = if da >= db { a } else { b };
-            let wt = cands.weight[i];
-            let rn = self.ta[i];
-            let l0 = (rn[0] * rn[0] + rn[1] * rn[1] + rn[2] * rn[2]).sqrt();
-            let rn = [rn[0] / l0, rn[1] / l0, rn[2] / l0];
-            let bl =
-                [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
-            let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
-            out.normals[i] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
-        }
+        });
         Ok(st)
     }
 }
@@ -378,14 +415,14 @@ impl Disambiguator {
 /// Window-averaged reference normal (valid pixels only), renormalised.
 fn smooth_ref(f: RefField<'_>, acc_in: &mut [[f32; 3]], acc_out: &mut [[f32; 3]], w: usize, h: usize, r: usize) {
     // Weighted by validity; the normal's own length carries the count.
-    for ((a, v), nm) in acc_in.iter_mut().zip(f.valid).zip(f.normals).take(w * h) {
+    acc_in[..w * h].par_iter_mut().zip(f.valid).zip(f.normals).for_each(|((a, v), nm)| {
         *a = if *v != 0 { *nm } else { [0.0; 3] };
-    }
+    });
     box_filter3(acc_in, acc_out, w, h, r);
-    for v in acc_out.iter_mut() {
+    acc_out.par_iter_mut().for_each(|v| {
         let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         *v = if l > 1e-9 { [v[0] / l, v[1] / l, v[2] / l] } else { [0.0, 0.0, -1.0] };
-    }
+    });
 }
 
 /// Square dilation of a 0/1 mask by r (separable).
@@ -461,11 +498,12 @@ pub fn normals_from_depth_into(
         let d = cam.ray((roi.col0 as isize + x) as f64, (roi.row0 as isize + y) as f64);
         Some([d[0] as f32 * z, d[1] as f32 * z, z])
     };
-    for y in 0..h as isize {
+    normals.par_chunks_mut(w).zip(normals_valid.par_chunks_mut(w)).enumerate().for_each(|(y, (nrow, vrow))| {
+        let y = y as isize;
         for x in 0..w as isize {
-            let i = y as usize * w + x as usize;
-            normals_valid[i] = 0;
-            normals[i] = [0.0, 0.0, -1.0];
+            let xi = x as usize;
+            vrow[xi] = 0;
+            nrow[xi] = [0.0, 0.0, -1.0];
             let Some(p0) = point(x, y) else { continue };
             let j = jump_rel * p0[2];
             let near = |q: Option<[f32; 3]>| q.filter(|q| (q[2] - p0[2]).abs() < j);
@@ -486,9 +524,9 @@ pub fn normals_from_depth_into(
                 continue;
             }
             let sg = if n[0] * p0[0] + n[1] * p0[1] + n[2] * p0[2] > 0.0 { -1.0 } else { 1.0 };
-            normals[i] = [sg * n[0] / l, sg * n[1] / l, sg * n[2] / l];
-            normals_valid[i] = 1;
+            nrow[xi] = [sg * n[0] / l, sg * n[1] / l, sg * n[2] / l];
+            vrow[xi] = 1;
         }
-    }
+    });
     Ok(())
 }

@@ -15,6 +15,7 @@ use crate::integrate::{log_gradients_from_normals, GradientField};
 use crate::normals::{NormalCandidates, NormalEstimator, NormalParams};
 use crate::prior::{DepthPrior, PriorBuilder, PriorParams, PriorStats};
 use crate::{check_len, ReconError};
+use rayon::prelude::*;
 
 /// The integrator (the screened one is the pipeline's; the others are ablations).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -233,6 +234,8 @@ pub struct Reconstructor {
     lp: Vec<f32>,
     lambda: Vec<f32>,
     x: Vec<f32>,
+    /// Per row band: (Σ num, Σ den) of the fused prior (summed in band order).
+    band_sums: Vec<[f64; 2]>,
     screened: ScreenedPoisson,
     fc: Option<FrankotChellappa>,
     dct_only: Option<DctPoisson>,
@@ -274,6 +277,7 @@ impl Reconstructor {
             lp: vec![0.0; n],
             lambda: vec![0.0; n],
             x: vec![0.0; n],
+            band_sums: vec![[0.0; 2]; h.div_ceil(crate::normals::ROW_BAND)],
             screened: ScreenedPoisson::new(w, h, params.screened)?,
             fc: (params.solver == Solver::FrankotChellappa).then(|| FrankotChellappa::new(w, h)).transpose()?,
             dct_only: (params.solver == Solver::Dct).then(|| DctPoisson::new(w, h)).transpose()?,
@@ -435,55 +439,69 @@ impl Reconstructor {
 
         // Fused prior in ln z, with its weights relative to the gradients.
         let g2 = self.params.grad_sigma * self.params.grad_sigma;
+        let chunk = w * crate::normals::ROW_BAND;
+        let (params, fx) = (self.params, self.cam.fx as f32);
+        let prior = &self.prior;
+        let stereo = input.stereo.filter(|_| stereo_ok);
+        self.lp
+            .par_chunks_mut(chunk)
+            .zip(self.lambda.par_chunks_mut(chunk))
+            .zip(self.band_sums.par_iter_mut())
+            .enumerate()
+            .for_each(|(band, ((lp, lam), bs))| {
+                let (mut lsum, mut lw) = (0.0f64, 0.0f64);
+                for k in 0..lp.len() {
+                    let i = band * chunk + k;
+                    let (mut num, mut den) = (0.0f32, 0.0f32);
+                    // Stereo where it has a match; TOF only where it agrees with it (TOF
+                    // sees past occluders from its own viewpoint and has multipath bias).
+                    let zs = stereo.map(|s| (s.valid[i] != 0, s.depth_mm[i]));
+                    let tof_agrees = |zt: f32| match zs {
+                        Some((true, z)) if z.is_finite() => {
+                            (zt - z).abs() <= params.prior.jump_min_mm.max(params.prior.jump_rel * z)
+                        }
+                        _ => true,
+                    };
+                    if tof_ok && prior.valid[i] != 0 {
+                        let z = prior.depth_mm[i];
+                        if z.is_finite() && z > 0.0 && tof_agrees(z) {
+                            // In stereo holes, with stereo elsewhere, the TOF only anchors
+                            // pieces cut off from the stereo (its bias must not bend the shape).
+                            let hole_scale =
+                                if stereo_ok && !matches!(zs, Some((true, _))) { params.tof_hole_scale } else { 1.0 };
+                            let l = hole_scale * prior.weight[i] * g2 / (params.tof_sigma_rel * params.tof_sigma_rel);
+                            num += l * z.ln();
+                            den += l;
+                        }
+                    }
+                    if let Some(s) = stereo {
+                        let z = s.depth_mm[i];
+                        if s.valid[i] != 0 && z.is_finite() && z > 0.0 {
+                            let sr = z * params.stereo_sigma_disp_px / (fx * params.stereo_baseline_mm);
+                            let l = g2 / (sr * sr);
+                            num += l * z.ln();
+                            den += l;
+                        }
+                    }
+                    if den > 0.0 {
+                        lp[k] = num / den;
+                        lam[k] = den;
+                        lsum += f64::from(num);
+                        lw += f64::from(den);
+                    } else {
+                        lp[k] = f32::NAN;
+                        lam[k] = 0.0;
+                    }
+                }
+                *bs = [lsum, lw];
+            });
         let (mut lsum, mut lw) = (0.0f64, 0.0f64);
-        for i in 0..n {
-            let (mut num, mut den) = (0.0f32, 0.0f32);
-            // Stereo where it has a match; TOF only where it agrees with it (TOF
-            // sees past occluders from its own viewpoint and has multipath bias).
-            let zs = input.stereo.filter(|_| stereo_ok).map(|s| (s.valid[i] != 0, s.depth_mm[i]));
-            let tof_agrees = |zt: f32| match zs {
-                Some((true, z)) if z.is_finite() => {
-                    (zt - z).abs() <= self.params.prior.jump_min_mm.max(self.params.prior.jump_rel * z)
-                }
-                _ => true,
-            };
-            if tof_ok && self.prior.valid[i] != 0 {
-                let z = self.prior.depth_mm[i];
-                if z.is_finite() && z > 0.0 && tof_agrees(z) {
-                    // In stereo holes, with stereo elsewhere, the TOF only anchors
-                    // pieces cut off from the stereo (its bias must not bend the shape).
-                    let hole_scale =
-                        if stereo_ok && !matches!(zs, Some((true, _))) { self.params.tof_hole_scale } else { 1.0 };
-                    let l = hole_scale * self.prior.weight[i] * g2
-                        / (self.params.tof_sigma_rel * self.params.tof_sigma_rel);
-                    num += l * z.ln();
-                    den += l;
-                }
-            }
-            if let (true, Some(s)) = (stereo_ok, input.stereo) {
-                let z = s.depth_mm[i];
-                if s.valid[i] != 0 && z.is_finite() && z > 0.0 {
-                    let sr =
-                        z * self.params.stereo_sigma_disp_px / (self.cam.fx as f32 * self.params.stereo_baseline_mm);
-                    let l = g2 / (sr * sr);
-                    num += l * z.ln();
-                    den += l;
-                }
-            }
-            if den > 0.0 {
-                self.lp[i] = num / den;
-                self.lambda[i] = den;
-                lsum += f64::from(num);
-                lw += f64::from(den);
-            } else {
-                self.lp[i] = f32::NAN;
-                self.lambda[i] = 0.0;
-            }
+        for bs in &self.band_sums {
+            lsum += bs[0];
+            lw += bs[1];
         }
         let lref = if lw > 0.0 { (lsum / lw) as f32 } else { 0.0 };
-        for v in self.lp.iter_mut() {
-            *v -= lref;
-        }
+        self.lp.par_iter_mut().for_each(|v| *v -= lref);
 
         if low_dop {
             // Prior only: the fused prior depth itself.
@@ -506,25 +524,28 @@ impl Reconstructor {
         out.stats.grazing =
             log_gradients_from_normals(&self.cam, &self.roi, &self.chosen.normals, &mut self.weight, &mut self.grads)?;
         let cut = if self.params.cut_dilate_px > 0 {
-            for i in 0..n {
-                // TOF jumps only where stereo cannot speak (its own jumps are sharper).
-                let stereo_here = stereo_ok && input.stereo.is_some_and(|s| s.valid[i] != 0);
-                let mut c = tof_ok && self.prior.edge[i] != 0 && !stereo_here;
-                if let (true, Some(s)) = (stereo_ok, input.stereo) {
-                    // Stereo jumps between 4-neighbours.
-                    let z0 = s.depth_mm[i];
-                    let (x, y) = (i % w, i / w);
-                    if s.valid[i] != 0 && z0.is_finite() {
-                        let j = self.params.prior.jump_min_mm.max(self.params.prior.jump_rel * z0);
-                        for k in [(x + 1 < w).then(|| i + 1), (y + 1 < h).then(|| i + w)].into_iter().flatten() {
-                            if s.valid[k] != 0 && (s.depth_mm[k] - z0).abs() > j {
-                                c = true;
+            let prior = &self.prior;
+            self.cut_tmp.par_chunks_mut(w).enumerate().for_each(|(y, crow)| {
+                for (x, co) in crow.iter_mut().enumerate() {
+                    let i = y * w + x;
+                    // TOF jumps only where stereo cannot speak (its own jumps are sharper).
+                    let stereo_here = stereo.is_some_and(|s| s.valid[i] != 0);
+                    let mut c = tof_ok && prior.edge[i] != 0 && !stereo_here;
+                    if let Some(s) = stereo {
+                        // Stereo jumps between 4-neighbours.
+                        let z0 = s.depth_mm[i];
+                        if s.valid[i] != 0 && z0.is_finite() {
+                            let j = params.prior.jump_min_mm.max(params.prior.jump_rel * z0);
+                            for k in [(x + 1 < w).then(|| i + 1), (y + 1 < h).then(|| i + w)].into_iter().flatten() {
+                                if s.valid[k] != 0 && (s.depth_mm[k] - z0).abs() > j {
+                                    c = true;
+                                }
                             }
                         }
                     }
+                    *co = u8::from(c);
                 }
-                self.cut_tmp[i] = u8::from(c);
-            }
+            });
             dilate_box(&self.cut_tmp, &mut self.cut, w, h, self.params.cut_dilate_px);
             Some(&self.cut[..])
         } else {
@@ -559,11 +580,12 @@ impl Reconstructor {
             }
         }
         out.stats.times.solve_us = us_since(t);
-        for i in 0..n {
-            let ok = self.chosen.source[i] != crate::disambig::SRC_NONE || self.lambda[i] > 0.0;
-            out.valid[i] = u8::from(ok && self.x[i].is_finite());
-            out.depth_mm[i] = if out.valid[i] != 0 { (self.x[i] + lref).exp() } else { f32::NAN };
-        }
+        let (src, lam, xs) = (&self.chosen.source, &self.lambda, &self.x);
+        out.valid.par_iter_mut().zip(out.depth_mm.par_iter_mut()).enumerate().for_each(|(i, (v, d))| {
+            let ok = src[i] != crate::disambig::SRC_NONE || lam[i] > 0.0;
+            *v = u8::from(ok && xs[i].is_finite());
+            *d = if *v != 0 { (xs[i] + lref).exp() } else { f32::NAN };
+        });
         out.status = status;
         out.stats.times.total_us = us_since(t_start);
         Ok(status)

@@ -17,6 +17,8 @@ pub mod dct;
 pub mod fc;
 pub mod screened;
 
+use rayon::prelude::*;
+
 use crate::geom::{Pinhole, Roi};
 use crate::{check_len, ReconError};
 
@@ -60,27 +62,34 @@ impl GradientField {
             check_len("cut", w * h, c.len())?;
         }
         let is_cut = |i: usize| cut.is_some_and(|c| c[i] != 0);
-        for y in 0..h {
-            for x in 0..w {
-                let i = y * w + x;
-                if x + 1 < w {
-                    let j = i + 1;
-                    self.gx[i] = 0.5 * (self.p[i] + self.p[j]);
-                    self.wx[i] = if is_cut(i) || is_cut(j) { 0.0 } else { pixel_weight[i].min(pixel_weight[j]) };
-                } else {
-                    self.gx[i] = 0.0;
-                    self.wx[i] = 0.0;
+        let (p, q) = (&self.p, &self.q);
+        self.gx
+            .par_chunks_mut(w)
+            .zip(self.wx.par_chunks_mut(w))
+            .zip(self.gy.par_chunks_mut(w))
+            .zip(self.wy.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, (((gx, wx), gy), wy))| {
+                for x in 0..w {
+                    let i = y * w + x;
+                    if x + 1 < w {
+                        let j = i + 1;
+                        gx[x] = 0.5 * (p[i] + p[j]);
+                        wx[x] = if is_cut(i) || is_cut(j) { 0.0 } else { pixel_weight[i].min(pixel_weight[j]) };
+                    } else {
+                        gx[x] = 0.0;
+                        wx[x] = 0.0;
+                    }
+                    if y + 1 < h {
+                        let j = i + w;
+                        gy[x] = 0.5 * (q[i] + q[j]);
+                        wy[x] = if is_cut(i) || is_cut(j) { 0.0 } else { pixel_weight[i].min(pixel_weight[j]) };
+                    } else {
+                        gy[x] = 0.0;
+                        wy[x] = 0.0;
+                    }
                 }
-                if y + 1 < h {
-                    let j = i + w;
-                    self.gy[i] = 0.5 * (self.q[i] + self.q[j]);
-                    self.wy[i] = if is_cut(i) || is_cut(j) { 0.0 } else { pixel_weight[i].min(pixel_weight[j]) };
-                } else {
-                    self.gy[i] = 0.0;
-                    self.wy[i] = 0.0;
-                }
-            }
-        }
+            });
         Ok(())
     }
 }
@@ -103,25 +112,33 @@ pub fn log_gradients_from_normals(
     check_len("weight", w * h, weight.len())?;
     check_len("gradients", w * h, g.p.len())?;
     let (fx, fy) = (cam.fx as f32, cam.fy as f32);
-    let mut bad = 0;
-    for y in 0..h {
-        let yy = ((roi.row0 + y) as f64 - cam.cy) / cam.fy;
-        for x in 0..w {
-            let xx = ((roi.col0 + x) as f64 - cam.cx) / cam.fx;
-            let i = y * w + x;
-            let n = normals[i];
-            let d = n[0] * xx as f32 + n[1] * yy as f32 + n[2];
-            let (p, q) = if d < -1e-3 { (-n[0] / (fx * d), -n[1] / (fy * d)) } else { (f32::NAN, f32::NAN) };
-            if p.is_finite() && q.is_finite() && p.abs() <= MAX_LOG_GRADIENT && q.abs() <= MAX_LOG_GRADIENT {
-                g.p[i] = p;
-                g.q[i] = q;
-            } else {
-                g.p[i] = 0.0;
-                g.q[i] = 0.0;
-                weight[i] = 0.0;
-                bad += 1;
+    let bad = g
+        .p
+        .par_chunks_mut(w)
+        .zip(g.q.par_chunks_mut(w))
+        .zip(weight.par_chunks_mut(w))
+        .zip(normals.par_chunks(w))
+        .enumerate()
+        .map(|(y, (((prow, qrow), wrow), nrow))| {
+            let yy = ((roi.row0 + y) as f64 - cam.cy) / cam.fy;
+            let mut bad = 0usize;
+            for x in 0..w {
+                let xx = ((roi.col0 + x) as f64 - cam.cx) / cam.fx;
+                let n = nrow[x];
+                let d = n[0] * xx as f32 + n[1] * yy as f32 + n[2];
+                let (p, q) = if d < -1e-3 { (-n[0] / (fx * d), -n[1] / (fy * d)) } else { (f32::NAN, f32::NAN) };
+                if p.is_finite() && q.is_finite() && p.abs() <= MAX_LOG_GRADIENT && q.abs() <= MAX_LOG_GRADIENT {
+                    prow[x] = p;
+                    qrow[x] = q;
+                } else {
+                    prow[x] = 0.0;
+                    qrow[x] = 0.0;
+                    wrow[x] = 0.0;
+                    bad += 1;
+                }
             }
-        }
-    }
+            bad
+        })
+        .sum();
     Ok(bad)
 }
