@@ -8,6 +8,8 @@
 //! normals are taken from the back-projected cells. Depth jumps between
 //! cells are kept as an edge mask: the integrator must not smear them.
 
+use rayon::prelude::*;
+
 use crate::geom::{Pinhole, RigidTransform, Roi};
 use crate::{check_len, ReconError};
 
@@ -97,6 +99,11 @@ pub struct PriorBuilder {
     measured: Vec<u8>,
     cn: Vec<[f32; 3]>,
     cedge: Vec<u8>,
+    /// 1/z per cell (f64 for the plane fits, f32 for the upsampling).
+    inv: Vec<f64>,
+    inv32: Vec<f32>,
+    /// (cell, z) of the last frame's points inside the ROI.
+    hits: Vec<(u32, f32)>,
 }
 
 impl PriorBuilder {
@@ -124,6 +131,9 @@ impl PriorBuilder {
             measured: vec![0; n],
             cn: vec![[0.0; 3]; n],
             cedge: vec![0; n],
+            inv: vec![0.0; n],
+            inv32: vec![0.0; n],
+            hits: Vec::with_capacity(640 * 480),
         })
     }
 
@@ -159,23 +169,28 @@ impl PriorBuilder {
             let (cx, cy) = (u as usize / k, v as usize / k);
             Some((cy * s.cw + cx, q[2] as f32))
         };
+        // Project once (the point → cell map is kept for the second pass; the
+        // buffer only grows when a frame brings more points than any before).
+        let mut hits = std::mem::take(&mut self.hits);
+        hits.clear();
         for p in points_tof_mm {
             if let Some((c, z)) = cell_of(self, p) {
                 stats.points_in_roi += 1;
                 if z < self.zmin[c] {
                     self.zmin[c] = z;
                 }
+                hits.push((c as u32, z));
             }
         }
         let tol = self.params.zbuf_tol_mm;
-        for p in points_tof_mm {
-            if let Some((c, z)) = cell_of(self, p) {
-                if z <= self.zmin[c] + tol {
-                    self.sum[c] += z;
-                    self.cnt[c] += 1.0;
-                }
+        for &(c, z) in &hits {
+            let c = c as usize;
+            if z <= self.zmin[c] + tol {
+                self.sum[c] += z;
+                self.cnt[c] += 1.0;
             }
         }
+        self.hits = hits;
         for c in 0..cw * ch {
             if self.cnt[c] > 0.0 {
                 self.z[c] = self.sum[c] / self.cnt[c];
@@ -238,6 +253,9 @@ impl PriorBuilder {
         // (unbiased on slopes, also at the ROI border where a box mean is not).
         let r = self.params.smooth_cells as isize;
         self.tmp.copy_from_slice(&self.z);
+        for (iv, z) in self.inv.iter_mut().zip(&self.tmp) {
+            *iv = 1.0 / f64::from(*z);
+        }
         for cy in 0..ch {
             for cx in 0..cw {
                 let c = cy * cw + cx;
@@ -246,6 +264,7 @@ impl PriorBuilder {
                     continue;
                 }
                 let j = self.jump(z0);
+                let iz0 = self.inv[c];
                 let mut m = [0.0f64; 9];
                 for dy in -r..=r {
                     for dx in -r..=r {
@@ -253,10 +272,11 @@ impl PriorBuilder {
                         if x < 0 || y < 0 || x >= cw as isize || y >= ch as isize {
                             continue;
                         }
-                        let zn = self.tmp[y as usize * cw + x as usize];
+                        let q = y as usize * cw + x as usize;
+                        let zn = self.tmp[q];
                         if zn.is_finite() && (zn - z0).abs() < j {
                             // Inverse depth is affine in the pixel coordinates on a plane.
-                            let (u, v, z) = (dx as f64, dy as f64, 1.0 / f64::from(zn) - 1.0 / f64::from(z0));
+                            let (u, v, z) = (dx as f64, dy as f64, self.inv[q] - iz0);
                             m[0] += 1.0;
                             m[1] += u;
                             m[2] += v;
@@ -269,7 +289,7 @@ impl PriorBuilder {
                         }
                     }
                 }
-                self.z[c] = (1.0 / (1.0 / f64::from(z0) + plane_at_centre(&m))) as f32;
+                self.z[c] = (1.0 / (iz0 + plane_at_centre(&m))) as f32;
             }
         }
         // Edges and normals per cell.
@@ -304,66 +324,90 @@ impl PriorBuilder {
                 self.cn[c] = self.cell_normal(cx, cy).unwrap_or([0.0, 0.0, 0.0]);
             }
         }
+        for (iv, z) in self.inv32.iter_mut().zip(&self.z) {
+            *iv = 1.0 / z;
+        }
         // Upsample to the ROI: bilinear between cell centres of one surface, nearest across jumps.
-        for r in 0..h {
-            // Cell-centre coordinates; beyond the outer centres the weights extrapolate linearly.
-            let fy = (r as f32 + 0.5) / k as f32 - 0.5;
-            let y0 = (fy.floor().max(0.0) as usize).min(ch.saturating_sub(2));
-            let y1 = (y0 + 1).min(ch - 1);
-            let ty = if y1 > y0 { fy - y0 as f32 } else { 0.0 };
-            for c in 0..w {
-                let fx = (c as f32 + 0.5) / k as f32 - 0.5;
-                let x0 = (fx.floor().max(0.0) as usize).min(cw.saturating_sub(2));
-                let x1 = (x0 + 1).min(cw - 1);
-                let tx = if x1 > x0 { fx - x0 as f32 } else { 0.0 };
-                let i = r * w + c;
-                let near = (r / k).min(ch - 1) * cw + (c / k).min(cw - 1);
-                let idx = [y0 * cw + x0, y0 * cw + x1, y1 * cw + x0, y1 * cw + x1];
-                let wts = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
-                let zn = self.z[near];
-                out.edge[i] = self.cedge[near];
-                out.weight[i] = match self.measured[near] {
-                    2 => 1.0,
-                    1 => 0.25,
-                    _ => 0.0,
-                };
-                if !zn.is_finite() {
-                    out.depth_mm[i] = f32::NAN;
-                    out.valid[i] = 0;
-                    out.normals[i] = [0.0, 0.0, -1.0];
-                    continue;
-                }
-                let j = self.jump(zn);
-                let (mut zs, mut ws) = (0.0f32, 0.0f32);
-                let mut ns = [0.0f32; 3];
-                for (q, wq) in idx.iter().zip(wts) {
-                    let zq = self.z[*q];
-                    if zq.is_finite() && (zq - zn).abs() < j {
-                        zs += wq / zq;
-                        ws += wq;
-                        let nq = self.cn[*q];
-                        ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
-                    }
-                }
-                // All four corners on the surface: the (extrapolating) bilinear value; else renormalised.
-                out.depth_mm[i] = if (ws - 1.0).abs() < 1e-4 && zs > 0.0 {
-                    1.0 / zs
-                } else if ws > 0.0 && zs > 0.0 {
-                    ws / zs
-                } else {
-                    zn
-                };
-                let l = (ns[0] * ns[0] + ns[1] * ns[1] + ns[2] * ns[2]).sqrt();
-                if l > 1e-6 {
-                    out.normals[i] = [ns[0] / l, ns[1] / l, ns[2] / l];
-                    out.valid[i] = 1;
-                } else {
-                    out.normals[i] = [0.0, 0.0, -1.0];
-                    out.valid[i] = 0;
+        let this = &*self;
+        out.edge
+            .par_chunks_mut(w)
+            .zip(out.weight.par_chunks_mut(w))
+            .zip(out.depth_mm.par_chunks_mut(w))
+            .zip(out.valid.par_chunks_mut(w))
+            .zip(out.normals.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(r, ((((edge, weight), depth), valid), normals))| {
+                this.upsample_row(r, edge, weight, depth, valid, normals);
+            });
+        Ok(stats)
+    }
+
+    /// One ROI row of the prior from the cells.
+    fn upsample_row(
+        &self,
+        r: usize,
+        edge: &mut [u8],
+        weight: &mut [f32],
+        depth: &mut [f32],
+        valid: &mut [u8],
+        normals: &mut [[f32; 3]],
+    ) {
+        let (cw, ch, k) = (self.cw, self.ch, self.params.cell_px);
+        // Cell-centre coordinates; beyond the outer centres the weights extrapolate linearly.
+        let fy = (r as f32 + 0.5) / k as f32 - 0.5;
+        let y0 = (fy.floor().max(0.0) as usize).min(ch.saturating_sub(2));
+        let y1 = (y0 + 1).min(ch - 1);
+        let ty = if y1 > y0 { fy - y0 as f32 } else { 0.0 };
+        for c in 0..edge.len() {
+            let fx = (c as f32 + 0.5) / k as f32 - 0.5;
+            let x0 = (fx.floor().max(0.0) as usize).min(cw.saturating_sub(2));
+            let x1 = (x0 + 1).min(cw - 1);
+            let tx = if x1 > x0 { fx - x0 as f32 } else { 0.0 };
+            let near = (r / k).min(ch - 1) * cw + (c / k).min(cw - 1);
+            let idx = [y0 * cw + x0, y0 * cw + x1, y1 * cw + x0, y1 * cw + x1];
+            let wts = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
+            let zn = self.z[near];
+            edge[c] = self.cedge[near];
+            weight[c] = match self.measured[near] {
+                2 => 1.0,
+                1 => 0.25,
+                _ => 0.0,
+            };
+            if !zn.is_finite() {
+                depth[c] = f32::NAN;
+                valid[c] = 0;
+                normals[c] = [0.0, 0.0, -1.0];
+                continue;
+            }
+            let j = self.jump(zn);
+            let (mut zs, mut ws) = (0.0f32, 0.0f32);
+            let mut ns = [0.0f32; 3];
+            for (q, wq) in idx.iter().zip(wts) {
+                let zq = self.z[*q];
+                if zq.is_finite() && (zq - zn).abs() < j {
+                    zs += wq * self.inv32[*q];
+                    ws += wq;
+                    let nq = self.cn[*q];
+                    ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
                 }
             }
+            // All four corners on the surface: the (extrapolating) bilinear value; else renormalised.
+            depth[c] = if (ws - 1.0).abs() < 1e-4 && zs > 0.0 {
+                1.0 / zs
+            } else if ws > 0.0 && zs > 0.0 {
+                ws / zs
+            } else {
+                zn
+            };
+            let l = (ns[0] * ns[0] + ns[1] * ns[1] + ns[2] * ns[2]).sqrt();
+            if l > 1e-6 {
+                normals[c] = [ns[0] / l, ns[1] / l, ns[2] / l];
+                valid[c] = 1;
+            } else {
+                normals[c] = [0.0, 0.0, -1.0];
+                valid[c] = 0;
+            }
         }
-        Ok(stats)
     }
 
     /// Back-projected point of a cell centre.

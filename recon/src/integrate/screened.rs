@@ -89,6 +89,8 @@ impl ScreenedPoisson {
         check_len("lambda", n, lambda.len())?;
         check_len("x", n, x.len())?;
         divergence_rhs(g, Some(()), &mut self.b)?;
+        // The initial guess integrates the same divergence (before the prior term).
+        x.copy_from_slice(&self.b);
         let mut lsum = 0.0f64;
         for i in 0..n {
             let l = if lambda[i].is_finite() && prior[i].is_finite() { lambda[i].max(0.0) } else { 0.0 };
@@ -101,7 +103,6 @@ impl ScreenedPoisson {
         let lbar = ((lsum / n as f64) as f32).max(1e-12);
         // Initial guess: the plain (unweighted) Neumann integration, each piece
         // shifted onto the prior; exact when gradients and prior agree.
-        divergence_rhs(g, Some(()), x)?;
         self.dct.solve_in_place(x, 0.0)?;
         let pieces = self.label_pieces(g);
         self.correct_offsets(x, prior, lambda, pieces);
@@ -191,12 +192,13 @@ impl ScreenedPoisson {
                 self.den[k] += f64::from(l);
             }
         }
-        for (xi, k) in x.iter_mut().zip(&self.label) {
+        let (num, den) = (&self.num, &self.den);
+        x.par_iter_mut().zip(&self.label).for_each(|(xi, k)| {
             let k = *k as usize;
-            if self.den[k] > 0.0 {
-                *xi += (self.num[k] / self.den[k]) as f32;
+            if den[k] > 0.0 {
+                *xi += (num[k] / den[k]) as f32;
             }
-        }
+        });
     }
 }
 
