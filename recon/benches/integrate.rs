@@ -98,12 +98,22 @@ fn bench(c: &mut Criterion) {
         right_camera: true,
     };
     // Per-stage times (µs, median of 30 frames), printed before criterion's figures.
-    for (name, inp) in [("stereo+tof", input), ("tof only", ReconInput { stereo: None, right_camera: false, ..input })] {
+    for (name, inp) in [("stereo+tof", input), ("tof only", ReconInput { stereo: None, right_camera: false, ..input })]
+    {
         let mut t: Vec<[u32; 8]> = (0..30)
             .map(|_| {
                 rec.reconstruct_into(&inp, &mut out).unwrap();
                 let s = out.stats.times;
-                [s.normals_us, s.prior_us, s.stereo_us, s.disambig_us, s.fuse_us, s.gradients_us, s.solve_us, s.total_us]
+                [
+                    s.normals_us,
+                    s.prior_us,
+                    s.stereo_us,
+                    s.disambig_us,
+                    s.fuse_us,
+                    s.gradients_us,
+                    s.solve_us,
+                    s.total_us,
+                ]
             })
             .collect();
         let med: Vec<u32> = (0..8)

@@ -486,6 +486,7 @@ pub fn normals_from_depth_into(
     }
     check_len("normals", w * h, normals.len())?;
     let s = radius.max(1) as isize;
+    let (inv_fx, inv_fy) = (1.0 / cam.fx, 1.0 / cam.fy);
     let point = |x: isize, y: isize| -> Option<[f32; 3]> {
         if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
             return None;
@@ -495,8 +496,10 @@ pub fn normals_from_depth_into(
         if valid[i] == 0 || !z.is_finite() || z <= 0.0 {
             return None;
         }
-        let d = cam.ray((roi.col0 as isize + x) as f64, (roi.row0 as isize + y) as f64);
-        Some([d[0] as f32 * z, d[1] as f32 * z, z])
+        // The ray (col − cx)/fx, (row − cy)/fy with the reciprocals hoisted (5 lookups per pixel).
+        let dx = ((roi.col0 as isize + x) as f64 - cam.cx) * inv_fx;
+        let dy = ((roi.row0 as isize + y) as f64 - cam.cy) * inv_fy;
+        Some([dx as f32 * z, dy as f32 * z, z])
     };
     normals.par_chunks_mut(w).zip(normals_valid.par_chunks_mut(w)).enumerate().for_each(|(y, (nrow, vrow))| {
         let y = y as isize;

@@ -112,33 +112,32 @@ pub fn log_gradients_from_normals(
     check_len("weight", w * h, weight.len())?;
     check_len("gradients", w * h, g.p.len())?;
     let (fx, fy) = (cam.fx as f32, cam.fy as f32);
-    let bad = g
-        .p
-        .par_chunks_mut(w)
-        .zip(g.q.par_chunks_mut(w))
-        .zip(weight.par_chunks_mut(w))
-        .zip(normals.par_chunks(w))
-        .enumerate()
-        .map(|(y, (((prow, qrow), wrow), nrow))| {
-            let yy = ((roi.row0 + y) as f64 - cam.cy) / cam.fy;
-            let mut bad = 0usize;
-            for x in 0..w {
-                let xx = ((roi.col0 + x) as f64 - cam.cx) / cam.fx;
-                let n = nrow[x];
-                let d = n[0] * xx as f32 + n[1] * yy as f32 + n[2];
-                let (p, q) = if d < -1e-3 { (-n[0] / (fx * d), -n[1] / (fy * d)) } else { (f32::NAN, f32::NAN) };
-                if p.is_finite() && q.is_finite() && p.abs() <= MAX_LOG_GRADIENT && q.abs() <= MAX_LOG_GRADIENT {
-                    prow[x] = p;
-                    qrow[x] = q;
-                } else {
-                    prow[x] = 0.0;
-                    qrow[x] = 0.0;
-                    wrow[x] = 0.0;
-                    bad += 1;
+    let bad =
+        g.p.par_chunks_mut(w)
+            .zip(g.q.par_chunks_mut(w))
+            .zip(weight.par_chunks_mut(w))
+            .zip(normals.par_chunks(w))
+            .enumerate()
+            .map(|(y, (((prow, qrow), wrow), nrow))| {
+                let yy = ((roi.row0 + y) as f64 - cam.cy) / cam.fy;
+                let mut bad = 0usize;
+                for x in 0..w {
+                    let xx = ((roi.col0 + x) as f64 - cam.cx) / cam.fx;
+                    let n = nrow[x];
+                    let d = n[0] * xx as f32 + n[1] * yy as f32 + n[2];
+                    let (p, q) = if d < -1e-3 { (-n[0] / (fx * d), -n[1] / (fy * d)) } else { (f32::NAN, f32::NAN) };
+                    if p.is_finite() && q.is_finite() && p.abs() <= MAX_LOG_GRADIENT && q.abs() <= MAX_LOG_GRADIENT {
+                        prow[x] = p;
+                        qrow[x] = q;
+                    } else {
+                        prow[x] = 0.0;
+                        qrow[x] = 0.0;
+                        wrow[x] = 0.0;
+                        bad += 1;
+                    }
                 }
-            }
-            bad
-        })
-        .sum();
+                bad
+            })
+            .sum();
     Ok(bad)
 }
