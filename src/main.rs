@@ -363,33 +363,39 @@ fn listen_cmd(a: ListenArgs) -> Result<()> {
 }
 
 /// The sinks: iceoryx2 services when publishing, nothing otherwise.
+/// The pipeline's sinks: the polar stage's, the output stage's and the recon stage's.
 fn sinks(
     cfg: &Config,
     publish: bool,
-) -> Result<(stairsense::pipeline::PolarSinkFactory, stairsense::pipeline::OutputSinkFactory)> {
+) -> Result<(stairsense::pipeline::PolarSinkFactory, stairsense::pipeline::OutputSinkFactory, Box<dyn ReconSink>)> {
     if !publish || !cfg.publish.enabled {
         return Ok((
             Box::new(|| Ok(Box::new(NullSink) as Box<dyn PolarSink>)),
             Box::new(|| Ok(Box::new(NullSink) as Box<dyn OutputSink>)),
+            Box::new(NullSink),
         ));
     }
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let ipc_cfg = stairsense::ipc::IpcConfig { prefix: cfg.publish.prefix.clone(), ..Default::default() };
+    let defaults = stairsense::ipc::IpcConfig::default();
+    // Room for the configured reconstruction ROI.
+    let (rw, rh) = match cfg.recon.roi {
+        Some(r) => (r[2] as usize, r[3] as usize),
+        None => (cfg.recon.roi_width as usize, cfg.recon.roi_height as usize),
+    };
+    let ipc_cfg = stairsense::ipc::IpcConfig {
+        prefix: cfg.publish.prefix.clone(),
+        recon_max_width: rw.max(defaults.recon_max_width),
+        recon_max_height: rh.max(defaults.recon_max_height),
+        ..defaults
+    };
     let pubs = stairsense::publish::open(&ipc_cfg)
         .with_context(|| format!("opening iceoryx2 services under {:?}", ipc_cfg.prefix))?;
-    let p2 = pubs.clone();
+    let (p2, p3) = (pubs.clone(), pubs.clone());
     Ok((
         Box::new(move || Ok(Box::new(stairsense::publish::IpcPolarSink::new(pubs)) as Box<dyn PolarSink>)),
         Box::new(move || Ok(Box::new(stairsense::publish::IpcOutputSink::new(p2)) as Box<dyn OutputSink>)),
+        Box::new(stairsense::publish::IpcReconSink::new(p3)),
     ))
-}
-
-/// Where reconstructions go: the `recon` service, or nowhere when publishing is off.
-fn recon_sink(cfg: &Config, publish: bool) -> Result<Box<dyn ReconSink>> {
-    if !publish || !cfg.publish.enabled {
-        return Ok(Box::new(NullSink));
-    }
-    Ok(Box::new(NullSink))
 }
 
 fn synth_cmd(a: SynthArgs) -> Result<()> {
@@ -573,8 +579,8 @@ fn run_cmd(a: RunArgs) -> Result<()> {
         None => Some(stairsense::sources::recording_rig(&cfg, tof_camera)?),
     };
     let popts = PipelineOptions { rig: pipeline_rig(&cfg, dump_rig)?, ..pipeline_options(&cfg) };
-    let (polar_sink, output_sink) = sinks(&cfg, true)?;
-    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink(&cfg, true)?, None, false, false);
+    let (polar_sink, output_sink, recon_sink) = sinks(&cfg, true)?;
+    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink, None, false, false);
     let pipeline = Pipeline::start_with(sources, popts, polar_sink, output_sink, recon)?;
     let summary = daemon::supervise(pipeline, None)?;
     tracing::info!(frames = summary.frames, "stopped");
@@ -742,12 +748,12 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
         rig: pipeline_rig(&cfg, dump_rig)?,
         ..pipeline_options(&cfg)
     };
-    let (polar_sink, output_sink) = sinks(&cfg, !a.no_publish)?;
+    let (polar_sink, output_sink, recon_sink) = sinks(&cfg, !a.no_publish)?;
     // Dense truth for `recon_error_mm`, from a second reader of the dump.
     let truth: Option<stairsense::recon::TruthLookup> = DumpReader::open(&a.dump)
         .ok()
         .map(|r| Box::new(move |seq: u64| r.dense_truth(seq).ok().flatten()) as stairsense::recon::TruthLookup);
-    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink(&cfg, !a.no_publish)?, truth, true, a.fast);
+    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink, truth, true, a.fast);
     let pipeline = Pipeline::start_with(vec![source], popts, polar_sink, output_sink, recon.clone())?;
     let summary = daemon::supervise(pipeline, None)?;
     let report = ReplayReport::new(a.dump.display().to_string(), scene, &truths, summary).with_recon(&recon_log(recon));
@@ -911,9 +917,12 @@ fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, 
     let mut cfg = Config::default();
     cfg.publish.prefix = format!("stairsense-bench-{}/", std::process::id());
     let popts = PipelineOptions { rig, ..pipeline_options(&cfg) };
-    let (polar_sink, output_sink) = sinks(&cfg, true)?;
-    let pipeline = Pipeline::start(sources, popts, polar_sink, output_sink)?;
+    let (polar_sink, output_sink, recon_sink) = sinks(&cfg, true)?;
+    let recon = recon_stage(&cfg, popts.rig.as_ref(), recon_sink, None, false, false);
+    let pipeline = Pipeline::start_with(sources, popts, polar_sink, output_sink, recon.clone())?;
     let summary = daemon::supervise(pipeline, Some(std::time::Duration::from_secs_f64(seconds)))?;
+    let recon_counts = recon.as_ref().map(|r| r.counts());
+    drop(recon);
     let h = &summary.health;
     if json {
         println!("{}", serde_json::to_string_pretty(h)?);
@@ -926,6 +935,12 @@ fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, 
         "  pairing: {} paired, {} pol without TOF, {} TOF without pol",
         h.pairing.paired, h.pairing.unpaired_pol, h.pairing.unpaired_tof
     );
+    if let Some(c) = recon_counts {
+        println!(
+            "  recon (best effort, nice 10): {} done, {} skipped while busy, {} off the rate, {} failed",
+            c.done, c.skipped_busy, c.skipped_rate, c.failed
+        );
+    }
     for (stage, l) in &h.stages {
         println!("  {:<11} p50 {:>8.0} µs  p99 {:>8.0} µs  max {:>8.0} µs", stage.name(), l.p50_us, l.p99_us, l.max_us);
     }

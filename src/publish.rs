@@ -12,6 +12,7 @@ use crate::ipc::{self, IpcConfig, IpcError, ThreadsafePublishers};
 use crate::pipeline::monotonic_ns;
 use crate::pipeline::{FrameRecord, HealthSnapshot, OutputSink, PolarSink, SinkError, StageTimes};
 use crate::polar::Products;
+use crate::recon::{ReconFrame, ReconSink};
 
 fn sink_err(sink: &'static str) -> impl Fn(IpcError) -> SinkError {
     move |e| SinkError { sink, detail: e.to_string() }
@@ -136,5 +137,43 @@ impl OutputSink for IpcOutputSink {
         h.detector = s.detector;
         self.last_health_ns = now;
         self.pubs.publish_health(h).map(|_| ()).map_err(sink_err("health"))
+    }
+}
+
+/// Publishes reconstructions on `recon`.
+pub struct IpcReconSink {
+    pubs: Arc<ThreadsafePublishers>,
+    seq: u64,
+}
+
+impl IpcReconSink {
+    pub fn new(pubs: Arc<ThreadsafePublishers>) -> Self {
+        IpcReconSink { pubs, seq: 0 }
+    }
+}
+
+impl ReconSink for IpcReconSink {
+    fn publish(&mut self, f: &ReconFrame<'_>) -> Result<(), SinkError> {
+        use stairsense_msgs::{ReconHeader, RECON_SEQ_NONE, RECON_STAGE_RECONSTRUCTION, RECON_STAGE_STEREO};
+        let s = f.summary;
+        let c = f.camera;
+        let mut h = ReconHeader::ZERO;
+        h.seq = self.seq;
+        h.polar_seq = s.polar_seq;
+        h.tof_seq = s.tof_seq.unwrap_or(RECON_SEQ_NONE);
+        h.capture_ns = s.capture_ns;
+        h.status = s.status_code;
+        h.reason = s.reason_code;
+        h.reason_flags = ReconHeader::reason_flag(s.reason_code);
+        for (i, stage) in [RECON_STAGE_STEREO, RECON_STAGE_RECONSTRUCTION].into_iter().enumerate() {
+            h.stage_start_ns[stage] = s.stage_ns[i][0];
+            h.stage_end_ns[stage] = s.stage_ns[i][1];
+        }
+        (h.image_width, h.image_height) = (c.width, c.height);
+        (h.roi_col0, h.roi_row0, h.width, h.height) = (s.roi[0], s.roi[1], s.roi[2], s.roi[3]);
+        (h.fx, h.fy, h.cx, h.cy, h.distortion) = (c.fx, c.fy, c.cx, c.cy, c.distortion);
+        h.stereo_coverage = s.stereo_coverage;
+        self.seq += 1;
+        self.pubs.publish_recon(&h, f.depth_mm).map(|_| ()).map_err(sink_err("recon"))
     }
 }

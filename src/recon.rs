@@ -52,6 +52,14 @@ pub struct ReconSummary {
     pub status: &'static str,
     /// The degraded reason, when degraded.
     pub reason: Option<&'static str>,
+    /// The same as `stairsense_msgs::RECON_STATUS_*` / `RECON_REASON_*` codes.
+    #[serde(skip)]
+    pub status_code: u8,
+    #[serde(skip)]
+    pub reason_code: u8,
+    /// `CLOCK_MONOTONIC` ns: stereo and reconstruction start and end (0 = not run).
+    #[serde(skip)]
+    pub stage_ns: [[u64; 2]; 2],
     pub roi: [u32; 4],
     /// ROI pixels with a depth, and the stereo matcher's coverage of the ROI.
     pub valid_fraction: f32,
@@ -427,11 +435,20 @@ impl Drop for ReconStage {
     }
 }
 
-fn status_names(s: Status) -> (&'static str, Option<&'static str>) {
+/// Names and `stairsense_msgs` codes of a status.
+fn status_names(s: Status) -> (&'static str, Option<&'static str>, u8, u8) {
+    use stairsense_msgs::*;
+    let code = |d: Degraded| match d {
+        Degraded::NoRightCamera => RECON_REASON_NO_RIGHT_CAMERA,
+        Degraded::NoStereo => RECON_REASON_NO_STEREO,
+        Degraded::LowDop => RECON_REASON_LOW_DOP,
+        Degraded::NoTof => RECON_REASON_NO_TOF,
+        Degraded::NoReference => RECON_REASON_NO_REFERENCE,
+    };
     match s {
-        Status::Ok => ("ok", None),
-        Status::Degraded(Degraded::NoReference) => ("none", Some(Degraded::NoReference.reason())),
-        Status::Degraded(d) => ("degraded", Some(d.reason())),
+        Status::Ok => ("ok", None, RECON_STATUS_OK, RECON_REASON_NONE),
+        Status::Degraded(d @ Degraded::NoReference) => ("none", Some(d.reason()), RECON_STATUS_NONE, code(d)),
+        Status::Degraded(d) => ("degraded", Some(d.reason()), RECON_STATUS_DEGRADED, code(d)),
     }
 }
 
@@ -439,13 +456,17 @@ impl Worker {
     fn run(&mut self, slot: &Slot, sh: &Shared) {
         let start_ns = stairsense_msgs::monotonic_ns();
         let t0 = std::time::Instant::now();
+        let mut stage_ns = [[0u64; 2]; 2];
         let [c0, r0, w, h] = self.roi;
         // Stereo, when both cameras gave a frame.
         let mut stereo_cov = 0.0f32;
         let mut stereo_ok = false;
         if let (Some((m, depth, range)), true) = (self.stereo.as_mut(), slot.has_right) {
             let roi = stereo::Roi { x: c0, y: r0, width: w, height: h };
-            match m.compute_into(&slot.left, &slot.right, roi, *range, depth) {
+            stage_ns[0][0] = start_ns;
+            let r = m.compute_into(&slot.left, &slot.right, roi, *range, depth);
+            stage_ns[0][1] = stairsense_msgs::monotonic_ns();
+            match r {
                 Ok(_) => {
                     stereo_cov = depth.coverage() as f32;
                     stereo_ok = true;
@@ -455,6 +476,7 @@ impl Worker {
         }
         let stereo_us = t0.elapsed().as_micros().min(u32::MAX as u128) as u32;
         let t1 = std::time::Instant::now();
+        stage_ns[1][0] = stairsense_msgs::monotonic_ns();
         let tof_points = if slot.has_tof {
             match self.cloud_builder.build(&slot.tof, &self.cloud_opts, None, &mut self.cloud) {
                 Ok(_) => Some(&self.cloud.points[..]),
@@ -485,8 +507,9 @@ impl Worker {
             }
         };
         let recon_us = t1.elapsed().as_micros().min(u32::MAX as u128) as u32;
+        stage_ns[1][1] = stairsense_msgs::monotonic_ns();
         let valid = self.out.valid.iter().filter(|v| **v != 0).count();
-        let (status, reason) = status_names(status);
+        let (status, reason, status_code, reason_code) = status_names(status);
         let recon_error_mm = self.truth.as_mut().and_then(|t| t(slot.polar_seq)).and_then(|t| self.error_vs(&t));
         let summary = ReconSummary {
             polar_seq: slot.polar_seq,
@@ -494,6 +517,9 @@ impl Worker {
             capture_ns: slot.capture_ns,
             status,
             reason,
+            status_code,
+            reason_code,
+            stage_ns,
             roi: self.roi,
             valid_fraction: valid as f32 / self.out.valid.len().max(1) as f32,
             stereo_coverage: stereo_cov,
