@@ -152,6 +152,9 @@ pub struct ReconStage {
 
 const SLOTS: usize = 2;
 
+/// How long a stop waits for the reconstruction in hand (outside lossless replay).
+const STOP_WAIT: std::time::Duration = std::time::Duration::from_millis(300);
+
 /// The recon threads' nice value (the pipeline's stages run at 0).
 const RECON_NICE: libc::c_int = 10;
 
@@ -421,10 +424,26 @@ impl ReconStage {
         self.shared.log.lock().map(|mut g| std::mem::take(&mut *g)).unwrap_or_default()
     }
 
+    /// Closes the work channel and lets the worker finish the frame in hand:
+    /// to the end in lossless replay (its result belongs to the output),
+    /// else for at most `STOP_WAIT`, then it is left to end on its own
+    /// (a best-effort thread at nice 10 on loaded cores must not delay a
+    /// shutdown).
     fn stop(&mut self) {
         self.tx = None;
-        if let Some(w) = self.worker.take() {
+        let Some(w) = self.worker.take() else { return };
+        if self.blocking {
             let _ = w.join();
+            return;
+        }
+        let t0 = std::time::Instant::now();
+        while !w.is_finished() && t0.elapsed() < STOP_WAIT {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        if w.is_finished() {
+            let _ = w.join();
+        } else {
+            tracing::info!("recon: the reconstruction in hand is left to finish after the stop");
         }
     }
 }
