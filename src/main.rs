@@ -256,7 +256,8 @@ enum BenchCmd {
     Pipeline {
         #[arg(required_unless_present = "config")]
         dump: Option<PathBuf>,
-        /// Run on the cameras of this daemon config instead of a dump.
+        /// Run on the cameras of this daemon config instead of a dump; with
+        /// a dump, the dump's frames through that config's stages.
         #[arg(long)]
         config: Option<PathBuf>,
         #[arg(long, default_value_t = 10.0)]
@@ -894,14 +895,19 @@ fn bench_depth(dump: &std::path::Path, iterations: usize, export: Option<&std::p
 }
 
 fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, json: bool) -> Result<()> {
+    // A config with a dump: the dump's frames through that config's stages
+    // (detector, depth, recon settings).
+    let mut cfg = match &config {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    };
     let (sources, what, rig): (Vec<Box<dyn FrameSource>>, String, _) = match (&config, &dump) {
-        (Some(path), _) => {
-            let cfg = Config::load(path)?;
+        (Some(path), None) => {
             let cams = stairsense::sources::open_cameras(&cfg, path)?;
             let rig = pipeline_rig(&cfg, Some(stairsense::sources::recording_rig(&cfg, cams.tof_camera)?))?;
             (cams.sources, format!("the cameras of {}", path.display()), rig)
         }
-        (None, Some(dump)) => {
+        (_, Some(dump)) => {
             let opts = ReplayOptions {
                 timing: ReplayTiming::Recorded,
                 looping: true,
@@ -914,7 +920,7 @@ fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, 
         }
         (None, None) => anyhow::bail!("give a dump or --config"),
     };
-    let mut cfg = Config::default();
+    let rig = pipeline_rig(&cfg, rig)?;
     cfg.publish.prefix = format!("stairsense-bench-{}/", std::process::id());
     let popts = PipelineOptions { rig, ..pipeline_options(&cfg) };
     let (polar_sink, output_sink, recon_sink) = sinks(&cfg, true)?;
@@ -937,7 +943,7 @@ fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, 
     );
     if let Some(c) = recon_counts {
         println!(
-            "  recon (best effort, nice 10): {} done, {} skipped while busy, {} off the rate, {} failed",
+            "  recon (best effort, SCHED_IDLE): {} done, {} skipped while busy, {} off the rate, {} failed",
             c.done, c.skipped_busy, c.skipped_rate, c.failed
         );
     }

@@ -155,17 +155,25 @@ const SLOTS: usize = 2;
 /// How long a stop waits for the reconstruction in hand (outside lossless replay).
 const STOP_WAIT: std::time::Duration = std::time::Duration::from_millis(300);
 
-/// The recon threads' nice value (the pipeline's stages run at 0).
+/// The recon threads' nice value where SCHED_IDLE is refused (the pipeline's stages run at 0).
 const RECON_NICE: libc::c_int = 10;
 
-/// Lowers the calling thread's priority; where that is refused it runs at
-/// the default, which is only slower for the other stages.
-fn lower_priority(nice: libc::c_int) {
-    // SAFETY: plain syscalls on the calling thread (Linux: per-thread nice by tid).
-    let ok = unsafe {
+/// Raises the calling thread's nice value (lower priority); false where refused.
+pub fn set_thread_nice(nice: i32) -> bool {
+    // SAFETY: plain syscalls on the calling thread (Linux: per-thread nice by its tid).
+    unsafe {
         let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
         libc::setpriority(libc::PRIO_PROCESS, tid, nice) == 0
-    };
+    }
+}
+
+/// Puts the calling thread in SCHED_IDLE (it runs only on CPU time no
+/// other thread wants), falling back to a raised nice value; where both are
+/// refused it runs at the default, which is only slower for the other stages.
+fn lower_priority(nice: libc::c_int) {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: a plain syscall on the calling thread (pid 0); `param` is valid.
+    let ok = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) == 0 } || set_thread_nice(nice);
     if !ok {
         tracing::debug!("recon: could not lower the thread's priority");
     }
@@ -298,8 +306,8 @@ impl ReconStage {
         let sh = Arc::clone(&shared);
         let back = free_tx.clone();
         // Its own pool (the matcher and the solver split rows across it),
-        // every thread at a lower priority: the reconstruction is best
-        // effort and must not delay the stairs verdict on shared cores.
+        // every thread in SCHED_IDLE: the reconstruction is best effort and
+        // must not delay the stairs verdict on shared cores.
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(cfg.threads)
             .thread_name(|i| format!("recon-{i}"))
@@ -331,12 +339,24 @@ impl ReconStage {
 
     /// Whether a frame of this seq would be taken now (on the rate, a slot
     /// free): the polar stage decodes the right camera's frame only then.
+    /// Counts the frame as offered, and as skipped when it is not taken.
     pub fn wants(&self, polar_seq: u64) -> bool {
-        polar_seq.is_multiple_of(self.every_n) && (self.blocking || !self.free.is_empty())
+        let c = &self.shared.counters;
+        c.offered.fetch_add(1, Ordering::Relaxed);
+        if !polar_seq.is_multiple_of(self.every_n) {
+            c.skipped_rate.fetch_add(1, Ordering::Relaxed);
+            return false;
+        }
+        if !self.blocking && self.free.is_empty() {
+            c.skipped_busy.fetch_add(1, Ordering::Relaxed);
+            return false;
+        }
+        true
     }
 
     /// Offers one left frame's products, the right camera's (when paired)
-    /// and the TOF depth (raw u16 mm). Never blocks.
+    /// and the TOF depth (raw u16 mm), after `wants` said yes. Never blocks
+    /// outside lossless replay.
     pub fn offer(
         &self,
         polar_seq: u64,
@@ -346,11 +366,6 @@ impl ReconStage {
         tof: Option<(u64, &[u8])>,
     ) -> bool {
         let c = &self.shared.counters;
-        c.offered.fetch_add(1, Ordering::Relaxed);
-        if !polar_seq.is_multiple_of(self.every_n) {
-            c.skipped_rate.fetch_add(1, Ordering::Relaxed);
-            return false;
-        }
         let slot = if self.blocking { self.free.recv().ok() } else { self.free.try_recv().ok() };
         let Some(mut slot) = slot else {
             c.skipped_busy.fetch_add(1, Ordering::Relaxed);

@@ -168,6 +168,9 @@ pub struct DetectStage {
 /// Slots circulating between the caller and the worker.
 const SLOTS: usize = 2;
 
+/// The detect thread's nice value (the capture-to-verdict stages run at 0).
+const DETECT_NICE: i32 = 5;
+
 impl DetectStage {
     /// Loads the runtime and the models, and starts the `detect` thread for
     /// `width`×`height` products. An error here means: run depth-only, and say so.
@@ -204,6 +207,10 @@ impl DetectStage {
         let worker = std::thread::Builder::new()
             .name("detect".into())
             .spawn(move || {
+                // The depth stage reads the latest result and never waits for
+                // it: a lower priority keeps inference from delaying the
+                // capture-to-verdict path on shared cores.
+                crate::recon::set_thread_nice(DETECT_NICE);
                 for slot in rx {
                     let t0 = std::time::Instant::now();
                     let planes = PlaneInput::Polar {
