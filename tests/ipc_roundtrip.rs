@@ -109,7 +109,7 @@ fn recon_input(seq: u64) -> (ReconHeader, Vec<f32>) {
         reason_flags: flags,
         seq,
         polar_seq: 100 + 3 * seq,
-        tof_seq: if seq % 2 == 0 { 7000 + seq } else { RECON_SEQ_NONE },
+        tof_seq: if seq.is_multiple_of(2) { 7000 + seq } else { RECON_SEQ_NONE },
         capture_ns: 1_000_000 + seq,
         image_width: 1224,
         image_height: 1024,
