@@ -13,7 +13,7 @@ Disparities are on the matching grid (½ of the angle image). ">1px" counts
 |d - d_true| > 1 matching px, ">1px full" counts > 0.5 matching px (= 1 px of
 the angle image).
 
-usage: /work/main/.venv/bin/python scripts/stereo_compare.py [--seeds 1 2 3] [--scenes upstairs vplate] [--reps 20]
+usage: .venv/bin/python scripts/stereo_compare.py [--seeds 1 2 3] [--scenes upstairs vplate] [--reps 20]
 """
 import argparse
 import json
