@@ -38,8 +38,15 @@ pub fn diffuse_dop_max(n: f64) -> f64 {
     (n * n - 1.0) / (n * n + 1.0)
 }
 
-/// Closed-form inverse of `diffuse_dop` (squaring eq. 18 gives a quadratic
-/// in sin²θ; the larger root is the physical one).
+/// Closed-form inverse of `diffuse_dop`: θ in [0, π/2] for ρ in [0, ρ_max];
+/// ρ above ρ_max gives π/2, below 0 gives 0.
+///
+/// With A = (n − 1/n)², B = (n + 1/n)², K = 2 + 2n² and x = sin²θ, eq. 18
+/// reads 4ρ·cosθ·√(n² − x) = x(A + ρB) − ρK; squaring gives
+///   [(A + ρB)² − 16ρ²] x² − 2ρK(A + ρB − 4ρ) x + 4ρ²(n² − 1)² = 0.
+/// The larger root is the physical one (the smaller solves the sign-flipped
+/// equation); both terms of its numerator are positive, so it has no
+/// cancellation even at tiny ρ.
 pub fn diffuse_zenith(dop: f64, n: f64) -> f64 {
     let rho = dop.clamp(0.0, diffuse_dop_max(n));
     let a = (n - 1.0 / n).powi(2);

@@ -14,41 +14,10 @@ use std::f32::consts::FRAC_PI_2;
 use super::error::PolarError;
 use super::planes::MASK_SPECULAR;
 
-/// Forward diffuse model ρ(θ) for refractive index n.
-pub fn diffuse_dop(theta: f64, n: f64) -> f64 {
-    let s2 = theta.sin().powi(2);
-    let a = (n - 1.0 / n).powi(2) * s2;
-    let b = 2.0 + 2.0 * n * n - (n + 1.0 / n).powi(2) * s2 + 4.0 * theta.cos() * (n * n - s2).max(0.0).sqrt();
-    a / b
-}
-
-/// ρ at θ = 90°, the largest DoP diffuse reflection can produce.
-pub fn diffuse_dop_max(n: f64) -> f64 {
-    (n * n - 1.0) / (n * n + 1.0)
-}
-
-/// Closed-form inverse of `diffuse_dop`: θ in [0, π/2] for ρ in [0, ρ_max];
-/// ρ above ρ_max gives π/2, below 0 gives 0.
-///
-/// With A = (n − 1/n)², B = (n + 1/n)², K = 2 + 2n² and x = sin²θ, eq. 18
-/// reads 4ρ·cosθ·√(n² − x) = x(A + ρB) − ρK; squaring gives
-///   [(A + ρB)² − 16ρ²] x² − 2ρK(A + ρB − 4ρ) x + 4ρ²(n² − 1)² = 0.
-/// The larger root is the physical one (the smaller solves the sign-flipped
-/// equation); both terms of its numerator are positive, so it has no
-/// cancellation even at tiny ρ.
-pub fn zenith_closed_form(dop: f64, n: f64) -> f64 {
-    let rho = dop.clamp(0.0, diffuse_dop_max(n));
-    let a = (n - 1.0 / n).powi(2);
-    let b = (n + 1.0 / n).powi(2);
-    let k = 2.0 + 2.0 * n * n;
-    let ab = a + rho * b;
-    let a2 = ab * ab - 16.0 * rho * rho;
-    let a1 = -2.0 * rho * k * (ab - 4.0 * rho);
-    let a0 = 4.0 * rho * rho * (n * n - 1.0).powi(2);
-    let disc = (a1 * a1 - 4.0 * a2 * a0).max(0.0);
-    let x = if a2 > 0.0 { (-a1 + disc.sqrt()) / (2.0 * a2) } else { 0.0 };
-    x.clamp(0.0, 1.0).sqrt().asin()
-}
+/// The diffuse model ρ(θ) for refractive index n, its maximum (θ = 90°) and
+/// its closed-form inverse live in the reconstruction crate (which cannot
+/// depend on this one); the polarization core uses the same functions.
+pub use stairsense_recon::normals::{diffuse_dop, diffuse_dop_max, diffuse_zenith as zenith_closed_form};
 
 /// Entries of the zenith LUT (linear interpolation between them).
 const LUT_LEN: usize = 1024;
