@@ -382,16 +382,7 @@ impl Printer<'_> {
                 md,
                 ma
             )?;
-            if let Some(c) = crc {
-                write!(self.out, "  crc32 {c:08x}")?;
-            }
-            if !valid {
-                write!(self.out, "  INVALID ({} elements)", data.len())?;
-            }
-            if missing > 0 {
-                write!(self.out, "  GAP {missing}")?;
-            }
-            writeln!(self.out)?;
+            self.slice_tail(crc, valid, data.len(), missing)?;
         }
         Ok(())
     }
@@ -552,17 +543,23 @@ impl Printer<'_> {
                 depth_range,
                 latency as f64 / 1e3
             )?;
-            if let Some(c) = crc {
-                write!(self.out, "  crc32 {c:08x}")?;
-            }
-            if !valid {
-                write!(self.out, "  INVALID ({} elements)", data.len())?;
-            }
-            if missing > 0 {
-                write!(self.out, "  GAP {missing}")?;
-            }
-            writeln!(self.out)?;
+            self.slice_tail(crc, valid, data.len(), missing)?;
         }
+        Ok(())
+    }
+
+    /// The end of a slice sample's text line: checksum, a payload of the wrong size, a gap.
+    fn slice_tail(&mut self, crc: Option<u32>, valid: bool, len: usize, missing: u64) -> Result<(), ListenError> {
+        if let Some(c) = crc {
+            write!(self.out, "  crc32 {c:08x}")?;
+        }
+        if !valid {
+            write!(self.out, "  INVALID ({len} elements)")?;
+        }
+        if missing > 0 {
+            write!(self.out, "  GAP {missing}")?;
+        }
+        writeln!(self.out)?;
         Ok(())
     }
 
