@@ -415,16 +415,10 @@ fn draw_recon(
     paint(&depth, lo, hi).write_png(&p)?;
     written.push(p);
     if let Some(t) = truth {
-        let tw = t.width as usize;
         let err: Vec<f32> = (0..w * h)
-            .map(|i| {
-                let (r, c) = (2 * (roi[1] as usize + i / w), 2 * (roi[0] as usize + i % w));
-                let cell = [r * tw + c, r * tw + c + 1, (r + 1) * tw + c, (r + 1) * tw + c + 1];
-                let zt: Vec<f32> = cell.iter().filter_map(|&k| t.depth_mm.get(k).copied()).collect();
-                if zt.len() < 4 || zt.iter().any(|v| *v <= 0.0) || !depth[i].is_finite() {
-                    return f32::NAN;
-                }
-                (depth[i] - zt.iter().sum::<f32>() / 4.0).abs()
+            .map(|i| match crate::recon::truth_z_at(&t, roi[0] as usize + i % w, roi[1] as usize + i / w) {
+                Some(zt) if depth[i].is_finite() => (depth[i] - zt).abs(),
+                _ => f32::NAN,
             })
             .collect();
         let p = name("recon_error");

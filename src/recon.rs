@@ -469,6 +469,28 @@ impl Drop for ReconStage {
     }
 }
 
+/// The true z of angle-image pixel (`col`, `row`) from dense truth at full
+/// mosaic resolution: the harmonic mean of its 2×2 cell (exact at the
+/// cell's centre for a plane), when the cell lies wholly on one surface
+/// (every sample a hit, depths within 2 %, normals agreeing); else none.
+pub fn truth_z_at(t: &DenseTruth, col: usize, row: usize) -> Option<f32> {
+    let tw = t.width as usize;
+    let (r, c) = (2 * row, 2 * col);
+    if c + 1 >= tw || r + 1 >= t.height as usize {
+        return None;
+    }
+    let idx = [r * tw + c, r * tw + c + 1, (r + 1) * tw + c, (r + 1) * tw + c + 1];
+    let zs = idx.map(|i| t.depth_mm.get(i).copied().unwrap_or(0.0));
+    let (lo, hi) = zs.iter().fold((f32::INFINITY, 0.0f32), |(a, b), z| (a.min(*z), b.max(*z)));
+    let n = |i: usize| t.normals.get(3 * i..3 * i + 3).map_or([0.0; 3], |v| [v[0], v[1], v[2]]);
+    let n0 = n(idx[0]);
+    let same = idx.iter().all(|&i| {
+        let m = n(i);
+        m[0] * n0[0] + m[1] * n0[1] + m[2] * n0[2] > 0.999
+    });
+    (lo > 0.0 && hi - lo < 0.02 * lo && same).then(|| 4.0 / zs.iter().map(|z| 1.0 / z).sum::<f32>())
+}
+
 /// Names and `stairsense_msgs` codes of a status.
 fn status_names(s: Status) -> (&'static str, Option<&'static str>, u8, u8) {
     use stairsense_msgs::*;
@@ -582,8 +604,7 @@ impl Worker {
         }
     }
 
-    /// The depth map against dense truth at full mosaic resolution: each
-    /// angle-image pixel's truth is the mean of its 2×2 cell's hits.
+    /// The depth map against dense truth (see `truth_z_at`).
     fn error_vs(&self, t: &DenseTruth) -> Option<ReconError> {
         let [c0, r0, w, h] = self.roi.map(|v| v as usize);
         let tw = t.width as usize;
@@ -597,19 +618,8 @@ impl Worker {
                 if self.out.valid[r * w + c] == 0 || !z.is_finite() {
                     continue;
                 }
-                let (mr, mc) = (2 * (r0 + r), 2 * (c0 + c));
-                let cell = [
-                    t.depth_mm[mr * tw + mc],
-                    t.depth_mm[mr * tw + mc + 1],
-                    t.depth_mm[(mr + 1) * tw + mc],
-                    t.depth_mm[(mr + 1) * tw + mc + 1],
-                ];
-                // Only cells wholly on one surface (no silhouette edge inside).
-                if cell.iter().any(|v| *v <= 0.0) {
-                    continue;
-                }
-                let zt = cell.iter().map(|v| f64::from(*v)).sum::<f64>() / 4.0;
-                let e = (f64::from(z) - zt).abs();
+                let Some(zt) = truth_z_at(t, c0 + c, r0 + r) else { continue };
+                let e = (f64::from(z) - f64::from(zt)).abs();
                 n += 1;
                 sum += e;
                 sq += e * e;

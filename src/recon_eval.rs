@@ -98,19 +98,10 @@ pub fn render_frame(scene: Scene, seed: u64, distance_m: Option<f64>, k: u32) ->
     let mut truth_normals = vec![[0.0f32; 3]; w * h];
     for r in 0..h {
         for c in 0..w {
-            let idx = [
-                (2 * r) * mw + 2 * c,
-                (2 * r) * mw + 2 * c + 1,
-                (2 * r + 1) * mw + 2 * c,
-                (2 * r + 1) * mw + 2 * c + 1,
-            ];
-            let zs = idx.map(|i| dense.depth_mm[i]);
-            let (lo, hi) = zs.iter().fold((f32::INFINITY, 0.0f32), |(a, b), z| (a.min(*z), b.max(*z)));
-            let ns = idx.map(|i| [dense.normals[3 * i], dense.normals[3 * i + 1], dense.normals[3 * i + 2]]);
-            let same_n = ns.iter().all(|n| n[0] * ns[0][0] + n[1] * ns[0][1] + n[2] * ns[0][2] > 0.999);
-            if lo > 0.0 && hi - lo < 0.02 * lo && same_n {
-                truth_depth_mm[r * w + c] = 4.0 / zs.iter().map(|z| 1.0 / z).sum::<f32>();
-                truth_normals[r * w + c] = ns[0];
+            if let Some(z) = crate::recon::truth_z_at(&dense, c, r) {
+                let i = 3 * ((2 * r) * mw + 2 * c);
+                truth_depth_mm[r * w + c] = z;
+                truth_normals[r * w + c] = [dense.normals[i], dense.normals[i + 1], dense.normals[i + 2]];
             }
         }
     }
