@@ -271,6 +271,9 @@ pub struct ReconConfig {
     pub roi: Option<[u32; 4]>,
     pub roi_width: u32,
     pub roi_height: u32,
+    /// The window, its size unchanged, moves onto the detector's stairs
+    /// box when there is one (back to `roi` when there is none).
+    pub follow_detector: bool,
     /// The depths stereo searches, mm.
     pub near_mm: f32,
     pub far_mm: f32,
@@ -286,6 +289,7 @@ impl Default for ReconConfig {
             roi: None,
             roi_width: 600,
             roi_height: 500,
+            follow_detector: true,
             near_mm: 400.0,
             far_mm: 3000.0,
             threads: 2,

@@ -387,7 +387,7 @@ fn draw_recon(
     let captured: Captured = Arc::default();
     let cfg = crate::config::ReconConfig { every_n_frames: 1, ..Default::default() };
     let stage = ReconStage::start(rig, &cfg, Box::new(Capture(captured.clone())), None, false, true)?;
-    stage.offer(0, 0, left, right, tof);
+    stage.offer(0, 0, left, right, tof, None);
     let _ = stage.finish();
     let Some((roi, depth, reason)) = captured.lock().ok().and_then(|mut g| g.take()) else { return Ok(Vec::new()) };
     if let Some(r) = reason {

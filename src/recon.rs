@@ -60,7 +60,10 @@ pub struct ReconSummary {
     /// `CLOCK_MONOTONIC` ns: stereo and reconstruction start and end (0 = not run).
     #[serde(skip)]
     pub stage_ns: [[u64; 2]; 2],
+    /// The window reconstructed, `[col0, row0, width, height]` angle-image pixels.
     pub roi: [u32; 4],
+    /// The detector's stairs box it followed (x0, y0, x1, y1), if any.
+    pub target_px: Option<[f32; 4]>,
     /// ROI pixels with a depth, and the stereo matcher's coverage of the ROI.
     pub valid_fraction: f32,
     pub stereo_coverage: f32,
@@ -109,6 +112,8 @@ struct Slot {
     has_right: bool,
     tof: Vec<u16>,
     has_tof: bool,
+    /// The detector's stairs box in angle-image pixels (x0, y0, x1, y1).
+    target: Option<[f32; 4]>,
 }
 
 #[derive(Default)]
@@ -185,6 +190,21 @@ fn default_roi(cam: &CameraModel, width: u32, height: u32) -> [u32; 4] {
     [(cam.width - w) / 2, (cam.height - h) / 2, w, h]
 }
 
+/// Where a window the size of `roi` goes for the stairs box `b` (x0, y0,
+/// x1, y1): centred on it, inside the `image`, on an 8-pixel grid (small
+/// jitter of the box does not move it; each move recomputes its rays).
+pub fn follow(b: [f32; 4], roi: [u32; 4], image: [u32; 2]) -> [u32; 4] {
+    let [_, _, w, h] = roi;
+    let place = |lo: f32, hi: f32, size: u32, extent: u32| -> u32 {
+        let room = extent.saturating_sub(size);
+        let c = 0.5 * (lo + hi) - 0.5 * size as f32;
+        // NaN (a broken box) casts to 0; then clamped into the image.
+        let c = (c.max(0.0) as u32).min(room);
+        ((c + 4) / 8 * 8).min(room)
+    };
+    [place(b[0], b[2], w, image[0]), place(b[1], b[3], h, image[1]), w, h]
+}
+
 fn pinhole(c: &CameraModel) -> Pinhole {
     Pinhole { width: c.width as usize, height: c.height as usize, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy }
 }
@@ -211,7 +231,10 @@ fn isometry(t: &Transform) -> nalgebra::Isometry3<f64> {
 /// Everything the worker owns.
 struct Worker {
     cam: CameraModel,
+    /// The window now, and where it rests without a detection.
     roi: [u32; 4],
+    home: [u32; 4],
+    follow: bool,
     recon: Reconstructor,
     out: ReconOutput,
     stereo: Option<(StereoMatcher, StereoDepth, stereo::DisparityRange)>,
@@ -267,6 +290,8 @@ impl ReconStage {
         let mut worker = Worker {
             cam,
             roi,
+            home: roi,
+            follow: cfg.follow_detector,
             recon,
             out,
             stereo,
@@ -293,6 +318,7 @@ impl ReconStage {
                 has_right: false,
                 tof: vec![0; tw * th],
                 has_tof: false,
+                target: None,
             };
             let _ = free_tx.try_send(slot);
         }
@@ -354,9 +380,10 @@ impl ReconStage {
         true
     }
 
-    /// Offers one left frame's products, the right camera's (when paired)
-    /// and the TOF depth (raw u16 mm), after `wants` said yes. Never blocks
-    /// outside lossless replay.
+    /// Offers one left frame's products, the right camera's (when paired),
+    /// the TOF depth (raw u16 mm) and the detector's stairs box (angle-image
+    /// pixels x0, y0, x1, y1), after `wants` said yes. Never blocks outside
+    /// lossless replay.
     pub fn offer(
         &self,
         polar_seq: u64,
@@ -364,6 +391,7 @@ impl ReconStage {
         left: &Products,
         right: Option<&Products>,
         tof: Option<(u64, &[u8])>,
+        target: Option<[f32; 4]>,
     ) -> bool {
         let c = &self.shared.counters;
         let slot = if self.blocking { self.free.recv().ok() } else { self.free.try_recv().ok() };
@@ -396,7 +424,7 @@ impl ReconStage {
             slot.has_tof = true;
             slot.tof_seq = Some(seq);
         }
-        (slot.polar_seq, slot.capture_ns) = (polar_seq, capture_ns);
+        (slot.polar_seq, slot.capture_ns, slot.target) = (polar_seq, capture_ns, target);
         let Some(tx) = self.tx.as_ref() else { return false };
         if self.blocking {
             return tx.send(slot).is_ok();
@@ -513,6 +541,7 @@ impl Worker {
         let start_ns = stairsense_msgs::monotonic_ns();
         let t0 = std::time::Instant::now();
         let mut stage_ns = [[0u64; 2]; 2];
+        self.place(slot.target, sh);
         let [c0, r0, w, h] = self.roi;
         // Stereo, when both cameras gave a frame.
         let mut stereo_cov = 0.0f32;
@@ -577,6 +606,7 @@ impl Worker {
             reason_code,
             stage_ns,
             roi: self.roi,
+            target_px: slot.target.filter(|_| self.follow),
             valid_fraction: valid as f32 / self.out.valid.len().max(1) as f32,
             stereo_coverage: stereo_cov,
             stereo_us,
@@ -601,6 +631,22 @@ impl Worker {
             if let Ok(mut g) = sh.log.lock() {
                 g.push(summary);
             }
+        }
+    }
+
+    /// Moves the window onto `target` (the detector's box), or home
+    /// without one.
+    fn place(&mut self, target: Option<[f32; 4]>, sh: &Shared) {
+        let want = match target.filter(|_| self.follow) {
+            Some(b) => follow(b, self.roi, [self.cam.width, self.cam.height]),
+            None => self.home,
+        };
+        if want == self.roi {
+            return;
+        }
+        match self.recon.move_to(want[0] as usize, want[1] as usize) {
+            Ok(()) => self.roi = want,
+            Err(e) => self.error(sh, format!("moving the window to {want:?}: {e}")),
         }
     }
 
@@ -638,5 +684,34 @@ impl Worker {
         if let Ok(mut g) = sh.last_error.lock() {
             *g = Some(msg);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::follow;
+
+    const IMAGE: [u32; 2] = [1224, 1024];
+    const HOME: [u32; 4] = [312, 262, 600, 500];
+
+    #[test]
+    fn the_window_centres_on_the_box_on_an_8_pixel_grid() {
+        // Box centre (700, 600): window origin (400, 350).
+        assert_eq!(follow([600.0, 500.0, 800.0, 700.0], HOME, IMAGE), [400, 352, 600, 500]);
+        // A few pixels of jitter do not move it.
+        assert_eq!(follow([602.0, 499.0, 801.0, 702.0], HOME, IMAGE), [400, 352, 600, 500]);
+    }
+
+    #[test]
+    fn the_window_stays_inside_the_image() {
+        assert_eq!(follow([0.0, 0.0, 10.0, 10.0], HOME, IMAGE), [0, 0, 600, 500]);
+        assert_eq!(follow([1200.0, 1000.0, 1224.0, 1024.0], HOME, IMAGE), [624, 524, 600, 500]);
+        // A box larger than the window: its centre part.
+        assert_eq!(follow([0.0, 0.0, 1224.0, 1024.0], HOME, IMAGE), [312, 264, 600, 500]);
+        // A broken box: a corner, never outside.
+        assert_eq!(follow([f32::NAN; 4], HOME, IMAGE), [0, 0, 600, 500]);
+        assert_eq!(follow([f32::INFINITY; 4], HOME, IMAGE), [624, 524, 600, 500]);
+        // A window as large as the image cannot move.
+        assert_eq!(follow([100.0, 100.0, 200.0, 200.0], [0, 0, 1224, 1024], IMAGE), [0, 0, 1224, 1024]);
     }
 }

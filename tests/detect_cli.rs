@@ -217,3 +217,66 @@ fn the_pipeline_runs_with_the_detector_and_depth_only_without_its_runtime() {
     assert!(!text.contains("detector off"), "{text}");
     assert!(text.contains("stairs verdict (stable, per frame)"), "{text}");
 }
+
+/// The detector's ROI feeds the reconstruction: on a stereo dump with the
+/// default model the reconstruction window moves onto the detected stairs
+/// (the box it followed is in the report), and stays at its configured
+/// place with `follow_detector = false`.
+#[test]
+fn the_reconstruction_window_follows_the_detected_stairs() {
+    let Some(lib) = ort() else { return };
+    let dump = tmp("follow.mcap");
+    let st = Command::new(env!("CARGO_BIN_EXE_stairsense"))
+        .args(["synth", "--scene", "upstairs", "--frames", "12", "--seed", "31", "--right", "-o"])
+        .arg(&dump)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let home = [312u32, 262, 600, 500];
+    let run = |follow: bool| -> Vec<serde_json::Value> {
+        let cfg = tmp(&format!("follow-{follow}.toml"));
+        std::fs::write(
+            &cfg,
+            format!(
+                "[detector]\nmodel = \"{}\"\nfusion_model = \"{}\"\nruntime_library = \"{}\"\nevery_n_frames = 1\n\
+                 [recon]\nevery_n_frames = 1\nfollow_detector = {follow}\n",
+                repo("models/stairs-yolo11n-320.onnx").display(),
+                repo("models/fusion-mlp.onnx").display(),
+                lib.display()
+            ),
+        )
+        .unwrap();
+        let report = tmp(&format!("follow-{follow}.json"));
+        let out = Command::new(env!("CARGO_BIN_EXE_stairsense"))
+            .env_remove("ORT_DYLIB_PATH")
+            .args(["replay", "--fast", "--no-publish", "--config"])
+            .arg(&cfg)
+            .arg("--report")
+            .arg(&report)
+            .arg(&dump)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+        v["frames"].as_array().unwrap().iter().filter_map(|f| f.get("recon").cloned()).collect()
+    };
+    let roi = |e: &serde_json::Value| -> [u32; 4] { serde_json::from_value(e["roi"].clone()).unwrap() };
+    let entries = run(true);
+    assert!(!entries.is_empty());
+    let mut followed = 0;
+    for e in &entries {
+        match e["target_px"].as_array() {
+            Some(_) => {
+                let b: [f32; 4] = serde_json::from_value(e["target_px"].clone()).unwrap();
+                assert_eq!(roi(e), stairsense::recon::follow(b, home, [1224, 1024]), "{e}");
+                followed += 1;
+            }
+            None => assert_eq!(roi(e), home, "{e}"),
+        }
+    }
+    // The stairs are in view throughout: once the detector has a box, the window is on it.
+    assert!(followed >= entries.len() / 2, "{followed} of {} reconstructions followed a box", entries.len());
+    assert!(entries.iter().any(|e| roi(e) != home), "the window never moved: {entries:?}");
+    let fixed = run(false);
+    assert!(fixed.iter().all(|e| roi(e) == home && e["target_px"].is_null()), "{fixed:?}");
+}

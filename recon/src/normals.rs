@@ -148,24 +148,37 @@ impl NormalEstimator {
                 diffuse_zenith(u * u * dmax, nd) as f32
             })
             .collect();
-        let mut view = Vec::with_capacity(roi.len());
-        for r in 0..roi.height {
-            for c in 0..roi.width {
-                let d = cam.ray((roi.col0 + c) as f64, (roi.row0 + r) as f64);
-                let l = (d[0] * d[0] + d[1] * d[1] + 1.0).sqrt();
-                view.push([(-d[0] / l) as f32, (-d[1] / l) as f32, (-1.0 / l) as f32]);
-            }
-        }
-        Ok(NormalEstimator {
+        let mut e = NormalEstimator {
             cam,
             roi,
             params,
             dop_max: dmax as f32,
             lut,
-            view,
+            view: vec![[0.0; 3]; roi.len()],
             sc: vec![[0.0; 3]; roi.len()],
             acc: vec![[0.0; 3]; roi.len()],
-        })
+        };
+        e.fill_view();
+        Ok(e)
+    }
+
+    /// The viewing rays of the window's pixels (they depend on where it is).
+    fn fill_view(&mut self) {
+        let (cam, roi) = (self.cam, self.roi);
+        for (i, v) in self.view.iter_mut().enumerate() {
+            let (r, c) = (i / roi.width, i % roi.width);
+            let d = cam.ray((roi.col0 + c) as f64, (roi.row0 + r) as f64);
+            let l = (d[0] * d[0] + d[1] * d[1] + 1.0).sqrt();
+            *v = [(-d[0] / l) as f32, (-d[1] / l) as f32, (-1.0 / l) as f32];
+        }
+    }
+
+    /// Moves the window to `roi` (the same size; checked by the caller).
+    pub(crate) fn move_to(&mut self, roi: Roi) {
+        if roi != self.roi {
+            self.roi = roi;
+            self.fill_view();
+        }
     }
 
     pub fn roi(&self) -> Roi {

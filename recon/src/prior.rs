@@ -137,6 +137,11 @@ impl PriorBuilder {
         })
     }
 
+    /// Moves the window to `roi` (the same size; checked by the caller).
+    pub(crate) fn move_to(&mut self, roi: Roi) {
+        self.roi = roi;
+    }
+
     fn jump(&self, z: f32) -> f32 {
         self.params.jump_min_mm.max(self.params.jump_rel * z)
     }

@@ -287,6 +287,19 @@ impl Reconstructor {
     pub fn roi(&self) -> Roi {
         self.roi
     }
+
+    /// Moves the window, its size unchanged, to start at `col0`, `row0`
+    /// (to follow the detector's stairs). Allocates nothing; the viewing
+    /// rays are recomputed when it moves.
+    pub fn move_to(&mut self, col0: usize, row0: usize) -> Result<(), ReconError> {
+        let roi = Roi { col0, row0, ..self.roi };
+        roi.check_in(&self.cam)?;
+        self.normals.move_to(roi);
+        self.prior_builder.move_to(roi);
+        self.roi = roi;
+        Ok(())
+    }
+
     /// The last frame's candidates, prior and choices (for evaluation and display).
     pub fn candidates(&self) -> &NormalCandidates {
         &self.cands

@@ -312,3 +312,45 @@ fn bad_construction_is_an_error() {
     let bad_s = ReconParams { grad_sigma: 0.0, ..p };
     assert!(Reconstructor::new(CAM, ok, t, bad_s).is_err());
 }
+
+/// The window follows the detector: moved, it reconstructs exactly as a
+/// reconstructor built there; a move outside the image is an error that
+/// leaves it where it was.
+#[test]
+fn a_moved_window_reconstructs_as_one_built_there() {
+    let (home, there) =
+        (Roi { col0: 0, row0: 0, width: 100, height: 80 }, Roi { col0: 40, row0: 30, width: 100, height: 80 });
+    let n = unit([0.4, -0.3, -0.85]);
+    let (dop, aop, mask) = planes(n, n);
+    let pts = plane_points(n, -500.0);
+    let mut depth = vec![0.0f32; there.len()];
+    for y in 0..there.height {
+        for x in 0..there.width {
+            let r = CAM.ray((there.col0 + x) as f64, (there.row0 + y) as f64);
+            depth[y * there.width + x] = (-500.0 / (n[0] * r[0] + n[1] * r[1] + n[2] * r[2])) as f32;
+        }
+    }
+    let valid = vec![1u8; there.len()];
+    let input = ReconInput {
+        pol: PolInput { dop: &dop, aop: &aop, mask: &mask },
+        tof_points_mm: Some(&pts),
+        stereo: Some(StereoInput { depth_mm: &depth, valid: &valid, normals: None }),
+        right_camera: true,
+    };
+    let p = ReconParams::default();
+    let mut built = Reconstructor::new(CAM, there, RigidTransform::IDENTITY, p).unwrap();
+    let mut moved = Reconstructor::new(CAM, home, RigidTransform::IDENTITY, p).unwrap();
+    let (mut a, mut b) = (ReconOutput::new(&there), ReconOutput::new(&there));
+    // A frame at home first, so that nothing of it may linger.
+    moved.reconstruct_into(&input, &mut b).unwrap();
+    moved.move_to(there.col0, there.row0).unwrap();
+    assert_eq!(moved.roi(), there);
+    assert_eq!(built.reconstruct_into(&input, &mut a).unwrap(), Status::Ok);
+    assert_eq!(moved.reconstruct_into(&input, &mut b).unwrap(), Status::Ok);
+    assert_eq!(a.valid, b.valid);
+    let same = a.depth_mm.iter().zip(&b.depth_mm).all(|(x, y)| x.to_bits() == y.to_bits());
+    assert!(same, "moved and built reconstructions differ");
+    let e = moved.move_to(CAM.width - 50, 0);
+    assert!(matches!(e, Err(ReconError::RoiOutside { .. })), "{e:?}");
+    assert_eq!(moved.roi(), there);
+}

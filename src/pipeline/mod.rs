@@ -651,7 +651,9 @@ fn polar_stage(
                         // The latest TOF frame within two TOF periods (≈ 130 ms at 15 fps).
                         let fresh = !last_tof.2.is_empty() && last_tof.1.abs_diff(meta.host_rx_ns) <= 140_000_000;
                         let tof = fresh.then(|| (last_tof.0, &last_tof.2[..]));
-                        r.offer(meta.seq, meta.host_rx_ns, products, right, tof);
+                        // The detector's stairs box places the window.
+                        let target = detector.stage().and_then(|s| s.latest()).and_then(|d| d.roi_px);
+                        r.offer(meta.seq, meta.host_rx_ns, products, right, tof, target);
                     }
                 }
             }
