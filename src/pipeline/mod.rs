@@ -313,7 +313,10 @@ impl Pipeline {
         let edge_cap = opts.edge_depth.max(1) * 4;
         let (edge_tx, edge_rx) = bounded::<(Frame, u64)>(edge_cap);
         let (polar_tx, polar_rx) = bounded::<(Pair, StageTimes)>(opts.stage_depth.max(1));
-        let (depth_tx, depth_rx) = bounded::<(FrameRecord, Option<Frame>)>(opts.stage_depth.max(1));
+        // The TOF frame goes to the depth stage as soon as the polar stage
+        // takes its pair, the record once the polarization is decoded: the
+        // two run side by side; one queue keeps them in order.
+        let (depth_tx, depth_rx) = bounded::<ToDepth>(2 * opts.stage_depth.max(1));
         let (out_tx, out_rx) = bounded::<FrameRecord>(opts.stage_depth.max(1));
 
         // The products are the superpixel images: half the sensor in each direction.
@@ -532,9 +535,19 @@ fn waited(acquired: &[(u64, u64)], f: &Frame, now: u64, wait_ns: u64) -> bool {
     acq.saturating_add(wait_ns) <= now
 }
 
+/// What the polar stage hands the depth stage, in order: a pair's TOF frame
+/// first (analysed while the polarization is decoded), then its record.
+// Moved by value through a preallocated bounded queue: a Box per message
+// would be an allocation per frame.
+#[allow(clippy::large_enum_variant)]
+enum ToDepth {
+    Tof(Frame),
+    Record(FrameRecord),
+}
+
 fn polar_stage(
     rx: &Receiver<(Pair, StageTimes)>,
-    tx: &Sender<(FrameRecord, Option<Frame>)>,
+    tx: &Sender<ToDepth>,
     sh: &Shared,
     threads: usize,
     sink: PolarSinkFactory,
@@ -554,24 +567,38 @@ fn polar_stage(
     let mut pipe_right: Option<PolarPipeline> = None;
     let mut warned_sink = false;
     let mut layout_checked = false;
-    let mut tof_scratch: Vec<u16> = Vec::new();
     // The latest TOF frame (seq, capture, raw bytes) for the recon stage:
     // TOF runs at half the polarization rate, so most frames pair with none.
     let mut last_tof: (u64, u64, Vec<u8>) = (0, 0, Vec::new());
-    while let Ok((pair, mut times)) = rx.recv() {
+    while let Ok((mut pair, mut times)) = rx.recv() {
         times.polar_start_ns = monotonic_ns();
         let meta = pair.pol.meta;
+        let tof_meta = pair.tof.as_ref().map(|t| (t.meta.seq, t.meta.host_rx_ns));
+        // The TOF frame: kept for the recon stage, then on to the depth
+        // stage at once (it does not wait for the polarization).
+        if let Some(t) = pair.tof.take() {
+            if recon.is_some() {
+                last_tof.0 = t.meta.seq;
+                last_tof.1 = t.meta.host_rx_ns;
+                last_tof.2.clear();
+                last_tof.2.extend_from_slice(t.data());
+            }
+            if tx.send(ToDepth::Tof(t)).is_err() {
+                break;
+            }
+        }
         let mut record = FrameRecord {
             stream: meta.stream,
             seq: meta.seq,
             capture_ns: meta.host_rx_ns,
             device_ts_ns: meta.device_ts_ns,
-            tof_seq: pair.tof.as_ref().map(|t| t.meta.seq),
-            tof_capture_ns: pair.tof.as_ref().map(|t| t.meta.host_rx_ns),
+            tof_seq: tof_meta.map(|t| t.0),
+            tof_capture_ns: tof_meta.map(|t| t.1),
             times,
             mean_dop: 0.0,
             valid_fraction: 0.0,
-            tof_median_mm: pair.tof.as_ref().and_then(|t| median_depth(t, &mut tof_scratch)),
+            // The depth stage fills these from the TOF frame.
+            tof_median_mm: None,
             polar_error: false,
             stairs: StairsMsg::ZERO,
             stairs_tof_seq: None,
@@ -607,70 +634,68 @@ fn polar_stage(
                 None => Ok(None),
             }
         });
-        match result {
-            Ok(Some(products)) => {
-                let (mut sum, mut n) = (0.0f64, 0usize);
-                for (d, m) in products.dop.iter().zip(&products.mask) {
-                    if m & (MASK_DARK | MASK_SATURATED) == 0 {
-                        sum += *d as f64;
-                        n += 1;
-                    }
-                }
-                record.mean_dop = if n > 0 { (sum / n as f64) as f32 } else { 0.0 };
-                record.valid_fraction = n as f32 / products.dop.len().max(1) as f32;
-                record.times.polar_end_ns = monotonic_ns();
-                // The detector takes the frame when due and free; never blocks.
-                if let (Some(stage), StreamId::PolLeft) = (detector.stage(), meta.stream) {
-                    stage.offer(
-                        meta.seq,
-                        &PlaneInput::Polar {
-                            width: products.width,
-                            height: products.height,
-                            intensity: &products.intensity,
-                            dop: &products.dop,
-                            max_code: crate::polar::raw::max_code(meta.pixel_format) as f32,
-                        },
-                    );
-                }
-                if let Err(e) = sink.publish(&meta, &record.times, products) {
-                    if !warned_sink {
-                        tracing::warn!(error = %e, "publishing polar products failed (warning once)");
-                        warned_sink = true;
-                    }
-                    sh.error(e.to_string());
-                }
-                if let (Some(r), StreamId::PolLeft) = (recon, meta.stream) {
-                    if let Some(t) = pair.tof.as_ref() {
-                        last_tof.0 = t.meta.seq;
-                        last_tof.1 = t.meta.host_rx_ns;
-                        last_tof.2.clear();
-                        last_tof.2.extend_from_slice(t.data());
-                    }
-                    if r.wants(meta.seq) {
-                        let right = pair.right.as_ref().and_then(|f| decode_right(f, &mut pipe_right, threads, sh));
-                        // The latest TOF frame within two TOF periods (≈ 130 ms at 15 fps).
-                        let fresh = !last_tof.2.is_empty() && last_tof.1.abs_diff(meta.host_rx_ns) <= 140_000_000;
-                        let tof = fresh.then(|| (last_tof.0, &last_tof.2[..]));
-                        // The detector's stairs box places the window.
-                        let target = detector.stage().and_then(|s| s.latest()).and_then(|d| d.roi_px);
-                        r.offer(meta.seq, meta.host_rx_ns, products, right, tof, target);
-                    }
-                }
-            }
-            Ok(None) => {}
+        let products = match result {
+            Ok(p) => p,
             Err(e) => {
                 record.polar_error = true;
-                record.times.polar_end_ns = monotonic_ns();
                 sh.bad_frames.fetch_add(1, Ordering::Relaxed);
                 sh.error(format!("{} frame {}: {e}", meta.stream, meta.seq));
+                None
+            }
+        };
+        if let Some(products) = products.as_ref() {
+            let (mut sum, mut n) = (0.0f64, 0usize);
+            for (d, m) in products.dop.iter().zip(&products.mask) {
+                if m & (MASK_DARK | MASK_SATURATED) == 0 {
+                    sum += *d as f64;
+                    n += 1;
+                }
+            }
+            record.mean_dop = if n > 0 { (sum / n as f64) as f32 } else { 0.0 };
+            record.valid_fraction = n as f32 / products.dop.len().max(1) as f32;
+        }
+        record.times.polar_end_ns = monotonic_ns();
+        let times = record.times;
+        // The verdict goes on first; the side work below is off its path.
+        if tx.send(ToDepth::Record(record)).is_err() {
+            break;
+        }
+        if let Some(products) = products {
+            // The detector takes the frame when due and free; never blocks.
+            if let (Some(stage), StreamId::PolLeft) = (detector.stage(), meta.stream) {
+                stage.offer(
+                    meta.seq,
+                    &PlaneInput::Polar {
+                        width: products.width,
+                        height: products.height,
+                        intensity: &products.intensity,
+                        dop: &products.dop,
+                        max_code: crate::polar::raw::max_code(meta.pixel_format) as f32,
+                    },
+                );
+            }
+            if let Err(e) = sink.publish(&meta, &times, products) {
+                if !warned_sink {
+                    tracing::warn!(error = %e, "publishing polar products failed (warning once)");
+                    warned_sink = true;
+                }
+                sh.error(e.to_string());
+            }
+            if let (Some(r), StreamId::PolLeft) = (recon, meta.stream) {
+                if r.wants(meta.seq) {
+                    let right = pair.right.as_ref().and_then(|f| decode_right(f, &mut pipe_right, threads, sh));
+                    // The latest TOF frame within two TOF periods (≈ 130 ms at 15 fps).
+                    let fresh = !last_tof.2.is_empty() && last_tof.1.abs_diff(meta.host_rx_ns) <= 140_000_000;
+                    let tof = fresh.then(|| (last_tof.0, &last_tof.2[..]));
+                    // The detector's stairs box places the window.
+                    let target = detector.stage().and_then(|s| s.latest()).and_then(|d| d.roi_px);
+                    r.offer(meta.seq, meta.host_rx_ns, products, right, tof, target);
+                }
             }
         }
         // The polarization frames' buffers go back to their pools here.
         drop(pair.pol);
         drop(pair.right);
-        if tx.send((record, pair.tof)).is_err() {
-            break;
-        }
     }
 }
 
@@ -708,9 +733,9 @@ fn decode_right<'a>(
 }
 
 /// Median of the valid depths of a TOF frame, mm.
-fn median_depth(f: &Frame, scratch: &mut Vec<u16>) -> Option<u16> {
+fn median_depth(depth_mm: &[u16], scratch: &mut Vec<u16>) -> Option<u16> {
     scratch.clear();
-    scratch.extend(f.data().chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).filter(|d| *d > 0));
+    scratch.extend(depth_mm.iter().copied().filter(|d| *d > 0));
     if scratch.is_empty() {
         return None;
     }
@@ -787,37 +812,84 @@ fn fill_snapshot(h: &mut HealthSnapshot, sh: &Shared, latencies: &StageLatencies
     }
 }
 
-/// Stairs from depth: each new TOF frame through the analyser; every
-/// record carries the latest result (TOF runs at half the polarization rate).
+/// Stairs from depth: each TOF frame through the analyser as soon as it
+/// arrives (beside the polar stage's decoding); every record, when the
+/// polar stage is done with it, carries the latest result (TOF runs at
+/// half the polarization rate).
 fn depth_stage(
-    rx: &Receiver<(FrameRecord, Option<Frame>)>,
+    rx: &Receiver<ToDepth>,
     tx: &Sender<FrameRecord>,
     sh: &Shared,
     rig: Option<Rig>,
     opts: DepthOptions,
     detector: &DetectorState,
 ) {
-    let mut analyzer = rig.as_ref().map(|r| DepthAnalyzer::new(&r.tof, &r.pol_from_tof, opts));
-    let foot = rig.as_ref().and_then(|r| r.foot_from_pol);
-    let n = rig.as_ref().map_or(0, |r| r.tof.width as usize * r.tof.height as usize);
-    let mut depth: Vec<u16> = Vec::with_capacity(n);
-    let mut result = DepthResult::empty();
-    let mut last = StairsMsg { reason: stairsense_msgs::REASON_NO_TOF, ..StairsMsg::ZERO };
-    let mut last_tof: Option<u64> = None;
-    let mut warned = false;
-    // Algorithm 1's front and back detector frames (distinct results).
-    let mut front_back: Option<(Verdict, LatestDetection)> = None;
-    if analyzer.is_none() {
-        tracing::warn!("no rig: the depth stage is off and stairs stay unknown");
+    let mut st = DepthState::new(rig, opts);
+    while let Ok(m) = rx.recv() {
+        match m {
+            ToDepth::Tof(f) => st.analyse(f, sh, detector),
+            ToDepth::Record(mut record) => {
+                st.attach(&mut record);
+                if tx.send(record).is_err() {
+                    break;
+                }
+            }
+        }
     }
-    while let Ok((mut record, tof)) = rx.recv() {
-        record.times.depth_start_ns = monotonic_ns();
-        if let (Some(a), Some(f), Some(rig)) = (analyzer.as_mut(), tof.as_ref(), rig.as_ref()) {
+}
+
+/// The depth stage's analyser and its latest result.
+struct DepthState {
+    analyzer: Option<DepthAnalyzer>,
+    rig: Option<Rig>,
+    foot: Option<stairsense_drivers::Transform>,
+    opts: DepthOptions,
+    depth: Vec<u16>,
+    scratch: Vec<u16>,
+    result: DepthResult,
+    last: StairsMsg,
+    last_tof: Option<u64>,
+    /// The last TOF frame analysed: seq, median depth, analysis start and end.
+    analysed: Option<(u64, Option<u16>, u64, u64)>,
+    warned: bool,
+    /// Algorithm 1's front and back detector frames (distinct results).
+    front_back: Option<(Verdict, LatestDetection)>,
+}
+
+impl DepthState {
+    fn new(rig: Option<Rig>, opts: DepthOptions) -> DepthState {
+        let analyzer = rig.as_ref().map(|r| DepthAnalyzer::new(&r.tof, &r.pol_from_tof, opts));
+        if analyzer.is_none() {
+            tracing::warn!("no rig: the depth stage is off and stairs stay unknown");
+        }
+        let n = rig.as_ref().map_or(0, |r| r.tof.width as usize * r.tof.height as usize);
+        DepthState {
+            analyzer,
+            foot: rig.as_ref().and_then(|r| r.foot_from_pol),
+            rig,
+            opts,
+            depth: Vec::with_capacity(n),
+            scratch: Vec::with_capacity(n),
+            result: DepthResult::empty(),
+            last: StairsMsg { reason: stairsense_msgs::REASON_NO_TOF, ..StairsMsg::ZERO },
+            last_tof: None,
+            analysed: None,
+            warned: false,
+            front_back: None,
+        }
+    }
+
+    /// One TOF frame; its buffer goes back to its pool at the end.
+    fn analyse(&mut self, f: Frame, sh: &Shared, detector: &DetectorState) {
+        let start_ns = monotonic_ns();
+        self.depth.clear();
+        self.depth.extend(f.data().chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])));
+        if let (Some(a), Some(rig)) = (self.analyzer.as_mut(), self.rig.as_ref()) {
             // The detector's latest: its ROI (widened to the image bottom,
             // where the floor in front of the stairs is) and its class.
             let latest = detector.stage().and_then(|s| s.latest());
             if let Some(d) = latest {
-                front_back = match front_back {
+                self.front_back = match self.front_back {
                     Some((_, back)) if back.frame_seq != d.frame_seq => Some((back.verdict, d)),
                     Some(fb) => Some(fb),
                     None => Some((d.verdict, d)),
@@ -827,31 +899,45 @@ fn depth_stage(
                 crate::detect::roi::pol_roi_to_tof(r, &rig.pol_left, rig.pol_left.width as usize, &rig.tof, 0.1)
             });
             a.set_roi(roi.map(|r| crate::depth::cloud::PixelRoi { row1: rig.tof.height, ..r }));
-            a.set_detection(front_back.map(|(front, back)| (front, back.verdict)));
-            depth.clear();
-            depth.extend(f.data().chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])));
-            match a.analyse_into(&depth, &mut result) {
+            a.set_detection(self.front_back.map(|(front, back)| (front, back.verdict)));
+            match a.analyse_into(&self.depth, &mut self.result) {
                 Ok(()) => {
-                    fill_stairs(&mut last, &result, f.meta.host_rx_ns, foot.as_ref(), opts.stability.k);
-                    last_tof = Some(f.meta.seq);
+                    fill_stairs(
+                        &mut self.last,
+                        &self.result,
+                        f.meta.host_rx_ns,
+                        self.foot.as_ref(),
+                        self.opts.stability.k,
+                    );
+                    self.last_tof = Some(f.meta.seq);
                 }
                 Err(e) => {
                     sh.bad_frames.fetch_add(1, Ordering::Relaxed);
-                    if !warned {
+                    if !self.warned {
                         tracing::warn!(error = %e, "depth frame rejected (warning once)");
-                        warned = true;
+                        self.warned = true;
                     }
                     sh.error(format!("{} frame {}: {e}", f.meta.stream, f.meta.seq));
                 }
             }
         }
-        // The TOF frame's buffer goes back to its pool here.
-        drop(tof);
-        record.stairs = last;
-        record.stairs_tof_seq = last_tof;
-        record.times.depth_end_ns = monotonic_ns();
-        if tx.send(record).is_err() {
-            break;
+        let median = median_depth(&self.depth, &mut self.scratch);
+        self.analysed = Some((f.meta.seq, median, start_ns, monotonic_ns()));
+    }
+
+    /// The latest verdict onto `record`; its own TOF frame's median and
+    /// analysis times when it was paired with one.
+    fn attach(&self, record: &mut FrameRecord) {
+        record.stairs = self.last;
+        record.stairs_tof_seq = self.last_tof;
+        match self.analysed {
+            Some((seq, median, start_ns, end_ns)) if record.tof_seq == Some(seq) => {
+                record.tof_median_mm = median;
+                record.times.depth_start_ns = start_ns;
+                record.times.depth_end_ns = end_ns;
+            }
+            // No TOF frame of its own: no depth work for it.
+            _ => (record.times.depth_start_ns, record.times.depth_end_ns) = (0, 0),
         }
     }
 }

@@ -56,7 +56,8 @@ impl StageTimes {
             Stage::Acquisition => 0,
             Stage::Pairing => d(self.acquired_ns, self.pairing_end_ns),
             Stage::Polar => d(self.pairing_end_ns, self.polar_end_ns),
-            Stage::Depth => d(self.polar_end_ns, self.depth_end_ns),
+            // The depth stage starts on a TOF frame when the pairing hands it over.
+            Stage::Depth => d(self.pairing_end_ns, self.depth_end_ns),
             Stage::Publish => d(self.depth_end_ns.max(self.polar_end_ns), self.publish_end_ns),
             Stage::EndToEnd => d(self.acquired_ns, self.publish_end_ns),
         }
@@ -85,7 +86,8 @@ impl StageLatencies {
 
     pub fn record(&mut self, t: &StageTimes) {
         for (i, s) in Stage::ALL.iter().enumerate() {
-            if *s == Stage::Acquisition {
+            // Records without a TOF frame of their own had no depth work.
+            if *s == Stage::Acquisition || (*s == Stage::Depth && t.depth_end_ns == 0) {
                 continue;
             }
             let us = (t.duration_ns(*s) / 1000).max(1);
