@@ -138,10 +138,11 @@ impl DepthResult {
 /// Options of the whole chain.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DepthOptions {
-    /// 1 or 2. Normals (from windows over every pixel), up, segmentation,
-    /// levels and the up refinement run on every `decimate`-th pixel in
-    /// both directions: the surfaces they find span thousands of pixels, so
-    /// a quarter of them gives the same surfaces in a quarter of the time.
+    /// 1 or 2. The levels run on every `decimate`-th pixel in both
+    /// directions, and normals (from windows over every pixel), up, the
+    /// segmentation and the up refinement on every second of those: the
+    /// surfaces they find span thousands of pixels, so a fraction of them
+    /// gives the same surfaces in a fraction of the time.
     /// The edge search runs on every `decimate`-th column but every row:
     /// edges are located along the rows (towards the stairs), and
     /// neighbouring columns only repeat them. Point counts in the options
@@ -188,9 +189,9 @@ pub struct DepthAnalyzer {
     cloud: Cloud,
     /// Every `decimate`-th point of `cloud` in both directions (the surfaces).
     grid: Cloud,
-    grid_normals: Vec<[f32; 3]>,
     /// Every `SEGMENT_STEP`-th point of `grid`: the horizontal/vertical
-    /// segmentation (eq. 3's shares) needs the large surfaces only.
+    /// segmentation (eq. 3's shares) needs the large surfaces only, and so
+    /// do up and its refinement; the only normals computed are these.
     seg_grid: Cloud,
     seg_normals: Vec<[f32; 3]>,
     estimator: NormalEstimator,
@@ -219,6 +220,10 @@ pub struct DepthAnalyzer {
 /// At least this many valid points / normals (of the full image) for a verdict.
 const MIN_POINTS: usize = 2000;
 
+/// A grid point within this height of its segmentation-grid sample is on
+/// the sample's surface for the levels (treads are ≥ 60 mm apart).
+const SAME_SURFACE_MM: f32 = 10.0;
+
 /// The segmentation grid's step on the normals' grid.
 const SEGMENT_STEP: usize = 2;
 
@@ -243,7 +248,6 @@ impl DepthAnalyzer {
             builder: CloudBuilder::new(tof, pol_from_tof),
             cloud: Cloud::new(w, h),
             grid: Cloud::new(gw, gh),
-            grid_normals: vec![[f32::NAN; 3]; gw * gh],
             seg_grid: Cloud::new(sw, sh),
             seg_normals: vec![[f32::NAN; 3]; sw * sh],
             estimator: NormalEstimator::new(w, h),
@@ -371,28 +375,34 @@ impl DepthAnalyzer {
             r.reason = NoStairs::NoDepth;
             return Ok(());
         }
-        r.normals = self.estimator.compute_grid(&self.cloud, &o.normals, d, &mut self.grid_normals);
+        // Normals only where they are used: the segmentation grid (the
+        // surfaces, the levels, up), from windows over every pixel.
+        let sd = d * SEGMENT_STEP;
+        r.normals = self.estimator.compute_grid(&self.cloud, &o.normals, sd, &mut self.seg_normals);
         r.timings.normals_us = lap();
-        if r.normals < MIN_POINTS / (d * d) {
+        if r.normals < MIN_POINTS / (sd * sd) {
             r.reason = NoStairs::NoSurfaces;
             return Ok(());
         }
-        let mut up = estimate_up(&self.grid_normals, [0.0, -1.0, 0.0]).up;
+        let mut up = estimate_up(&self.seg_normals, [0.0, -1.0, 0.0]).up;
         r.up = up;
         r.timings.up_us = lap();
         let gw = self.grid.width;
         decimate(&self.grid.points, gw, SEGMENT_STEP, &mut self.seg_grid.points, self.seg_grid.width, [f32::NAN; 3]);
-        decimate(&self.grid_normals, gw, SEGMENT_STEP, &mut self.seg_normals, self.seg_grid.width, [f32::NAN; 3]);
         self.segmenter.run(&self.seg_grid, &self.seg_normals, up, &o.segment, &mut self.seg);
         r.eq3 = eq3_verdict(self.seg.vertical_points, self.seg.horizontal_points, self.seg.valid_points, &o.eq3);
         r.timings.segment_us = lap();
-        self.finder.find(&self.grid, &self.grid_normals, up, &o.levels, &mut r.levels);
+        // Levels from every grid point (heights), classed by the nearest
+        // segmentation-grid normal where the point lies on its surface.
+        let coarse = (&self.seg_grid, &self.seg_normals[..]);
+        self.finder.find_coarse(&self.grid, coarse, SEGMENT_STEP, up, SAME_SURFACE_MM, &o.levels, &mut r.levels);
         r.timings.levels_us = lap();
         // Rows run near to far from the bottom when image-down points down.
         let last_row_nearest = super::dot(self.tof_down, up) <= 0.0;
-        // Up again from the levels' own planes (on the grid: plenty of
-        // points), the levels moved onto it, then every pixel projected.
-        if let Some(up2) = self.fitter.refine_up(&self.grid, &mut r.levels, up, o.model.level_tol_mm) {
+        // Up again from the levels' own planes (on the segmentation grid:
+        // plenty of points), the levels moved onto it, then every pixel
+        // projected.
+        if let Some(up2) = self.fitter.refine_up(&self.seg_grid, &mut r.levels, up, o.model.level_tol_mm) {
             up = up2;
             r.up = up;
         }

@@ -60,38 +60,99 @@ pub struct LevelFinder {
     sums: Vec<f64>,
     smooth: Vec<u32>,
     bin_mm: f32,
+    /// `find_coarse`'s per-sample heights.
+    coarse_h: Vec<f32>,
 }
 
 impl LevelFinder {
     pub fn new(bin_mm: f32) -> LevelFinder {
         let bin_mm = bin_mm.max(1.0);
         let n = (2.0 * RANGE_MM / bin_mm).ceil() as usize + 1;
-        LevelFinder { bins: vec![0; n], sums: vec![0.0; n], smooth: vec![0; n], bin_mm }
+        LevelFinder { bins: vec![0; n], sums: vec![0.0; n], smooth: vec![0; n], bin_mm, coarse_h: Vec::new() }
     }
 
     /// Finds the levels, lowest first, into `out`.
     pub fn find(&mut self, cloud: &Cloud, normals: &[V3], up: V3, opts: &LevelOptions, out: &mut Vec<Level>) {
         out.clear();
-        self.bins.fill(0);
-        self.sums.fill(0.0);
+        self.clear();
         if normals.len() != cloud.points.len() {
             return;
         }
         let cos_h = opts.horizontal_deg.to_radians().cos();
-        let n = self.bins.len();
-        let bin_of = |h: f32| -> Option<usize> {
-            let b = ((h + RANGE_MM) / self.bin_mm).round();
-            (b >= 0.0 && (b as usize) < n).then_some(b as usize)
-        };
         for (p, nv) in cloud.points.iter().zip(normals) {
             if Cloud::is_valid(*p) && nv[0].is_finite() && dot(*nv, up).abs() >= cos_h {
+                self.add(dot(*p, up));
+            }
+        }
+        self.peaks(opts, out);
+    }
+
+    /// As `find`, with the normals of a coarser grid: `coarse` holds every
+    /// `d`-th point of `cloud` in both directions with its normal. A point
+    /// counts as horizontal when its coarse sample (the one its `d`×`d`
+    /// cell starts with) is and the point lies within `same_mm` of it along
+    /// `up`: across an edge the sample's normal is not the point's.
+    #[allow(clippy::too_many_arguments)]
+    pub fn find_coarse(
+        &mut self,
+        cloud: &Cloud,
+        coarse: (&Cloud, &[V3]),
+        d: usize,
+        up: V3,
+        same_mm: f32,
+        opts: &LevelOptions,
+        out: &mut Vec<Level>,
+    ) {
+        out.clear();
+        self.clear();
+        let (cc, cn) = coarse;
+        let (w, sw) = (cloud.width, cc.width);
+        if d == 0 || sw == 0 || w == 0 || cn.len() != cc.points.len() || cc.width != w.div_ceil(d) {
+            return;
+        }
+        let cos_h = opts.horizontal_deg.to_radians().cos();
+        // Each coarse sample's height when horizontal, NaN otherwise.
+        self.coarse_h.clear();
+        self.coarse_h.extend(cc.points.iter().zip(cn).map(|(p, nv)| {
+            let flat = Cloud::is_valid(*p) && nv[0].is_finite() && dot(*nv, up).abs() >= cos_h;
+            if flat {
+                dot(*p, up)
+            } else {
+                f32::NAN
+            }
+        }));
+        let coarse_h = std::mem::take(&mut self.coarse_h);
+        for (r, row) in cloud.points.chunks_exact(w).enumerate() {
+            let Some(ch) = coarse_h.get((r / d) * sw..(r / d + 1) * sw) else { break };
+            for (c, p) in row.iter().enumerate() {
                 let h = dot(*p, up);
-                if let Some(b) = bin_of(h) {
-                    self.bins[b] += 1;
-                    self.sums[b] += h as f64;
+                // NaN (no point, or no horizontal sample) fails the test.
+                if (h - ch[c / d]).abs() <= same_mm {
+                    self.add(h);
                 }
             }
         }
+        self.coarse_h = coarse_h;
+        self.peaks(opts, out);
+    }
+
+    fn clear(&mut self) {
+        self.bins.fill(0);
+        self.sums.fill(0.0);
+    }
+
+    #[inline]
+    fn add(&mut self, h: f32) {
+        let b = ((h + RANGE_MM) / self.bin_mm).round();
+        if b >= 0.0 && (b as usize) < self.bins.len() {
+            self.bins[b as usize] += 1;
+            self.sums[b as usize] += h as f64;
+        }
+    }
+
+    /// The histogram's peaks as levels, lowest first.
+    fn peaks(&mut self, opts: &LevelOptions, out: &mut Vec<Level>) {
+        let n = self.bins.len();
         // Smooth with a 1-2-3-2-1 kernel, then keep local maxima, strongest first.
         for i in 0..n {
             let mut s = 0u32;
