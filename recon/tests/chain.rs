@@ -233,6 +233,18 @@ fn plane_points(n: [f64; 3], c: f64) -> Vec<[f32; 3]> {
     pts
 }
 
+/// The true depth over `roi` of the plane n·P = c.
+fn plane_depth(roi: &Roi, n: [f64; 3], c: f64) -> Vec<f32> {
+    let mut depth = vec![0.0f32; roi.len()];
+    for y in 0..roi.height {
+        for x in 0..roi.width {
+            let r = CAM.ray((roi.col0 + x) as f64, (roi.row0 + y) as f64);
+            depth[y * roi.width + x] = (c / (n[0] * r[0] + n[1] * r[1] + n[2] * r[2])) as f32;
+        }
+    }
+    depth
+}
+
 /// The chain on a V-like pair of planes with exact inputs: metric depth,
 /// every status, and typed errors for bad sizes.
 #[test]
@@ -241,13 +253,7 @@ fn chain_statuses_and_accuracy() {
     let n = unit([0.5, 0.0, -0.85]);
     let (dop, aop, mask) = planes(n, n);
     let pts = plane_points(n, -500.0);
-    let mut depth = vec![0.0f32; roi.len()];
-    for y in 0..roi.height {
-        for x in 0..roi.width {
-            let r = CAM.ray((roi.col0 + x) as f64, (roi.row0 + y) as f64);
-            depth[y * roi.width + x] = (-500.0 / (n[0] * r[0] + n[1] * r[1] + n[2] * r[2])) as f32;
-        }
-    }
+    let depth = plane_depth(&roi, n, -500.0);
     let valid = vec![1u8; roi.len()];
     let mut rec = Reconstructor::new(CAM, roi, RigidTransform::IDENTITY, ReconParams::default()).unwrap();
     let mut out = ReconOutput::new(&roi);
@@ -323,13 +329,7 @@ fn a_moved_window_reconstructs_as_one_built_there() {
     let n = unit([0.4, -0.3, -0.85]);
     let (dop, aop, mask) = planes(n, n);
     let pts = plane_points(n, -500.0);
-    let mut depth = vec![0.0f32; there.len()];
-    for y in 0..there.height {
-        for x in 0..there.width {
-            let r = CAM.ray((there.col0 + x) as f64, (there.row0 + y) as f64);
-            depth[y * there.width + x] = (-500.0 / (n[0] * r[0] + n[1] * r[1] + n[2] * r[2])) as f32;
-        }
-    }
+    let depth = plane_depth(&there, n, -500.0);
     let valid = vec![1u8; there.len()];
     let input = ReconInput {
         pol: PolInput { dop: &dop, aop: &aop, mask: &mask },
