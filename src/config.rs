@@ -267,7 +267,9 @@ pub struct ReconConfig {
     /// Reconstruct every n-th polarization frame (skipped while busy anyway).
     pub every_n_frames: u32,
     /// The window of the angle image reconstructed, `[col0, row0, width,
-    /// height]` pixels; unset: `roi_width`×`roi_height` centred.
+    /// height]` pixels; unset: `roi_width`×`roi_height` centred. With
+    /// `follow_detector` this is its size and where it rests without a
+    /// detection.
     pub roi: Option<[u32; 4]>,
     pub roi_width: u32,
     pub roi_height: u32,

@@ -190,19 +190,24 @@ fn default_roi(cam: &CameraModel, width: u32, height: u32) -> [u32; 4] {
     [(cam.width - w) / 2, (cam.height - h) / 2, w, h]
 }
 
-/// Where a window the size of `roi` goes for the stairs box `b` (x0, y0,
-/// x1, y1): centred on it, inside the `image`, on an 8-pixel grid (small
-/// jitter of the box does not move it; each move recomputes its rays).
+/// Where the window `roi` goes for the stairs box `b` (x0, y0, x1, y1):
+/// centred on it and inside the `image`. It stays put while that is within
+/// 8 pixels of where it is (a jittering box does not move it; each move
+/// recomputes its rays), and moves onto an 8-pixel grid (or the image's
+/// far edge).
 pub fn follow(b: [f32; 4], roi: [u32; 4], image: [u32; 2]) -> [u32; 4] {
-    let [_, _, w, h] = roi;
-    let place = |lo: f32, hi: f32, size: u32, extent: u32| -> u32 {
+    let [c0, r0, w, h] = roi;
+    let place = |lo: f32, hi: f32, size: u32, extent: u32, now: u32| -> u32 {
         let room = extent.saturating_sub(size);
         let c = 0.5 * (lo + hi) - 0.5 * size as f32;
         // NaN (a broken box) casts to 0; then clamped into the image.
         let c = (c.max(0.0) as u32).min(room);
+        if c.abs_diff(now) <= 8 {
+            return now.min(room);
+        }
         ((c + 4) / 8 * 8).min(room)
     };
-    [place(b[0], b[2], w, image[0]), place(b[1], b[3], h, image[1]), w, h]
+    [place(b[0], b[2], w, image[0], c0), place(b[1], b[3], h, image[1], r0), w, h]
 }
 
 fn pinhole(c: &CameraModel) -> Pinhole {
@@ -244,6 +249,7 @@ struct Worker {
     sink: Box<dyn ReconSink>,
     truth: Option<TruthLookup>,
     warned: bool,
+    warned_place: bool,
 }
 
 impl ReconStage {
@@ -301,6 +307,7 @@ impl ReconStage {
             sink,
             truth,
             warned: false,
+            warned_place: false,
         };
         let (tx, rx) = bounded::<Slot>(1);
         let (free_tx, free) = bounded::<Slot>(SLOTS);
@@ -635,7 +642,7 @@ impl Worker {
     }
 
     /// Moves the window onto `target` (the detector's box), or home
-    /// without one.
+    /// without one; where stereo cannot take it, it stays.
     fn place(&mut self, target: Option<[f32; 4]>, sh: &Shared) {
         let want = match target.filter(|_| self.follow) {
             Some(b) => follow(b, self.roi, [self.cam.width, self.cam.height]),
@@ -643,6 +650,17 @@ impl Worker {
         };
         if want == self.roi {
             return;
+        }
+        // Near the corners the rectified window can outgrow the matcher's
+        // buffers (sized for the window's size): stay where stereo works.
+        if let Some((m, _, _)) = self.stereo.as_ref() {
+            if !m.fits(stereo::Roi { x: want[0], y: want[1], width: want[2], height: want[3] }) {
+                if !self.warned_place {
+                    tracing::info!(want = ?want, at = ?self.roi, "recon: stereo cannot take the window there; it stays (logged once)");
+                    self.warned_place = true;
+                }
+                return;
+            }
         }
         match self.recon.move_to(want[0] as usize, want[1] as usize) {
             Ok(()) => self.roi = want,
@@ -696,18 +714,27 @@ mod tests {
 
     #[test]
     fn the_window_centres_on_the_box_on_an_8_pixel_grid() {
-        // Box centre (700, 600): window origin (400, 350).
+        // Box centre (700, 600): window origin (400, 350) → (400, 352).
         assert_eq!(follow([600.0, 500.0, 800.0, 700.0], HOME, IMAGE), [400, 352, 600, 500]);
-        // A few pixels of jitter do not move it.
-        assert_eq!(follow([602.0, 499.0, 801.0, 702.0], HOME, IMAGE), [400, 352, 600, 500]);
+    }
+
+    #[test]
+    fn a_jittering_box_does_not_move_it() {
+        let at = [400, 352, 600, 500];
+        // Centred origins within 8 px of where it is: it stays.
+        assert_eq!(follow([604.0, 496.0, 812.0, 712.0], at, IMAGE), at);
+        assert_eq!(follow([592.0, 504.0, 800.0, 700.0], at, IMAGE), at);
+        // Further: it moves, onto the grid.
+        assert_eq!(follow([620.0, 500.0, 820.0, 700.0], at, IMAGE), [424, 352, 600, 500]);
     }
 
     #[test]
     fn the_window_stays_inside_the_image() {
         assert_eq!(follow([0.0, 0.0, 10.0, 10.0], HOME, IMAGE), [0, 0, 600, 500]);
+        // At the far edge the origin is the edge's, off the grid.
         assert_eq!(follow([1200.0, 1000.0, 1224.0, 1024.0], HOME, IMAGE), [624, 524, 600, 500]);
-        // A box larger than the window: its centre part.
-        assert_eq!(follow([0.0, 0.0, 1224.0, 1024.0], HOME, IMAGE), [312, 264, 600, 500]);
+        // A box larger than the window: its centre part (here where it is).
+        assert_eq!(follow([0.0, 0.0, 1224.0, 1024.0], HOME, IMAGE), [312, 262, 600, 500]);
         // A broken box: a corner, never outside.
         assert_eq!(follow([f32::NAN; 4], HOME, IMAGE), [0, 0, 600, 500]);
         assert_eq!(follow([f32::INFINITY; 4], HOME, IMAGE), [624, 524, 600, 500]);

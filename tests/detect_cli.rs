@@ -263,16 +263,19 @@ fn the_reconstruction_window_follows_the_detected_stairs() {
     let roi = |e: &serde_json::Value| -> [u32; 4] { serde_json::from_value(e["roi"].clone()).unwrap() };
     let entries = run(true);
     assert!(!entries.is_empty());
-    let mut followed = 0;
+    // The window moves only when a frame is reconstructed: from where the last one left it.
+    let (mut followed, mut at) = (0, home);
     for e in &entries {
-        match e["target_px"].as_array() {
+        let want = match e["target_px"].as_array() {
             Some(_) => {
                 let b: [f32; 4] = serde_json::from_value(e["target_px"].clone()).unwrap();
-                assert_eq!(roi(e), stairsense::recon::follow(b, home, [1224, 1024]), "{e}");
                 followed += 1;
+                stairsense::recon::follow(b, at, [1224, 1024])
             }
-            None => assert_eq!(roi(e), home, "{e}"),
-        }
+            None => home,
+        };
+        assert_eq!(roi(e), want, "{e}");
+        at = want;
     }
     // The stairs are in view throughout: once the detector has a box, the window is on it.
     assert!(followed >= entries.len() / 2, "{followed} of {} reconstructions followed a box", entries.len());

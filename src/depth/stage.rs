@@ -187,7 +187,7 @@ pub struct DepthTimings {
 pub struct DepthAnalyzer {
     builder: CloudBuilder,
     cloud: Cloud,
-    /// Every `decimate`-th point of `cloud` in both directions (the surfaces).
+    /// Every `decimate`-th point of `cloud` in both directions (the levels' points).
     grid: Cloud,
     /// Every `SEGMENT_STEP`-th point of `grid`: the horizontal/vertical
     /// segmentation (eq. 3's shares) needs the large surfaces only, and so
@@ -221,7 +221,8 @@ pub struct DepthAnalyzer {
 const MIN_POINTS: usize = 2000;
 
 /// A grid point within this height of its segmentation-grid sample is on
-/// the sample's surface for the levels (treads are ≥ 60 mm apart).
+/// the sample's surface for the levels (a riser's points beside a tread
+/// edge fall outside; treads are ≥ 60 mm apart).
 const SAME_SURFACE_MM: f32 = 10.0;
 
 /// The segmentation grid's step on the normals' grid.
@@ -392,8 +393,8 @@ impl DepthAnalyzer {
         self.segmenter.run(&self.seg_grid, &self.seg_normals, up, &o.segment, &mut self.seg);
         r.eq3 = eq3_verdict(self.seg.vertical_points, self.seg.horizontal_points, self.seg.valid_points, &o.eq3);
         r.timings.segment_us = lap();
-        // Levels from every grid point (heights), classed by the nearest
-        // segmentation-grid normal where the point lies on its surface.
+        // Levels from every grid point (heights), classed by its 2×2 cell's
+        // segmentation-grid normal where the point lies on that surface.
         let coarse = (&self.seg_grid, &self.seg_normals[..]);
         self.finder.find_coarse(&self.grid, coarse, SEGMENT_STEP, up, SAME_SURFACE_MM, &o.levels, &mut r.levels);
         r.timings.levels_us = lap();

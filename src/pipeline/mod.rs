@@ -732,10 +732,11 @@ fn decode_right<'a>(
     }
 }
 
-/// Median of the valid depths of a TOF frame, mm.
+/// Median of the valid depths of a TOF frame, mm, from every 4th pixel
+/// (a summary figure: a quarter of the selection work on the verdict's path).
 fn median_depth(depth_mm: &[u16], scratch: &mut Vec<u16>) -> Option<u16> {
     scratch.clear();
-    scratch.extend(depth_mm.iter().copied().filter(|d| *d > 0));
+    scratch.extend(depth_mm.iter().step_by(4).copied().filter(|d| *d > 0));
     if scratch.is_empty() {
         return None;
     }

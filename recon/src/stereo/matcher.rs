@@ -166,6 +166,17 @@ impl StereoMatcher {
         Some(RectDisparity { x0, y0, width, height, data: &self.disp[..width * height] })
     }
 
+    /// Whether `roi` of the left original image fits this matcher's
+    /// buffers (its rectified extent depends on where it is, not only on
+    /// its size).
+    pub fn fits(&self, roi: Roi) -> bool {
+        let lc = self.rect.left();
+        let in_bounds = !roi.is_empty()
+            && roi.x.checked_add(roi.width).is_some_and(|e| e <= lc.width)
+            && roi.y.checked_add(roi.height).is_some_and(|e| e <= lc.height);
+        in_bounds && roi.width <= self.max_roi.0 && roi.height <= self.max_roi.1 && self.window(roi).is_ok()
+    }
+
     /// Stereo depth over `roi` of the left original image from the two
     /// intensity planes (original camera grids, row-major, any linear unit).
     pub fn compute_into(
