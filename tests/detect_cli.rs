@@ -221,7 +221,8 @@ fn the_pipeline_runs_with_the_detector_and_depth_only_without_its_runtime() {
 /// The detector's ROI feeds the reconstruction: on a stereo dump with the
 /// default model the reconstruction window moves onto the detected stairs
 /// (the box it followed is in the report), and stays at its configured
-/// place with `follow_detector = false`.
+/// place with `follow_detector = false`. Lossless replay stays
+/// deterministic with the detector on.
 #[test]
 fn the_reconstruction_window_follows_the_detected_stairs() {
     let Some(lib) = ort() else { return };
@@ -233,20 +234,20 @@ fn the_reconstruction_window_follows_the_detected_stairs() {
         .unwrap();
     assert!(st.success());
     let home = [312u32, 262, 600, 500];
-    let run = |follow: bool| -> Vec<serde_json::Value> {
-        let cfg = tmp(&format!("follow-{follow}.toml"));
+    let run = |follow: bool, recon: bool| -> Vec<serde_json::Value> {
+        let cfg = tmp(&format!("follow-{follow}-{recon}.toml"));
         std::fs::write(
             &cfg,
             format!(
                 "[detector]\nmodel = \"{}\"\nfusion_model = \"{}\"\nruntime_library = \"{}\"\nevery_n_frames = 1\n\
-                 [recon]\nevery_n_frames = 1\nfollow_detector = {follow}\n",
+                 [recon]\nenabled = {recon}\nevery_n_frames = 1\nfollow_detector = {follow}\n",
                 repo("models/stairs-yolo11n-320.onnx").display(),
                 repo("models/fusion-mlp.onnx").display(),
                 lib.display()
             ),
         )
         .unwrap();
-        let report = tmp(&format!("follow-{follow}.json"));
+        let report = tmp(&format!("follow-{follow}-{recon}.json"));
         let out = Command::new(env!("CARGO_BIN_EXE_stairsense"))
             .env_remove("ORT_DYLIB_PATH")
             .args(["replay", "--fast", "--no-publish", "--config"])
@@ -258,10 +259,14 @@ fn the_reconstruction_window_follows_the_detected_stairs() {
             .unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
-        v["frames"].as_array().unwrap().iter().filter_map(|f| f.get("recon").cloned()).collect()
+        v["frames"].as_array().unwrap().clone()
+    };
+    let recon = |frames: &[serde_json::Value]| -> Vec<serde_json::Value> {
+        frames.iter().filter_map(|f| f.get("recon").cloned()).collect()
     };
     let roi = |e: &serde_json::Value| -> [u32; 4] { serde_json::from_value(e["roi"].clone()).unwrap() };
-    let entries = run(true);
+    let frames = run(true, true);
+    let entries = recon(&frames);
     assert!(!entries.is_empty());
     // The window moves only when a frame is reconstructed: from where the last one left it.
     let (mut followed, mut at) = (0, home);
@@ -280,6 +285,29 @@ fn the_reconstruction_window_follows_the_detected_stairs() {
     // The stairs are in view throughout: once the detector has a box, the window is on it.
     assert!(followed >= entries.len() / 2, "{followed} of {} reconstructions followed a box", entries.len());
     assert!(entries.iter().any(|e| roi(e) != home), "the window never moved: {entries:?}");
-    let fixed = run(false);
+    let fixed = recon(&run(false, true));
     assert!(fixed.iter().all(|e| roi(e) == home && e["target_px"].is_null()), "{fixed:?}");
+    // Lossless replay with the detector: the same dump, the same output
+    // (verdicts, steps, windows, surfaces' errors), timings aside; also
+    // without the reconstruction pacing the replay, where a detector that
+    // skipped frames while busy would crop the depth differently per run.
+    let untimed = |frames: &[serde_json::Value]| -> Vec<serde_json::Value> {
+        frames
+            .iter()
+            .map(|f| {
+                let mut f = f.clone();
+                let o = f.as_object_mut().unwrap();
+                o.remove("times");
+                o.remove("latency_us");
+                if let Some(r) = o.get_mut("recon").and_then(|r| r.as_object_mut()) {
+                    r.remove("stereo_us");
+                    r.remove("recon_us");
+                }
+                f
+            })
+            .collect()
+    };
+    assert_eq!(untimed(&frames), untimed(&run(true, true)), "two replays of one dump differ");
+    let fast = untimed(&run(true, false));
+    assert_eq!(fast, untimed(&run(true, false)), "two replays of one dump differ (no reconstruction)");
 }

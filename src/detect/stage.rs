@@ -163,6 +163,11 @@ pub struct DetectStage {
     shared: Arc<Shared>,
     every_n: u64,
     worker: Option<JoinHandle<()>>,
+    /// Lossless replay: `offer` waits for a free slot and for the frame's
+    /// result, so every run sees the same detections at the same frames.
+    waiting: bool,
+    /// The seq of each frame the worker finished (read only when waiting).
+    done: Receiver<u64>,
 }
 
 /// Slots circulating between the caller and the worker.
@@ -204,6 +209,7 @@ impl DetectStage {
         });
         let sh = Arc::clone(&shared);
         let back = free_tx.clone();
+        let (done_tx, done) = bounded::<u64>(SLOTS);
         let worker = std::thread::Builder::new()
             .name("detect".into())
             .spawn(move || {
@@ -245,6 +251,8 @@ impl DetectStage {
                         }
                     }
                     sh.counters.last_us.store(t0.elapsed().as_micros() as u64, Ordering::Relaxed);
+                    // Only a waiting caller reads it; otherwise it fills and is ignored.
+                    let _ = done_tx.try_send(slot.seq);
                     if back.try_send(slot).is_err() {
                         break;
                     }
@@ -258,11 +266,21 @@ impl DetectStage {
             shared,
             every_n: cfg.every_n_frames.max(1) as u64,
             worker: Some(worker),
+            waiting: false,
+            done,
         })
     }
 
+    /// For lossless replay: `offer` then waits for a slot and for the
+    /// frame's result (the same dump gives the same output).
+    pub fn waiting(mut self) -> DetectStage {
+        self.waiting = true;
+        self
+    }
+
     /// Offers one frame's products; returns whether the detector took it.
-    /// Never blocks: a frame off the rate or while the detector is busy is skipped.
+    /// Never blocks (unless `waiting`): a frame off the rate or while the
+    /// detector is busy is skipped.
     pub fn offer(&self, seq: u64, planes: &PlaneInput<'_>) -> bool {
         let c = &self.shared.counters;
         c.offered.fetch_add(1, Ordering::Relaxed);
@@ -274,7 +292,8 @@ impl DetectStage {
             c.skipped_busy.fetch_add(1, Ordering::Relaxed);
             return false;
         };
-        let Ok(mut slot) = self.free.try_recv() else {
+        let slot = if self.waiting { self.free.recv().ok() } else { self.free.try_recv().ok() };
+        let Some(mut slot) = slot else {
             c.skipped_busy.fetch_add(1, Ordering::Relaxed);
             return false;
         };
@@ -293,6 +312,19 @@ impl DetectStage {
         slot.dop.copy_from_slice(dop);
         (slot.seq, slot.width, slot.height, slot.max_code) = (seq, width, height, max_code);
         let Some(tx) = self.tx.as_ref() else { return false };
+        if self.waiting {
+            if tx.send(slot).is_err() {
+                return false;
+            }
+            // This frame's result before the next frame (a worker that
+            // ended closes the channel).
+            while let Ok(finished) = self.done.recv() {
+                if finished == seq {
+                    break;
+                }
+            }
+            return true;
+        }
         match tx.try_send(slot) {
             Ok(()) => true,
             Err(TrySendError::Full(slot) | TrySendError::Disconnected(slot)) => {
@@ -359,6 +391,14 @@ impl DetectorState {
                 tracing::warn!("detector off ({reason}): depth-only");
                 DetectorState::Off { reason }
             }
+        }
+    }
+
+    /// For lossless replay (see `DetectStage::waiting`).
+    pub fn waiting(self) -> DetectorState {
+        match self {
+            DetectorState::On(s) => DetectorState::On(s.waiting()),
+            off => off,
         }
     }
 

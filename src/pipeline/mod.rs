@@ -322,7 +322,9 @@ impl Pipeline {
         // The products are the superpixel images: half the sensor in each direction.
         let (pw, ph) =
             opts.rig.as_ref().map_or((1224, 1024), |r| (r.pol_left.width as usize, r.pol_left.height as usize));
-        let detector = Arc::new(DetectorState::from_config(&opts.detector, pw, ph));
+        let detector = DetectorState::from_config(&opts.detector, pw, ph);
+        // Lossless replay: the same detections at the same frames on every run.
+        let detector = Arc::new(if opts.lossless { detector.waiting() } else { detector });
         match &*detector {
             DetectorState::On(_) => shared.detector.store(stairsense_msgs::DETECTOR_ON as u64, Ordering::Relaxed),
             DetectorState::Off { reason } if opts.detector.model.is_some() => {
