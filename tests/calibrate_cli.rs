@@ -13,10 +13,27 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_stairsense"))
 }
 
+/// This test's scratch directory (one per test thread: `cargo test` runs
+/// tests side by side in one process).
+fn scratch() -> PathBuf {
+    let thread = format!("{:?}", std::thread::current().id()).replace(['(', ')'], "");
+    std::env::temp_dir().join(format!("stairsense-calib-{}-{thread}", std::process::id()))
+}
+
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("stairsense-calib-{}", std::process::id()));
+    let d = scratch();
     std::fs::create_dir_all(&d).unwrap();
     d.join(name)
+}
+
+/// Removes the test's scratch directory (dumps of hundreds of MB) when the
+/// test ends, failed or not.
+struct Scratch;
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(scratch());
+    }
 }
 
 fn synth(scene: &str, frames: u32, seed: u64, out: &Path) {
@@ -51,6 +68,7 @@ fn synth_run(name: &str, seed: u64) -> PathBuf {
 
 #[test]
 fn twenty_views_give_the_rig_within_the_acceptance_bounds() {
+    let _scratch = Scratch;
     let dump = synth_run("cb3.mcap", 3);
     let (rig_a, rep_a) = (tmp("rig_a.toml"), tmp("calib_a.json"));
     let out = calibrate(&dump, &rig_a, &rep_a, 7);
@@ -113,6 +131,7 @@ fn poses(rig: &Rig, truth: &Rig) -> (stairsense_calib::Pose, stairsense_calib::P
 /// 0.048 mm (docs/PERFORMANCE.md, Calibration).
 #[test]
 fn acceptance_on_a_held_out_seed() {
+    let _scratch = Scratch;
     let dump = synth_run("cb5_acc.mcap", 5);
     let (rig_path, rep) = (tmp("rig_acc.toml"), tmp("calib_acc.json"));
     let out = calibrate(&dump, &rig_path, &rep, 7);
@@ -131,6 +150,7 @@ fn acceptance_on_a_held_out_seed() {
 
 #[test]
 fn no_board_is_a_clear_error() {
+    let _scratch = Scratch;
     let dump = tmp("wall.mcap");
     synth("wall", 6, 2, &dump);
     let out = calibrate(&dump, &tmp("rig_wall.toml"), &tmp("wall.json"), 0);
@@ -142,6 +162,7 @@ fn no_board_is_a_clear_error() {
 
 #[test]
 fn too_few_views_names_them() {
+    let _scratch = Scratch;
     let dump = tmp("cb_short.mcap");
     synth("checkerboard", 18, 4, &dump);
     let out = calibrate(&dump, &tmp("rig_short.toml"), &tmp("short.json"), 0);
@@ -154,6 +175,7 @@ fn too_few_views_names_them() {
 
 #[test]
 fn a_bad_board_argument_is_rejected() {
+    let _scratch = Scratch;
     let out = bin().args(["calibrate", "nothing.mcap", "-o", "x.toml", "--board", "12by9"]).output().unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);

@@ -14,10 +14,27 @@ fn repo(p: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
 }
 
+/// This test's scratch directory (one per test thread: `cargo test` runs
+/// tests side by side in one process).
+fn scratch() -> PathBuf {
+    let thread = format!("{:?}", std::thread::current().id()).replace(['(', ')'], "");
+    std::env::temp_dir().join(format!("stairsense-detect-cli-{}-{thread}", std::process::id()))
+}
+
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("stairsense-detect-cli-{}", std::process::id()));
+    let d = scratch();
     std::fs::create_dir_all(&d).unwrap();
     d.join(name)
+}
+
+/// Removes the test's scratch directory (dumps of hundreds of MB) when the
+/// test ends, failed or not.
+struct Scratch;
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(scratch());
+    }
 }
 
 fn ort() -> Option<PathBuf> {
@@ -53,6 +70,7 @@ fn model(name: &str) -> String {
 
 #[test]
 fn boxes_json_picture_and_raw_tensors_from_a_dump() {
+    let _scratch = Scratch;
     let Some(lib) = ort() else { return };
     let dump = repo("hw-mocks/dumps/upstairs.mcap").display().to_string();
     let png = tmp("annotated.png");
@@ -102,6 +120,7 @@ fn boxes_json_picture_and_raw_tensors_from_a_dump() {
 
 #[test]
 fn bad_inputs_are_clear_errors_never_panics() {
+    let _scratch = Scratch;
     let Some(lib) = ort() else { return };
     let dump = repo("hw-mocks/dumps/flat.mcap").display().to_string();
     let fake = tmp("libfake-onnxruntime.so");
@@ -141,6 +160,7 @@ fn bad_inputs_are_clear_errors_never_panics() {
 
 #[test]
 fn a_bad_detector_config_exits_2_naming_the_key() {
+    let _scratch = Scratch;
     let cfg = tmp("bad-detector.toml");
     std::fs::write(&cfg, "[detector]\nscore_threshold = 3\n").unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_stairsense"))
@@ -155,6 +175,7 @@ fn a_bad_detector_config_exits_2_naming_the_key() {
 
 #[test]
 fn eval_detect_scores_algorithm_1_on_dumps() {
+    let _scratch = Scratch;
     let Some(lib) = ort() else { return };
     // raw_const.onnx says "upstairs" on every frame: right on upstairs.mcap
     // (3 pol frames → 2 scored), wrong on flat.mcap (2 → 1).
@@ -182,6 +203,7 @@ fn eval_detect_scores_algorithm_1_on_dumps() {
 /// replay still runs, depth-only, and says so.
 #[test]
 fn the_pipeline_runs_with_the_detector_and_depth_only_without_its_runtime() {
+    let _scratch = Scratch;
     let cfg = tmp("detector.toml");
     let model = repo("models/stairs-yolo11n-320.onnx");
     let fusion = repo("models/fusion-mlp.onnx");
@@ -225,6 +247,7 @@ fn the_pipeline_runs_with_the_detector_and_depth_only_without_its_runtime() {
 /// deterministic with the detector on.
 #[test]
 fn the_reconstruction_window_follows_the_detected_stairs() {
+    let _scratch = Scratch;
     let Some(lib) = ort() else { return };
     let dump = tmp("follow.mcap");
     let st = Command::new(env!("CARGO_BIN_EXE_stairsense"))
