@@ -63,14 +63,23 @@ fn mono8_dump_frames_are_byte_identical() {
 fn mono12_and_mono12p_frames_are_byte_identical() {
     let dir = tempdir();
     for f in [PixelFormat::Mono12, PixelFormat::Mono12p] {
-        check_byte_identical(&synth_dump(&dir, f), 4);
+        check_byte_identical(&synth_dump(&dir.0, f), 4);
     }
 }
 
-fn tempdir() -> PathBuf {
+/// A scratch directory, removed when the test ends (failed or not).
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn tempdir() -> TempDir {
     let d = std::env::temp_dir().join(format!("stairsense-aravis-{}-{}", std::process::id(), line!()));
     std::fs::create_dir_all(&d).unwrap();
-    d
+    TempDir(d)
 }
 
 fn next_ok(src: &mut impl FrameSource, within: Duration) -> stairsense_drivers::Frame {
