@@ -63,6 +63,48 @@ pub fn diffuse_zenith(dop: f64, n: f64) -> f64 {
 
 const LUT_LEN: usize = 2048;
 
+/// θ from DoP under the diffuse model for one refractive index, through a
+/// LUT of `len` entries indexed by u = √(ρ/ρ_max): near θ = 0, ρ ∝ θ², so θ
+/// is smooth (nearly linear) in u while it has an infinite slope in ρ.
+#[derive(Debug, Clone)]
+pub struct ZenithLut {
+    dop_max: f32,
+    lut: Vec<f32>,
+}
+
+impl ZenithLut {
+    /// For n > 1 (the callers check its range) and `len` ≥ 1 entries.
+    pub fn new(n: f64, len: usize) -> ZenithLut {
+        let len = len.max(1);
+        let dmax = diffuse_dop_max(n);
+        let lut = (0..=len)
+            .map(|i| {
+                let u = i as f64 / len as f64;
+                diffuse_zenith(u * u * dmax, n) as f32
+            })
+            .collect();
+        ZenithLut { dop_max: dmax as f32, lut }
+    }
+
+    /// ρ_max: DoP above it cannot be diffuse.
+    pub fn dop_max(&self) -> f32 {
+        self.dop_max
+    }
+
+    /// θ for `dop` (linear between entries); DoP ≥ ρ_max gives π/2.
+    #[inline]
+    pub fn zenith(&self, dop: f32) -> f32 {
+        let len = self.lut.len() - 1;
+        let u = (dop.max(0.0) / self.dop_max).min(1.0).sqrt() * len as f32;
+        let i = (u as usize).min(len - 1);
+        let t = u - i as f32;
+        match (self.lut.get(i), self.lut.get(i + 1)) {
+            (Some(a), Some(b)) => a + (b - a) * t,
+            _ => std::f32::consts::FRAC_PI_2,
+        }
+    }
+}
+
 /// Settings of the normal estimator.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NormalParams {
@@ -118,8 +160,7 @@ pub struct NormalEstimator {
     cam: Pinhole,
     roi: Roi,
     params: NormalParams,
-    dop_max: f32,
-    lut: Vec<f32>,
+    lut: ZenithLut,
     /// Unit vector from the surface point towards the camera, per ROI pixel.
     view: Vec<[f32; 3]>,
     sc: Vec<[f32; 3]>,
@@ -140,20 +181,11 @@ impl NormalEstimator {
         if !(params.dop_low >= 0.0 && params.dop_full > params.dop_low) {
             return Err(ReconError::Parameter { name: "dop_full", value: f64::from(params.dop_full) });
         }
-        let nd = f64::from(n);
-        let dmax = diffuse_dop_max(nd);
-        let lut = (0..=LUT_LEN)
-            .map(|i| {
-                let u = i as f64 / LUT_LEN as f64;
-                diffuse_zenith(u * u * dmax, nd) as f32
-            })
-            .collect();
         let mut e = NormalEstimator {
             cam,
             roi,
             params,
-            dop_max: dmax as f32,
-            lut,
+            lut: ZenithLut::new(f64::from(n), LUT_LEN),
             view: vec![[0.0; 3]; roi.len()],
             sc: vec![[0.0; 3]; roi.len()],
             acc: vec![[0.0; 3]; roi.len()],
@@ -188,13 +220,7 @@ impl NormalEstimator {
     /// θ from DoP through the LUT (indexed by √(ρ/ρ_max): θ is nearly linear in it).
     #[inline]
     pub fn zenith(&self, dop: f32) -> f32 {
-        let u = (dop.max(0.0) / self.dop_max).min(1.0).sqrt() * LUT_LEN as f32;
-        let i = (u as usize).min(LUT_LEN - 1);
-        let t = u - i as f32;
-        match (self.lut.get(i), self.lut.get(i + 1)) {
-            (Some(a), Some(b)) => a + (b - a) * t,
-            _ => std::f32::consts::FRAC_PI_2,
-        }
+        self.lut.zenith(dop)
     }
 
     /// One pixel's candidates from the pooled Stokes sums.
@@ -217,7 +243,7 @@ impl NormalEstimator {
         let mut flags = 0u8;
         let mut wt = ((rho - p.dop_low) / (p.dop_full - p.dop_low)).clamp(0.0, 1.0);
         wt = wt * wt * (3.0 - 2.0 * wt);
-        if rho > self.dop_max {
+        if rho > self.lut.dop_max() {
             flags |= FLAG_SPECULAR;
             wt = 0.0;
         } else if rho < p.dop_low {

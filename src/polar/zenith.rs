@@ -9,11 +9,10 @@
 //! gives a quadratic in sin²θ, see `zenith_closed_form`). DoP above
 //! ρ_max cannot be diffuse: those pixels are flagged specular.
 
-use std::f32::consts::FRAC_PI_2;
-
 use super::error::PolarError;
 use super::planes::MASK_SPECULAR;
 
+use stairsense_recon::normals::ZenithLut;
 /// The diffuse model ρ(θ) for refractive index n, its maximum (θ = 90°) and
 /// its closed-form inverse live in the reconstruction crate (which cannot
 /// depend on this one); the polarization core uses the same functions.
@@ -30,8 +29,7 @@ const LUT_LEN: usize = 1024;
 #[derive(Debug, Clone)]
 pub struct ZenithModel {
     n: f32,
-    dop_max: f32,
-    lut: Vec<f32>,
+    lut: ZenithLut,
 }
 
 /// Documented max |LUT − closed form| in radians (tested).
@@ -43,34 +41,20 @@ impl ZenithModel {
         if !(n > 1.0 && n <= 3.0) {
             return Err(PolarError::BadRefractiveIndex(n));
         }
-        let nd = f64::from(n);
-        let dmax = diffuse_dop_max(nd);
-        let lut = (0..=LUT_LEN)
-            .map(|i| {
-                let u = i as f64 / LUT_LEN as f64;
-                zenith_closed_form(u * u * dmax, nd) as f32
-            })
-            .collect();
-        Ok(ZenithModel { n, dop_max: dmax as f32, lut })
+        Ok(ZenithModel { n, lut: ZenithLut::new(f64::from(n), LUT_LEN) })
     }
 
     pub fn refractive_index(&self) -> f32 {
         self.n
     }
     pub fn dop_max(&self) -> f32 {
-        self.dop_max
+        self.lut.dop_max()
     }
 
     /// θ from DoP via the LUT; DoP ≥ ρ_max gives π/2.
     #[inline]
     pub fn zenith(&self, dop: f32) -> f32 {
-        let u = (dop.max(0.0) / self.dop_max).min(1.0).sqrt() * LUT_LEN as f32;
-        let i = (u as usize).min(LUT_LEN - 1);
-        let t = u - i as f32;
-        match (self.lut.get(i), self.lut.get(i + 1)) {
-            (Some(a), Some(b)) => a + (b - a) * t,
-            _ => FRAC_PI_2,
-        }
+        self.lut.zenith(dop)
     }
 
     /// θ for every pixel; sets `MASK_SPECULAR` where DoP exceeds ρ_max (the
@@ -79,9 +63,10 @@ impl ZenithModel {
         if zenith.len() != dop.len() || mask.len() != dop.len() {
             return Err(PolarError::OutputSize { expected: dop.len(), got: zenith.len().min(mask.len()) });
         }
+        let dop_max = self.lut.dop_max();
         for ((d, z), m) in dop.iter().zip(zenith.iter_mut()).zip(mask.iter_mut()) {
             *z = self.zenith(*d);
-            if *d > self.dop_max {
+            if *d > dop_max {
                 *m |= MASK_SPECULAR;
             } else {
                 *m &= !MASK_SPECULAR;
@@ -108,6 +93,7 @@ pub fn normal_candidates(zenith: f32, aop: f32) -> [[f32; 3]; 2] {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f32::consts::FRAC_PI_2;
 
     #[test]
     fn field_note_values() {
