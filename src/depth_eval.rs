@@ -29,6 +29,8 @@ pub enum EvalError {
 pub struct StepError {
     /// The truth step's index (nearest first at frame 0).
     pub truth_index: usize,
+    /// The model step's index.
+    pub model_index: usize,
     /// The true horizontal distance of its nosing from the camera.
     pub truth_horizontal_mm: f64,
     /// None when the model's riser is unknown (a deep drop).
@@ -134,7 +136,7 @@ fn unit(a: [f64; 3]) -> [f64; 3] {
 fn match_steps(model: &StairModel, truth: &[TrueEdge]) -> (Vec<StepError>, usize) {
     let mut out = Vec::new();
     let mut unmatched = 0;
-    for s in model.steps.iter().filter(|s| s.edge_seen) {
+    for (model_index, s) in model.steps.iter().enumerate().filter(|(_, s)| s.edge_seen) {
         let best = truth
             .iter()
             .enumerate()
@@ -151,6 +153,7 @@ fn match_steps(model: &StairModel, truth: &[TrueEdge]) -> (Vec<StepError>, usize
         };
         out.push(StepError {
             truth_index: i,
+            model_index,
             truth_horizontal_mm: t.horizontal_mm,
             riser_mm: (s.riser_mm > 0.0).then_some(s.riser_mm as f64 - t.riser_mm),
             tread_mm: match (s.tread_mm > 0.0, t.tread_mm) {
@@ -162,6 +165,18 @@ fn match_steps(model: &StairModel, truth: &[TrueEdge]) -> (Vec<StepError>, usize
         });
     }
     (out, unmatched)
+}
+
+/// A model's steps matched to the true flight seen from `pol_from_world`
+/// (and the model's steps that matched none).
+pub fn steps_against_truth(
+    model: &StairModel,
+    stairs: &StairTruth,
+    label: SceneLabel,
+    pol_from_world: &Transform,
+) -> (Vec<StepError>, usize) {
+    let (edges, _) = true_edges(stairs, label, pol_from_world);
+    match_steps(model, &edges)
 }
 
 /// Runs the depth stage over every TOF frame of a synthetic dump.

@@ -8,8 +8,8 @@
 //! window-correlated disparity noise, a pixel-locking bias, failures at
 //! depth jumps and random holes. See `StereoStandIn`.
 
-use stairsense_drivers::dump::DenseTruth;
-use stairsense_drivers::{CameraModel, PixelFormat, Transform};
+use stairsense_drivers::dump::{DenseTruth, SceneLabel, StairTruth};
+use stairsense_drivers::{CameraModel, PixelFormat, Rig, Transform};
 use stairsense_hw_mocks::synth::{PolEye, PolRenderer, Scene, SceneModel, SynthConfig, TofRenderer};
 use stairsense_recon::surface::{ReconInput, ReconOutput, ReconParams, Reconstructor, Status, StereoInput};
 use stairsense_recon::{Pinhole, RigidTransform, Roi};
@@ -57,6 +57,15 @@ pub struct Frame {
     pub stair_bbox: Option<[f64; 4]>,
     /// V-plate opening angle, when the scene is a V-plate.
     pub v_angle_deg: Option<f64>,
+    /// The TOF frame's depth image (mm, 0 = none), for the depth stage.
+    pub tof_depth_mm: Vec<u16>,
+    /// The rig (static calibration, as the daemon has it).
+    pub rig: Rig,
+    pub label: SceneLabel,
+    pub stairs: Option<StairTruth>,
+    /// The true poses pol ← world at the polarization frame's time and at the TOF frame's.
+    pub pol_from_world: Transform,
+    pub pol_from_world_at_tof: Transform,
 }
 
 /// Renders polarization frame `k` of a scene and the TOF frame nearest in time.
@@ -127,7 +136,14 @@ pub fn render_frame(scene: Scene, seed: u64, distance_m: Option<f64>, k: u32) ->
     let v_angle_deg =
         model.scene_truth().params.get("scene").and_then(|s| s.get("v_angle_deg")).and_then(|v| v.as_f64());
     let v_angle_deg = v_angle_deg.or_else(|| (scene == Scene::Vplate).then(|| [30.0, 60.0, 90.0][(seed % 3) as usize]));
+    let truth = model.scene_truth();
     Ok(Frame {
+        tof_depth_mm: depth,
+        rig: rig.clone(),
+        label: truth.label,
+        stairs: truth.stairs.clone(),
+        pol_from_world: stats.world_from_cam.inverse(),
+        pol_from_world_at_tof: model.world_from_pol_at(model.tof_time_s(j)).inverse(),
         cam,
         dop: prod.dop.clone(),
         aop: prod.aop.clone(),
@@ -380,4 +396,75 @@ pub fn run(
     let status = rec.reconstruct_into(&input, &mut out)?;
     let tof_prior = rec.prior().depth_mm.clone();
     Ok((out, tof_prior, status))
+}
+
+/// Step geometry of one frame, the depth stage's against the same flight
+/// refined on the reconstruction, each against the truth seen from its own
+/// frame's pose (the TOF frame's and the polarization frame's).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StepComparison {
+    pub depth_only: Vec<crate::depth_eval::StepError>,
+    pub refined: Vec<crate::depth_eval::StepError>,
+    /// The depth stage's flight moved into the polarization frame, before refinement.
+    pub moved: Vec<crate::depth_eval::StepError>,
+    pub stats: crate::depth::refine::RefineStats,
+    /// The depth stage found a flight.
+    pub model: bool,
+    /// Angles (degrees) from the true up at the polarization frame's time of
+    /// the depth stage's up, before and after moving its flight into that frame.
+    pub up_error_deg: [f64; 2],
+}
+
+/// Runs the depth stage on the frame's TOF image (one frame: no stability
+/// filter), refines its flight on `out`, and matches both to the truth.
+pub fn compare_steps(f: &Frame, roi: &Roi, out: &ReconOutput) -> Result<StepComparison, ReconEvalError> {
+    use crate::depth::refine::{RefineOptions, StepRefiner, Surface};
+    use crate::depth::{DepthAnalyzer, DepthOptions, StairModel};
+    let mut analyzer = DepthAnalyzer::new(&f.rig.tof, &f.rig.pol_from_tof, DepthOptions::default());
+    let r = analyzer.analyse(&f.tof_depth_mm).map_err(|e| ReconEvalError::Other(e.to_string()))?;
+    let (Some(m), Some(stairs)) = (&r.model, &f.stairs) else {
+        return Ok(StepComparison {
+            depth_only: vec![],
+            moved: vec![],
+            refined: vec![],
+            stats: Default::default(),
+            model: r.model.is_some(),
+            up_error_deg: [f64::NAN; 2],
+        });
+    };
+    let surf = Surface {
+        depth_mm: &out.depth_mm,
+        width: out.width,
+        height: out.height,
+        fx: f.cam.fx,
+        fy: f.cam.fy,
+        cx: f.cam.cx - roi.col0 as f64,
+        cy: f.cam.cy - roi.row0 as f64,
+    };
+    // The flight moved into this polarization frame by the same true
+    // relative pose the reconstruction's prior used (the rig walks between
+    // the TOF frame and this one).
+    let pol_k_from_pol_j = f.pol_from_tof.compose(&f.rig.pol_from_tof.inverse());
+    let conv = |v: [f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+    let wide = |v: [f32; 3]| [f64::from(v[0]), f64::from(v[1]), f64::from(v[2])];
+    let mut moved = StairModel::empty();
+    let up_k = crate::depth::refine::model_moved(
+        m,
+        r.up,
+        |p| conv(pol_k_from_pol_j.apply(wide(p))),
+        |v| conv(pol_k_from_pol_j.rotate(wide(v))),
+        &mut moved,
+    );
+    let mut refined = StairModel::empty();
+    let stats = StepRefiner::new().refine(&moved, up_k, &surf, &RefineOptions::default(), &mut refined);
+    let (depth_only, _) = crate::depth_eval::steps_against_truth(m, stairs, f.label, &f.pol_from_world_at_tof);
+    let (moved_only, _) = crate::depth_eval::steps_against_truth(&moved, stairs, f.label, &f.pol_from_world);
+    let (refined, _) = crate::depth_eval::steps_against_truth(&refined, stairs, f.label, &f.pol_from_world);
+    let t = f.pol_from_world.rotate([0.0, 0.0, 1.0]);
+    let ang = |u: [f32; 3]| {
+        let c = (f64::from(u[0]) * t[0] + f64::from(u[1]) * t[1] + f64::from(u[2]) * t[2]).clamp(-1.0, 1.0);
+        c.acos().to_degrees()
+    };
+    let up_error_deg = [ang(r.up), ang(up_k)];
+    Ok(StepComparison { depth_only, moved: moved_only, refined, stats, model: true, up_error_deg })
 }

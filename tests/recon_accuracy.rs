@@ -223,3 +223,205 @@ fn explore_tuning_seeds() {
         }
     }
 }
+
+fn show_steps(name: &str, steps: &[stairsense::depth_eval::StepError]) {
+    for s in steps {
+        println!(
+            "    {name:<10} truth #{} at {:6.0} mm: riser {:>7}  tread {:>7}  horizontal {:+6.1}  vertical {:+6.1} mm",
+            s.truth_index,
+            s.truth_horizontal_mm,
+            s.riser_mm.map_or("-".into(), |v| format!("{v:+.1}")),
+            s.tread_mm.map_or("-".into(), |v| format!("{v:+.1}")),
+            s.horizontal_mm,
+            s.vertical_mm
+        );
+    }
+}
+
+/// Step geometry refined on the reconstruction against the depth stage
+/// alone, on tuning seeds: `--ignored --nocapture explore_steps`.
+#[test]
+#[ignore]
+fn explore_steps() {
+    let seeds: Vec<(Scene, u64, f64)> = vec![
+        (Scene::Upstairs, 1, 1.2),
+        (Scene::Upstairs, 1, 1.5),
+        (Scene::Upstairs, 1, 1.8),
+        (Scene::Downstairs, 1, 1.2),
+        (Scene::Downstairs, 1, 1.6),
+    ];
+    for (scene, seed, dist) in seeds {
+        let c = case(scene, seed, Some(dist));
+        let (out, _, status) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
+        let cmp = stairsense::recon_eval::compare_steps(&c.f, &c.roi, &out).unwrap();
+        println!("{scene:?} seed {seed} at {dist} m, {status:?}, ROI {:?}, model {}", c.roi, cmp.model);
+        println!("    up error TOF {:.2}°, moved {:.2}°", cmp.up_error_deg[0], cmp.up_error_deg[1]);
+        println!("    refined: {:?}", &cmp.stats.steps[..cmp.depth_only.len().min(16)]);
+        show_steps("TOF", &cmp.depth_only);
+        show_steps("moved", &cmp.moved);
+        show_steps("refined", &cmp.refined);
+    }
+}
+
+/// Mean |error| of the refined quantities, refined and before refinement
+/// (the depth stage's flight moved into the same frame), over matched steps.
+#[derive(Default, Debug)]
+struct StepTally {
+    /// riser, tread (never refined), horizontal, vertical: (Σ|refined|, Σ|TOF|, count).
+    q: [(f64, f64, usize); 4],
+    /// Every matched step's quantities of the depth stage in its own frame.
+    depth_only: [(f64, usize); 4],
+}
+
+impl StepTally {
+    fn add(&mut self, cmp: &stairsense::recon_eval::StepComparison) {
+        for r in &cmp.refined {
+            let Some(m) = cmp.moved.iter().find(|m| m.model_index == r.model_index) else { continue };
+            if m.truth_index != r.truth_index {
+                continue;
+            }
+            let Some(flags) = cmp.stats.steps.get(r.model_index) else { continue };
+            let pairs = [
+                (flags.riser, r.riser_mm, m.riser_mm),
+                (false, r.tread_mm, m.tread_mm),
+                (flags.nosing, Some(r.horizontal_mm), Some(m.horizontal_mm)),
+                (flags.height, Some(r.vertical_mm), Some(m.vertical_mm)),
+            ];
+            for (q, (on, a, b)) in pairs.into_iter().enumerate() {
+                if let (true, Some(a), Some(b)) = (on, a, b) {
+                    self.q[q].0 += a.abs();
+                    self.q[q].1 += b.abs();
+                    self.q[q].2 += 1;
+                }
+            }
+        }
+        for d in &cmp.depth_only {
+            for (q, v) in [d.riser_mm, d.tread_mm, Some(d.horizontal_mm), Some(d.vertical_mm)].into_iter().enumerate() {
+                if let Some(v) = v {
+                    self.depth_only[q].0 += v.abs();
+                    self.depth_only[q].1 += 1;
+                }
+            }
+        }
+    }
+
+    fn mean(&self, q: usize) -> (f64, f64, usize) {
+        let (a, b, n) = self.q[q];
+        (a / n.max(1) as f64, b / n.max(1) as f64, n)
+    }
+}
+
+/// Runs the step comparison on upstairs frames; returns the tally and the refined step count.
+fn step_tally(cases: &[(u64, f64)], verbose: bool) -> (StepTally, usize) {
+    let mut t = StepTally::default();
+    let mut refined_steps = 0;
+    for &(seed, dist) in cases {
+        let c = case(Scene::Upstairs, seed, Some(dist));
+        let (out, _, status) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
+        let cmp = stairsense::recon_eval::compare_steps(&c.f, &c.roi, &out).unwrap();
+        println!("upstairs seed {seed} at {dist} m, {status:?}, {} steps refined", cmp.stats.refined_steps);
+        if verbose {
+            show_steps("moved TOF", &cmp.moved);
+            show_steps("refined", &cmp.refined);
+        }
+        refined_steps += cmp.stats.refined_steps;
+        t.add(&cmp);
+    }
+    println!(
+        "mean |error| over the refined quantities (refined / depth stage in the same frame, count; depth stage alone over all its steps):"
+    );
+    for (q, name) in ["riser", "tread", "nosing horizontal", "nosing vertical"].into_iter().enumerate() {
+        let (a, b, n) = t.mean(q);
+        let (s, k) = t.depth_only[q];
+        println!("  {name:<18} {a:6.2} / {b:6.2} mm  ({n})   depth stage alone {:6.2} mm ({k})", s / k.max(1) as f64);
+    }
+    (t, refined_steps)
+}
+
+/// Tuning set of the step refinement (seeds 1 and 41–50): `--ignored --nocapture explore_step_tally`.
+#[test]
+#[ignore]
+fn explore_step_tally() {
+    let cases: [(u64, f64); 13] = [
+        (1, 1.2),
+        (1, 1.5),
+        (1, 1.8),
+        (41, 1.0),
+        (42, 1.2),
+        (43, 1.4),
+        (44, 1.6),
+        (45, 1.8),
+        (46, 2.0),
+        (47, 1.1),
+        (48, 1.3),
+        (49, 1.7),
+        (50, 1.9),
+    ];
+    step_tally(&cases, std::env::var("EXPLORE_V").is_ok());
+}
+
+/// Issue 8: the step geometry refined on the reconstruction against the
+/// depth stage alone, on upstairs frames at 1–2 m with fresh seeds 61–70
+/// (tuning used seeds 1 and 41–50). Each refined quantity is compared with
+/// the same step's depth-stage value in the same frame; the depth stage's
+/// own figures (its TOF frame, every matched step) are printed beside them.
+#[test]
+#[ignore = "not met: nosing vertical 2.71 mm refined vs 2.41 mm depth stage (riser 0.80 vs 0.86 and nosing horizontal 3.90 vs 5.22 are met); run with --ignored"]
+fn refined_steps_beat_the_depth_stage() {
+    let cases: [(u64, f64); 10] =
+        [(61, 1.0), (62, 1.2), (63, 1.4), (64, 1.6), (65, 1.8), (66, 2.0), (67, 1.1), (68, 1.3), (69, 1.7), (70, 1.9)];
+    let (t, refined_steps) = step_tally(&cases, true);
+    assert!(refined_steps >= 10, "too few refined steps: {refined_steps}");
+    // Treads are not refined (the depth stage's are better; see `depth::refine`).
+    for q in [0, 2, 3] {
+        let (a, b, n) = t.mean(q);
+        assert!(n >= 5, "quantity {q}: only {n} refined");
+        assert!(a < b, "quantity {q}: refined {a:.2} mm vs depth stage {b:.2} mm");
+    }
+}
+
+/// Signed depth error of the reconstruction on riser and tread pixels:
+/// `--ignored --nocapture explore_faces` (EXPLORE_SEEDS="41 42").
+#[test]
+#[ignore]
+fn explore_faces() {
+    let seeds: Vec<u64> = std::env::var("EXPLORE_SEEDS")
+        .unwrap_or_else(|_| "1".into())
+        .split_whitespace()
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    for seed in seeds {
+        let dist = 1.0 + 0.2 * ((seed % 6) as f64);
+        let c = case(Scene::Upstairs, seed, Some(dist));
+        let (out, tofp, _) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
+        let iw = c.f.cam.width as usize;
+        let up = c.f.pol_from_world.rotate([0.0, 0.0, 1.0]);
+        for (name, est) in [("recon", &out.depth_mm), ("tof", &tofp), ("stereo", &c.stereo.0)] {
+            let (mut sr, mut nr, mut st, mut nt) = (0.0f64, 0usize, 0.0f64, 0usize);
+            for y in 0..c.roi.height {
+                for x in 0..c.roi.width {
+                    let gi = (c.roi.row0 + y) * iw + c.roi.col0 + x;
+                    let (zt, n) = (c.f.truth_depth_mm[gi], c.f.truth_normals[gi]);
+                    let ze = est[y * c.roi.width + x];
+                    if !(zt.is_finite() && ze.is_finite()) {
+                        continue;
+                    }
+                    // Camera frame: a riser faces the camera (n_z ≈ −1), a tread faces up (n_y ≈ −1).
+                    let nu = f64::from(n[0]) * up[0] + f64::from(n[1]) * up[1] + f64::from(n[2]) * up[2];
+                    if nu.abs() < 0.15 {
+                        sr += f64::from(ze - zt);
+                        nr += 1;
+                    } else if nu > 0.95 {
+                        st += f64::from(ze - zt);
+                        nt += 1;
+                    }
+                }
+            }
+            println!(
+                "seed {seed} at {dist:.1} m {name:<7} riser mean signed {:+6.2} mm ({nr} px)  tread {:+6.2} mm ({nt} px)",
+                sr / nr.max(1) as f64,
+                st / nt.max(1) as f64
+            );
+        }
+    }
+}

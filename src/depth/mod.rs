@@ -10,6 +10,7 @@ pub mod gravity;
 pub mod message;
 pub mod model;
 pub mod normals;
+pub mod refine;
 pub mod segment;
 pub mod stage;
 pub mod steps;
