@@ -6,6 +6,7 @@ pub mod depth;
 pub mod depth_eval;
 pub mod detect;
 pub mod devices;
+pub mod flights;
 pub mod inspect;
 pub mod ipc;
 pub mod listen;

@@ -24,7 +24,7 @@ use serde_json::json;
 use stairsense_msgs::{
     monotonic_ns, sensor_state_name, DepthStats, HealthMsg, PolarHeader, ReconHeader, StairsMsg, EVENT_PUBLISHER_DEAD,
     EVENT_PUBLISHER_GONE, PLANE_AOP, PLANE_DOP, PLANE_INTENSITY, SENSOR_NAMES, SERVICE_EVENTS, SERVICE_HEALTH,
-    SERVICE_POLAR, SERVICE_RECON, SERVICE_STAIRS,
+    SERVICE_POLAR, SERVICE_RECON, SERVICE_STAIRS, STAIRS_FLAG_REFINED_BY_POLARIZATION, STEP_FLAG_NOSING_REFINED,
 };
 
 /// Longest single WaitSet wait. iceoryx2 records SIGINT/SIGTERM in a flag that
@@ -390,18 +390,7 @@ impl Printer<'_> {
     fn stairs(&mut self, m: &StairsMsg, recv_ns: u64, missing: u64) -> Result<(), ListenError> {
         let latency = recv_ns.saturating_sub(m.publish_ns);
         if self.json {
-            let steps: Vec<_> = m
-                .steps()
-                .iter()
-                .map(|s| {
-                    json!({
-                        "riser_mm": s.riser_mm, "tread_mm": s.tread_mm,
-                        "edge_distance_horizontal_mm": s.edge_distance_horizontal_mm,
-                        "edge_distance_vertical_mm": s.edge_distance_vertical_mm,
-                        "edge_left_mm": s.edge_left_mm, "edge_right_mm": s.edge_right_mm,
-                    })
-                })
-                .collect();
+            let steps = steps_json(m);
             let v = json!({
                 "service": "stairs", "seq": m.seq, "capture_ns": m.capture_ns, "publish_ns": m.publish_ns,
                 "receive_ns": recv_ns, "latency_us": latency as f64 / 1e3, "gap": missing,
@@ -516,6 +505,12 @@ impl Printer<'_> {
                 "payload_valid_count": stats.valid_count, "payload_min_mm": num(stats.min_mm),
                 "payload_max_mm": num(stats.max_mm), "payload_mean_mm": num(stats.mean_mm),
             });
+            v["stairs"] = json!({
+                "seq": h.stairs.seq, "verdict": StairsMsg::verdict_name(h.stairs.verdict),
+                "flags": h.stairs.flags,
+                "refined": h.stairs.flags & STAIRS_FLAG_REFINED_BY_POLARIZATION != 0,
+                "step_count": h.stairs.step_count, "steps": steps_json(&h.stairs),
+            });
             if let Some(c) = crc {
                 v["crc32"] = json!(c);
             }
@@ -543,6 +538,16 @@ impl Printer<'_> {
                 depth_range,
                 latency as f64 / 1e3
             )?;
+            let refined = h.stairs.flags & STAIRS_FLAG_REFINED_BY_POLARIZATION != 0;
+            if let (true, Some(s)) =
+                (refined, h.stairs.steps().iter().find(|s| s.flags & STEP_FLAG_NOSING_REFINED != 0))
+            {
+                write!(
+                    self.out,
+                    "  refined nosing {:.0} mm ahead, {:.0} mm below",
+                    s.edge_distance_horizontal_mm, s.edge_distance_vertical_mm
+                )?;
+            }
             self.slice_tail(crc, valid, data.len(), missing)?;
         }
         Ok(())
@@ -741,6 +746,23 @@ fn drain(
         }
     }
     Ok(())
+}
+
+/// A stairs message's valid steps as JSON (the `stairs` samples' and the
+/// refined flight in a `recon` sample's header).
+fn steps_json(m: &StairsMsg) -> Vec<serde_json::Value> {
+    m.steps()
+        .iter()
+        .map(|s| {
+            json!({
+                "riser_mm": s.riser_mm, "tread_mm": s.tread_mm,
+                "edge_distance_horizontal_mm": s.edge_distance_horizontal_mm,
+                "edge_distance_vertical_mm": s.edge_distance_vertical_mm,
+                "edge_left_mm": s.edge_left_mm, "edge_right_mm": s.edge_right_mm,
+                "flags": s.flags,
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -173,6 +173,7 @@ impl ReconSink for IpcReconSink {
         (h.roi_col0, h.roi_row0, h.width, h.height) = (s.roi[0], s.roi[1], s.roi[2], s.roi[3]);
         (h.fx, h.fy, h.cx, h.cy, h.distortion) = (c.fx, c.fy, c.cx, c.cy, c.distortion);
         h.stereo_coverage = s.stereo_coverage;
+        h.stairs = *f.stairs;
         self.seq += 1;
         self.pubs.publish_recon(&h, f.depth_mm).map(|_| ()).map_err(sink_err("recon"))
     }

@@ -17,6 +17,7 @@ use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 use serde::Serialize;
 use stairsense_drivers::dump::DenseTruth;
 use stairsense_drivers::{CameraModel, Rig, Transform};
+use stairsense_msgs::StairsMsg;
 use stairsense_recon::stereo::{self, Rectification, StereoDepth, StereoMatcher, StereoParams};
 use stairsense_recon::surface::{
     Degraded, PolInput, ReconInput, ReconOutput, ReconParams, Reconstructor, Status, StereoInput,
@@ -24,7 +25,10 @@ use stairsense_recon::surface::{
 use stairsense_recon::{Pinhole, RigidTransform, Roi};
 
 use crate::config::ReconConfig;
-use crate::depth::{Cloud, CloudBuilder, CloudOptions};
+use crate::depth::message::fill_geometry;
+use crate::depth::refine::{RefineOptions, RefineStats, StepRefiner, Surface};
+use crate::depth::{Cloud, CloudBuilder, CloudOptions, StairModel};
+use crate::flights::{Flight, FlightBook, Lookup};
 use crate::pipeline::SinkError;
 use crate::polar::planes::Products;
 
@@ -71,6 +75,10 @@ pub struct ReconSummary {
     pub recon_us: u32,
     /// Against the dump's dense truth, when it has some for this frame.
     pub recon_error_mm: Option<ReconError>,
+    /// Steps of the depth stage's flight (of `tof_seq`) refined on this
+    /// surface, and the refined first seen nosing (horizontal, vertical mm).
+    pub refined_steps: u32,
+    pub refined_first_edge_mm: Option<[f32; 2]>,
 }
 
 /// |z − z_true| over the ROI pixels that have both, mm.
@@ -85,6 +93,9 @@ pub struct ReconError {
 /// The published result: header fields and the depth map (row-major over the ROI).
 pub struct ReconFrame<'a> {
     pub summary: &'a ReconSummary,
+    /// The depth stage's result for the TOF frame used, its steps refined
+    /// on this surface (`ReconHeader::stairs`).
+    pub stairs: &'a StairsMsg,
     /// The angle image's camera model (the depth map's pixels are its pixels).
     pub camera: &'a CameraModel,
     pub depth_mm: &'a [f32],
@@ -145,6 +156,8 @@ pub struct ReconCounts {
 
 /// The running stage. Dropping it (or `finish`) stops the thread.
 pub struct ReconStage {
+    /// Where the depth stage leaves its flights for the refinement.
+    flights: Arc<FlightBook>,
     tx: Option<Sender<Slot>>,
     free: Receiver<Slot>,
     free_tx: Sender<Slot>,
@@ -250,6 +263,15 @@ struct Worker {
     truth: Option<TruthLookup>,
     warned: bool,
     warned_place: bool,
+    /// The depth stage's flights, and this frame's copy of one.
+    flights: Arc<FlightBook>,
+    flight: Flight,
+    refiner: StepRefiner,
+    refined: StairModel,
+    stairs: StairsMsg,
+    foot_from_pol: Option<Transform>,
+    /// How long to wait for the depth stage to reach a TOF frame.
+    flight_wait: std::time::Duration,
 }
 
 impl ReconStage {
@@ -293,6 +315,7 @@ impl ReconStage {
             _ => None,
         };
         let (tw, th) = (rig.tof.width as usize, rig.tof.height as usize);
+        let flights = Arc::new(FlightBook::new());
         let mut worker = Worker {
             cam,
             roi,
@@ -308,6 +331,15 @@ impl ReconStage {
             truth,
             warned: false,
             warned_place: false,
+            flights: Arc::clone(&flights),
+            flight: Flight::scratch(),
+            refiner: StepRefiner::with_capacity(roi[2] as usize * roi[3] as usize),
+            refined: StairModel::empty(),
+            stairs: StairsMsg::ZERO,
+            foot_from_pol: rig.foot_from_pol,
+            // The depth stage takes ~5 ms a frame, a reconstruction ≥ 50 ms:
+            // it is normally done; lossless replay waits for it (determinism).
+            flight_wait: std::time::Duration::from_millis(if blocking { 5000 } else { 20 }),
         };
         let (tx, rx) = bounded::<Slot>(1);
         let (free_tx, free) = bounded::<Slot>(SLOTS);
@@ -360,6 +392,7 @@ impl ReconStage {
             })
             .map_err(|e| ReconSetupError::Thread(e.to_string()))?;
         Ok(ReconStage {
+            flights,
             tx: Some(tx),
             free,
             free_tx,
@@ -446,6 +479,11 @@ impl ReconStage {
         }
     }
 
+    /// The book the depth stage writes its flights into (the pipeline hands it over).
+    pub fn flights(&self) -> Arc<FlightBook> {
+        Arc::clone(&self.flights)
+    }
+
     /// The latest reconstruction, if any.
     pub fn latest(&self) -> Option<ReconSummary> {
         self.shared.latest.lock().ok().and_then(|g| *g)
@@ -502,6 +540,12 @@ impl Drop for ReconStage {
     fn drop(&mut self) {
         self.stop();
     }
+}
+
+/// The first seen nosing of a refined flight, when its distance was refined.
+fn refined_first_edge(model: &StairModel, stats: &RefineStats) -> Option<[f32; 2]> {
+    let (i, s) = model.steps.iter().enumerate().find(|(_, s)| s.edge_seen)?;
+    stats.steps.get(i).filter(|f| f.nosing).map(|_| [s.horizontal_mm, s.vertical_mm])
 }
 
 /// The true z of angle-image pixel (`col`, `row`) from dense truth at full
@@ -603,6 +647,7 @@ impl Worker {
         let valid = self.out.valid.iter().filter(|v| **v != 0).count();
         let (status, reason, status_code, reason_code) = status_names(status);
         let recon_error_mm = self.truth.as_mut().and_then(|t| t(slot.polar_seq)).and_then(|t| self.error_vs(&t));
+        let refine = self.refine_steps(slot);
         let summary = ReconSummary {
             polar_seq: slot.polar_seq,
             tof_seq: slot.tof_seq,
@@ -619,9 +664,12 @@ impl Worker {
             stereo_us,
             recon_us,
             recon_error_mm,
+            refined_steps: refine.refined_steps as u32,
+            refined_first_edge_mm: refined_first_edge(&self.refined, &refine),
         };
         let frame = ReconFrame {
             summary: &summary,
+            stairs: &self.stairs,
             camera: &self.cam,
             depth_mm: &self.out.depth_mm,
             start_ns,
@@ -639,6 +687,61 @@ impl Worker {
                 g.push(summary);
             }
         }
+    }
+
+    /// The depth stage's flight of the slot's TOF frame into `self.stairs`,
+    /// its steps refined on this frame's surface where it covers them.
+    fn refine_steps(&mut self, slot: &Slot) -> RefineStats {
+        let mut m = StairsMsg { verdict: stairsense_msgs::VERDICT_UNKNOWN, ..StairsMsg::ZERO };
+        m.seq = slot.polar_seq;
+        m.capture_ns = slot.capture_ns;
+        self.refined.steps.clear();
+        let Some(tof_seq) = slot.tof_seq else {
+            self.stairs = m;
+            return RefineStats::default();
+        };
+        if self.flights.get(tof_seq, self.flight_wait, &mut self.flight) != Lookup::Found {
+            self.stairs = m;
+            return RefineStats::default();
+        }
+        let [c0, r0, w, h] = self.roi.map(|v| v as usize);
+        let surf = Surface {
+            depth_mm: &self.out.depth_mm,
+            width: w,
+            height: h,
+            fx: self.cam.fx,
+            fy: self.cam.fy,
+            cx: self.cam.cx - c0 as f64,
+            cy: self.cam.cy - r0 as f64,
+        };
+        let stats = self.refiner.refine(
+            &self.flight.model,
+            self.flight.up,
+            &surf,
+            &RefineOptions::default(),
+            &mut self.refined,
+        );
+        m = self.flight.stairs;
+        (m.seq, m.capture_ns) = (slot.polar_seq, slot.capture_ns);
+        if !self.flight.model.steps.is_empty() {
+            fill_geometry(&mut m, &self.refined, self.foot_from_pol.as_ref());
+            for (dst, f) in m.steps.iter_mut().zip(&stats.steps) {
+                if f.height {
+                    dst.flags |= stairsense_msgs::STEP_FLAG_HEIGHT_REFINED;
+                }
+                if f.nosing {
+                    dst.flags |= stairsense_msgs::STEP_FLAG_NOSING_REFINED;
+                }
+                if f.riser {
+                    dst.flags |= stairsense_msgs::STEP_FLAG_RISER_REFINED;
+                }
+            }
+            if stats.refined_steps > 0 {
+                m.flags |= stairsense_msgs::STAIRS_FLAG_REFINED_BY_POLARIZATION;
+            }
+        }
+        self.stairs = m;
+        stats
     }
 
     /// Moves the window onto `target` (the detector's box), or home

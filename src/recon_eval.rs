@@ -413,6 +413,8 @@ pub struct StepComparison {
     /// Angles (degrees) from the true up at the polarization frame's time of
     /// the depth stage's up, before and after moving its flight into that frame.
     pub up_error_deg: [f64; 2],
+    /// Wall time of the refinement (one thread, scratch preallocated).
+    pub refine_us: u64,
 }
 
 /// Runs the depth stage on the frame's TOF image (one frame: no stability
@@ -430,6 +432,7 @@ pub fn compare_steps(f: &Frame, roi: &Roi, out: &ReconOutput) -> Result<StepComp
             stats: Default::default(),
             model: r.model.is_some(),
             up_error_deg: [f64::NAN; 2],
+            refine_us: 0,
         });
     };
     let surf = Surface {
@@ -456,7 +459,10 @@ pub fn compare_steps(f: &Frame, roi: &Roi, out: &ReconOutput) -> Result<StepComp
         &mut moved,
     );
     let mut refined = StairModel::empty();
-    let stats = StepRefiner::new().refine(&moved, up_k, &surf, &RefineOptions::default(), &mut refined);
+    let mut refiner = StepRefiner::with_capacity(out.depth_mm.len());
+    let t0 = std::time::Instant::now();
+    let stats = refiner.refine(&moved, up_k, &surf, &RefineOptions::default(), &mut refined);
+    let refine_us = t0.elapsed().as_micros() as u64;
     let (depth_only, _) = crate::depth_eval::steps_against_truth(m, stairs, f.label, &f.pol_from_world_at_tof);
     let (moved_only, _) = crate::depth_eval::steps_against_truth(&moved, stairs, f.label, &f.pol_from_world);
     let (refined, _) = crate::depth_eval::steps_against_truth(&refined, stairs, f.label, &f.pol_from_world);
@@ -466,5 +472,5 @@ pub fn compare_steps(f: &Frame, roi: &Roi, out: &ReconOutput) -> Result<StepComp
         c.acos().to_degrees()
     };
     let up_error_deg = [ang(r.up), ang(up_k)];
-    Ok(StepComparison { depth_only, moved: moved_only, refined, stats, model: true, up_error_deg })
+    Ok(StepComparison { depth_only, moved: moved_only, refined, stats, model: true, up_error_deg, refine_us })
 }

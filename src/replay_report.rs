@@ -114,6 +114,8 @@ pub struct ReconReport {
     pub recon_error_mm: Option<ReconError>,
     pub stereo_us_mean: f64,
     pub recon_us_mean: f64,
+    /// Reconstructions that refined the depth stage's flight (any step).
+    pub refined: usize,
 }
 
 impl ReconReport {
@@ -130,6 +132,7 @@ impl ReconReport {
         ReconReport {
             frames: all.len(),
             ok: all.iter().filter(|r| r.status == "ok").count(),
+            refined: all.iter().filter(|r| r.refined_steps > 0).count(),
             degraded: all.iter().filter(|r| r.status != "ok").count(),
             with_truth: errs.len(),
             recon_error_mm,
@@ -293,6 +296,14 @@ impl fmt::Display for ReplayReport {
                     "    against dense truth ({} frames, {} px): mean {:.2} mm, rmse {:.2} mm, max {:.1} mm",
                     r.with_truth, e.pixels, e.mean, e.rmse, e.max
                 )?;
+            }
+            let last_refined = self.frames.iter().rev().find_map(|f| f.recon.filter(|r| r.refined_steps > 0));
+            if let Some(l) = last_refined {
+                write!(f, "    step geometry refined on {} of them", r.refined)?;
+                if let Some([hz, vt]) = l.refined_first_edge_mm {
+                    write!(f, " (frame {}: first nosing {hz:.0} mm ahead, {vt:.0} mm below)", l.polar_seq)?;
+                }
+                writeln!(f)?;
             }
             if let Some(reason) = self.frames.iter().rev().find_map(|f| f.recon.and_then(|r| r.reason)) {
                 writeln!(f, "    last degraded reason: {reason}")?;

@@ -132,6 +132,22 @@ fn recon_input(seq: u64) -> (ReconHeader, Vec<f32>) {
         _reserved1: 77,
         ..ReconHeader::ZERO
     };
+    if hdr.has_tof() {
+        // The depth stage's flight of that TOF frame, refined (`ReconHeader::stairs`).
+        let st = &mut hdr.stairs;
+        st.seq = hdr.polar_seq;
+        st.capture_ns = hdr.capture_ns;
+        st.verdict = VERDICT_UPSTAIRS;
+        st.step_count = 2;
+        st.flags = STAIRS_FLAG_GEOMETRY_VALID | STAIRS_FLAG_FROM_DEPTH | STAIRS_FLAG_REFINED_BY_POLARIZATION;
+        for (k, s) in st.steps.iter_mut().take(2).enumerate() {
+            s.riser_mm = 170.0 + k as f32;
+            s.edge_distance_horizontal_mm = 1500.25 + 300.0 * k as f32 + seq as f32;
+            s.edge_distance_vertical_mm = 950.5 - 170.0 * k as f32;
+            s.flags =
+                STEP_FLAG_EDGE_SEEN | if k == 0 { STEP_FLAG_NOSING_REFINED | STEP_FLAG_HEIGHT_REFINED } else { 0 };
+        }
+    }
     hdr.stage_start_ns[RECON_STAGE_STEREO] = 10 + seq;
     hdr.stage_end_ns[RECON_STAGE_STEREO] = 20 + seq;
     hdr.stage_start_ns[RECON_STAGE_RECONSTRUCTION] = 30 + seq;
@@ -173,6 +189,25 @@ fn check_recon_line(who: &str, v: &Value, seq: u64) {
         assert!(v["tof_seq"].is_null(), "{who}: {v}");
     }
     assert_eq!(v["capture_ns"], h.capture_ns, "{who}: {v}");
+    let st = &v["stairs"];
+    assert_eq!(st["refined"], h.has_tof(), "{who}: {v}");
+    assert_eq!(st["step_count"], h.stairs.step_count, "{who}: {v}");
+    assert_eq!(st["flags"], h.stairs.flags, "{who}: {v}");
+    for (k, s) in h.stairs.steps().iter().enumerate() {
+        let got = &st["steps"][k];
+        assert_eq!(got["flags"], s.flags, "{who}: step {k} in {v}");
+        assert_eq!(
+            got["edge_distance_horizontal_mm"].as_f64().unwrap() as f32,
+            s.edge_distance_horizontal_mm,
+            "{who}: {v}"
+        );
+        assert_eq!(
+            got["edge_distance_vertical_mm"].as_f64().unwrap() as f32,
+            s.edge_distance_vertical_mm,
+            "{who}: {v}"
+        );
+        assert_eq!(got["riser_mm"].as_f64().unwrap() as f32, s.riser_mm, "{who}: {v}");
+    }
     assert_eq!(v["status"], ReconHeader::status_name(h.status), "{who}: {v}");
     assert_eq!(v["status_code"], h.status, "{who}: {v}");
     assert_eq!(v["reason"], ReconHeader::reason_name(h.reason), "{who}: {v}");
@@ -767,7 +802,8 @@ fn python_mirrors_match_rust_layout() {
             depth_min_mm,
             depth_max_mm,
             depth_mean_mm,
-            _reserved1
+            _reserved1,
+            stairs
         ]
     );
     assert_eq!(v.as_object().unwrap().len(), 7, "one mirror per type: {v}");

@@ -319,7 +319,10 @@ fn step_tally(cases: &[(u64, f64)], verbose: bool) -> (StepTally, usize) {
         let c = case(Scene::Upstairs, seed, Some(dist));
         let (out, _, status) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
         let cmp = stairsense::recon_eval::compare_steps(&c.f, &c.roi, &out).unwrap();
-        println!("upstairs seed {seed} at {dist} m, {status:?}, {} steps refined", cmp.stats.refined_steps);
+        println!(
+            "upstairs seed {seed} at {dist} m, {status:?}, {} steps refined in {} µs",
+            cmp.stats.refined_steps, cmp.refine_us
+        );
         if verbose {
             show_steps("moved TOF", &cmp.moved);
             show_steps("refined", &cmp.refined);

@@ -78,6 +78,27 @@ fn a_stereo_dump_is_reconstructed_every_third_frame_with_its_error_against_truth
     }
     assert!(r["recon_error_mm"]["rmse"].as_f64().unwrap() > 0.0, "{r}");
     assert!(text.contains("reconstruction: 4 frames") && text.contains("against dense truth"), "{text}");
+    // Every reconstruction with a TOF frame refines that frame's flight (the
+    // window covers the first nosing here), and moves it by little: the
+    // depth stage's first nosing of the same TOF frame is within 30 mm.
+    let frames = v["frames"].as_array().unwrap();
+    let mut refined = 0;
+    for e in entries.iter().filter(|e| e["tof_seq"].is_u64()) {
+        let tof = e["tof_seq"].as_u64().unwrap();
+        assert!(e["refined_steps"].as_u64().unwrap() >= 1, "{e}");
+        let edge = e["refined_first_edge_mm"].as_array().unwrap_or_else(|| panic!("{e}"));
+        let depth = frames
+            .iter()
+            .find(|f| f["stairs"]["tof_seq"].as_u64() == Some(tof))
+            .and_then(|f| f["stairs"]["steps"].as_array()?.iter().find(|s| s["edge_seen"] == true).cloned())
+            .unwrap_or_else(|| panic!("no depth-stage nosing for TOF frame {tof}"));
+        let dh = edge[0].as_f64().unwrap() - depth["edge_distance_horizontal_mm"].as_f64().unwrap();
+        let dv = edge[1].as_f64().unwrap() - depth["edge_distance_vertical_mm"].as_f64().unwrap();
+        assert!(dh.abs() < 30.0 && dv.abs() < 30.0, "TOF frame {tof}: moved by {dh:.1}, {dv:.1} mm: {e}");
+        refined += 1;
+    }
+    assert!(refined >= 3 && r["refined"].as_u64() == Some(refined), "{r}");
+    assert!(text.contains("step geometry refined on 3 of them"), "{text}");
     // Deterministic: the same dump gives the same reconstructions.
     let (v2, _) = replay(&dump, &dir.path().join("b.json"));
     assert_eq!(recon_entries(&v2), entries);

@@ -38,6 +38,7 @@ SERVICE_POLAR = "polar"
 SERVICE_STAIRS = "stairs"
 SERVICE_HEALTH = "health"
 SERVICE_RECON = "recon"
+STAIRS_FLAG_REFINED_BY_POLARIZATION = 1 << 3
 SERVICE_EVENTS = "events"
 EVENT_POLAR = 1
 EVENT_STAIRS = 2
@@ -229,6 +230,7 @@ class ReconHeader(ctypes.Structure):
         ("depth_max_mm", ctypes.c_float),
         ("depth_mean_mm", ctypes.c_float),
         ("_reserved1", ctypes.c_uint32),
+        ("stairs", StairsMsg),
     ]
 
     @staticmethod
@@ -328,6 +330,17 @@ def handle_polar(sample, track, args, out):
     return not errors
 
 
+def steps_json(m) -> list:
+    """A StairsMsg's valid steps (the `stairs` samples' and a `recon` header's refined flight)."""
+    return [
+        {"riser_mm": s.riser_mm, "tread_mm": s.tread_mm,
+         "edge_distance_horizontal_mm": s.edge_distance_horizontal_mm,
+         "edge_distance_vertical_mm": s.edge_distance_vertical_mm,
+         "edge_left_mm": list(s.edge_left_mm), "edge_right_mm": list(s.edge_right_mm), "flags": s.flags}
+        for s in list(m.steps)[: min(m.step_count, MAX_STEPS)]
+    ]
+
+
 def handle_stairs(sample, track, args, out):
     m = sample.payload().contents
     recv_ns = monotonic_ns()
@@ -338,13 +351,7 @@ def handle_stairs(sample, track, args, out):
         errors.append(f"verdict {m.verdict}")
     if m.step_count > MAX_STEPS:
         errors.append(f"step_count {m.step_count}")
-    steps = [
-        {"riser_mm": s.riser_mm, "tread_mm": s.tread_mm,
-         "edge_distance_horizontal_mm": s.edge_distance_horizontal_mm,
-         "edge_distance_vertical_mm": s.edge_distance_vertical_mm,
-         "edge_left_mm": list(s.edge_left_mm), "edge_right_mm": list(s.edge_right_mm)}
-        for s in list(m.steps)[: min(m.step_count, MAX_STEPS)]
-    ]
+    steps = steps_json(m)
     missing = track.record(m.seq)
     emit({
         "service": "stairs", "seq": m.seq, "capture_ns": m.capture_ns, "publish_ns": m.publish_ns,
@@ -434,6 +441,11 @@ def handle_recon(sample, track, args, out):
         "depth_min_mm": finite_or_none(h.depth_min_mm), "depth_max_mm": finite_or_none(h.depth_max_mm),
         "depth_mean_mm": finite_or_none(h.depth_mean_mm), "elements": elements,
         "payload_valid_count": count, "payload_min_mm": zmin, "payload_max_mm": zmax, "payload_mean_mm": zmean,
+        "stairs": {
+            "seq": h.stairs.seq, "verdict": VERDICTS.get(h.stairs.verdict, "invalid"), "flags": h.stairs.flags,
+            "refined": bool(h.stairs.flags & STAIRS_FLAG_REFINED_BY_POLARIZATION),
+            "step_count": h.stairs.step_count, "steps": steps_json(h.stairs),
+        },
         "errors": errors,
     }
     if args.checksum:

@@ -104,6 +104,9 @@ typedef struct stairsense_polar_header {
 #define STAIRSENSE_STEP_FLAG_TREAD_MEASURED (1u << 1)
 #define STAIRSENSE_STEP_FLAG_RISER_MEASURED (1u << 2)
 #define STAIRSENSE_STEP_FLAG_FOOT_VALID (1u << 3)
+#define STAIRSENSE_STEP_FLAG_HEIGHT_REFINED (1u << 4)
+#define STAIRSENSE_STEP_FLAG_NOSING_REFINED (1u << 5)
+#define STAIRSENSE_STEP_FLAG_RISER_REFINED (1u << 6)
 
 #define STAIRSENSE_DETECTOR_OFF 0u
 #define STAIRSENSE_DETECTOR_ON 1u
@@ -263,6 +266,10 @@ typedef struct stairsense_recon_header {
     float depth_max_mm;
     float depth_mean_mm;
     uint32_t _reserved1;
+    /* the depth stage's result for tof_seq, its steps refined on this surface
+       (STAIRS_FLAG_REFINED_BY_POLARIZATION, STEP_FLAG_*_REFINED); capture_ns
+       is this sample's */
+    stairsense_stairs_msg_t stairs;
 } stairsense_recon_header_t;
 
 /* ------------------------------------------------------------ layout contract */
@@ -355,7 +362,7 @@ STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, last_error, 616);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, detector, 744);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, _reserved1, 748);
 
-STAIRSENSE_CHECK_SIZE(stairsense_recon_header_t, 224, 8);
+STAIRSENSE_CHECK_SIZE(stairsense_recon_header_t, 1112, 8);
 STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, version, 0);
 STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, status, 4);
 STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, reason, 5);
@@ -386,6 +393,7 @@ STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, depth_min_mm, 208);
 STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, depth_max_mm, 212);
 STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, depth_mean_mm, 216);
 STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, _reserved1, 220);
+STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, stairs, 224);
 
 #ifdef __cplusplus
 } /* extern "C" */

@@ -227,6 +227,14 @@ pub const STEP_FLAG_TREAD_MEASURED: u32 = 1 << 1;
 pub const STEP_FLAG_RISER_MEASURED: u32 = 1 << 2;
 /// The foot-frame distances are valid (the rig has `foot_from_pol`).
 pub const STEP_FLAG_FOOT_VALID: u32 = 1 << 3;
+/// The tread's height (`edge_distance_vertical_mm`) was re-measured on the
+/// polarization reconstruction ([`ReconHeader::stairs`] only).
+pub const STEP_FLAG_HEIGHT_REFINED: u32 = 1 << 4;
+/// The nosing's distance (`edge_distance_horizontal_mm`, the edge ends) was
+/// re-measured on the reconstruction.
+pub const STEP_FLAG_NOSING_REFINED: u32 = 1 << 5;
+/// `riser_mm` is the difference of two heights measured on the reconstruction.
+pub const STEP_FLAG_RISER_REFINED: u32 = 1 << 6;
 
 /// [`StairsMsg::reason`]: why the verdict is "none" (0 when it is not).
 pub const REASON_NONE: u8 = 0;
@@ -699,6 +707,15 @@ pub struct ReconHeader {
     pub depth_mean_mm: f32,
     /// Always 0.
     pub _reserved1: u32,
+    /// The depth stage's result for `tof_seq` with its step geometry
+    /// refined on this surface (where the ROI covers an upstairs flight):
+    /// [`STAIRS_FLAG_REFINED_BY_POLARIZATION`] set when any step was, and
+    /// `STEP_FLAG_*_REFINED` on each step say which quantities; the rest
+    /// are the depth stage's. Its `capture_ns` is this sample's (the
+    /// polarization frame's); `seq` is the `stairs` sample's seq of the
+    /// TOF frame's result. `verdict` is [`VERDICT_UNKNOWN`] and no flag is
+    /// set when the depth stage had no result for that TOF frame.
+    pub stairs: StairsMsg,
 }
 
 impl ReconHeader {
@@ -733,6 +750,7 @@ impl ReconHeader {
         depth_max_mm: f32::NAN,
         depth_mean_mm: f32::NAN,
         _reserved1: 0,
+        stairs: StairsMsg::ZERO,
     };
 
     /// Elements of the payload (`width * height`).
@@ -875,7 +893,7 @@ pub mod layout {
     pub const SENSOR_HEALTH_SIZE: usize = 48;
     pub const STAGE_HEALTH_SIZE: usize = 48;
     pub const HEALTH_MSG_SIZE: usize = 752;
-    pub const RECON_HEADER_SIZE: usize = 224;
+    pub const RECON_HEADER_SIZE: usize = 1112;
 }
 
 const _: () = {

@@ -192,6 +192,7 @@ fn header_matches_rust_layout() {
             depth_max_mm,
             depth_mean_mm,
             _reserved1,
+            stairs,
         ]
     );
     assert_eq!(seen.len(), st.offsets.len(), "every offset the header states is checked");
@@ -268,6 +269,13 @@ fn header_constants_match_rust_constants() {
     assert_eq!(num("STAIRS_FLAG_FROM_POLARIZATION"), STAIRS_FLAG_FROM_POLARIZATION as u64);
     assert_eq!(num("STAIRS_FLAG_REFINED_BY_POLARIZATION"), STAIRS_FLAG_REFINED_BY_POLARIZATION as u64);
     assert_eq!(num("STAIRS_FLAG_TRUNCATED"), STAIRS_FLAG_TRUNCATED as u64);
+    assert_eq!(num("STEP_FLAG_EDGE_SEEN"), STEP_FLAG_EDGE_SEEN as u64);
+    assert_eq!(num("STEP_FLAG_TREAD_MEASURED"), STEP_FLAG_TREAD_MEASURED as u64);
+    assert_eq!(num("STEP_FLAG_RISER_MEASURED"), STEP_FLAG_RISER_MEASURED as u64);
+    assert_eq!(num("STEP_FLAG_FOOT_VALID"), STEP_FLAG_FOOT_VALID as u64);
+    assert_eq!(num("STEP_FLAG_HEIGHT_REFINED"), STEP_FLAG_HEIGHT_REFINED as u64);
+    assert_eq!(num("STEP_FLAG_NOSING_REFINED"), STEP_FLAG_NOSING_REFINED as u64);
+    assert_eq!(num("STEP_FLAG_RISER_REFINED"), STEP_FLAG_RISER_REFINED as u64);
     assert_eq!(num("MAX_STEPS"), MAX_STEPS as u64);
     assert_eq!(num("SENSOR_POL_LEFT"), SENSOR_POL_LEFT as u64);
     assert_eq!(num("SENSOR_POL_RIGHT"), SENSOR_POL_RIGHT as u64);

@@ -11,7 +11,7 @@ use stairsense_msgs::{
     VERDICT_UPSTAIRS,
 };
 
-use super::{DepthResult, NoStairs, Step, Verdict};
+use super::{DepthResult, NoStairs, StairModel, Step, Verdict};
 
 pub fn verdict_code(v: Verdict) -> u8 {
     match v {
@@ -58,6 +58,13 @@ pub fn fill_stairs(
     m.confidence = 0.0;
     m.steps = [StairStep::ZERO; MAX_STEPS];
     let Some(model) = &r.model else { return };
+    fill_geometry(m, model, foot_from_pol);
+}
+
+/// The flight's geometry into `m` (steps, yaw, width, confidence, the
+/// geometry flags); the verdict fields are left as they are.
+pub fn fill_geometry(m: &mut StairsMsg, model: &StairModel, foot_from_pol: Option<&Transform>) {
+    m.steps = [StairStep::ZERO; MAX_STEPS];
     m.flags = STAIRS_FLAG_GEOMETRY_VALID | STAIRS_FLAG_FROM_DEPTH;
     if model.steps.len() > MAX_STEPS {
         m.flags |= STAIRS_FLAG_TRUNCATED;

@@ -557,6 +557,8 @@ impl<S: Service> Publishers<S> {
             hdr.stage_start_ns[RECON_STAGE_PUBLISH] = start_ns;
             hdr.stage_end_ns[RECON_STAGE_PUBLISH] = publish_ns;
             hdr.publish_ns = publish_ns;
+            hdr.stairs.version = MSG_VERSION;
+            hdr.stairs.publish_ns = publish_ns;
         }
         let subscribers = sample.send().map_err(|source| IpcError::Send { service: SERVICE_RECON, source })?;
         let listeners = self.notify(EVENT_RECON)?;

@@ -28,6 +28,7 @@ use crate::depth::{DepthAnalyzer, DepthOptions, DepthResult, Verdict};
 use crate::detect::fusion::PlaneInput;
 use crate::detect::stage::{DetectorState, LatestDetection};
 
+use crate::flights::FlightBook;
 use crate::polar::{Method, PolarConfig, PolarPipeline, Products, RawView, MASK_DARK, MASK_SATURATED};
 use crate::recon::ReconStage;
 use pairing::{Pair, Pairer, PairingStats};
@@ -350,6 +351,8 @@ impl Pipeline {
             let (sh, tol) = (shared.clone(), opts.pair_tolerance_ns);
             stages.push(spawn("pairing", move || pair_stage(&edge_rx, &polar_tx, &sh, tol, wait))?);
         }
+        // The reconstruction refines the flights the depth stage fits.
+        let flights = recon.as_ref().map(|r| r.flights());
         {
             let (sh, threads, det) = (shared.clone(), opts.polar_threads, detector.clone());
             stages.push(spawn("polar", move || {
@@ -358,7 +361,9 @@ impl Pipeline {
         }
         {
             let (sh, rig, depth, det) = (shared.clone(), opts.rig.clone(), opts.depth, detector.clone());
-            stages.push(spawn("depth", move || depth_stage(&depth_rx, &out_tx, &sh, rig, depth, &det))?);
+            stages.push(spawn("depth", move || {
+                depth_stage(&depth_rx, &out_tx, &sh, rig, depth, &det, flights.as_deref())
+            })?);
         }
         let sh = shared.clone();
         let output = spawn("publish", move || output_stage(&out_rx, &sh, latencies, &opts, output_sink))?;
@@ -826,11 +831,12 @@ fn depth_stage(
     rig: Option<Rig>,
     opts: DepthOptions,
     detector: &DetectorState,
+    flights: Option<&FlightBook>,
 ) {
     let mut st = DepthState::new(rig, opts);
     while let Ok(m) = rx.recv() {
         match m {
-            ToDepth::Tof(f) => st.analyse(f, sh, detector),
+            ToDepth::Tof(f) => st.analyse(f, sh, detector, flights),
             ToDepth::Record(mut record) => {
                 st.attach(&mut record);
                 if tx.send(record).is_err() {
@@ -838,6 +844,9 @@ fn depth_stage(
                 }
             }
         }
+    }
+    if let Some(b) = flights {
+        b.close();
     }
 }
 
@@ -883,8 +892,9 @@ impl DepthState {
     }
 
     /// One TOF frame; its buffer goes back to its pool at the end.
-    fn analyse(&mut self, f: Frame, sh: &Shared, detector: &DetectorState) {
+    fn analyse(&mut self, f: Frame, sh: &Shared, detector: &DetectorState, flights: Option<&FlightBook>) {
         let start_ns = monotonic_ns();
+        let mut recorded = false;
         self.depth.clear();
         self.depth.extend(f.data().chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])));
         if let (Some(a), Some(rig)) = (self.analyzer.as_mut(), self.rig.as_ref()) {
@@ -913,6 +923,10 @@ impl DepthState {
                         self.opts.stability.k,
                     );
                     self.last_tof = Some(f.meta.seq);
+                    if let Some(b) = flights {
+                        b.record(f.meta.seq, &self.result, &self.last);
+                        recorded = true;
+                    }
                 }
                 Err(e) => {
                     sh.bad_frames.fetch_add(1, Ordering::Relaxed);
@@ -923,6 +937,9 @@ impl DepthState {
                     sh.error(format!("{} frame {}: {e}", f.meta.stream, f.meta.seq));
                 }
             }
+        }
+        if let (Some(b), false) = (flights, recorded) {
+            b.skipped(f.meta.seq);
         }
         let median = median_depth(&self.depth, &mut self.scratch);
         self.analysed = Some((f.meta.seq, median, start_ns, monotonic_ns()));
