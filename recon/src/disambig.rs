@@ -193,30 +193,36 @@ impl Disambiguator {
                 };
             }
         });
-        // Non-maximum suppression and hysteresis.
+        // Non-maximum suppression (rows in parallel), then hysteresis from
+        // the strong pixels in raster order.
         let (lo, hi) = (self.params.canny_low, self.params.canny_high);
-        self.edge.fill(0);
-        self.stack.clear();
-        for y in 1..h - 1 {
+        let (mag, dir) = (&self.mag, &self.dir);
+        self.edge.par_chunks_mut(w).enumerate().for_each(|(y, erow)| {
+            erow.fill(0);
+            if y == 0 || y + 1 >= h {
+                return;
+            }
             for x in 1..w - 1 {
                 let i = y * w + x;
-                let m = self.mag[i];
+                let m = mag[i];
                 if m < lo {
                     continue;
                 }
-                let (a, b) = match self.dir[i] {
+                let (a, b) = match dir[i] {
                     0 => (i - 1, i + 1),
                     1 => (i - w - 1, i + w + 1),
                     2 => (i - w, i + w),
                     _ => (i - w + 1, i + w - 1),
                 };
-                if m >= self.mag[a] && m >= self.mag[b] {
-                    self.edge[i] = 1;
-                    if m >= hi {
-                        self.edge[i] = 2;
-                        self.stack.push(i as u32);
-                    }
+                if m >= mag[a] && m >= mag[b] {
+                    erow[x] = if m >= hi { 2 } else { 1 };
                 }
+            }
+        });
+        self.stack.clear();
+        for (i, e) in self.edge.iter().enumerate() {
+            if *e == 2 {
+                self.stack.push(i as u32);
             }
         }
         while let Some(i) = self.stack.pop() {
@@ -236,9 +242,10 @@ impl Disambiguator {
                 }
             }
         }
-        for i in 0..w * h {
-            self.tmp[i] = u8::from(self.edge[i] == 2 || valid[i] == 0 || !depth_mm[i].is_finite());
-        }
+        let edge = &self.edge;
+        self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
+            *t = u8::from(edge[i] == 2 || valid[i] == 0 || !depth_mm[i].is_finite());
+        });
         dilate(&self.tmp, &mut self.holes, &mut self.edge, w, h, self.params.hole_dilate_px);
         Ok(&self.holes)
     }
@@ -425,45 +432,39 @@ fn smooth_ref(f: RefField<'_>, acc_in: &mut [[f32; 3]], acc_out: &mut [[f32; 3]]
     });
 }
 
-/// Square dilation of a 0/1 mask by r (separable).
-fn dilate(src: &[u8], dst: &mut [u8], tmp: &mut [u8], w: usize, h: usize, r: usize) {
-    for y in 0..h {
+/// Square dilation of a 0/1 mask by r (separable; rows in parallel): along
+/// each row by a forward and a backward sweep, then across rows as the OR
+/// of the 2r + 1 rows around (row-major, so it vectorises).
+pub(crate) fn dilate(src: &[u8], dst: &mut [u8], tmp: &mut [u8], w: usize, h: usize, r: usize) {
+    let n = w * h;
+    tmp[..n].par_chunks_mut(w).zip(src[..n].par_chunks(w)).for_each(|(trow, srow)| {
         let mut last: isize = -(r as isize) - 1;
         // Forward then backward sweep: distance to the nearest set pixel along the row.
         for x in 0..w {
-            if src[y * w + x] != 0 {
+            if srow[x] != 0 {
                 last = x as isize;
             }
-            tmp[y * w + x] = u8::from(x as isize - last <= r as isize);
+            trow[x] = u8::from(x as isize - last <= r as isize);
         }
         let mut next: isize = (w + r + 1) as isize;
         for x in (0..w).rev() {
-            if src[y * w + x] != 0 {
+            if srow[x] != 0 {
                 next = x as isize;
             }
             if next - x as isize <= r as isize {
-                tmp[y * w + x] = 1;
+                trow[x] = 1;
             }
         }
-    }
-    for x in 0..w {
-        let mut last: isize = -(r as isize) - 1;
-        for y in 0..h {
-            if tmp[y * w + x] != 0 {
-                last = y as isize;
-            }
-            dst[y * w + x] = u8::from(y as isize - last <= r as isize);
-        }
-        let mut next: isize = (h + r + 1) as isize;
-        for y in (0..h).rev() {
-            if tmp[y * w + x] != 0 {
-                next = y as isize;
-            }
-            if next - y as isize <= r as isize {
-                dst[y * w + x] = 1;
+    });
+    let tmp = &tmp[..n];
+    dst[..n].par_chunks_mut(w).enumerate().for_each(|(y, drow)| {
+        drow.fill(0);
+        for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+            for (d, t) in drow.iter_mut().zip(&tmp[yy * w..(yy + 1) * w]) {
+                *d |= *t;
             }
         }
-    }
+    });
 }
 
 /// Normals of a depth map on the ROI grid (the stereo reference): central

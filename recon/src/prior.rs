@@ -174,17 +174,26 @@ impl PriorBuilder {
             let (cx, cy) = (u as usize / k, v as usize / k);
             Some((cy * s.cw + cx, q[2] as f32))
         };
-        // Project once (the point → cell map is kept for the second pass; the
-        // buffer only grows when a frame brings more points than any before).
+        // Project once, in parallel (the point → cell map is kept for the
+        // z-buffer passes; the buffer only grows when a frame brings more
+        // points than any before).
         let mut hits = std::mem::take(&mut self.hits);
         hits.clear();
-        for p in points_tof_mm {
-            if let Some((c, z)) = cell_of(self, p) {
-                stats.points_in_roi += 1;
-                if z < self.zmin[c] {
-                    self.zmin[c] = z;
+        hits.resize(points_tof_mm.len(), (u32::MAX, 0.0));
+        {
+            let me = &*self;
+            hits.par_iter_mut().zip(points_tof_mm.par_iter()).for_each(|(hit, p)| {
+                if let Some((c, z)) = cell_of(me, p) {
+                    *hit = (c as u32, z);
                 }
-                hits.push((c as u32, z));
+            });
+        }
+        hits.retain(|(c, _)| *c != u32::MAX);
+        stats.points_in_roi = hits.len();
+        for &(c, z) in &hits {
+            let c = c as usize;
+            if z < self.zmin[c] {
+                self.zmin[c] = z;
             }
         }
         let tol = self.params.zbuf_tol_mm;

@@ -230,6 +230,7 @@ pub struct Reconstructor {
     weight: Vec<f32>,
     cut: Vec<u8>,
     cut_tmp: Vec<u8>,
+    cut_tmp2: Vec<u8>,
     grads: GradientField,
     lp: Vec<f32>,
     lambda: Vec<f32>,
@@ -273,6 +274,7 @@ impl Reconstructor {
             weight: vec![0.0; n],
             cut: vec![0; n],
             cut_tmp: vec![0; n],
+            cut_tmp2: vec![0; n],
             grads: GradientField::new(w, h),
             lp: vec![0.0; n],
             lambda: vec![0.0; n],
@@ -397,22 +399,23 @@ impl Reconstructor {
         // the stereo holes, TOF depths outside the stereo's depth range (± a jump)
         // are such leaks and are dropped from the prior, the cuts and eq. 20.
         if let (true, true, Some(s)) = (stereo_ok, tof_ok, input.stereo) {
-            let (mut lo, mut hi) = (f32::INFINITY, 0.0f32);
-            for (v, z) in s.valid.iter().zip(s.depth_mm) {
-                if *v != 0 && z.is_finite() && *z > 0.0 {
-                    lo = lo.min(*z);
-                    hi = hi.max(*z);
-                }
-            }
+            // Min and max do not depend on the order: the same in parallel.
+            let (lo, hi) = s
+                .valid
+                .par_iter()
+                .zip(s.depth_mm.par_iter())
+                .filter(|(v, z)| **v != 0 && z.is_finite() && **z > 0.0)
+                .map(|(_, z)| (*z, *z))
+                .reduce(|| (f32::INFINITY, 0.0f32), |a, b| (a.0.min(b.0), a.1.max(b.1)));
             let pj = self.params.prior;
             let (lo, hi) = (lo - pj.jump_min_mm.max(pj.jump_rel * lo), hi + pj.jump_min_mm.max(pj.jump_rel * hi));
-            for i in 0..n {
-                let z = self.prior.depth_mm[i];
-                if self.prior.valid[i] != 0 && !(z >= lo && z <= hi) {
-                    self.prior.valid[i] = 0;
-                    self.prior.edge[i] = 0;
+            let pr = &mut self.prior;
+            pr.valid.par_iter_mut().zip(pr.edge.par_iter_mut()).zip(pr.depth_mm.par_iter()).for_each(|((v, e), z)| {
+                if *v != 0 && !(*z >= lo && *z <= hi) {
+                    *v = 0;
+                    *e = 0;
                 }
-            }
+            });
         }
         let stereo_ref = stereo_ok.then_some(RefField { normals: &self.stereo_n, valid: &self.stereo_nv });
         let tof_ref = tof_ok.then_some(RefField { normals: &self.prior.normals, valid: &self.prior.valid });
@@ -444,7 +447,7 @@ impl Reconstructor {
                 }
             }
         }
-        let pol_px = self.cands.weight.iter().filter(|w| **w > 0.0).count();
+        let pol_px = self.cands.weight.par_iter().filter(|w| **w > 0.0).count();
         out.stats.pol_fraction = pol_px as f32 / n as f32;
         let low_dop = out.stats.pol_fraction < self.params.min_pol_fraction;
         out.stats.times.disambig_us = us_since(t);
@@ -559,7 +562,7 @@ impl Reconstructor {
                     *co = u8::from(c);
                 }
             });
-            dilate_box(&self.cut_tmp, &mut self.cut, w, h, self.params.cut_dilate_px);
+            crate::disambig::dilate(&self.cut_tmp, &mut self.cut, &mut self.cut_tmp2, w, h, self.params.cut_dilate_px);
             Some(&self.cut[..])
         } else {
             None
@@ -602,22 +605,5 @@ impl Reconstructor {
         out.status = status;
         out.stats.times.total_us = us_since(t_start);
         Ok(status)
-    }
-}
-
-/// Square dilation by r (naive, r small).
-fn dilate_box(src: &[u8], dst: &mut [u8], w: usize, h: usize, r: usize) {
-    dst.fill(0);
-    for y in 0..h {
-        for x in 0..w {
-            if src[y * w + x] == 0 {
-                continue;
-            }
-            for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
-                for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
-                    dst[yy * w + xx] = 1;
-                }
-            }
-        }
     }
 }

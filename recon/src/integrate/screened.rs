@@ -45,7 +45,8 @@ pub struct ScreenedPoisson {
     p: Vec<f32>,
     ap: Vec<f32>,
     label: Vec<u32>,
-    stack: Vec<u32>,
+    /// Union–find parents of `label_pieces`.
+    parent: Vec<u32>,
     num: Vec<f64>,
     den: Vec<f64>,
 }
@@ -62,7 +63,7 @@ impl ScreenedPoisson {
             p: vec![0.0; n],
             ap: vec![0.0; n],
             label: vec![0; n],
-            stack: Vec::with_capacity(n),
+            parent: Vec::with_capacity(n),
             num: vec![0.0; n],
             den: vec![0.0; n],
         })
@@ -91,14 +92,7 @@ impl ScreenedPoisson {
         divergence_rhs(g, Some(()), &mut self.b)?;
         // The initial guess integrates the same divergence (before the prior term).
         x.copy_from_slice(&self.b);
-        let mut lsum = 0.0f64;
-        for i in 0..n {
-            let l = if lambda[i].is_finite() && prior[i].is_finite() { lambda[i].max(0.0) } else { 0.0 };
-            if l > 0.0 {
-                self.b[i] += l * prior[i];
-                lsum += f64::from(l);
-            }
-        }
+        let lsum = add_prior(&mut self.b, lambda, prior);
         // λ̄: keeps the preconditioner definite; the constant mode comes out as the prior's mean.
         let lbar = ((lsum / n as f64) as f32).max(1e-12);
         // Initial guess: the plain (unweighted) Neumann integration, each piece
@@ -141,40 +135,51 @@ impl ScreenedPoisson {
     }
 
     /// Connected pieces over edges of weight > 0; returns their number.
+    /// Union–find in one raster pass (each set's root is its first pixel in
+    /// raster order), then labels numbered by that first pixel: the order a
+    /// flood fill seeded in raster order would give.
     fn label_pieces(&mut self, g: &GradientField) -> usize {
         let (w, h) = (g.width, g.height);
-        self.label.fill(u32::MAX);
+        let n = w * h;
+        let parent = &mut self.parent;
+        parent.clear();
+        parent.extend(0..n as u32);
+        fn find(p: &mut [u32], mut i: u32) -> u32 {
+            while p[i as usize] != i {
+                let up = p[p[i as usize] as usize];
+                p[i as usize] = up;
+                i = up;
+            }
+            i
+        }
+        fn union(p: &mut [u32], a: u32, b: u32) {
+            let (ra, rb) = (find(p, a), find(p, b));
+            if ra != rb {
+                let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
+                p[hi as usize] = lo;
+            }
+        }
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                if x > 0 && g.wx[i - 1] > 0.0 {
+                    union(parent, i as u32, (i - 1) as u32);
+                }
+                if y > 0 && g.wy[i - w] > 0.0 {
+                    union(parent, i as u32, (i - w) as u32);
+                }
+            }
+        }
         let mut next = 0u32;
-        for s in 0..w * h {
-            if self.label[s] != u32::MAX {
-                continue;
+        for i in 0..n {
+            let r = find(parent, i as u32) as usize;
+            if r == i {
+                self.label[i] = next;
+                next += 1;
+            } else {
+                // The root comes earlier in raster order: already labelled.
+                self.label[i] = self.label[r];
             }
-            self.label[s] = next;
-            self.stack.clear();
-            self.stack.push(s as u32);
-            while let Some(i) = self.stack.pop() {
-                let i = i as usize;
-                let (x, y) = (i % w, i / w);
-                let visit = |j: usize, wt: f32, label: &mut [u32], stack: &mut Vec<u32>| {
-                    if wt > 0.0 && label[j] == u32::MAX {
-                        label[j] = next;
-                        stack.push(j as u32);
-                    }
-                };
-                if x + 1 < w {
-                    visit(i + 1, g.wx[i], &mut self.label, &mut self.stack);
-                }
-                if x > 0 {
-                    visit(i - 1, g.wx[i - 1], &mut self.label, &mut self.stack);
-                }
-                if y + 1 < h {
-                    visit(i + w, g.wy[i], &mut self.label, &mut self.stack);
-                }
-                if y > 0 {
-                    visit(i - w, g.wy[i - w], &mut self.label, &mut self.stack);
-                }
-            }
-            next += 1;
         }
         next as usize
     }
@@ -225,6 +230,27 @@ fn apply(g: &GradientField, lambda: &[f32], x: &[f32], y: &mut [f32]) {
             *yi = v;
         }
     });
+}
+
+/// b += λ·prior where both are usable; returns Σλ (f64, in the fixed tree of `dot`).
+fn add_prior(b: &mut [f32], lambda: &[f32], prior: &[f32]) -> f64 {
+    let n = b.len().min(lambda.len()).min(prior.len());
+    if n <= RED_CHUNK {
+        let mut s = 0.0f64;
+        for ((bi, l), p) in b[..n].iter_mut().zip(&lambda[..n]).zip(&prior[..n]) {
+            let l = if l.is_finite() && p.is_finite() { l.max(0.0) } else { 0.0 };
+            if l > 0.0 {
+                *bi += l * p;
+                s += f64::from(l);
+            }
+        }
+        return s;
+    }
+    let m = n / 2;
+    let (bl, br) = b[..n].split_at_mut(m);
+    let (l, r) =
+        rayon::join(|| add_prior(bl, &lambda[..m], &prior[..m]), || add_prior(br, &lambda[m..n], &prior[m..n]));
+    l + r
 }
 
 /// Chunk of the parallel reductions (fixed, so the sums do not depend on the thread count).
