@@ -712,7 +712,7 @@ fn python_mirrors_match_rust_layout() {
     );
     check!(
         StairStep,
-        "stairsense/v2/StairStep",
+        "stairsense/v3/StairStep",
         [
             riser_mm,
             tread_mm,
@@ -748,10 +748,10 @@ fn python_mirrors_match_rust_layout() {
     );
     check!(
         SensorHealth,
-        "stairsense/v2/SensorHealth",
+        "stairsense/v3/SensorHealth",
         [present, state, _reserved0, fps, delivered, dropped, incomplete, timeouts, reconnects]
     );
-    check!(StageHealth, "stairsense/v2/StageHealth", [name, p50_us, p99_us, max_us, _reserved0, frames, drops]);
+    check!(StageHealth, "stairsense/v3/StageHealth", [name, p50_us, p99_us, max_us, _reserved0, frames, drops]);
     check!(
         HealthMsg,
         TYPE_NAME_HEALTH_MSG,

@@ -186,6 +186,9 @@ fn explore_tuning_seeds() {
     if let Some(g) = std::env::var("EXPLORE_G").ok().and_then(|v| v.parse().ok()) {
         base.grad_sigma = g;
     }
+    if let Some(t) = std::env::var("EXPLORE_TOL").ok().and_then(|v| v.parse().ok()) {
+        base.screened.rel_tol = t;
+    }
     for (scene, seed, dist) in which {
         let c = case(scene, seed, dist);
         println!("{scene:?} seed {seed} V {:?} roi {:?}", c.f.v_angle_deg, c.roi);
@@ -197,7 +200,7 @@ fn explore_tuning_seeds() {
         ] {
             let (out, tofp, status) = run(&c.f, c.roi, p, inp, &c.stereo).unwrap();
             let e = err_stats(&out.depth_mm, &c.f, &c.roi, all);
-            show(&format!("{name} {status:?}"), &e);
+            show(&format!("{name} {status:?} it {}", out.stats.solve.iterations), &e);
             show("  tof prior", &err_stats(&tofp, &c.f, &c.roi, all));
             let mut worst = (0.0f32, 0usize);
             for y in 0..c.roi.height {

@@ -33,7 +33,7 @@ try:  # optional: faster statistics on full-size frames
 except ImportError:  # pragma: no cover - numpy is optional
     np = None
 
-MSG_VERSION = 2
+MSG_VERSION = 3
 SERVICE_POLAR = "polar"
 SERVICE_STAIRS = "stairs"
 SERVICE_HEALTH = "health"
@@ -87,7 +87,7 @@ class PolarHeader(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v2/PolarHeader"
+        return "stairsense/v3/PolarHeader"
 
 
 class StairStep(ctypes.Structure):
@@ -107,7 +107,7 @@ class StairStep(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v2/StairStep"
+        return "stairsense/v3/StairStep"
 
 
 class StairsMsg(ctypes.Structure):
@@ -133,7 +133,7 @@ class StairsMsg(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v2/StairsMsg"
+        return "stairsense/v3/StairsMsg"
 
 
 class SensorHealth(ctypes.Structure):
@@ -153,7 +153,7 @@ class SensorHealth(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v2/SensorHealth"
+        return "stairsense/v3/SensorHealth"
 
 
 class StageHealth(ctypes.Structure):
@@ -171,7 +171,7 @@ class StageHealth(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v2/StageHealth"
+        return "stairsense/v3/StageHealth"
 
 
 class HealthMsg(ctypes.Structure):
@@ -193,7 +193,7 @@ class HealthMsg(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v2/HealthMsg"
+        return "stairsense/v3/HealthMsg"
 
 
 class ReconHeader(ctypes.Structure):
@@ -235,7 +235,7 @@ class ReconHeader(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "stairsense/v2/ReconHeader"
+        return "stairsense/v3/ReconHeader"
 
 
 MIRRORS = [PolarHeader, StairStep, StairsMsg, SensorHealth, StageHealth, HealthMsg, ReconHeader]

@@ -1,6 +1,6 @@
 /*
  * stairsense_msgs.h — C/C++ mirror of the `stairsense-msgs` Rust crate
- * (msgs/src/lib.rs), message layout version 2 (STAIRSENSE_MSG_VERSION).
+ * (msgs/src/lib.rs), message layout version 3 (STAIRSENSE_MSG_VERSION).
  *
  * Every struct has the exact layout of its `#[repr(C)]` Rust twin: fixed-width
  * types, natural alignment, and no implicit padding (padding is spelled out as
@@ -29,7 +29,7 @@
 extern "C" {
 #endif
 
-#define STAIRSENSE_MSG_VERSION 2u
+#define STAIRSENSE_MSG_VERSION 3u
 
 /* Services, relative to the prefix (default "stairsense/"). */
 #define STAIRSENSE_DEFAULT_PREFIX "stairsense/"
@@ -49,10 +49,10 @@ extern "C" {
 #define STAIRSENSE_EVENT_ID_MAX 15u
 
 /* iceoryx2 type names. */
-#define STAIRSENSE_TYPE_NAME_POLAR_HEADER "stairsense/v2/PolarHeader"
-#define STAIRSENSE_TYPE_NAME_STAIRS_MSG "stairsense/v2/StairsMsg"
-#define STAIRSENSE_TYPE_NAME_HEALTH_MSG "stairsense/v2/HealthMsg"
-#define STAIRSENSE_TYPE_NAME_RECON_HEADER "stairsense/v2/ReconHeader"
+#define STAIRSENSE_TYPE_NAME_POLAR_HEADER "stairsense/v3/PolarHeader"
+#define STAIRSENSE_TYPE_NAME_STAIRS_MSG "stairsense/v3/StairsMsg"
+#define STAIRSENSE_TYPE_NAME_HEALTH_MSG "stairsense/v3/HealthMsg"
+#define STAIRSENSE_TYPE_NAME_RECON_HEADER "stairsense/v3/ReconHeader"
 #define STAIRSENSE_TYPE_NAME_POLAR_ELEMENT "f32"
 #define STAIRSENSE_TYPE_NAME_RECON_ELEMENT "f32"
 

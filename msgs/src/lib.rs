@@ -41,7 +41,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Layout version of every message here; part of each iceoryx2 type name.
-pub const MSG_VERSION: u32 = 2;
+pub const MSG_VERSION: u32 = 3;
 
 /// Default service prefix of the daemon.
 pub const DEFAULT_PREFIX: &str = "stairsense/";
@@ -73,13 +73,13 @@ pub const EVENT_PUBLISHER_DEAD: usize = 15;
 pub const EVENT_ID_MAX: usize = 15;
 
 /// iceoryx2 type name of [`PolarHeader`].
-pub const TYPE_NAME_POLAR_HEADER: &str = "stairsense/v2/PolarHeader";
+pub const TYPE_NAME_POLAR_HEADER: &str = "stairsense/v3/PolarHeader";
 /// iceoryx2 type name of [`StairsMsg`].
-pub const TYPE_NAME_STAIRS_MSG: &str = "stairsense/v2/StairsMsg";
+pub const TYPE_NAME_STAIRS_MSG: &str = "stairsense/v3/StairsMsg";
 /// iceoryx2 type name of [`HealthMsg`].
-pub const TYPE_NAME_HEALTH_MSG: &str = "stairsense/v2/HealthMsg";
+pub const TYPE_NAME_HEALTH_MSG: &str = "stairsense/v3/HealthMsg";
 /// iceoryx2 type name of [`ReconHeader`].
-pub const TYPE_NAME_RECON_HEADER: &str = "stairsense/v2/ReconHeader";
+pub const TYPE_NAME_RECON_HEADER: &str = "stairsense/v3/ReconHeader";
 /// iceoryx2 type name of the `polar` slice element (Rust's name of `f32`).
 pub const TYPE_NAME_POLAR_ELEMENT: &str = "f32";
 /// iceoryx2 type name of the `recon` slice element (Rust's name of `f32`).
@@ -131,7 +131,7 @@ pub const POLAR_STAGES: usize = 4;
 /// `p * width * height`, rows top to bottom, pixels left to right.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("stairsense/v2/PolarHeader")]
+#[type_name("stairsense/v3/PolarHeader")]
 pub struct PolarHeader {
     /// [`MSG_VERSION`] of the publisher.
     pub version: u32,
@@ -255,7 +255,7 @@ pub const MAX_STEPS: usize = 16;
 /// (front edge of its tread), in the left polarization camera's optical frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("stairsense/v2/StairStep")]
+#[type_name("stairsense/v3/StairStep")]
 pub struct StairStep {
     /// Height of the riser below this step's nosing, mm (positive up, also for downstairs).
     pub riser_mm: f32,
@@ -294,7 +294,7 @@ impl StairStep {
 /// The stair verdict and geometry of one frame (`stairs` service).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("stairsense/v2/StairsMsg")]
+#[type_name("stairsense/v3/StairsMsg")]
 pub struct StairsMsg {
     /// [`MSG_VERSION`] of the publisher.
     pub version: u32,
@@ -422,7 +422,7 @@ pub fn sensor_state_name(state: u8) -> &'static str {
 /// One sensor stream's state and counters (since daemon start).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("stairsense/v2/SensorHealth")]
+#[type_name("stairsense/v3/SensorHealth")]
 pub struct SensorHealth {
     /// 1 when the rig has this sensor configured, 0 otherwise (then the rest is zero).
     pub present: u8,
@@ -454,7 +454,7 @@ pub const LAST_ERROR_LEN: usize = 128;
 /// One pipeline stage's timing over the last health period, and counters since start.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("stairsense/v2/StageHealth")]
+#[type_name("stairsense/v3/StageHealth")]
 pub struct StageHealth {
     /// Stage name, UTF-8, NUL-padded (no NUL when it fills all 16 bytes).
     pub name: [u8; STAGE_NAME_LEN],
@@ -497,7 +497,7 @@ impl StageHealth {
 /// The daemon's health, published periodically (`health` service).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("stairsense/v2/HealthMsg")]
+#[type_name("stairsense/v3/HealthMsg")]
 pub struct HealthMsg {
     /// [`MSG_VERSION`] of the publisher.
     pub version: u32,
@@ -651,7 +651,7 @@ pub const RECON_STAGES: usize = 3;
 /// daemon's publisher from the very payload it sends.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("stairsense/v2/ReconHeader")]
+#[type_name("stairsense/v3/ReconHeader")]
 pub struct ReconHeader {
     /// [`MSG_VERSION`] of the publisher.
     pub version: u32,
@@ -711,10 +711,10 @@ pub struct ReconHeader {
     /// refined on this surface (where the ROI covers an upstairs flight):
     /// [`STAIRS_FLAG_REFINED_BY_POLARIZATION`] set when any step was, and
     /// `STEP_FLAG_*_REFINED` on each step say which quantities; the rest
-    /// are the depth stage's. Its `capture_ns` is this sample's (the
-    /// polarization frame's); `seq` is the `stairs` sample's seq of the
-    /// TOF frame's result. `verdict` is [`VERDICT_UNKNOWN`] and no flag is
-    /// set when the depth stage had no result for that TOF frame.
+    /// are the depth stage's. Its `capture_ns` and `seq` are this sample's
+    /// polarization frame's (`capture_ns`, `polar_seq`). `verdict` is
+    /// [`VERDICT_UNKNOWN`] and no flag is set when the depth stage had no
+    /// result for that TOF frame.
     pub stairs: StairsMsg,
 }
 
