@@ -202,7 +202,7 @@ impl Disambiguator {
             if y == 0 || y + 1 >= h {
                 return;
             }
-            for x in 1..w - 1 {
+            for (x, e) in erow.iter_mut().enumerate().take(w - 1).skip(1) {
                 let i = y * w + x;
                 let m = mag[i];
                 if m < lo {
@@ -215,7 +215,7 @@ impl Disambiguator {
                     _ => (i - w + 1, i + w - 1),
                 };
                 if m >= mag[a] && m >= mag[b] {
-                    erow[x] = if m >= hi { 2 } else { 1 };
+                    *e = if m >= hi { 2 } else { 1 };
                 }
             }
         });
