@@ -211,10 +211,12 @@ impl StepRefiner {
         let mut stats = RefineStats::default();
         let n = surf.width * surf.height;
         let going_up = model.direction == Verdict::Upstairs;
-        if surf.depth_mm.len() < n || model.steps.is_empty() || !going_up {
+        // Pixels are kept as u16 (no real window comes near that size).
+        let too_wide = surf.width > usize::from(u16::MAX) || surf.height > usize::from(u16::MAX);
+        if surf.depth_mm.len() < n || model.steps.is_empty() || !going_up || too_wide {
             return stats;
         }
-        let Some(a0) = Axes::new(up, model.yaw_deg) else { return stats };
+        let Some(a) = Axes::new(up, model.yaw_deg) else { return stats };
         self.pts.clear();
         self.px.clear();
         for y in 0..surf.height {
@@ -237,7 +239,7 @@ impl StepRefiner {
         let floor_h = -steps[0].vertical_mm - steps[0].riser_mm;
         self.label.clear();
         for p in &self.pts {
-            let (h, d) = (dot(*p, a0.up), dot(*p, a0.m));
+            let (h, d) = (dot(*p, a.up), dot(*p, a.m));
             let mut l = NONE;
             for (i, s) in steps.iter().enumerate() {
                 let (h0, d0) = (-s.vertical_mm, s.horizontal_mm);
@@ -258,7 +260,6 @@ impl StepRefiner {
             }
             self.label.push(l);
         }
-        let a = a0;
         stats.up = a.up;
         // Pass 2: each face measured.
         let mut height = [f32::NAN; MAX_REFINED];
@@ -310,8 +311,7 @@ impl StepRefiner {
         self.pick.clear();
         self.pick.extend(self.pts.iter().zip(&self.label).filter(|(_, l)| **l == FLOOR).map(|(p, _)| dot(*p, a.up)));
         let floor = robust_mean(&mut self.pick, opts.min_points, opts.trim_mm);
-        // Write back, every quantity in the refined frame: a step keeps the
-        // TOF value of what the surface did not cover.
+        // Write back: a step keeps the TOF value of what the surface did not cover.
         for (i, s) in out.steps.iter_mut().take(ns).enumerate() {
             let h = if height[i].is_finite() { height[i] } else { -s.vertical_mm };
             let d = if nosing[i].is_finite() { nosing[i] } else { s.horizontal_mm };
@@ -319,7 +319,7 @@ impl StepRefiner {
             if s.edge_seen {
                 s.horizontal_mm = d;
                 for e in [&mut s.edge_left_mm, &mut s.edge_right_mm] {
-                    *e = a.on_line(dot(*e, a0.right), d, h);
+                    *e = a.on_line(dot(*e, a.right), d, h);
                 }
             }
         }
