@@ -186,6 +186,12 @@ fn explore_tuning_seeds() {
     if let Some(g) = std::env::var("EXPLORE_G").ok().and_then(|v| v.parse().ok()) {
         base.grad_sigma = g;
     }
+    if let Some(v) = std::env::var("EXPLORE_SD").ok().and_then(|v| v.parse().ok()) {
+        base.stereo_sigma_disp_px = v;
+    }
+    if let Some(v) = std::env::var("EXPLORE_TOF_REL").ok().and_then(|v| v.parse().ok()) {
+        base.tof_sigma_rel = v;
+    }
     if let Some(t) = std::env::var("EXPLORE_TOL").ok().and_then(|v| v.parse().ok()) {
         base.screened.rel_tol = t;
     }
