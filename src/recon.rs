@@ -692,38 +692,24 @@ impl Worker {
     /// The depth stage's flight of the slot's TOF frame into `self.stairs`,
     /// its steps refined on this frame's surface where it covers them.
     fn refine_steps(&mut self, slot: &Slot) -> RefineStats {
-        let mut m = StairsMsg { verdict: stairsense_msgs::VERDICT_UNKNOWN, ..StairsMsg::ZERO };
-        m.seq = slot.polar_seq;
-        m.capture_ns = slot.capture_ns;
         self.refined.steps.clear();
-        let Some(tof_seq) = slot.tof_seq else {
-            self.stairs = m;
-            return RefineStats::default();
+        let found =
+            slot.tof_seq.is_some_and(|k| self.flights.get(k, self.flight_wait, &mut self.flight) == Lookup::Found);
+        let (mut m, stats) = if found {
+            let surf = Surface { depth_mm: &self.out.depth_mm, cam: pinhole(&self.cam), roi: self.recon.roi() };
+            let stats = self.refiner.refine(
+                &self.flight.model,
+                self.flight.up,
+                &surf,
+                &RefineOptions::default(),
+                &mut self.refined,
+            );
+            (self.flight.stairs, stats)
+        } else {
+            (StairsMsg { verdict: stairsense_msgs::VERDICT_UNKNOWN, ..StairsMsg::ZERO }, RefineStats::default())
         };
-        if self.flights.get(tof_seq, self.flight_wait, &mut self.flight) != Lookup::Found {
-            self.stairs = m;
-            return RefineStats::default();
-        }
-        let [c0, r0, w, h] = self.roi.map(|v| v as usize);
-        let surf = Surface {
-            depth_mm: &self.out.depth_mm,
-            width: w,
-            height: h,
-            fx: self.cam.fx,
-            fy: self.cam.fy,
-            cx: self.cam.cx - c0 as f64,
-            cy: self.cam.cy - r0 as f64,
-        };
-        let stats = self.refiner.refine(
-            &self.flight.model,
-            self.flight.up,
-            &surf,
-            &RefineOptions::default(),
-            &mut self.refined,
-        );
-        m = self.flight.stairs;
         (m.seq, m.capture_ns) = (slot.polar_seq, slot.capture_ns);
-        if !self.flight.model.steps.is_empty() {
+        if found && !self.flight.model.steps.is_empty() {
             fill_geometry(&mut m, &self.refined, self.foot_from_pol.as_ref());
             for (dst, f) in m.steps.iter_mut().zip(&stats.steps) {
                 if f.height {

@@ -435,15 +435,7 @@ pub fn compare_steps(f: &Frame, roi: &Roi, out: &ReconOutput) -> Result<StepComp
             refine_us: 0,
         });
     };
-    let surf = Surface {
-        depth_mm: &out.depth_mm,
-        width: out.width,
-        height: out.height,
-        fx: f.cam.fx,
-        fy: f.cam.fy,
-        cx: f.cam.cx - roi.col0 as f64,
-        cy: f.cam.cy - roi.row0 as f64,
-    };
+    let surf = Surface { depth_mm: &out.depth_mm, cam: pinhole(&f.cam), roi: *roi };
     // The flight moved into this polarization frame by the same true
     // relative pose the reconstruction's prior used (the rig walks between
     // the TOF frame and this one).

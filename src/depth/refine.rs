@@ -24,20 +24,18 @@
 //! better in both). Anything the window does not cover keeps the TOF value.
 //! Pure, and no allocation once the scratch has grown to the window's size.
 
+use stairsense_recon::{Pinhole, Roi};
+
 use super::{cross, dot, unit, StairModel, Verdict, V3};
 
-/// The reconstructed surface: z (mm, NaN = none) on a window of the
-/// polarization image, with the window's intrinsics (principal point
-/// relative to the window's corner).
+/// The reconstructed surface: z (mm, NaN = none) over `roi` of the
+/// polarization image whose camera is `cam`, row-major (the reconstruction's
+/// own output and window).
 #[derive(Debug, Clone, Copy)]
 pub struct Surface<'a> {
     pub depth_mm: &'a [f32],
-    pub width: usize,
-    pub height: usize,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
+    pub cam: Pinhole,
+    pub roi: Roi,
 }
 
 /// How far from the TOF model a surface point may lie and still count.
@@ -94,8 +92,6 @@ pub struct RefineStats {
     pub points: usize,
     /// Steps with anything refined.
     pub refined_steps: usize,
-    /// The up used (the TOF model's).
-    pub up: V3,
 }
 
 /// Steps a refinement looks at (the message carries at most 16).
@@ -209,21 +205,22 @@ impl StepRefiner {
     ) -> RefineStats {
         out.clone_from(model);
         let mut stats = RefineStats::default();
-        let n = surf.width * surf.height;
+        let (roi, cam) = (surf.roi, surf.cam);
+        let n = roi.len();
         let going_up = model.direction == Verdict::Upstairs;
         // Pixels are kept as u16 (no real window comes near that size).
-        let too_wide = surf.width > usize::from(u16::MAX) || surf.height > usize::from(u16::MAX);
+        let too_wide = roi.width > usize::from(u16::MAX) || roi.height > usize::from(u16::MAX);
         if surf.depth_mm.len() < n || model.steps.is_empty() || !going_up || too_wide {
             return stats;
         }
         let Some(a) = Axes::new(up, model.yaw_deg) else { return stats };
         self.pts.clear();
         self.px.clear();
-        for y in 0..surf.height {
-            let ry = ((y as f64 - surf.cy) / surf.fy) as f32;
-            for (x, z) in surf.depth_mm[y * surf.width..(y + 1) * surf.width].iter().enumerate() {
+        for y in 0..roi.height {
+            for (x, z) in surf.depth_mm[y * roi.width..(y + 1) * roi.width].iter().enumerate() {
                 if z.is_finite() && *z > 0.0 {
-                    let rx = ((x as f64 - surf.cx) / surf.fx) as f32;
+                    let [rx, ry, _] = cam.ray((roi.col0 + x) as f64, (roi.row0 + y) as f64);
+                    let (rx, ry) = (rx as f32, ry as f32);
                     self.pts.push([rx * z, ry * z, *z]);
                     self.px.push([x as u16, y as u16]);
                 }
@@ -260,7 +257,6 @@ impl StepRefiner {
             }
             self.label.push(l);
         }
-        stats.up = a.up;
         // Pass 2: each face measured.
         let mut height = [f32::NAN; MAX_REFINED];
         let mut nosing = [f32::NAN; MAX_REFINED];
@@ -283,7 +279,7 @@ impl StepRefiner {
             let far =
                 steps.get(i + 1).filter(|o| o.edge_seen).map_or(d0 + 0.5 * opts.max_tread_mm, |o| o.horizontal_mm);
             self.col_near.clear();
-            self.col_near.resize(surf.width, (f32::INFINITY, 0));
+            self.col_near.resize(roi.width, (f32::INFINITY, 0));
             for (p, q) in self.pts.iter().zip(&self.px) {
                 let (h, d) = (dot(*p, a.up), dot(*p, a.m));
                 if (h - h0).abs() <= opts.band_mm && d >= d0 - 2.0 * opts.band_mm && d <= far - opts.margin_mm {
@@ -293,7 +289,7 @@ impl StepRefiner {
                     }
                 }
             }
-            let last = surf.height.saturating_sub(1 + EDGE_ROWS);
+            let last = roi.height.saturating_sub(1 + EDGE_ROWS);
             self.pick.clear();
             self.pick.extend(
                 self.col_near
@@ -375,6 +371,15 @@ mod tests {
 
     const FX: f64 = 1846.0;
 
+    /// A surface on a whole `w`×`h` image with principal point (cx, cy).
+    fn window(depth: &[f32], w: usize, h: usize, cx: f64, cy: f64) -> Surface<'_> {
+        Surface {
+            depth_mm: depth,
+            cam: Pinhole { width: w, height: h, fx: FX, fy: FX, cx, cy },
+            roi: Roi { col0: 0, row0: 0, width: w, height: h },
+        }
+    }
+
     /// Camera height above the floor.
     const CAM_H: f32 = 600.0;
 
@@ -436,7 +441,7 @@ mod tests {
         // first tread, the second riser and the front of the second tread.
         let (cx, cy) = (300.0, -295.0);
         let depth = flight_depth(w, h, cx, cy, 0.0);
-        let surf = Surface { depth_mm: &depth, width: w, height: h, fx: FX, fy: FX, cx, cy };
+        let surf = window(&depth, w, h, cx, cy);
         let mut model = StairModel::empty();
         model.direction = Verdict::Upstairs;
         for k in 0..3 {
@@ -469,7 +474,7 @@ mod tests {
     fn what_the_window_does_not_cover_keeps_the_tof_value() {
         let (w, h) = (100usize, 80usize);
         let depth = vec![f32::NAN; w * h];
-        let surf = Surface { depth_mm: &depth, width: w, height: h, fx: FX, fy: FX, cx: 50.0, cy: 40.0 };
+        let surf = window(&depth, w, h, 50.0, 40.0);
         let mut model = StairModel::empty();
         model.direction = Verdict::Upstairs;
         model.steps.push(step(0, 8.0, -12.0));
@@ -483,7 +488,7 @@ mod tests {
     fn a_flight_going_down_is_left_as_the_tof_saw_it() {
         let (w, h) = (600usize, 500usize);
         let depth = flight_depth(w, h, 300.0, -295.0, 0.0);
-        let surf = Surface { depth_mm: &depth, width: w, height: h, fx: FX, fy: FX, cx: 300.0, cy: -295.0 };
+        let surf = window(&depth, w, h, 300.0, -295.0);
         let mut model = StairModel::empty();
         model.direction = Verdict::Downstairs;
         model.steps.push(step(0, 8.0, -12.0));
@@ -496,7 +501,7 @@ mod tests {
     #[test]
     fn a_short_surface_or_no_flight_refines_nothing() {
         let depth = vec![1000.0f32; 10];
-        let surf = Surface { depth_mm: &depth, width: 100, height: 100, fx: FX, fy: FX, cx: 50.0, cy: 50.0 };
+        let surf = window(&depth, 100, 100, 50.0, 50.0);
         let mut model = StairModel::empty();
         model.direction = Verdict::Upstairs;
         model.steps.push(step(0, 0.0, 0.0));
