@@ -14,6 +14,7 @@
 use rayon::prelude::*;
 
 use crate::geom::{Pinhole, Roi};
+use crate::nearest::{NearestSeed, NONE};
 use crate::normals::{box_filter3, NormalCandidates};
 use crate::{check_len, ReconError};
 
@@ -27,6 +28,9 @@ pub const SRC_POL_TOF: u8 = 2;
 pub const SRC_REF_STEREO: u8 = 3;
 /// The TOF normal itself.
 pub const SRC_REF_TOF: u8 = 4;
+/// Polarization candidate chosen like the nearest stereo-decided pixel (a
+/// narrow stereo hole: its rims place a crease better than the coarse TOF).
+pub const SRC_POL_FILL: u8 = 5;
 
 /// A reference normal field on the ROI grid (unit, facing the camera).
 #[derive(Debug, Clone, Copy)]
@@ -52,6 +56,13 @@ pub struct DisambigParams {
     pub canny_high: f32,
     /// Dilation (px) of the Canny edges and the invalid stereo pixels into the hole region.
     pub hole_dilate_px: usize,
+    /// Hole pixels within this distance (px) of a stereo-decided pixel take the
+    /// candidate nearer that pixel's choice instead of the TOF's (0 = off): the
+    /// TOF normals are coarse and, at concave creases, bent by multipath.
+    pub hole_fill_px: usize,
+    /// ... but only where that choice is within this angle (°) of the pixel's
+    /// candidate: the same surface, not a riser next to a tread.
+    pub fill_max_deg: f32,
 }
 
 impl Default for DisambigParams {
@@ -63,6 +74,8 @@ impl Default for DisambigParams {
             canny_low: 0.01,
             canny_high: 0.03,
             hole_dilate_px: 4,
+            hole_fill_px: 12,
+            fill_max_deg: 20.0,
         }
     }
 }
@@ -92,6 +105,8 @@ pub struct DisambigStats {
     pub pol_tof: usize,
     pub ref_stereo: usize,
     pub ref_tof: usize,
+    /// Hole pixels decided from their nearest stereo-decided neighbour.
+    pub pol_fill: usize,
     pub none: usize,
 }
 
@@ -112,6 +127,8 @@ pub struct Disambiguator {
     holes: Vec<u8>,
     tmp: Vec<u8>,
     amb: Vec<u8>,
+    nearest: NearestSeed,
+    near: Vec<u32>,
 }
 
 impl Disambiguator {
@@ -138,6 +155,8 @@ impl Disambiguator {
             holes: vec![0; n],
             tmp: vec![0; n],
             amb: vec![0; n],
+            nearest: NearestSeed::new(width, height),
+            near: vec![NONE; n],
         })
     }
 
@@ -372,8 +391,15 @@ impl Disambiguator {
                 pol_tof: a.pol_tof + b.pol_tof,
                 ref_stereo: a.ref_stereo + b.ref_stereo,
                 ref_tof: a.ref_tof + b.ref_tof,
+                pol_fill: 0,
                 none: a.none + b.none,
             });
+        let mut st = st;
+        if let (Some(hm), true) = (holes.filter(|_| stereo.is_some()), p.hole_fill_px > 0) {
+            let filled = self.fill_holes(cands, hm, tof.is_some(), out);
+            st.pol_tof -= filled;
+            st.pol_fill = filled;
+        }
         // Second pass: ambiguous pixels take the candidate closer to the mean
         // choice of the confident ones around them (radius 2r + 2).
         let amb = &self.amb;
@@ -416,6 +442,74 @@ impl Disambiguator {
             }
         });
         Ok(st)
+    }
+}
+
+impl Disambiguator {
+    /// Narrow holes: pixels decided against the TOF within
+    /// `hole_fill_px` of a confident stereo-decided pixel take the candidate
+    /// nearer that pixel's choice, when it is within `fill_max_deg` of it.
+    /// Only pixels decided against the TOF are changed; returns their number.
+    fn fill_holes(&mut self, cands: &NormalCandidates, holes: &[u8], tof: bool, out: &mut Disambiguated) -> usize {
+        let (amb, sb) = (&self.amb, &self.sb);
+        let (src, chosen) = (&out.source, &out.normals);
+        let min_cos = self.params.fill_max_deg.to_radians().cos();
+        // Seeds: confident stereo decisions whose reference agrees with the
+        // choice (not the rims of depth jumps, where the stereo normal bends).
+        self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
+            let (a, b) = (chosen[i], sb[i]);
+            *t = u8::from(
+                src[i] == SRC_POL_STEREO
+                    && amb[i] == 0
+                    && cands.weight[i] > 0.0
+                    && a[0] * b[0] + a[1] * b[1] + a[2] * b[2] >= min_cos,
+            );
+        });
+        self.nearest.compute(&self.tmp, self.params.hole_fill_px, &mut self.near);
+        self.sa.par_iter_mut().zip(out.normals.par_iter()).for_each(|(a, b)| *a = *b);
+        let (p, near, seeds, tb) = (self.params, &self.near, &self.sa, &self.tb);
+        let chunk = self.width * crate::normals::ROW_BAND;
+        out.normals
+            .par_chunks_mut(chunk)
+            .zip(out.weight.par_chunks_mut(chunk))
+            .zip(out.source.par_chunks_mut(chunk))
+            .zip(self.amb.par_chunks_mut(chunk))
+            .enumerate()
+            .map(|(band, (((on, ow), os), am))| {
+                let mut from_tof = 0usize;
+                for k in 0..on.len() {
+                    let i = band * chunk + k;
+                    let j = near[i];
+                    let wt = cands.weight[i];
+                    // Only pixels the TOF reached: a piece without any reference has no depth.
+                    if j == NONE || holes[i] == 0 || wt <= 0.0 || os[k] != SRC_POL_TOF || !tof {
+                        continue;
+                    }
+                    let m = seeds[j as usize];
+                    let [a, b] = cands.cand[i];
+                    let da = a[0] * m[0] + a[1] * m[1] + a[2] * m[2];
+                    let db = b[0] * m[0] + b[1] * m[1] + b[2] * m[2];
+                    if da.max(db) < min_cos {
+                        continue;
+                    }
+                    let pol = if da >= db { a } else { b };
+                    // Partly trusted pixels lean on the TOF as before.
+                    let rn = tb[i];
+                    let bl = [
+                        wt * pol[0] + (1.0 - wt) * rn[0],
+                        wt * pol[1] + (1.0 - wt) * rn[1],
+                        wt * pol[2] + (1.0 - wt) * rn[2],
+                    ];
+                    let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
+                    on[k] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
+                    ow[k] = wt + (1.0 - wt) * p.ref_weight;
+                    from_tof += 1;
+                    os[k] = SRC_POL_FILL;
+                    am[k] = 0;
+                }
+                from_tof
+            })
+            .sum()
     }
 }
 

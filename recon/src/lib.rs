@@ -12,6 +12,7 @@
 pub mod disambig;
 pub mod geom;
 pub mod integrate;
+pub mod nearest;
 pub mod normals;
 pub mod prior;
 pub mod stereo;

@@ -51,8 +51,13 @@ pub struct ReconParams {
     /// σ of a polarization log-depth gradient (per px): sets how much the
     /// prior weighs against the gradients.
     pub grad_sigma: f32,
-    /// Relative σ of the TOF prior (σ_z / z).
+    /// σ of the TOF prior: σ_z = hypot(tof_sigma_floor_mm, tof_sigma_rel·z). The
+    /// floor is the part that does not shrink with distance (multipath at
+    /// concave corners, flying pixels, the rig's residual): without it a
+    /// near scene trusts a biased TOF, with a purely relative σ a far one
+    /// under-trusts it.
     pub tof_sigma_rel: f32,
+    pub tof_sigma_floor_mm: f32,
     /// Factor on the TOF prior weight inside stereo holes when stereo exists.
     pub tof_hole_scale: f32,
     /// Stereo depth σ from a disparity σ (px) and the baseline: σ_z/z = z·σ_d/(fx·B).
@@ -76,7 +81,8 @@ impl Default for ReconParams {
             solver: Solver::Screened,
             disambiguation: Disambiguation::Full,
             grad_sigma: 2e-4,
-            tof_sigma_rel: 0.02,
+            tof_sigma_rel: 0.0025,
+            tof_sigma_floor_mm: 10.0,
             tof_hole_scale: 0.01,
             stereo_sigma_disp_px: 0.3,
             stereo_baseline_mm: 50.0,
@@ -250,6 +256,7 @@ impl Reconstructor {
         for (name, v) in [
             ("grad_sigma", params.grad_sigma),
             ("tof_sigma_rel", params.tof_sigma_rel),
+            ("tof_sigma_floor_mm", params.tof_sigma_floor_mm),
             ("stereo_sigma_disp_px", params.stereo_sigma_disp_px),
             ("stereo_baseline_mm", params.stereo_baseline_mm),
         ] {
@@ -485,7 +492,8 @@ impl Reconstructor {
                             // pieces cut off from the stereo (its bias must not bend the shape).
                             let hole_scale =
                                 if stereo_ok && !matches!(zs, Some((true, _))) { params.tof_hole_scale } else { 1.0 };
-                            let l = hole_scale * prior.weight[i] * g2 / (params.tof_sigma_rel * params.tof_sigma_rel);
+                            let (fl, rel) = (params.tof_sigma_floor_mm / z, params.tof_sigma_rel);
+                            let l = hole_scale * prior.weight[i] * g2 / (fl * fl + rel * rel);
                             num += l * z.ln();
                             den += l;
                         }

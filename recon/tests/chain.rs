@@ -2,8 +2,8 @@
 //! made with the forward polarization model, plus bad-input handling.
 
 use stairsense_recon::disambig::{
-    normals_from_depth_into, DisambigParams, Disambiguated, Disambiguator, RefField, SRC_NONE, SRC_POL_STEREO,
-    SRC_POL_TOF,
+    normals_from_depth_into, DisambigParams, Disambiguated, Disambiguator, RefField, SRC_NONE, SRC_POL_FILL,
+    SRC_POL_STEREO, SRC_POL_TOF,
 };
 use stairsense_recon::normals::{
     diffuse_dop, diffuse_dop_max, diffuse_zenith, NormalCandidates, NormalEstimator, NormalParams, FLAG_INVALID,
@@ -159,9 +159,13 @@ fn disambiguation_stereo_then_tof_in_holes() {
     let wrong =
         (0..n).filter(|&i| off_crease(i) && c.weight[i] > 0.99 && dot(out.normals[i], truth(i)) < 0.999).count();
     assert_eq!(wrong, 0);
+    // The hole's middle (20 px from its rim) is decided by the TOF; its rim
+    // band takes the stereo-decided neighbours' choice (the same plane here).
     assert_eq!(out.source[60 * 160 + 40], SRC_POL_TOF);
+    assert_eq!(out.source[60 * 160 + 22], SRC_POL_FILL);
     assert_eq!(out.source[10 * 160 + 10], SRC_POL_STEREO);
-    assert_eq!(st.pol_tof, 40 * 40);
+    assert_eq!(st.pol_tof + st.pol_fill, 40 * 40);
+    assert!(st.pol_tof >= 16 * 16 && st.pol_fill > 0, "{st:?}");
     // Without the hole mask the mirrored stereo block flips its pixels.
     d.resolve_into(&c, Some(RefField { normals: &stereo, valid: &valid }), None, None, &mut out).unwrap();
     let inner = |i: usize| (44..76).contains(&(i / 160)) && (24..56).contains(&(i % 160)) && c.weight[i] > 0.99;
@@ -174,6 +178,50 @@ fn disambiguation_stereo_then_tof_in_holes() {
     assert!(out.weight.iter().all(|w| *w == 0.0));
 }
 
+/// A crease inside a narrow stereo hole (the stereo fails along it): the TOF
+/// reference's crease is 6 px off (coarse, bent by multipath), so eq. 20
+/// alone moves it; the stereo-decided rims put it back where it is.
+#[test]
+fn narrow_holes_take_the_stereo_rims_choice() {
+    let roi = Roi { col0: 0, row0: 0, width: 160, height: 120 };
+    // A V: both halves have the same candidate pair (azimuths π apart).
+    let (nl, nr) = (unit([0.7, 0.0, -0.714]), unit([-0.7, 0.0, -0.714]));
+    let (dop, aop, mask) = planes(nl, nr);
+    let mut est = NormalEstimator::new(CAM, roi, NormalParams { pool_radius: 0, ..NormalParams::default() }).unwrap();
+    let mut c = NormalCandidates::new(160, 120);
+    est.estimate_into(&dop, &aop, &mask, &mut c).unwrap();
+    let n = roi.len();
+    let truth = |x: usize| if x < 80 { nl } else { nr };
+    let stereo: Vec<[f32; 3]> = (0..n).map(|i| truth(i % 160).map(|v| v as f32)).collect();
+    let valid = vec![1u8; n];
+    // The stereo's hole: ±8 px around the crease, every row.
+    let holes: Vec<u8> = (0..n).map(|i| u8::from((i % 160).abs_diff(80) <= 8)).collect();
+    let tof: Vec<[f32; 3]> = (0..n).map(|i| truth((i % 160).saturating_sub(6)).map(|v| v as f32)).collect();
+    let run = |fill: usize| {
+        let p = DisambigParams { hole_fill_px: fill, ..DisambigParams::default() };
+        let mut d = Disambiguator::new(160, 120, p).unwrap();
+        let mut out = Disambiguated::new(160, 120);
+        let st = d
+            .resolve_into(
+                &c,
+                Some(RefField { normals: &stereo, valid: &valid }),
+                Some(&holes),
+                Some(RefField { normals: &tof, valid: &valid }),
+                &mut out,
+            )
+            .unwrap();
+        let wrong = (0..n).filter(|&i| c.weight[i] > 0.99 && dot(out.normals[i], truth(i % 160)) < 0.999).count();
+        (wrong, st)
+    };
+    let (wrong_tof, st) = run(0);
+    assert_eq!(st.pol_fill, 0);
+    assert!(wrong_tof >= 120 * 5, "TOF alone: {wrong_tof} wrong");
+    let (wrong_fill, st) = run(12);
+    println!("wrong: TOF alone {wrong_tof}, with the fill {wrong_fill} ({st:?})");
+    assert!(st.pol_fill > 120 * 15, "{st:?}");
+    // Only the column on each side of the crease can tie (equally far from both rims).
+    assert!(wrong_fill <= 120, "with the fill: {wrong_fill} wrong");
+}
 /// The Canny hole region covers the invalid stereo pixels and the rims of a depth jump.
 #[test]
 fn stereo_holes_from_canny() {

@@ -1,0 +1,224 @@
+//! The nearest seed pixel within a radius, exact in the Euclidean metric:
+//! a column pass (the nearest seed row above and below, whole rows at a
+//! time) and a row pass (the lower envelope of parabolas of Felzenszwalb &
+//! Huttenlocher, rows in parallel). Used to carry the stereo's azimuth
+//! choices a few pixels into narrow stereo holes (`disambig`).
+
+use rayon::prelude::*;
+
+/// No seed within the radius.
+pub const NONE: u32 = u32::MAX;
+
+/// Preallocated nearest-seed transform for one grid size.
+#[derive(Debug, Clone)]
+pub struct NearestSeed {
+    width: usize,
+    height: usize,
+    /// Nearest seed row in the same column (above in `up`, then the closer of both), or -1.
+    up: Vec<i32>,
+    down: Vec<i32>,
+    /// Per band of rows: the envelope's parabola sites and boundaries.
+    sites: Vec<u32>,
+    bounds: Vec<f32>,
+    bands: usize,
+}
+
+impl NearestSeed {
+    pub fn new(width: usize, height: usize) -> Self {
+        let bands = rayon::current_num_threads().clamp(1, 16);
+        NearestSeed {
+            width,
+            height,
+            up: vec![-1; width * height],
+            down: vec![-1; width * height],
+            sites: vec![0; width * bands],
+            bounds: vec![0.0; (width + 1) * bands],
+            bands,
+        }
+    }
+
+    /// `out[i]` = the index of a seed nearest to pixel i if it is within
+    /// `radius` px, else `NONE`.
+    pub fn compute(&mut self, seed: &[u8], radius: usize, out: &mut [u32]) {
+        let (w, h) = (self.width, self.height);
+        let n = w * h;
+        if seed.len() < n || out.len() < n {
+            out.fill(NONE);
+            return;
+        }
+        // Column pass: the nearest seed row above (or at) and below (or at).
+        for y in 0..h {
+            let (prev, cur) = self.up.split_at_mut(y * w);
+            let cur = &mut cur[..w];
+            for x in 0..w {
+                cur[x] = if seed[y * w + x] != 0 {
+                    y as i32
+                } else if y > 0 {
+                    prev[(y - 1) * w + x]
+                } else {
+                    -1
+                };
+            }
+        }
+        for y in (0..h).rev() {
+            let (cur, next) = self.down.split_at_mut((y + 1) * w);
+            let cur = &mut cur[y * w..];
+            for x in 0..w {
+                cur[x] = if seed[y * w + x] != 0 {
+                    y as i32
+                } else if y + 1 < h {
+                    next[x]
+                } else {
+                    -1
+                };
+            }
+        }
+        let r2 = (radius * radius) as f32;
+        let down = &self.down;
+        self.up.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, u) in row.iter_mut().enumerate() {
+                let d = down[y * w + x];
+                let (du, dd) = (y as i32 - *u, d - y as i32);
+                let best = match (*u >= 0, d >= 0) {
+                    (true, true) => {
+                        if dd < du {
+                            d
+                        } else {
+                            *u
+                        }
+                    }
+                    (true, false) => *u,
+                    (false, true) => d,
+                    _ => -1,
+                };
+                // Too far in its own column: it cannot be within the radius.
+                *u = if best >= 0 && ((best - y as i32) as f32).powi(2) <= r2 { best } else { -1 };
+            }
+        });
+        // Row pass: min over columns q of (x − q)² + dy(q)².
+        let rows_per_band = h.div_ceil(self.bands).max(1);
+        let col_row = &self.up;
+        out[..n]
+            .par_chunks_mut(rows_per_band * w)
+            .zip(self.sites.par_chunks_mut(w))
+            .zip(self.bounds.par_chunks_mut(w + 1))
+            .enumerate()
+            .for_each(|(band, ((blk, v), z))| {
+                for (k, orow) in blk.chunks_mut(w).enumerate() {
+                    let y = band * rows_per_band + k;
+                    envelope_row(&col_row[y * w..(y + 1) * w], y, w, r2, v, z, orow);
+                }
+            });
+    }
+}
+
+/// One row of the row pass; `v`, `z` are scratch of w and w + 1.
+fn envelope_row(col_row: &[i32], y: usize, w: usize, r2: f32, v: &mut [u32], z: &mut [f32], out: &mut [u32]) {
+    let f = |q: usize| -> f32 {
+        let r = col_row[q];
+        ((r - y as i32) as f32).powi(2)
+    };
+    let mut k: isize = -1;
+    for (q, r) in col_row.iter().enumerate().take(w) {
+        if *r < 0 {
+            continue;
+        }
+        let fq = f(q) + (q * q) as f32;
+        loop {
+            if k < 0 {
+                k = 0;
+                v[0] = q as u32;
+                z[0] = f32::NEG_INFINITY;
+                z[1] = f32::INFINITY;
+                break;
+            }
+            let p = v[k as usize] as usize;
+            let s = (fq - (f(p) + (p * p) as f32)) / (2.0 * (q as f32 - p as f32));
+            if s <= z[k as usize] {
+                k -= 1;
+                continue;
+            }
+            k += 1;
+            v[k as usize] = q as u32;
+            z[k as usize] = s;
+            z[k as usize + 1] = f32::INFINITY;
+            break;
+        }
+    }
+    if k < 0 {
+        out.fill(NONE);
+        return;
+    }
+    let mut j = 0usize;
+    for (x, o) in out.iter_mut().enumerate() {
+        while z[j + 1] < x as f32 {
+            j += 1;
+        }
+        let q = v[j] as usize;
+        let d2 = (x as f32 - q as f32).powi(2) + f(q);
+        *o = if d2 <= r2 { col_row[q] as u32 * w as u32 + q as u32 } else { NONE };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn brute(seed: &[u8], w: usize, h: usize, r: usize) -> Vec<f32> {
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                let mut best = f32::INFINITY;
+                for (j, s) in seed.iter().enumerate() {
+                    if *s != 0 {
+                        let (sx, sy) = ((j % w) as f32, (j / w) as f32);
+                        best = best.min((x - sx).powi(2) + (y - sy).powi(2));
+                    }
+                }
+                if best <= (r * r) as f32 {
+                    best
+                } else {
+                    f32::INFINITY
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn matches_brute_force_distances() {
+        let (w, h) = (37, 23);
+        let mut state = 12345u64;
+        for density in [2u64, 10, 60, 400] {
+            let seed: Vec<u8> = (0..w * h)
+                .map(|_| {
+                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    u8::from((state >> 33).is_multiple_of(density))
+                })
+                .collect();
+            for r in [0usize, 1, 3, 7, 50] {
+                let mut ns = NearestSeed::new(w, h);
+                let mut out = vec![0u32; w * h];
+                ns.compute(&seed, r, &mut out);
+                let want = brute(&seed, w, h, r);
+                for i in 0..w * h {
+                    if want[i].is_infinite() {
+                        assert_eq!(out[i], NONE, "density {density} r {r} pixel {i}");
+                    } else {
+                        let j = out[i] as usize;
+                        assert!(seed[j] != 0, "not a seed");
+                        let d2 = ((i % w) as f32 - (j % w) as f32).powi(2) + ((i / w) as f32 - (j / w) as f32).powi(2);
+                        assert_eq!(d2, want[i], "density {density} r {r} pixel {i}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn no_seeds_gives_none() {
+        let mut ns = NearestSeed::new(8, 5);
+        let mut out = vec![0u32; 40];
+        ns.compute(&[0u8; 40], 10, &mut out);
+        assert!(out.iter().all(|v| *v == NONE));
+    }
+}
