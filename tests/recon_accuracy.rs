@@ -188,23 +188,8 @@ fn ablation_table() {
     }
 }
 
-/// Tuning runs (not part of the acceptance): `--ignored --nocapture explore`.
-#[test]
-#[ignore]
-fn explore_tuning_seeds() {
-    let which: Vec<(Scene, u64, Option<f64>)> = match std::env::var("EXPLORE").as_deref() {
-        Ok("v90") => vec![(Scene::Vplate, 2, None)],
-        Ok("stairs") => vec![(Scene::Upstairs, 1, Some(1.5))],
-        Ok("stairs3") => {
-            vec![(Scene::Upstairs, 1, Some(1.2)), (Scene::Upstairs, 1, Some(1.5)), (Scene::Upstairs, 1, Some(1.8))]
-        }
-        _ => vec![
-            (Scene::Vplate, 2, None),
-            (Scene::Vplate, 1, None),
-            (Scene::Vplate, 0, None),
-            (Scene::Upstairs, 1, Some(1.5)),
-        ],
-    };
+/// The pipeline's parameters with the tuning runs' knobs (EXPLORE_*) applied.
+fn explore_params() -> ReconParams {
     let radius: Option<usize> = std::env::var("EXPLORE_R").ok().and_then(|v| v.parse().ok());
     let stencil: Option<usize> = std::env::var("EXPLORE_S").ok().and_then(|v| v.parse().ok());
     let mut base = eval_params();
@@ -229,6 +214,9 @@ fn explore_tuning_seeds() {
     if let Some(v) = std::env::var("EXPLORE_HOLE_SCALE").ok().and_then(|v| v.parse().ok()) {
         base.tof_hole_scale = v;
     }
+    if let Some(v) = std::env::var("EXPLORE_ITERS").ok().and_then(|v| v.parse().ok()) {
+        base.screened.max_iters = v;
+    }
     if let Some(v) = std::env::var("EXPLORE_CUT").ok().and_then(|v| v.parse().ok()) {
         base.cut_dilate_px = v;
     }
@@ -241,6 +229,27 @@ fn explore_tuning_seeds() {
     if let Some(t) = std::env::var("EXPLORE_TOL").ok().and_then(|v| v.parse().ok()) {
         base.screened.rel_tol = t;
     }
+    base
+}
+
+/// Tuning runs (not part of the acceptance): `--ignored --nocapture explore`.
+#[test]
+#[ignore]
+fn explore_tuning_seeds() {
+    let which: Vec<(Scene, u64, Option<f64>)> = match std::env::var("EXPLORE").as_deref() {
+        Ok("v90") => vec![(Scene::Vplate, 2, None)],
+        Ok("stairs") => vec![(Scene::Upstairs, 1, Some(1.5))],
+        Ok("stairs3") => {
+            vec![(Scene::Upstairs, 1, Some(1.2)), (Scene::Upstairs, 1, Some(1.5)), (Scene::Upstairs, 1, Some(1.8))]
+        }
+        _ => vec![
+            (Scene::Vplate, 2, None),
+            (Scene::Vplate, 1, None),
+            (Scene::Vplate, 0, None),
+            (Scene::Upstairs, 1, Some(1.5)),
+        ],
+    };
+    let base = explore_params();
     for (scene, seed, dist) in which {
         let c = case(scene, seed, dist);
         println!("{scene:?} seed {seed} V {:?} roi {:?}", c.f.v_angle_deg, c.roi);
@@ -307,7 +316,7 @@ fn explore_steps() {
     ];
     for (scene, seed, dist) in seeds {
         let c = case(scene, seed, Some(dist));
-        let (out, _, status) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
+        let (out, _, status) = run(&c.f, c.roi, explore_params(), FULL, &c.stereo).unwrap();
         let cmp = stairsense::recon_eval::compare_steps(&c.f, &c.roi, &out).unwrap();
         println!("{scene:?} seed {seed} at {dist} m, {status:?}, ROI {:?}, model {}", c.roi, cmp.model);
         println!("    up error TOF {:.2}°, moved {:.2}°", cmp.up_error_deg[0], cmp.up_error_deg[1]);
@@ -367,12 +376,12 @@ impl StepTally {
 }
 
 /// Runs the step comparison on upstairs frames; returns the tally and the refined step count.
-fn step_tally(cases: &[(u64, f64)], verbose: bool) -> (StepTally, usize) {
+fn step_tally(cases: &[(u64, f64)], params: ReconParams, verbose: bool) -> (StepTally, usize) {
     let mut t = StepTally::default();
     let mut refined_steps = 0;
     for &(seed, dist) in cases {
         let c = case(Scene::Upstairs, seed, Some(dist));
-        let (out, _, status) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
+        let (out, _, status) = run(&c.f, c.roi, params, FULL, &c.stereo).unwrap();
         let cmp = stairsense::recon_eval::compare_steps(&c.f, &c.roi, &out).unwrap();
         println!(
             "upstairs seed {seed} at {dist} m, {status:?}, {} steps refined in {} µs",
@@ -415,7 +424,7 @@ fn explore_step_tally() {
         (49, 1.7),
         (50, 1.9),
     ];
-    step_tally(&cases, std::env::var("EXPLORE_V").is_ok());
+    step_tally(&cases, explore_params(), std::env::var("EXPLORE_V").is_ok());
 }
 
 /// Issue 8: the step geometry refined on the reconstruction against the
@@ -424,11 +433,11 @@ fn explore_step_tally() {
 /// the same step's depth-stage value in the same frame; the depth stage's
 /// own figures (its TOF frame, every matched step) are printed beside them.
 #[test]
-#[ignore = "not met: nosing vertical 2.71 mm refined vs 2.41 mm depth stage (riser 0.80 vs 0.86 and nosing horizontal 3.90 vs 5.22 are met); run with --ignored"]
+#[ignore = "not met: nosing vertical 2.67 mm refined vs 2.41 mm depth stage (riser 0.84 vs 0.86 and nosing horizontal 3.55 vs 5.22 are met); run with --ignored"]
 fn refined_steps_beat_the_depth_stage() {
     let cases: [(u64, f64); 10] =
         [(61, 1.0), (62, 1.2), (63, 1.4), (64, 1.6), (65, 1.8), (66, 2.0), (67, 1.1), (68, 1.3), (69, 1.7), (70, 1.9)];
-    let (t, refined_steps) = step_tally(&cases, true);
+    let (t, refined_steps) = step_tally(&cases, eval_params(), true);
     assert!(refined_steps >= 10, "too few refined steps: {refined_steps}");
     // Treads are not refined (the depth stage's are better; see `depth::refine`).
     for q in [0, 2, 3] {

@@ -67,7 +67,7 @@ fn a_stereo_dump_is_reconstructed_every_third_frame_with_its_error_against_truth
                 assert!(reason.is_none(), "{e}");
                 assert!(e["stereo_coverage"].as_f64().unwrap() > 0.5, "{e}");
                 assert!(e["valid_fraction"].as_f64().unwrap() > 0.95, "{e}");
-                // Dense truth every 3rd frame: measured 3.2 and 4.4 mm mean on these frames.
+                // Dense truth every 3rd frame: measured 3.1 and 4.1 mm mean on these frames.
                 let err = &e["recon_error_mm"];
                 assert!(err["pixels"].as_u64().unwrap() > 200_000, "{e}");
                 assert!(err["mean"].as_f64().unwrap() < 8.0, "{e}");

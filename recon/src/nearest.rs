@@ -14,8 +14,9 @@ pub const NONE: u32 = u32::MAX;
 pub struct NearestSeed {
     width: usize,
     height: usize,
-    /// Nearest seed row in the same column (above in `up`, then the closer of both), or -1.
+    /// The nearest seed row in the same column within the radius, or -1.
     up: Vec<i32>,
+    /// Per band of rows: the last seed row seen per column.
     down: Vec<i32>,
     /// Per band of rows: the envelope's parabola sites and boundaries.
     sites: Vec<u32>,
@@ -30,7 +31,7 @@ impl NearestSeed {
             width,
             height,
             up: vec![-1; width * height],
-            down: vec![-1; width * height],
+            down: vec![-1; width * bands],
             sites: vec![0; width * bands],
             bounds: vec![0.0; (width + 1) * bands],
             bands,
@@ -46,57 +47,59 @@ impl NearestSeed {
             out.fill(NONE);
             return;
         }
-        // Column pass: the nearest seed row above (or at) and below (or at).
-        for y in 0..h {
-            let (prev, cur) = self.up.split_at_mut(y * w);
-            let cur = &mut cur[..w];
-            for x in 0..w {
-                cur[x] = if seed[y * w + x] != 0 {
-                    y as i32
-                } else if y > 0 {
-                    prev[(y - 1) * w + x]
-                } else {
-                    -1
-                };
-            }
-        }
-        for y in (0..h).rev() {
-            let (cur, next) = self.down.split_at_mut((y + 1) * w);
-            let cur = &mut cur[y * w..];
-            for x in 0..w {
-                cur[x] = if seed[y * w + x] != 0 {
-                    y as i32
-                } else if y + 1 < h {
-                    next[x]
-                } else {
-                    -1
-                };
-            }
-        }
+        // Column pass, bands of rows in parallel: the nearest seed row in the
+        // column below (or at), then above (or at), each looking only `radius`
+        // rows past its band (farther seeds are out of reach anyway).
         let r2 = (radius * radius) as f32;
-        let down = &self.down;
-        self.up.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            for (x, u) in row.iter_mut().enumerate() {
-                let d = down[y * w + x];
-                let (du, dd) = (y as i32 - *u, d - y as i32);
-                let best = match (*u >= 0, d >= 0) {
-                    (true, true) => {
-                        if dd < du {
-                            d
-                        } else {
-                            *u
+        let rows_per_band = h.div_ceil(self.bands).max(1);
+        self.up[..n].par_chunks_mut(rows_per_band * w).zip(self.down.par_chunks_mut(w)).enumerate().for_each(
+            |(band, (blk, last))| {
+                let y0 = band * rows_per_band;
+                let y1 = y0 + blk.len() / w;
+                last.fill(-1);
+                for y in (y0..(y1 + radius).min(h)).rev() {
+                    let srow = &seed[y * w..(y + 1) * w];
+                    for (l, sd) in last.iter_mut().zip(srow) {
+                        if *sd != 0 {
+                            *l = y as i32;
                         }
                     }
-                    (true, false) => *u,
-                    (false, true) => d,
-                    _ => -1,
-                };
-                // Too far in its own column: it cannot be within the radius.
-                *u = if best >= 0 && ((best - y as i32) as f32).powi(2) <= r2 { best } else { -1 };
-            }
-        });
+                    if y < y1 {
+                        blk[(y - y0) * w..(y - y0 + 1) * w].copy_from_slice(last);
+                    }
+                }
+                last.fill(-1);
+                for y in y0.saturating_sub(radius)..y1 {
+                    let srow = &seed[y * w..(y + 1) * w];
+                    for (l, sd) in last.iter_mut().zip(srow) {
+                        if *sd != 0 {
+                            *l = y as i32;
+                        }
+                    }
+                    if y < y0 {
+                        continue;
+                    }
+                    let yi = y as i32;
+                    for (d, u) in blk[(y - y0) * w..(y - y0 + 1) * w].iter_mut().zip(last.iter()) {
+                        let best = match (*u >= 0, *d >= 0) {
+                            (true, true) => {
+                                if *d - yi < yi - *u {
+                                    *d
+                                } else {
+                                    *u
+                                }
+                            }
+                            (true, false) => *u,
+                            (false, true) => *d,
+                            _ => -1,
+                        };
+                        // Too far in its own column: it cannot be within the radius.
+                        *d = if best >= 0 && ((best - yi) as f32).powi(2) <= r2 { best } else { -1 };
+                    }
+                }
+            },
+        );
         // Row pass: min over columns q of (x − q)² + dy(q)².
-        let rows_per_band = h.div_ceil(self.bands).max(1);
         let col_row = &self.up;
         out[..n]
             .par_chunks_mut(rows_per_band * w)
