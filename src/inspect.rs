@@ -342,8 +342,8 @@ pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<V
             None => None,
         };
         let dense = reader.dense_truth(frame)?;
-        let tof_depth = tof.get(&StreamId::TofDepth).map(|(m, d)| (m.seq, &d[..]));
-        written.extend(draw_recon(rig, frame, prod, right_prod.as_ref(), tof_depth, dense, &name)?);
+        let tof_depth = tof.get(&StreamId::TofDepth).map(|(m, d)| (m.seq, m.host_rx_ns, &d[..]));
+        written.extend(draw_recon(rig, frame, meta.host_rx_ns, prod, right_prod.as_ref(), tof_depth, dense, &name)?);
     }
     if let Some((m, d)) = tof.get(&StreamId::TofIr) {
         let ir: Vec<f32> = d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]) as f32).collect();
@@ -363,12 +363,14 @@ pub fn render_frame(reader: &DumpReader, frame: u64, out_dir: &Path) -> Result<V
 /// The reconstruction of one frame (the daemon's stage, run once): its depth
 /// map in a colour map over the ROI, and |z − z_true| (0–20 mm) when the
 /// dump has dense truth for the frame.
+#[allow(clippy::too_many_arguments)]
 fn draw_recon(
     rig: &Rig,
     frame: u64,
+    capture_ns: u64,
     left: &crate::polar::Products,
     right: Option<&crate::polar::Products>,
-    tof: Option<(u64, &[u8])>,
+    tof: Option<(u64, u64, &[u8])>,
     truth: Option<stairsense_drivers::dump::DenseTruth>,
     name: &dyn Fn(&str) -> PathBuf,
 ) -> Result<Vec<PathBuf>, InspectError> {
@@ -387,7 +389,7 @@ fn draw_recon(
     let captured: Captured = Arc::default();
     let cfg = crate::config::ReconConfig { every_n_frames: 1, ..Default::default() };
     let stage = ReconStage::start(rig, &cfg, Box::new(Capture(captured.clone())), None, false, true)?;
-    stage.offer(0, 0, left, right, tof, None);
+    stage.offer(frame, capture_ns, left, right, tof, None);
     let _ = stage.finish();
     let Some((roi, depth, reason)) = captured.lock().ok().and_then(|mut g| g.take()) else { return Ok(Vec::new()) };
     if let Some(r) = reason {

@@ -115,6 +115,8 @@ struct Slot {
     polar_seq: u64,
     capture_ns: u64,
     tof_seq: Option<u64>,
+    /// The TOF frame's capture time (the TOF prior's age is the difference).
+    tof_capture_ns: u64,
     dop: Vec<f32>,
     aop: Vec<f32>,
     mask: Vec<u8>,
@@ -349,6 +351,7 @@ impl ReconStage {
                 polar_seq: 0,
                 capture_ns: 0,
                 tof_seq: None,
+                tof_capture_ns: 0,
                 dop: vec![0.0; n],
                 aop: vec![0.0; n],
                 mask: vec![0; n],
@@ -430,7 +433,7 @@ impl ReconStage {
         capture_ns: u64,
         left: &Products,
         right: Option<&Products>,
-        tof: Option<(u64, &[u8])>,
+        tof: Option<(u64, u64, &[u8])>,
         target: Option<[f32; 4]>,
     ) -> bool {
         let c = &self.shared.counters;
@@ -457,12 +460,14 @@ impl ReconStage {
         }
         slot.has_tof = false;
         slot.tof_seq = None;
-        if let Some((seq, bytes)) = tof.filter(|(_, b)| b.len() == 2 * slot.tof.len()) {
+        slot.tof_capture_ns = capture_ns;
+        if let Some((seq, tof_ns, bytes)) = tof.filter(|(_, _, b)| b.len() == 2 * slot.tof.len()) {
             for (d, b) in slot.tof.iter_mut().zip(bytes.chunks_exact(2)) {
                 *d = u16::from_le_bytes([b[0], b[1]]);
             }
             slot.has_tof = true;
             slot.tof_seq = Some(seq);
+            slot.tof_capture_ns = tof_ns;
         }
         (slot.polar_seq, slot.capture_ns, slot.target) = (polar_seq, capture_ns, target);
         let Some(tx) = self.tx.as_ref() else { return false };
@@ -633,6 +638,8 @@ impl Worker {
             tof_points_mm: tof_points,
             stereo: stereo_in,
             right_camera: self.stereo.is_some(),
+            // Nothing measures the motion between the two frames: it widens the TOF's σ.
+            tof_age_ms: slot.capture_ns.abs_diff(slot.tof_capture_ns) as f32 * 1e-6,
         };
         let status = match self.recon.reconstruct_into(&input, &mut self.out) {
             Ok(s) => s,

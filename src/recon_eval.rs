@@ -392,6 +392,8 @@ pub fn run(
         tof_points_mm: inputs.tof.then_some(&f.tof_points_mm[..]),
         stereo: inputs.stereo.then_some(StereoInput { depth_mm: &stereo.0, valid: &stereo.1, normals: None }),
         right_camera: inputs.stereo,
+        // `pol_from_tof` is the true pose at the two frames' times: no motion left.
+        tof_age_ms: 0.0,
     };
     let status = rec.reconstruct_into(&input, &mut out)?;
     let tof_prior = rec.prior().depth_mm.clone();

@@ -96,6 +96,7 @@ fn bench(c: &mut Criterion) {
         tof_points_mm: Some(&pts),
         stereo: Some(StereoInput { depth_mm: &sd, valid: &sv, normals: None }),
         right_camera: true,
+        tof_age_ms: 0.0,
     };
     // Per-stage times (µs, median of 30 frames), printed before criterion's figures.
     for (name, inp) in [("stereo+tof", input), ("tof only", ReconInput { stereo: None, right_camera: false, ..input })]

@@ -58,6 +58,10 @@ pub struct ReconParams {
     /// under-trusts it.
     pub tof_sigma_rel: f32,
     pub tof_sigma_floor_mm: f32,
+    /// The wearer's speed bound (mm/s): a TOF frame `tof_age_ms` older than
+    /// the polarization frame adds speed × age to its σ (the rig moved and
+    /// nothing compensates it).
+    pub tof_motion_mm_per_s: f32,
     /// Factor on the TOF prior weight inside stereo holes when stereo exists.
     pub tof_hole_scale: f32,
     /// Stereo depth σ from a disparity σ (px) and the baseline: σ_z/z = z·σ_d/(fx·B).
@@ -83,6 +87,7 @@ impl Default for ReconParams {
             grad_sigma: 2e-4,
             tof_sigma_rel: 0.0025,
             tof_sigma_floor_mm: 10.0,
+            tof_motion_mm_per_s: 1000.0,
             tof_hole_scale: 0.01,
             stereo_sigma_disp_px: 0.3,
             stereo_baseline_mm: 50.0,
@@ -154,6 +159,9 @@ pub struct ReconInput<'a> {
     pub stereo: Option<StereoInput<'a>>,
     /// Whether the rig has a right camera at all (decides the degraded reason).
     pub right_camera: bool,
+    /// How much older the TOF frame is than the polarization frame, ms (0 when
+    /// `pol_from_tof` already compensates the motion between them).
+    pub tof_age_ms: f32,
 }
 
 /// Wall time per stage of one `reconstruct_into` call (µs; 0 = stage skipped).
@@ -263,6 +271,10 @@ impl Reconstructor {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ReconError::Parameter { name, value: f64::from(v) });
             }
+        }
+        let v = params.tof_motion_mm_per_s;
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(ReconError::Parameter { name: "tof_motion_mm_per_s", value: f64::from(v) });
         }
         let (w, h) = (roi.width, roi.height);
         let n = w * h;
@@ -464,6 +476,7 @@ impl Reconstructor {
         let g2 = self.params.grad_sigma * self.params.grad_sigma;
         let chunk = w * crate::normals::ROW_BAND;
         let (params, fx) = (self.params, self.cam.fx as f32);
+        let motion_mm = params.tof_motion_mm_per_s * input.tof_age_ms.abs().min(1e4) * 1e-3;
         let prior = &self.prior;
         let stereo = input.stereo.filter(|_| stereo_ok);
         self.lp
@@ -493,7 +506,8 @@ impl Reconstructor {
                             let hole_scale =
                                 if stereo_ok && !matches!(zs, Some((true, _))) { params.tof_hole_scale } else { 1.0 };
                             let (fl, rel) = (params.tof_sigma_floor_mm / z, params.tof_sigma_rel);
-                            let l = hole_scale * prior.weight[i] * g2 / (fl * fl + rel * rel);
+                            let mo = motion_mm / z;
+                            let l = hole_scale * prior.weight[i] * g2 / (fl * fl + rel * rel + mo * mo);
                             num += l * z.ln();
                             den += l;
                         }

@@ -307,7 +307,7 @@ fn chain_statuses_and_accuracy() {
     let mut out = ReconOutput::new(&roi);
     let pol = PolInput { dop: &dop, aop: &aop, mask: &mask };
     let stereo = StereoInput { depth_mm: &depth, valid: &valid, normals: None };
-    let full = ReconInput { pol, tof_points_mm: Some(&pts), stereo: Some(stereo), right_camera: true };
+    let full = ReconInput { pol, tof_points_mm: Some(&pts), stereo: Some(stereo), right_camera: true, tof_age_ms: 0.0 };
     assert_eq!(rec.reconstruct_into(&full, &mut out).unwrap(), Status::Ok);
     let errs: Vec<f32> = out.depth_mm.iter().zip(&depth).map(|(a, b)| (a - b).abs()).collect();
     let (wi, worst) = errs.iter().enumerate().fold((0, 0.0f32), |a, (i, e)| if *e > a.1 { (i, *e) } else { a });
@@ -384,6 +384,7 @@ fn a_moved_window_reconstructs_as_one_built_there() {
         tof_points_mm: Some(&pts),
         stereo: Some(StereoInput { depth_mm: &depth, valid: &valid, normals: None }),
         right_camera: true,
+        tof_age_ms: 0.0,
     };
     let p = ReconParams::default();
     let mut built = Reconstructor::new(CAM, there, RigidTransform::IDENTITY, p).unwrap();

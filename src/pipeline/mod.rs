@@ -12,6 +12,7 @@
 pub mod pairing;
 pub mod stats;
 
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -349,7 +350,10 @@ impl Pipeline {
             // expiry would make the pairing depend on machine load.
             let wait = if opts.lossless { u64::MAX / 4 } else { opts.pair_wait_ns };
             let (sh, tol) = (shared.clone(), opts.pair_tolerance_ns);
-            stages.push(spawn("pairing", move || pair_stage(&edge_rx, &polar_tx, &sh, tol, wait))?);
+            // Lossless replay with a stereo rig: a pair waits for its right frame
+            // (see `pair_stage`); live, latency comes first and it never waits.
+            let hold = opts.lossless && opts.rig.as_ref().is_some_and(|r| r.pol_right.is_some());
+            stages.push(spawn("pairing", move || pair_stage(&edge_rx, &polar_tx, &sh, tol, wait, hold))?);
         }
         // The reconstruction refines the flights the depth stage fits.
         let flights = recon.as_ref().map(|r| r.flights());
@@ -468,30 +472,62 @@ fn acquire(
     let _ = src.stop();
 }
 
+/// Pairs the polarization frames with TOF frames and attaches the right
+/// camera's frame nearest in capture time (within the tolerance). The right
+/// frames wait in a short ring: the pairer holds a left frame until its TOF
+/// partner is known, and by then the next right frame has usually come.
+/// With `hold_for_right` (lossless replay of a stereo rig) a pair whose right
+/// frame has not come yet waits for it: until a right frame at least as late
+/// arrives (attached if within the tolerance), or the next pair is ready, or
+/// the end, so the output does not depend on which camera's frame a dump
+/// stores first.
 fn pair_stage(
     rx: &Receiver<(Frame, u64)>,
     tx: &Sender<(Pair, StageTimes)>,
     sh: &Shared,
     tolerance_ns: u64,
     wait_ns: u64,
+    hold_for_right: bool,
 ) {
     let mut pairer = Pairer::new(tolerance_ns);
-    // The right camera's latest frame, attached to the next left frame
-    // within the tolerance (the stereo pair is triggered together).
-    let mut right: Option<Frame> = None;
+    // The right camera's latest frames, oldest first (their buffers go back
+    // to the driver when they are dropped: the ring stays short).
+    let mut rights: VecDeque<Frame> = VecDeque::with_capacity(RIGHT_RING);
+    // A pair waiting for its right frame (only with `hold_for_right`).
+    let mut held: Option<(Pair, StageTimes)> = None;
     // Acquisition times of pending frames, by stream and seq (bounded by the pairer).
     let mut acquired: [(u64, u64); pairing::PENDING * 2] = [(u64::MAX, 0); pairing::PENDING * 2];
     let mut slot = 0usize;
-    let forward = |mut pair: Pair, acquired: &[(u64, u64)], right: &mut Option<Frame>| {
-        let near = |r: &Frame| r.meta.host_rx_ns.abs_diff(pair.pol.meta.host_rx_ns) <= tolerance_ns;
-        if right.as_ref().is_some_and(near) {
-            pair.right = right.take();
+    let near = |r: &Frame, pol: &Frame| r.meta.host_rx_ns.abs_diff(pol.meta.host_rx_ns) <= tolerance_ns;
+    let forward = |mut pair: Pair,
+                   acquired: &[(u64, u64)],
+                   rights: &mut VecDeque<Frame>,
+                   held: &mut Option<(Pair, StageTimes)>| {
+        let t = pair.pol.meta.host_rx_ns;
+        let best = rights
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| near(r, &pair.pol))
+            .min_by_key(|(_, r)| r.meta.host_rx_ns.abs_diff(t))
+            .map(|(k, _)| k);
+        if let Some(k) = best {
+            // The older ones can match no later left frame: their buffers go back now.
+            rights.drain(..k);
+            pair.right = rights.pop_front();
         }
         let start = monotonic_ns();
         let acq = acquired.iter().find(|(seq, _)| *seq == pair.pol.meta.seq).map_or(start, |(_, t)| *t);
         let times =
             StageTimes { acquired_ns: acq, pairing_start_ns: start, pairing_end_ns: start, ..StageTimes::default() };
-        let _ = tx.send((pair, times));
+        // Order is kept: a held pair goes before the next one.
+        if let Some(h) = held.take() {
+            let _ = tx.send(h);
+        }
+        if hold_for_right && pair.right.is_none() {
+            *held = Some((pair, times));
+        } else {
+            let _ = tx.send((pair, times));
+        }
     };
     // Reused every frame: at most PENDING + 1 pairs per push and PENDING per expiry.
     let mut out: Vec<Pair> = Vec::with_capacity(2 * pairing::PENDING + 2);
@@ -505,7 +541,7 @@ fn pair_stage(
             Err(RecvTimeoutError::Timeout) => {
                 pairer.expire(|f| waited(&acquired, f, now, wait_ns), &mut emit);
                 for p in out.drain(..) {
-                    forward(p, &acquired, &mut right);
+                    forward(p, &acquired, &mut rights, &mut held);
                 }
                 // On stop, acquisition ends first and closes the edge: the queues drain.
                 continue;
@@ -520,20 +556,53 @@ fn pair_stage(
             }
             StreamId::TofDepth => pairer.push_tof(frame, &mut emit),
             // The right camera feeds stereo (the recon stage); IR is not used yet.
-            StreamId::PolRight => right = Some(frame),
+            StreamId::PolRight => {
+                // A held pair takes this frame if it is its partner, and goes on
+                // once a right frame as late as it has come (they come in capture order).
+                match held.take() {
+                    Some((mut pair, times))
+                        if frame.meta.host_rx_ns.saturating_add(tolerance_ns) >= pair.pol.meta.host_rx_ns =>
+                    {
+                        if near(&frame, &pair.pol) {
+                            pair.right = Some(frame);
+                        } else {
+                            push_right(&mut rights, frame);
+                        }
+                        let _ = tx.send((pair, times));
+                    }
+                    other => {
+                        held = other;
+                        push_right(&mut rights, frame);
+                    }
+                }
+            }
             StreamId::TofIr => {}
         }
         pairer.expire(|f| waited(&acquired, f, now, wait_ns), &mut emit);
         for p in out.drain(..) {
-            forward(p, &acquired, &mut right);
+            forward(p, &acquired, &mut rights, &mut held);
         }
         sh.set_pairing(&pairer.stats);
     }
     pairer.flush(&mut |p| out.push(p));
     for p in out.drain(..) {
-        forward(p, &acquired, &mut right);
+        forward(p, &acquired, &mut rights, &mut held);
+    }
+    if let Some(h) = held.take() {
+        let _ = tx.send(h);
     }
     sh.set_pairing(&pairer.stats);
+}
+
+/// Right frames kept for pairing (the pairer rarely holds a left frame longer).
+const RIGHT_RING: usize = 3;
+
+/// Appends a right frame, dropping the oldest when the ring is full.
+fn push_right(rights: &mut VecDeque<Frame>, frame: Frame) {
+    if rights.len() >= RIGHT_RING {
+        rights.pop_front();
+    }
+    rights.push_back(frame);
 }
 
 /// Whether a pending polarization frame has waited `wait_ns` since acquisition.
@@ -693,7 +762,7 @@ fn polar_stage(
                     let right = pair.right.as_ref().and_then(|f| decode_right(f, &mut pipe_right, threads, sh));
                     // The latest TOF frame within two TOF periods (≈ 130 ms at 15 fps).
                     let fresh = !last_tof.2.is_empty() && last_tof.1.abs_diff(meta.host_rx_ns) <= 140_000_000;
-                    let tof = fresh.then(|| (last_tof.0, &last_tof.2[..]));
+                    let tof = fresh.then(|| (last_tof.0, last_tof.1, &last_tof.2[..]));
                     // The detector's stairs box places the window.
                     let target = detector.stage().and_then(|s| s.latest()).and_then(|d| d.roi_px);
                     r.offer(meta.seq, meta.host_rx_ns, products, right, tof, target);
