@@ -1,10 +1,13 @@
 //! The frame path allocates nothing after set-up: a counting global allocator
 //! watches `PolarPipeline::process` over many frames, every method, several
 //! formats, on a multi-threaded pool. One test in this binary, so nothing
-//! else allocates concurrently.
+//! else allocates concurrently, except the test harness's own main thread:
+//! it files the running test in a map after spawning it, and on a loaded
+//! machine that can land inside the measured loop. Its allocations are not
+//! counted (the frame path never runs on it).
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use stairsense::polar::unpack::pack_mono12p;
 use stairsense::polar::{Method, PolarConfig, PolarPipeline, RawView, ZenithModel};
@@ -12,18 +15,27 @@ use stairsense_drivers::{MosaicLayout, PixelFormat};
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+/// Set when the test runs on a thread of its own: the harness's "main" thread is then not counted.
+static SKIP_MAIN: AtomicBool = AtomicBool::new(false);
+
+fn count() {
+    if SKIP_MAIN.load(Ordering::SeqCst) && std::thread::current().name() == Some("main") {
+        return;
+    }
+    ALLOCS.fetch_add(1, Ordering::SeqCst);
+}
 
 // SAFETY: forwards to the system allocator, only counting calls.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.realloc(p, l, n) }
     }
 }
@@ -33,6 +45,7 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn no_allocation_per_frame() {
+    SKIP_MAIN.store(std::thread::current().name() != Some("main"), Ordering::SeqCst);
     let (w, h) = (256usize, 128usize);
     let px: Vec<u16> = (0..w * h).map(|i| ((i * 37) % 4096) as u16).collect();
     let mono8: Vec<u8> = px.iter().map(|&p| (p >> 4) as u8).collect();

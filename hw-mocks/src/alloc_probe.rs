@@ -3,7 +3,8 @@
 //! crossbeam-channel's one-time waiter state (a thread's `Context` the first
 //! time it blocks, a channel side's waiter list the first time it gets a
 //! waiter) is counted apart, because on a loaded machine it can happen after
-//! warm-up. Install it in a test binary with
+//! warm-up. The test harness's main thread (libtest filing the running
+//! test) is not the frame path and is not counted. Install it in a test binary with
 //! `#[global_allocator] static A: CountingAlloc = CountingAlloc;`.
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -25,7 +26,9 @@ fn count() {
         return; // not armed, or the hook's own allocations
     }
     let bt = std::backtrace::Backtrace::force_capture().to_string();
-    if bt.contains("crossbeam_channel::context::Inner") || bt.contains("crossbeam_channel::waker::Entry") {
+    if bt.contains("test::run_tests") {
+        // The test harness's own main thread filing the running test (late on a loaded machine).
+    } else if bt.contains("crossbeam_channel::context::Inner") || bt.contains("crossbeam_channel::waker::Entry") {
         LAZY.fetch_add(1, Ordering::Relaxed);
     } else {
         ALLOCS.fetch_add(1, Ordering::Relaxed);
