@@ -188,48 +188,36 @@ fn ablation_table() {
     }
 }
 
+/// A tuning knob from the environment (unset or unparsable: none).
+fn knob<T: std::str::FromStr>(name: &str) -> Option<T> {
+    std::env::var(name).ok().and_then(|v| v.parse().ok())
+}
+
 /// The pipeline's parameters with the tuning runs' knobs (EXPLORE_*) applied.
 fn explore_params() -> ReconParams {
-    let radius: Option<usize> = std::env::var("EXPLORE_R").ok().and_then(|v| v.parse().ok());
-    let stencil: Option<usize> = std::env::var("EXPLORE_S").ok().and_then(|v| v.parse().ok());
-    let mut base = eval_params();
-    if let Some(r) = radius {
-        base.disambig.radius = r;
+    let mut p = eval_params();
+    macro_rules! apply {
+        ($($name:literal => $($field:ident).+),* $(,)?) => {
+            $(if let Some(v) = knob($name) {
+                p.$($field).+ = v;
+            })*
+        };
     }
-    if let Some(s) = stencil {
-        base.stereo_normal_radius = s;
+    apply! {
+        "EXPLORE_R" => disambig.radius,
+        "EXPLORE_S" => stereo_normal_radius,
+        "EXPLORE_G" => grad_sigma,
+        "EXPLORE_SD" => stereo_sigma_disp_px,
+        "EXPLORE_TOF_REL" => tof_sigma_rel,
+        "EXPLORE_TOF_FLOOR" => tof_sigma_floor_mm,
+        "EXPLORE_HOLE_SCALE" => tof_hole_scale,
+        "EXPLORE_ITERS" => screened.max_iters,
+        "EXPLORE_CUT" => cut_dilate_px,
+        "EXPLORE_FILL" => disambig.hole_fill_px,
+        "EXPLORE_FILL_DEG" => disambig.fill_max_deg,
+        "EXPLORE_TOL" => screened.rel_tol,
     }
-    if let Some(g) = std::env::var("EXPLORE_G").ok().and_then(|v| v.parse().ok()) {
-        base.grad_sigma = g;
-    }
-    if let Some(v) = std::env::var("EXPLORE_SD").ok().and_then(|v| v.parse().ok()) {
-        base.stereo_sigma_disp_px = v;
-    }
-    if let Some(v) = std::env::var("EXPLORE_TOF_REL").ok().and_then(|v| v.parse().ok()) {
-        base.tof_sigma_rel = v;
-    }
-    if let Some(v) = std::env::var("EXPLORE_TOF_FLOOR").ok().and_then(|v| v.parse().ok()) {
-        base.tof_sigma_floor_mm = v;
-    }
-    if let Some(v) = std::env::var("EXPLORE_HOLE_SCALE").ok().and_then(|v| v.parse().ok()) {
-        base.tof_hole_scale = v;
-    }
-    if let Some(v) = std::env::var("EXPLORE_ITERS").ok().and_then(|v| v.parse().ok()) {
-        base.screened.max_iters = v;
-    }
-    if let Some(v) = std::env::var("EXPLORE_CUT").ok().and_then(|v| v.parse().ok()) {
-        base.cut_dilate_px = v;
-    }
-    if let Some(v) = std::env::var("EXPLORE_FILL").ok().and_then(|v| v.parse().ok()) {
-        base.disambig.hole_fill_px = v;
-    }
-    if let Some(v) = std::env::var("EXPLORE_FILL_DEG").ok().and_then(|v| v.parse().ok()) {
-        base.disambig.fill_max_deg = v;
-    }
-    if let Some(t) = std::env::var("EXPLORE_TOL").ok().and_then(|v| v.parse().ok()) {
-        base.screened.rel_tol = t;
-    }
-    base
+    p
 }
 
 /// Tuning runs (not part of the acceptance): `--ignored --nocapture explore`.

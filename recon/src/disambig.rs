@@ -319,7 +319,7 @@ impl Disambiguator {
         let p = self.params;
         let (sb, tb) = (&self.sb, &self.tb);
         let chunk = w * crate::normals::ROW_BAND;
-        let st = out
+        let mut st = out
             .normals
             .par_chunks_mut(chunk)
             .zip(out.weight.par_chunks_mut(chunk))
@@ -356,11 +356,8 @@ impl Disambiguator {
                         }
                         continue;
                     }
-                    let [a, b] = cands.cand[i];
-                    let da = a[0] * rn[0] + a[1] * rn[1] + a[2] * rn[2];
-                    let db = b[0] * rn[0] + b[1] * rn[1] + b[2] * rn[2];
+                    let (pol, da, db) = nearer(cands.cand[i], rn);
                     let margin = 0.5 * (da - db).abs();
-                    let pol = if da >= db { a } else { b };
                     // Ambiguous (the reference is nearly perpendicular to both
                     // tangents, e.g. averaged across a crease): decided in a second
                     // pass from the confident neighbours' choices.
@@ -369,13 +366,7 @@ impl Disambiguator {
                     let wt = cw;
                     // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
                     // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
-                    let bl = [
-                        wt * pol[0] + (1.0 - wt) * rn[0],
-                        wt * pol[1] + (1.0 - wt) * rn[1],
-                        wt * pol[2] + (1.0 - wt) * rn[2],
-                    ];
-                    let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
-                    on[k] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
+                    on[k] = lean(pol, rn, wt);
                     ow[k] = wt + (1.0 - wt) * p.ref_weight;
                     os[k] = pol_src;
                     if pol_src == SRC_POL_STEREO {
@@ -394,9 +385,8 @@ impl Disambiguator {
                 pol_fill: 0,
                 none: a.none + b.none,
             });
-        let mut st = st;
-        if let (Some(hm), true) = (holes.filter(|_| stereo.is_some()), p.hole_fill_px > 0) {
-            let filled = self.fill_holes(cands, hm, tof.is_some(), out);
+        if let (Some(hm), true, true, true) = (holes, stereo.is_some(), tof.is_some(), p.hole_fill_px > 0) {
+            let filled = self.fill_holes(cands, hm, out);
             st.pol_tof -= filled;
             st.pol_fill = filled;
         }
@@ -425,20 +415,9 @@ impl Disambiguator {
                 if m[0] * m[0] + m[1] * m[1] + m[2] * m[2] < 1e-12 {
                     continue;
                 }
-                let [a, b] = cands.cand[i];
-                let da = a[0] * m[0] + a[1] * m[1] + a[2] * m[2];
-                let db = b[0] * m[0] + b[1] * m[1] + b[2] * m[2];
-                let pol = if da >= db { a } else { b };
-                let wt = cands.weight[i];
+                let (pol, _, _) = nearer(cands.cand[i], m);
                 let l0 = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
-                let rn = [m[0] / l0, m[1] / l0, m[2] / l0];
-                let bl = [
-                    wt * pol[0] + (1.0 - wt) * rn[0],
-                    wt * pol[1] + (1.0 - wt) * rn[1],
-                    wt * pol[2] + (1.0 - wt) * rn[2],
-                ];
-                let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
-                on[k] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
+                on[k] = lean(pol, [m[0] / l0, m[1] / l0, m[2] / l0], cands.weight[i]);
             }
         });
         Ok(st)
@@ -446,28 +425,37 @@ impl Disambiguator {
 }
 
 impl Disambiguator {
-    /// Narrow holes: pixels decided against the TOF within
-    /// `hole_fill_px` of a confident stereo-decided pixel take the candidate
-    /// nearer that pixel's choice, when it is within `fill_max_deg` of it.
-    /// Only pixels decided against the TOF are changed; returns their number.
-    fn fill_holes(&mut self, cands: &NormalCandidates, holes: &[u8], tof: bool, out: &mut Disambiguated) -> usize {
+    /// Narrow holes: pixels decided against the TOF within `hole_fill_px` of
+    /// a confident stereo-decided pixel take the candidate nearer that
+    /// pixel's choice, when it is within `fill_max_deg` of it. Only pixels
+    /// decided against the TOF are changed; returns their number.
+    fn fill_holes(&mut self, cands: &NormalCandidates, holes: &[u8], out: &mut Disambiguated) -> usize {
         let (amb, sb) = (&self.amb, &self.sb);
         let (src, chosen) = (&out.source, &out.normals);
         let min_cos = self.params.fill_max_deg.to_radians().cos();
         // Seeds: confident stereo decisions whose reference agrees with the
         // choice (not the rims of depth jumps, where the stereo normal bends).
         self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
-            let (a, b) = (chosen[i], sb[i]);
             *t = u8::from(
-                src[i] == SRC_POL_STEREO
-                    && amb[i] == 0
-                    && cands.weight[i] > 0.0
-                    && a[0] * b[0] + a[1] * b[1] + a[2] * b[2] >= min_cos,
+                src[i] == SRC_POL_STEREO && amb[i] == 0 && cands.weight[i] > 0.0 && dot3(chosen[i], sb[i]) >= min_cos,
             );
         });
         self.nearest.compute(&self.tmp, self.params.hole_fill_px, &mut self.near);
-        self.sa.par_iter_mut().zip(out.normals.par_iter()).for_each(|(a, b)| *a = *b);
-        let (p, near, seeds, tb) = (self.params, &self.near, &self.sa, &self.tb);
+        // Which candidate each filled pixel takes (1 + index; 0 = kept), read
+        // while the seeds' choices are still in `out` (seeds are never filled).
+        let near = &self.near;
+        self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
+            let j = near[i];
+            *t = 0;
+            if j == NONE || holes[i] == 0 || cands.weight[i] <= 0.0 || src[i] != SRC_POL_TOF {
+                return;
+            }
+            let (_, da, db) = nearer(cands.cand[i], chosen[j as usize]);
+            if da.max(db) >= min_cos {
+                *t = if da >= db { 1 } else { 2 };
+            }
+        });
+        let (p, pick, tb) = (self.params, &self.tmp, &self.tb);
         let chunk = self.width * crate::normals::ROW_BAND;
         out.normals
             .par_chunks_mut(chunk)
@@ -476,40 +464,44 @@ impl Disambiguator {
             .zip(self.amb.par_chunks_mut(chunk))
             .enumerate()
             .map(|(band, (((on, ow), os), am))| {
-                let mut from_tof = 0usize;
+                let mut filled = 0usize;
                 for k in 0..on.len() {
                     let i = band * chunk + k;
-                    let j = near[i];
+                    if pick[i] == 0 {
+                        continue;
+                    }
                     let wt = cands.weight[i];
-                    // Only pixels the TOF reached: a piece without any reference has no depth.
-                    if j == NONE || holes[i] == 0 || wt <= 0.0 || os[k] != SRC_POL_TOF || !tof {
-                        continue;
-                    }
-                    let m = seeds[j as usize];
-                    let [a, b] = cands.cand[i];
-                    let da = a[0] * m[0] + a[1] * m[1] + a[2] * m[2];
-                    let db = b[0] * m[0] + b[1] * m[1] + b[2] * m[2];
-                    if da.max(db) < min_cos {
-                        continue;
-                    }
-                    let pol = if da >= db { a } else { b };
                     // Partly trusted pixels lean on the TOF as before.
-                    let rn = tb[i];
-                    let bl = [
-                        wt * pol[0] + (1.0 - wt) * rn[0],
-                        wt * pol[1] + (1.0 - wt) * rn[1],
-                        wt * pol[2] + (1.0 - wt) * rn[2],
-                    ];
-                    let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
-                    on[k] = if l > 1e-6 { [bl[0] / l, bl[1] / l, bl[2] / l] } else { pol };
+                    on[k] = lean(cands.cand[i][usize::from(pick[i] - 1)], tb[i], wt);
                     ow[k] = wt + (1.0 - wt) * p.ref_weight;
-                    from_tof += 1;
                     os[k] = SRC_POL_FILL;
                     am[k] = 0;
+                    filled += 1;
                 }
-                from_tof
+                filled
             })
             .sum()
+    }
+}
+
+fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// The candidate nearer the reference `r` (the first on a tie), and both dot products.
+fn nearer(c: [[f32; 3]; 2], r: [f32; 3]) -> ([f32; 3], f32, f32) {
+    let (da, db) = (dot3(c[0], r), dot3(c[1], r));
+    (if da >= db { c[0] } else { c[1] }, da, db)
+}
+
+/// `pol` leaned on the reference `rn` by 1 − wt, renormalised (`pol` if that vanishes).
+fn lean(pol: [f32; 3], rn: [f32; 3], wt: f32) -> [f32; 3] {
+    let bl = [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
+    let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
+    if l > 1e-6 {
+        [bl[0] / l, bl[1] / l, bl[2] / l]
+    } else {
+        pol
     }
 }
 

@@ -1,6 +1,6 @@
 //! The nearest seed pixel within a radius, exact in the Euclidean metric:
-//! a column pass (the nearest seed row above and below, whole rows at a
-//! time) and a row pass (the lower envelope of parabolas of Felzenszwalb &
+//! a column pass (the nearest seed row above and below, bands of rows in
+//! parallel) and a row pass (the lower envelope of parabolas of Felzenszwalb &
 //! Huttenlocher, rows in parallel). Used to carry the stereo's azimuth
 //! choices a few pixels into narrow stereo holes (`disambig`).
 
@@ -15,9 +15,9 @@ pub struct NearestSeed {
     width: usize,
     height: usize,
     /// The nearest seed row in the same column within the radius, or -1.
-    up: Vec<i32>,
+    col_row: Vec<i32>,
     /// Per band of rows: the last seed row seen per column.
-    down: Vec<i32>,
+    last_row: Vec<i32>,
     /// Per band of rows: the envelope's parabola sites and boundaries.
     sites: Vec<u32>,
     bounds: Vec<f32>,
@@ -30,8 +30,8 @@ impl NearestSeed {
         NearestSeed {
             width,
             height,
-            up: vec![-1; width * height],
-            down: vec![-1; width * bands],
+            col_row: vec![-1; width * height],
+            last_row: vec![-1; width * bands],
             sites: vec![0; width * bands],
             bounds: vec![0.0; (width + 1) * bands],
             bands,
@@ -52,7 +52,7 @@ impl NearestSeed {
         // rows past its band (farther seeds are out of reach anyway).
         let r2 = (radius * radius) as f32;
         let rows_per_band = h.div_ceil(self.bands).max(1);
-        self.up[..n].par_chunks_mut(rows_per_band * w).zip(self.down.par_chunks_mut(w)).enumerate().for_each(
+        self.col_row[..n].par_chunks_mut(rows_per_band * w).zip(self.last_row.par_chunks_mut(w)).enumerate().for_each(
             |(band, (blk, last))| {
                 let y0 = band * rows_per_band;
                 let y1 = y0 + blk.len() / w;
@@ -100,7 +100,7 @@ impl NearestSeed {
             },
         );
         // Row pass: min over columns q of (x − q)² + dy(q)².
-        let col_row = &self.up;
+        let col_row = &self.col_row;
         out[..n]
             .par_chunks_mut(rows_per_band * w)
             .zip(self.sites.par_chunks_mut(w))

@@ -108,16 +108,43 @@ fn specular_and_invalid_pixels_are_flagged() {
     assert!(out.weight[0] > 0.99);
 }
 
+/// Both candidates of every pixel of the whole 160×120 image of `planes(nl, nr)` (no pooling).
+fn whole_image_candidates(nl: [f64; 3], nr: [f64; 3]) -> NormalCandidates {
+    let roi = Roi { col0: 0, row0: 0, width: 160, height: 120 };
+    let (dop, aop, mask) = planes(nl, nr);
+    let mut est = NormalEstimator::new(CAM, roi, NormalParams { pool_radius: 0, ..NormalParams::default() }).unwrap();
+    let mut c = NormalCandidates::new(160, 120);
+    est.estimate_into(&dop, &aop, &mask, &mut c).unwrap();
+    c
+}
+
+/// Eq. 19 against `stereo` outside `holes`, eq. 20 against `tof` inside, every reference valid.
+fn resolve_with_holes(
+    d: &mut Disambiguator,
+    c: &NormalCandidates,
+    stereo: &[[f32; 3]],
+    holes: &[u8],
+    tof: &[[f32; 3]],
+    out: &mut Disambiguated,
+) -> stairsense_recon::disambig::DisambigStats {
+    let valid = vec![1u8; c.cand.len()];
+    d.resolve_into(
+        c,
+        Some(RefField { normals: stereo, valid: &valid }),
+        Some(holes),
+        Some(RefField { normals: tof, valid: &valid }),
+        out,
+    )
+    .unwrap()
+}
+
 /// Eq. 19 with a noisy stereo reference picks the right candidate, and eq. 20
 /// in the stereo holes picks it with the TOF reference even where the stereo reference is wrong.
 #[test]
 fn disambiguation_stereo_then_tof_in_holes() {
     let roi = Roi { col0: 0, row0: 0, width: 160, height: 120 };
     let (nl, nr) = (unit([0.6, 0.0, -0.8]), unit([-0.5, 0.3, -0.8]));
-    let (dop, aop, mask) = planes(nl, nr);
-    let mut est = NormalEstimator::new(CAM, roi, NormalParams { pool_radius: 0, ..NormalParams::default() }).unwrap();
-    let mut c = NormalCandidates::new(160, 120);
-    est.estimate_into(&dop, &aop, &mask, &mut c).unwrap();
+    let c = whole_image_candidates(nl, nr);
     let truth = |i: usize| if i % 160 < 80 { nl } else { nr };
     let n = roi.len();
     let mut state = 12345u64;
@@ -145,15 +172,7 @@ fn disambiguation_stereo_then_tof_in_holes() {
     let valid = vec![1u8; n];
     let mut d = Disambiguator::new(160, 120, DisambigParams::default()).unwrap();
     let mut out = Disambiguated::new(160, 120);
-    let st = d
-        .resolve_into(
-            &c,
-            Some(RefField { normals: &stereo, valid: &valid }),
-            Some(&holes),
-            Some(RefField { normals: &tof, valid: &valid }),
-            &mut out,
-        )
-        .unwrap();
+    let st = resolve_with_holes(&mut d, &c, &stereo, &holes, &tof, &mut out);
     // Off the crease (where the per-region reference mixes both planes, ±radius px) all must be right.
     let off_crease = |i: usize| (i % 160).abs_diff(80) > 4;
     let wrong =
@@ -186,14 +205,10 @@ fn narrow_holes_take_the_stereo_rims_choice() {
     let roi = Roi { col0: 0, row0: 0, width: 160, height: 120 };
     // A V: both halves have the same candidate pair (azimuths π apart).
     let (nl, nr) = (unit([0.7, 0.0, -0.714]), unit([-0.7, 0.0, -0.714]));
-    let (dop, aop, mask) = planes(nl, nr);
-    let mut est = NormalEstimator::new(CAM, roi, NormalParams { pool_radius: 0, ..NormalParams::default() }).unwrap();
-    let mut c = NormalCandidates::new(160, 120);
-    est.estimate_into(&dop, &aop, &mask, &mut c).unwrap();
+    let c = whole_image_candidates(nl, nr);
     let n = roi.len();
     let truth = |x: usize| if x < 80 { nl } else { nr };
     let stereo: Vec<[f32; 3]> = (0..n).map(|i| truth(i % 160).map(|v| v as f32)).collect();
-    let valid = vec![1u8; n];
     // The stereo's hole: ±8 px around the crease, every row.
     let holes: Vec<u8> = (0..n).map(|i| u8::from((i % 160).abs_diff(80) <= 8)).collect();
     let tof: Vec<[f32; 3]> = (0..n).map(|i| truth((i % 160).saturating_sub(6)).map(|v| v as f32)).collect();
@@ -201,15 +216,7 @@ fn narrow_holes_take_the_stereo_rims_choice() {
         let p = DisambigParams { hole_fill_px: fill, ..DisambigParams::default() };
         let mut d = Disambiguator::new(160, 120, p).unwrap();
         let mut out = Disambiguated::new(160, 120);
-        let st = d
-            .resolve_into(
-                &c,
-                Some(RefField { normals: &stereo, valid: &valid }),
-                Some(&holes),
-                Some(RefField { normals: &tof, valid: &valid }),
-                &mut out,
-            )
-            .unwrap();
+        let st = resolve_with_holes(&mut d, &c, &stereo, &holes, &tof, &mut out);
         let wrong = (0..n).filter(|&i| c.weight[i] > 0.99 && dot(out.normals[i], truth(i % 160)) < 0.999).count();
         (wrong, st)
     };
@@ -222,6 +229,7 @@ fn narrow_holes_take_the_stereo_rims_choice() {
     // Only the column on each side of the crease can tie (equally far from both rims).
     assert!(wrong_fill <= 120, "with the fill: {wrong_fill} wrong");
 }
+
 /// The Canny hole region covers the invalid stereo pixels and the rims of a depth jump.
 #[test]
 fn stereo_holes_from_canny() {
