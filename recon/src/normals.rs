@@ -371,20 +371,29 @@ pub(crate) fn box_filter3(src: &[[f32; 3]], dst: &mut [[f32; 3]], w: usize, h: u
     // Rows in place.
     let rr = r.min(31);
     dst[..n].par_chunks_mut(w).for_each(|row| {
-        let mut ring = [[0.0f32; 3]; 64];
+        // Ring of the last rr + 1 original values (the one leaving is rr + 1 back),
+        // indexed by a wrapping cursor (no division per pixel).
+        let len = rr + 1;
+        let mut ring = [[0.0f32; 3]; 32];
+        let mut at = 0usize;
         let mut acc = [0.0f32; 3];
         for x in row.iter().take(rr.min(w)) {
             add3(&mut acc, x);
         }
         for c in 0..w {
-            ring[c % (2 * rr + 2)] = row[c];
             if c + rr < w {
                 let v = row[c + rr];
                 add3(&mut acc, &v);
             }
             if c > rr {
-                let old = ring[(c - rr - 1) % (2 * rr + 2)];
+                // ring[at] holds row[c − rr − 1] (stored len pixels ago).
+                let old = ring[at];
                 sub3(&mut acc, &old);
+            }
+            ring[at] = row[c];
+            at += 1;
+            if at == len {
+                at = 0;
             }
             row[c] = acc;
         }
@@ -402,4 +411,41 @@ fn sub3(a: &mut [f32; 3], b: &[f32; 3]) {
     a[0] -= b[0];
     a[1] -= b[1];
     a[2] -= b[2];
+}
+
+#[cfg(test)]
+mod tests {
+    use super::box_filter3;
+
+    /// The running-sum filter against the direct window sum (clipped at the
+    /// borders), for radii around the ring's length and bands of rows.
+    #[test]
+    fn box_filter_matches_the_direct_sum() {
+        let (w, h) = (37, 41);
+        let src: Vec<[f32; 3]> =
+            (0..w * h).map(|i| [(i % 7) as f32, ((i * 13) % 11) as f32 - 5.0, ((i * 7) % 3) as f32]).collect();
+        for r in [1usize, 2, 5, 17, 31] {
+            let mut dst = vec![[0.0f32; 3]; w * h];
+            box_filter3(&src, &mut dst, w, h, r);
+            for y in 0..h {
+                for x in 0..w {
+                    let mut e = [0.0f32; 3];
+                    for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+                        for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
+                            for k in 0..3 {
+                                e[k] += src[yy * w + xx][k];
+                            }
+                        }
+                    }
+                    for k in 0..3 {
+                        assert!(
+                            (dst[y * w + x][k] - e[k]).abs() < 1e-3,
+                            "r {r} at {x},{y}: {:?} vs {e:?}",
+                            dst[y * w + x]
+                        );
+                    }
+                }
+            }
+        }
+    }
 }

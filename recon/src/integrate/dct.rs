@@ -1,14 +1,14 @@
 //! DCT-II Poisson solver with Neumann boundaries: the 5-point Laplacian on
 //! a w×h grid with mirrored borders has the DCT-II basis as eigenvectors and
 //! eigenvalues (2 − 2cos πk/w) + (2 − 2cos πl/h), so (−L + λ)x = b is two
-//! transforms and a division. Rows run in parallel bands, each with its own
-//! preallocated scratch (no allocation per solve).
-
-use std::sync::Arc;
+//! transforms and a division. Rows run in parallel bands, two rows per
+//! complex FFT (`pairdct`), each band with its own preallocated scratch (no
+//! allocation per solve).
 
 use rayon::prelude::*;
-use rustdct::{DctPlanner, TransformType2And3};
+use rustfft::num_complex::Complex32;
 
+use super::pairdct::PairDct;
 use super::GradientField;
 use crate::{check_len, ReconError};
 
@@ -16,12 +16,12 @@ use crate::{check_len, ReconError};
 pub struct DctPoisson {
     width: usize,
     height: usize,
-    row: Arc<dyn TransformType2And3<f32>>,
-    col: Arc<dyn TransformType2And3<f32>>,
+    row: PairDct,
+    col: PairDct,
     /// Eigenvalues in the transposed layout (k·h + l).
     eig: Vec<f32>,
     t: Vec<f32>,
-    scratch: Vec<f32>,
+    scratch: Vec<Complex32>,
     scratch_len: usize,
     bands: usize,
 }
@@ -37,9 +37,7 @@ impl DctPoisson {
         if width < 2 || height < 2 {
             return Err(ReconError::RoiTooSmall { width, height, min: 2 });
         }
-        let mut planner = DctPlanner::new();
-        let row = planner.plan_dct2(width);
-        let col = planner.plan_dct2(height);
+        let (row, col) = (PairDct::new(width), PairDct::new(height));
         let mut eig = vec![0.0; width * height];
         for k in 0..width {
             let ek = 2.0 - 2.0 * (std::f64::consts::PI * k as f64 / width as f64).cos();
@@ -48,7 +46,7 @@ impl DctPoisson {
                 eig[k * height + l] = (ek + el) as f32;
             }
         }
-        let scratch_len = row.get_scratch_len().max(col.get_scratch_len()).max(1);
+        let scratch_len = row.scratch_len().max(col.scratch_len()).max(1);
         let bands = rayon::current_num_threads().clamp(1, 16);
         Ok(DctPoisson {
             width,
@@ -57,7 +55,7 @@ impl DctPoisson {
             col,
             eig,
             t: vec![0.0; width * height],
-            scratch: vec![0.0; scratch_len * bands],
+            scratch: vec![Complex32::new(0.0, 0.0); scratch_len * bands],
             scratch_len,
             bands,
         })
@@ -76,22 +74,19 @@ impl DctPoisson {
         let (w, h) = (self.width, self.height);
         check_len("rhs", w * h, b.len())?;
         let (sl, bands) = (self.scratch_len, self.bands);
-        let rows_w = h.div_ceil(bands).max(1);
-        let rows_h = w.div_ceil(bands).max(1);
+        // Even rows per band, so that only the last band may hold a row alone.
+        let rows_w = h.div_ceil(bands).next_multiple_of(2).max(2);
+        let rows_h = w.div_ceil(bands).next_multiple_of(2).max(2);
         let row = &self.row;
         let col = &self.col;
         b.par_chunks_mut(rows_w * w).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
-            for r in blk.chunks_mut(w) {
-                row.process_dct2_with_scratch(r, sc);
-            }
+            row.dct2_rows(blk, sc);
         });
         transpose(b, &mut self.t, w, h);
         self.t.par_chunks_mut(rows_h * h).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
-            for r in blk.chunks_mut(h) {
-                col.process_dct2_with_scratch(r, sc);
-            }
+            col.dct2_rows(blk, sc);
         });
-        // DCT-III ∘ DCT-II = N/2 per dimension in rustdct.
+        // DCT-III ∘ DCT-II = N/2 per dimension (rustdct's convention, kept by pairdct).
         let norm = 4.0 / (w as f32 * h as f32);
         self.t.par_chunks_mut(rows_h * h).zip(self.eig.par_chunks(rows_h * h)).for_each(|(blk, eb)| {
             for (v, e) in blk.iter_mut().zip(eb) {
@@ -100,15 +95,11 @@ impl DctPoisson {
             }
         });
         self.t.par_chunks_mut(rows_h * h).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
-            for r in blk.chunks_mut(h) {
-                col.process_dct3_with_scratch(r, sc);
-            }
+            col.dct3_rows(blk, sc);
         });
         transpose(&self.t, b, h, w);
         b.par_chunks_mut(rows_w * w).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
-            for r in blk.chunks_mut(w) {
-                row.process_dct3_with_scratch(r, sc);
-            }
+            row.dct3_rows(blk, sc);
         });
         Ok(())
     }

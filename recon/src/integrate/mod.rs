@@ -15,6 +15,7 @@
 
 pub mod dct;
 pub mod fc;
+pub mod pairdct;
 pub mod screened;
 
 use rayon::prelude::*;

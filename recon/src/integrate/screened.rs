@@ -45,10 +45,13 @@ pub struct ScreenedPoisson {
     p: Vec<f32>,
     ap: Vec<f32>,
     label: Vec<u32>,
-    /// Union–find parents of `label_pieces`.
+    /// Union–find parents of `label_pieces` (over runs, indexed by a run's first pixel).
     parent: Vec<u32>,
-    num: Vec<f64>,
-    den: Vec<f64>,
+    /// Piece number of each run, at its first pixel.
+    run_piece: Vec<u32>,
+    /// Per-piece sums of `correct_offsets`, one set per half of the image.
+    num: [Vec<f64>; 2],
+    den: [Vec<f64>; 2],
 }
 
 impl ScreenedPoisson {
@@ -63,9 +66,10 @@ impl ScreenedPoisson {
             p: vec![0.0; n],
             ap: vec![0.0; n],
             label: vec![0; n],
-            parent: Vec::with_capacity(n),
-            num: vec![0.0; n],
-            den: vec![0.0; n],
+            parent: vec![0; n],
+            run_piece: vec![0; n],
+            num: [vec![0.0; n], vec![0.0; n]],
+            den: [vec![0.0; n], vec![0.0; n]],
         })
     }
 
@@ -119,31 +123,53 @@ impl ScreenedPoisson {
                 break;
             }
             let alpha = (rz / pap) as f32;
-            x.par_iter_mut().zip(&self.p).for_each(|(xi, pi)| *xi += alpha * pi);
-            self.r.par_iter_mut().zip(&self.ap).for_each(|(ri, api)| *ri -= alpha * api);
-            self.z.copy_from_slice(&self.r);
+            // x += αp, r −= α·Ap and z = r in one pass.
+            x.par_chunks_mut(RED_CHUNK)
+                .zip(self.p.par_chunks(RED_CHUNK))
+                .zip(self.r.par_chunks_mut(RED_CHUNK))
+                .zip(self.z.par_chunks_mut(RED_CHUNK))
+                .zip(self.ap.par_chunks(RED_CHUNK))
+                .for_each(|((((xc, pc), rc), zc), ac)| {
+                    for ((((xi, pi), ri), zi), ai) in
+                        xc.iter_mut().zip(pc).zip(rc.iter_mut()).zip(zc.iter_mut()).zip(ac)
+                    {
+                        *xi += alpha * pi;
+                        *ri -= alpha * ai;
+                        *zi = *ri;
+                    }
+                });
             self.dct.solve_in_place(&mut self.z, lbar)?;
-            let rz_new = dot(&self.r, &self.z);
+            let (rz_new, rr) = dot2(&self.r, &self.z);
             let beta = (rz_new / rz) as f32;
             rz = rz_new;
             self.p.par_iter_mut().zip(&self.z).for_each(|(pi, zi)| *pi = zi + beta * *pi);
             stats.iterations = it + 1;
-            stats.rel_residual = (dot(&self.r, &self.r).sqrt() / bnorm) as f32;
+            stats.rel_residual = (rr.sqrt() / bnorm) as f32;
         }
         self.correct_offsets(x, prior, lambda, pieces);
         Ok(stats)
     }
 
     /// Connected pieces over edges of weight > 0; returns their number.
-    /// Union–find in one raster pass (each set's root is its first pixel in
-    /// raster order), then labels numbered by that first pixel: the order a
-    /// flood fill seeded in raster order would give.
+    /// Each row's runs (pixels joined by x edges) are found in parallel; runs
+    /// are then joined over the y edges by union–find, one union per change
+    /// of the run pair along a row (a set's root is its first pixel in raster
+    /// order). Pieces are numbered by that first pixel: the order a flood
+    /// fill seeded in raster order would give.
     fn label_pieces(&mut self, g: &GradientField) -> usize {
         let (w, h) = (g.width, g.height);
-        let n = w * h;
-        let parent = &mut self.parent;
-        parent.clear();
-        parent.extend(0..n as u32);
+        // Each pixel's run: the index of the run's first pixel.
+        self.label.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            let mut start = (y * w) as u32;
+            for (x, l) in row.iter_mut().enumerate() {
+                let i = y * w + x;
+                if x > 0 && !(g.wx[i - 1] > 0.0) {
+                    start = i as u32;
+                }
+                *l = start;
+            }
+        });
+        let (label, parent) = (&self.label, &mut self.parent);
         fn find(p: &mut [u32], mut i: u32) -> u32 {
             while p[i as usize] != i {
                 let up = p[p[i as usize] as usize];
@@ -152,52 +178,78 @@ impl ScreenedPoisson {
             }
             i
         }
-        fn union(p: &mut [u32], a: u32, b: u32) {
-            let (ra, rb) = (find(p, a), find(p, b));
-            if ra != rb {
-                let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
-                p[hi as usize] = lo;
-            }
-        }
         for y in 0..h {
             for x in 0..w {
                 let i = y * w + x;
-                if x > 0 && g.wx[i - 1] > 0.0 {
-                    union(parent, i as u32, (i - 1) as u32);
-                }
-                if y > 0 && g.wy[i - w] > 0.0 {
-                    union(parent, i as u32, (i - w) as u32);
+                if label[i] == i as u32 {
+                    parent[i] = i as u32;
                 }
             }
         }
+        for y in 1..h {
+            let mut last = (u32::MAX, u32::MAX);
+            for x in 0..w {
+                let i = y * w + x;
+                if g.wy[i - w] > 0.0 {
+                    let pair = (label[i], label[i - w]);
+                    if pair != last {
+                        last = pair;
+                        let (ra, rb) = (find(parent, pair.0), find(parent, pair.1));
+                        if ra != rb {
+                            let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
+                            parent[hi as usize] = lo;
+                        }
+                    }
+                }
+            }
+        }
+        // Number the sets in raster order of their roots (a root precedes its set's other runs).
         let mut next = 0u32;
-        for i in 0..n {
-            let r = find(parent, i as u32) as usize;
-            if r == i {
-                self.label[i] = next;
-                next += 1;
-            } else {
-                // The root comes earlier in raster order: already labelled.
-                self.label[i] = self.label[r];
+        for i in 0..w * h {
+            if label[i] != i as u32 {
+                continue;
             }
+            let r = find(parent, i as u32) as usize;
+            self.run_piece[i] = if r == i {
+                next += 1;
+                next - 1
+            } else {
+                self.run_piece[r]
+            };
         }
+        let run_piece = &self.run_piece;
+        self.label.par_iter_mut().for_each(|l| *l = run_piece[*l as usize]);
         next as usize
     }
 
     /// Shifts each piece by the λ-weighted mean of (ℓp − x): the exact
-    /// minimiser over per-piece constants.
+    /// minimiser over per-piece constants. The sums run over the two halves
+    /// of the image in parallel and are added in a fixed order.
     fn correct_offsets(&mut self, x: &mut [f32], prior: &[f32], lambda: &[f32], pieces: usize) {
-        self.num[..pieces].fill(0.0);
-        self.den[..pieces].fill(0.0);
-        for i in 0..x.len() {
-            let l = lambda[i];
-            if l > 0.0 && prior[i].is_finite() {
-                let k = self.label[i] as usize;
-                self.num[k] += f64::from(l) * f64::from(prior[i] - x[i]);
-                self.den[k] += f64::from(l);
+        let n = x.len();
+        let m = n / 2;
+        let label = &self.label;
+        let [na, nb] = &mut self.num;
+        let [da, db] = &mut self.den;
+        let xs: &[f32] = x;
+        let half = |range: std::ops::Range<usize>, num: &mut [f64], den: &mut [f64]| {
+            num[..pieces].fill(0.0);
+            den[..pieces].fill(0.0);
+            for i in range {
+                let l = lambda[i];
+                if l > 0.0 && prior[i].is_finite() {
+                    let k = label[i] as usize;
+                    num[k] += f64::from(l) * f64::from(prior[i] - xs[i]);
+                    den[k] += f64::from(l);
+                }
             }
+        };
+        rayon::join(|| half(0..m, na, da), || half(m..n, nb, db));
+        for k in 0..pieces {
+            na[k] += nb[k];
+            da[k] += db[k];
         }
-        let (num, den) = (&self.num, &self.den);
+        let (num, den) = (&self.num[0], &self.den[0]);
         x.par_iter_mut().zip(&self.label).for_each(|(xi, k)| {
             let k = *k as usize;
             if den[k] > 0.0 {
@@ -256,6 +308,20 @@ fn add_prior(b: &mut [f32], lambda: &[f32], prior: &[f32]) -> f64 {
 /// Chunk of the parallel reductions (fixed, so the sums do not depend on the thread count).
 const RED_CHUNK: usize = 16384;
 
+/// (Σ a·b, Σ a·a) in one pass, in the same fixed tree as `dot`.
+fn dot2(a: &[f32], b: &[f32]) -> (f64, f64) {
+    let n = a.len().min(b.len());
+    if n <= RED_CHUNK {
+        return a[..n].iter().zip(&b[..n]).fold((0.0, 0.0), |(s, q), (x, y)| {
+            let x = f64::from(*x);
+            (s + x * f64::from(*y), q + x * x)
+        });
+    }
+    let m = n / 2;
+    let (l, r) = rayon::join(|| dot2(&a[..m], &b[..m]), || dot2(&a[m..n], &b[m..n]));
+    (l.0 + r.0, l.1 + r.1)
+}
+
 /// Σ a·b in f64, halved recursively by index (a fixed tree: the result does
 /// not depend on how rayon schedules the halves).
 fn dot(a: &[f32], b: &[f32]) -> f64 {
@@ -266,4 +332,61 @@ fn dot(a: &[f32], b: &[f32]) -> f64 {
     let m = n / 2;
     let (l, r) = rayon::join(|| dot(&a[..m], &b[..m]), || dot(&a[m..n], &b[m..n]));
     l + r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Piece labels against a flood fill seeded in raster order, on cut
+    /// patterns from none to most edges cut (snakes, islands, U shapes).
+    #[test]
+    fn pieces_match_a_raster_flood_fill() {
+        let (w, h) = (23, 19);
+        let mut sp = ScreenedPoisson::new(w, h, ScreenedParams::default()).unwrap();
+        let mut g = GradientField::new(w, h);
+        let mut state = 0x1234_5678_u64;
+        for (t, cut_per_mille) in [0u64, 30, 300, 600, 950, 1000].into_iter().enumerate() {
+            for i in 0..w * h {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                g.wx[i] = if (state >> 33) % 1000 < cut_per_mille { 0.0 } else { 1.0 };
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                g.wy[i] = if (state >> 33) % 1000 < cut_per_mille { 0.0 } else { 1.0 };
+            }
+            let pieces = sp.label_pieces(&g);
+            let mut want = vec![u32::MAX; w * h];
+            let mut next = 0u32;
+            for s in 0..w * h {
+                if want[s] != u32::MAX {
+                    continue;
+                }
+                want[s] = next;
+                let mut stack = vec![s];
+                while let Some(i) = stack.pop() {
+                    let (x, y) = (i % w, i / w);
+                    let mut go = |j: usize, ok: bool| {
+                        if ok && want[j] == u32::MAX {
+                            want[j] = next;
+                            stack.push(j);
+                        }
+                    };
+                    if x + 1 < w {
+                        go(i + 1, g.wx[i] > 0.0);
+                    }
+                    if x > 0 {
+                        go(i - 1, g.wx[i - 1] > 0.0);
+                    }
+                    if y + 1 < h {
+                        go(i + w, g.wy[i] > 0.0);
+                    }
+                    if y > 0 {
+                        go(i - w, g.wy[i - w] > 0.0);
+                    }
+                }
+                next += 1;
+            }
+            assert_eq!(pieces, next as usize, "pattern {t}");
+            assert_eq!(sp.label, want, "pattern {t}");
+        }
+    }
 }
