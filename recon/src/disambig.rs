@@ -121,6 +121,10 @@ pub struct Disambiguator {
     ta: Vec<[f32; 3]>,
     tb: Vec<[f32; 3]>,
     mag: Vec<f32>,
+    /// The stereo depth with holes as 0 (what Canny reads).
+    zc: Vec<f32>,
+    /// Per-row sums and counts of the valid stereo depth.
+    row_sums: Vec<(f64, u32)>,
     dir: Vec<u8>,
     edge: Vec<u8>,
     stack: Vec<u32>,
@@ -149,6 +153,8 @@ impl Disambiguator {
             ta: vec![[0.0; 3]; n],
             tb: vec![[0.0; 3]; n],
             mag: vec![0.0; n],
+            zc: vec![0.0; n],
+            row_sums: vec![(0.0, 0); height],
             dir: vec![0; n],
             edge: vec![0; n],
             stack: Vec::with_capacity(n),
@@ -171,34 +177,37 @@ impl Disambiguator {
         let (w, h) = (self.width, self.height);
         check_len("stereo.depth_mm", w * h, depth_mm.len())?;
         check_len("stereo.valid", w * h, valid.len())?;
-        let z = |x: usize, y: usize| -> f32 {
-            let i = y * w + x;
-            if valid[i] != 0 && depth_mm[i].is_finite() {
-                depth_mm[i]
-            } else {
-                0.0
+        // Holes read as 0; the valid depths' sums per row (added in row order below).
+        self.zc.par_chunks_mut(w).zip(self.row_sums.par_iter_mut()).enumerate().for_each(|(y, (zrow, rs))| {
+            let (mut s, mut n) = (0.0f64, 0u32);
+            for (x, zo) in zrow.iter_mut().enumerate() {
+                let i = y * w + x;
+                let z = depth_mm[i];
+                *zo = if valid[i] != 0 && z.is_finite() {
+                    s += f64::from(z);
+                    n += 1;
+                    z
+                } else {
+                    0.0
+                };
             }
-        };
+            *rs = (s, n);
+        });
         // Reference scale for the relative thresholds: the median-ish level (mean of valid).
-        let (mut s, mut n) = (0.0f64, 0usize);
-        for i in 0..w * h {
-            if valid[i] != 0 && depth_mm[i].is_finite() {
-                s += f64::from(depth_mm[i]);
-                n += 1;
-            }
-        }
+        let (s, n) = self.row_sums.iter().fold((0.0f64, 0u64), |(s, n), r| (s + r.0, n + u64::from(r.1)));
         let zref = if n > 0 { (s / n as f64) as f32 } else { 1.0 };
+        let zc = &self.zc;
         self.mag.par_chunks_mut(w).zip(self.dir.par_chunks_mut(w)).enumerate().for_each(|(y, (mrow, drow))| {
             mrow.fill(0.0);
             if y == 0 || y + 1 >= h {
                 return;
             }
+            let (a, c, b) = (&zc[(y - 1) * w..y * w], &zc[y * w..(y + 1) * w], &zc[(y + 1) * w..(y + 2) * w]);
+            let inv = 1.0 / (8.0 * zref);
             for x in 1..w - 1 {
-                let gx = (z(x + 1, y - 1) + 2.0 * z(x + 1, y) + z(x + 1, y + 1))
-                    - (z(x - 1, y - 1) + 2.0 * z(x - 1, y) + z(x - 1, y + 1));
-                let gy = (z(x - 1, y + 1) + 2.0 * z(x, y + 1) + z(x + 1, y + 1))
-                    - (z(x - 1, y - 1) + 2.0 * z(x, y - 1) + z(x + 1, y - 1));
-                mrow[x] = (gx * gx + gy * gy).sqrt() / (8.0 * zref);
+                let gx = (a[x + 1] + 2.0 * c[x + 1] + b[x + 1]) - (a[x - 1] + 2.0 * c[x - 1] + b[x - 1]);
+                let gy = (b[x - 1] + 2.0 * b[x] + b[x + 1]) - (a[x - 1] + 2.0 * a[x] + a[x + 1]);
+                mrow[x] = (gx * gx + gy * gy).sqrt() * inv;
                 // Gradient direction in four sectors without atan2 (tan 22.5° = 0.4142).
                 let (ax, ay) = (gx.abs(), gy.abs());
                 drow[x] = if ay <= 0.414_213_57 * ax {
@@ -573,7 +582,10 @@ pub fn normals_from_depth_into(
     }
     check_len("normals", w * h, normals.len())?;
     let s = radius.max(1) as isize;
-    let (inv_fx, inv_fy) = (1.0 / cam.fx, 1.0 / cam.fy);
+    // The ray (col − cx)/fx, (row − cy)/fy as an affine map of the ROI
+    // coordinates (f32: 5 lookups per pixel).
+    let (ax, bx) = ((1.0 / cam.fx) as f32, ((roi.col0 as f64 - cam.cx) / cam.fx) as f32);
+    let (ay, by) = ((1.0 / cam.fy) as f32, ((roi.row0 as f64 - cam.cy) / cam.fy) as f32);
     let point = |x: isize, y: isize| -> Option<[f32; 3]> {
         if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
             return None;
@@ -583,10 +595,8 @@ pub fn normals_from_depth_into(
         if valid[i] == 0 || !z.is_finite() || z <= 0.0 {
             return None;
         }
-        // The ray (col − cx)/fx, (row − cy)/fy with the reciprocals hoisted (5 lookups per pixel).
-        let dx = ((roi.col0 as isize + x) as f64 - cam.cx) * inv_fx;
-        let dy = ((roi.row0 as isize + y) as f64 - cam.cy) * inv_fy;
-        Some([dx as f32 * z, dy as f32 * z, z])
+        let (dx, dy) = (ax * x as f32 + bx, ay * y as f32 + by);
+        Some([dx * z, dy * z, z])
     };
     normals.par_chunks_mut(w).zip(normals_valid.par_chunks_mut(w)).enumerate().for_each(|(y, (nrow, vrow))| {
         let y = y as isize;

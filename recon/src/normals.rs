@@ -63,6 +63,48 @@ pub fn diffuse_zenith(dop: f64, n: f64) -> f64 {
 
 const LUT_LEN: usize = 2048;
 
+/// sin and cos over a 1024-entry table turned by the remaining step δ
+/// (≤ 2π/1024: sin δ ≈ δ − δ³/6, cos δ ≈ 1 − δ²/2 + δ⁴/24; within 1e-6,
+/// the argument's own f32 rounding near 2π):
+/// the AoP's 2φ per pixel without a libm sin_cos.
+#[derive(Debug, Clone)]
+pub struct SinCosTable {
+    sc: Vec<[f32; 2]>,
+}
+
+const SC_LEN: usize = 1024;
+
+impl SinCosTable {
+    pub fn new() -> Self {
+        let sc = (0..SC_LEN)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / SC_LEN as f64;
+                [a.sin() as f32, a.cos() as f32]
+            })
+            .collect();
+        SinCosTable { sc }
+    }
+
+    /// (sin x, cos x) for finite x.
+    #[inline]
+    pub fn sin_cos(&self, x: f32) -> (f32, f32) {
+        let t = x * (SC_LEN as f32 / std::f32::consts::TAU);
+        let k = t.floor();
+        let d = (t - k) * (std::f32::consts::TAU / SC_LEN as f32);
+        let idx = (k as i64).rem_euclid(SC_LEN as i64) as usize;
+        let [s0, c0] = self.sc.get(idx).copied().unwrap_or([0.0, 1.0]);
+        let d2 = d * d;
+        let (sd, cd) = (d * (1.0 - d2 * (1.0 / 6.0)), 1.0 - 0.5 * d2 * (1.0 - d2 * (1.0 / 12.0)));
+        (s0 * cd + c0 * sd, c0 * cd - s0 * sd)
+    }
+}
+
+impl Default for SinCosTable {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// θ from DoP under the diffuse model for one refractive index, through a
 /// LUT of `len` entries indexed by u = √(ρ/ρ_max): near θ = 0, ρ ∝ θ², so θ
 /// is smooth (nearly linear) in u while it has an infinite slope in ρ.
@@ -70,6 +112,8 @@ const LUT_LEN: usize = 2048;
 pub struct ZenithLut {
     dop_max: f32,
     lut: Vec<f32>,
+    /// sin θ, cos θ of the entries (for `zenith_sin_cos`).
+    sc: Vec<[f32; 2]>,
 }
 
 impl ZenithLut {
@@ -82,8 +126,9 @@ impl ZenithLut {
                 let u = i as f64 / len as f64;
                 diffuse_zenith(u * u * dmax, n) as f32
             })
-            .collect();
-        ZenithLut { dop_max: dmax as f32, lut }
+            .collect::<Vec<f32>>();
+        let sc = lut.iter().map(|t| [t.sin(), t.cos()]).collect();
+        ZenithLut { dop_max: dmax as f32, lut, sc }
     }
 
     /// ρ_max: DoP above it cannot be diffuse.
@@ -101,6 +146,26 @@ impl ZenithLut {
         match (self.lut.get(i), self.lut.get(i + 1)) {
             (Some(a), Some(b)) => a + (b - a) * t,
             _ => std::f32::consts::FRAC_PI_2,
+        }
+    }
+
+    /// (θ, sin θ, cos θ) for `dop`: the entry's sine and cosine turned by the
+    /// small step δ to θ (sin δ ≈ δ − δ³/6, cos δ ≈ 1 − δ²/2, exact in f32
+    /// for the LUT's steps), without a sin_cos per pixel.
+    #[inline]
+    pub fn zenith_sin_cos(&self, dop: f32) -> (f32, f32, f32) {
+        let len = self.lut.len() - 1;
+        let u = (dop.max(0.0) / self.dop_max).min(1.0).sqrt() * len as f32;
+        let i = (u as usize).min(len - 1);
+        let t = u - i as f32;
+        match (self.lut.get(i), self.lut.get(i + 1), self.sc.get(i)) {
+            (Some(a), Some(b), Some([sa, ca])) => {
+                let d = (b - a) * t;
+                let d2 = d * d;
+                let (sd, cd) = (d * (1.0 - d2 * (1.0 / 6.0)), 1.0 - 0.5 * d2);
+                (a + d, sa * cd + ca * sd, ca * cd - sa * sd)
+            }
+            _ => (std::f32::consts::FRAC_PI_2, 1.0, 0.0),
         }
     }
 }
@@ -161,6 +226,7 @@ pub struct NormalEstimator {
     roi: Roi,
     params: NormalParams,
     lut: ZenithLut,
+    trig: SinCosTable,
     /// Unit vector from the surface point towards the camera, per ROI pixel.
     view: Vec<[f32; 3]>,
     sc: Vec<[f32; 3]>,
@@ -186,6 +252,7 @@ impl NormalEstimator {
             roi,
             params,
             lut: ZenithLut::new(f64::from(n), LUT_LEN),
+            trig: SinCosTable::new(),
             view: vec![[0.0; 3]; roi.len()],
             sc: vec![[0.0; 3]; roi.len()],
             acc: vec![[0.0; 3]; roi.len()],
@@ -239,7 +306,7 @@ impl NormalEstimator {
         }
         let (s1, s2) = (s1 / cnt, s2 / cnt);
         let rho = (s1 * s1 + s2 * s2).sqrt();
-        let theta = self.zenith(rho);
+        let (theta, st, ct) = self.lut.zenith_sin_cos(rho);
         let mut flags = 0u8;
         let mut wt = ((rho - p.dop_low) / (p.dop_full - p.dop_low)).clamp(0.0, 1.0);
         wt = wt * wt * (3.0 - 2.0 * wt);
@@ -257,7 +324,6 @@ impl NormalEstimator {
         let tz = -(cp * v[0] + sp * v[1]) / v[2];
         let tl = (cp * cp + sp * sp + tz * tz).sqrt();
         let t = [cp / tl, sp / tl, tz / tl];
-        let (st, ct) = theta.sin_cos();
         let a = [ct * v[0] + st * t[0], ct * v[1] + st * t[1], ct * v[2] + st * t[2]];
         let b = [ct * v[0] - st * t[0], ct * v[1] - st * t[1], ct * v[2] - st * t[2]];
         *cand = [a, b];
@@ -289,13 +355,14 @@ impl NormalEstimator {
         let gain = self.params.dop_gain;
         // Normalised Stokes (DoP cos 2φ, DoP sin 2φ, valid) per ROI pixel.
         let (cam_w, col0, row0) = (self.cam.width, self.roi.col0, self.roi.row0);
+        let trig = &self.trig;
         self.sc.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
             let base = (row0 + r) * cam_w + col0;
             for (c, sc) in row.iter_mut().enumerate() {
                 let k = base + c;
                 let (d, a, m) = (dop[k], aop[k], mask[k]);
                 *sc = if m == 0 && d.is_finite() && a.is_finite() {
-                    let (s, co) = (2.0 * a).sin_cos();
+                    let (s, co) = trig.sin_cos(2.0 * a);
                     [d * gain * co, d * gain * s, 1.0]
                 } else {
                     [0.0; 3]
@@ -326,6 +393,10 @@ impl NormalEstimator {
 /// Rows per parallel band of the per-pixel loops.
 pub(crate) const ROW_BAND: usize = 16;
 
+/// Rows per band of the box filter's column pass: each band starts with a
+/// full window sum (2r + 1 rows), so short bands would repeat most of it.
+const BOX_BAND: usize = 64;
+
 /// Box sum of radius r (clamped at the borders), separable, O(1) per pixel:
 /// columns first (running sums down bands of rows, in parallel), then rows
 /// in place (each row in parallel, a small ring keeps the values leaving the window).
@@ -336,8 +407,8 @@ pub(crate) fn box_filter3(src: &[[f32; 3]], dst: &mut [[f32; 3]], w: usize, h: u
     }
     let n = w * h;
     // Each band's first row: the full window sum.
-    dst[..n].par_chunks_mut(w * ROW_BAND).enumerate().for_each(|(band, blk)| {
-        let y = band * ROW_BAND;
+    dst[..n].par_chunks_mut(w * BOX_BAND).enumerate().for_each(|(band, blk)| {
+        let y = band * BOX_BAND;
         let drow = &mut blk[..w];
         drow.fill([0.0; 3]);
         for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
@@ -347,24 +418,33 @@ pub(crate) fn box_filter3(src: &[[f32; 3]], dst: &mut [[f32; 3]], w: usize, h: u
         }
     });
     // The rows after each band's first: from the previous row (sequential inside a band).
-    dst[..n].par_chunks_mut(w * ROW_BAND).enumerate().for_each(|(band, blk)| {
-        let y0 = band * ROW_BAND;
+    dst[..n].par_chunks_mut(w * BOX_BAND).enumerate().for_each(|(band, blk)| {
+        let y0 = band * BOX_BAND;
         let rows = blk.len() / w;
         for k in 1..rows {
             let y = y0 + k;
             let (head, tail) = blk.split_at_mut(k * w);
             let prev = &head[(k - 1) * w..];
             let cur = &mut tail[..w];
-            cur.copy_from_slice(prev);
-            if y + r < h {
-                for (d, s) in cur.iter_mut().zip(&src[(y + r) * w..(y + r + 1) * w]) {
-                    add3(d, s);
+            // cur = prev + entering row − leaving row, in one pass.
+            match (y + r < h, y > r) {
+                (true, true) => {
+                    let (inc, out) = (&src[(y + r) * w..(y + r + 1) * w], &src[(y - r - 1) * w..(y - r) * w]);
+                    for (((d, p), a), s) in cur.iter_mut().zip(prev).zip(inc).zip(out) {
+                        *d = [p[0] + a[0] - s[0], p[1] + a[1] - s[1], p[2] + a[2] - s[2]];
+                    }
                 }
-            }
-            if y > r {
-                for (d, s) in cur.iter_mut().zip(&src[(y - r - 1) * w..(y - r) * w]) {
-                    sub3(d, s);
+                (true, false) => {
+                    for ((d, p), a) in cur.iter_mut().zip(prev).zip(&src[(y + r) * w..(y + r + 1) * w]) {
+                        *d = [p[0] + a[0], p[1] + a[1], p[2] + a[2]];
+                    }
                 }
+                (false, true) => {
+                    for ((d, p), s) in cur.iter_mut().zip(prev).zip(&src[(y - r - 1) * w..(y - r) * w]) {
+                        *d = [p[0] - s[0], p[1] - s[1], p[2] - s[2]];
+                    }
+                }
+                (false, false) => cur.copy_from_slice(prev),
             }
         }
     });
@@ -415,13 +495,40 @@ fn sub3(a: &mut [f32; 3], b: &[f32; 3]) {
 
 #[cfg(test)]
 mod tests {
-    use super::box_filter3;
+    use super::{box_filter3, SinCosTable, ZenithLut, LUT_LEN};
+
+    /// The table's sine and cosine against libm over the AoP's 2φ range and
+    /// beyond (1e-6: two f32 ulps of an argument near 2π).
+    #[test]
+    fn sin_cos_table_matches_libm() {
+        let t = SinCosTable::new();
+        for k in -2000..=22_000 {
+            let x = k as f32 * (std::f32::consts::TAU / 20_000.0);
+            let (s, c) = t.sin_cos(x);
+            let (se, ce) = x.sin_cos();
+            assert!((s - se).abs() < 1e-6 && (c - ce).abs() < 1e-6, "x {x}: {s}, {c} vs {se}, {ce}");
+        }
+    }
+
+    /// The turned sine and cosine against sin_cos of the interpolated θ, over
+    /// the whole DoP range (and beyond it).
+    #[test]
+    fn zenith_sine_and_cosine_match_sin_cos() {
+        let lut = ZenithLut::new(1.5, LUT_LEN);
+        for k in 0..=20_000 {
+            let dop = lut.dop_max() * 1.05 * k as f32 / 20_000.0;
+            let (t, s, c) = lut.zenith_sin_cos(dop);
+            assert_eq!(t, lut.zenith(dop), "θ at DoP {dop}");
+            let (se, ce) = t.sin_cos();
+            assert!((s - se).abs() < 1e-6 && (c - ce).abs() < 1e-6, "DoP {dop}: {s}, {c} vs {se}, {ce}");
+        }
+    }
 
     /// The running-sum filter against the direct window sum (clipped at the
-    /// borders), for radii around the ring's length and bands of rows.
+    /// borders), for radii up to the ring's length and three bands of rows.
     #[test]
     fn box_filter_matches_the_direct_sum() {
-        let (w, h) = (37, 41);
+        let (w, h) = (37, 150);
         let src: Vec<[f32; 3]> =
             (0..w * h).map(|i| [(i % 7) as f32, ((i * 13) % 11) as f32 - 5.0, ((i * 7) % 3) as f32]).collect();
         for r in [1usize, 2, 5, 17, 31] {

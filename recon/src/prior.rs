@@ -270,15 +270,18 @@ impl PriorBuilder {
         for (iv, z) in self.inv.iter_mut().zip(&self.tmp) {
             *iv = 1.0 / f64::from(*z);
         }
-        for cy in 0..ch {
-            for cx in 0..cw {
+        let (tmp, inv, params) = (&self.tmp, &self.inv, self.params);
+        let jump = |z: f32| params.jump_min_mm.max(params.jump_rel * z);
+        // Cell rows in parallel (each cell reads only `tmp` and `inv`).
+        self.z.par_chunks_mut(cw).enumerate().for_each(|(cy, zrow)| {
+            for (cx, zo) in zrow.iter_mut().enumerate() {
                 let c = cy * cw + cx;
-                let z0 = self.tmp[c];
+                let z0 = tmp[c];
                 if !z0.is_finite() {
                     continue;
                 }
-                let j = self.jump(z0);
-                let iz0 = self.inv[c];
+                let j = jump(z0);
+                let iz0 = inv[c];
                 let mut m = [0.0f64; 9];
                 for dy in -r..=r {
                     for dx in -r..=r {
@@ -287,10 +290,10 @@ impl PriorBuilder {
                             continue;
                         }
                         let q = y as usize * cw + x as usize;
-                        let zn = self.tmp[q];
+                        let zn = tmp[q];
                         if zn.is_finite() && (zn - z0).abs() < j {
                             // Inverse depth is affine in the pixel coordinates on a plane.
-                            let (u, v, z) = (dx as f64, dy as f64, self.inv[q] - iz0);
+                            let (u, v, z) = (dx as f64, dy as f64, inv[q] - iz0);
                             m[0] += 1.0;
                             m[1] += u;
                             m[2] += v;
@@ -303,9 +306,9 @@ impl PriorBuilder {
                         }
                     }
                 }
-                self.z[c] = (1.0 / (iz0 + plane_at_centre(&m))) as f32;
+                *zo = (1.0 / (iz0 + plane_at_centre(&m))) as f32;
             }
-        }
+        });
         // Edges and normals per cell.
         for cy in 0..ch {
             for cx in 0..cw {

@@ -52,6 +52,8 @@ pub struct ScreenedPoisson {
     /// Per-piece sums of `correct_offsets`, one set per half of the image.
     num: [Vec<f64>; 2],
     den: [Vec<f64>; 2],
+    /// Per-row partial sums of `apply`'s x·y.
+    row_sums: Vec<f64>,
 }
 
 impl ScreenedPoisson {
@@ -70,6 +72,7 @@ impl ScreenedPoisson {
             run_piece: vec![0; n],
             num: [vec![0.0; n], vec![0.0; n]],
             den: [vec![0.0; n], vec![0.0; n]],
+            row_sums: vec![0.0; height],
         })
     }
 
@@ -105,7 +108,7 @@ impl ScreenedPoisson {
         let pieces = self.label_pieces(g);
         self.correct_offsets(x, prior, lambda, pieces);
         let bnorm = dot(&self.b, &self.b).sqrt().max(1e-30);
-        apply(g, lambda, x, &mut self.ap);
+        apply(g, lambda, x, &mut self.ap, &mut self.row_sums);
         self.r.par_iter_mut().zip(self.b.par_iter().zip(&self.ap)).for_each(|(r, (b, a))| *r = b - a);
         self.z.copy_from_slice(&self.r);
         self.dct.solve_in_place(&mut self.z, lbar)?;
@@ -117,8 +120,7 @@ impl ScreenedPoisson {
             if stats.rel_residual <= self.params.rel_tol {
                 break;
             }
-            apply(g, lambda, &self.p, &mut self.ap);
-            let pap = dot(&self.p, &self.ap);
+            let pap = apply(g, lambda, &self.p, &mut self.ap, &mut self.row_sums);
             if pap <= 0.0 || !pap.is_finite() {
                 break;
             }
@@ -260,10 +262,12 @@ impl ScreenedPoisson {
 }
 
 /// y = (L_w + diag λ)·x, gathered per pixel in the order an edge scatter
-/// would add the terms (up, left, own x, own y); rows in parallel.
-fn apply(g: &GradientField, lambda: &[f32], x: &[f32], y: &mut [f32]) {
+/// would add the terms (up, left, own x, own y); rows in parallel. Returns
+/// x·y (f64, per-row sums added in row order: independent of the threads).
+fn apply(g: &GradientField, lambda: &[f32], x: &[f32], y: &mut [f32], row_sums: &mut [f64]) -> f64 {
     let (w, h) = (g.width, g.height);
-    y[..w * h].par_chunks_mut(w).enumerate().for_each(|(yy, row)| {
+    y[..w * h].par_chunks_mut(w).zip(row_sums[..h].par_iter_mut()).enumerate().for_each(|(yy, (row, rs))| {
+        let mut s = 0.0f64;
         for (xx, yi) in row.iter_mut().enumerate() {
             let i = yy * w + xx;
             let mut v = lambda[i].max(0.0) * x[i];
@@ -280,8 +284,11 @@ fn apply(g: &GradientField, lambda: &[f32], x: &[f32], y: &mut [f32]) {
                 v += g.wy[i] * (x[i] - x[i + w]);
             }
             *yi = v;
+            s += f64::from(x[i]) * f64::from(v);
         }
+        *rs = s;
     });
+    row_sums[..h].iter().sum()
 }
 
 /// b += λ·prior where both are usable; returns Σλ (f64, in the fixed tree of `dot`).
