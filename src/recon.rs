@@ -311,7 +311,10 @@ impl ReconStage {
             (Some(right), Some(rfl)) => {
                 let rect = Rectification::new(&stereo_pinhole(&cam), &stereo_pinhole(&right), &isometry(&rfl), 2)?;
                 let range = rect.disparity_range(f64::from(cfg.near_mm), f64::from(cfg.far_mm))?;
-                let m = StereoMatcher::new(rect, StereoParams::default(), roi[2], roi[3], range.count() as u32)?;
+                // The reconstruction takes its stereo normals from the depth (its own
+                // radius, as in the acceptance runs): the matcher's would be discarded.
+                let sp = StereoParams { normals_radius_px: 0, ..StereoParams::default() };
+                let m = StereoMatcher::new(rect, sp, roi[2], roi[3], range.count() as u32)?;
                 Some((m, StereoDepth::new(roi[2], roi[3]), range))
             }
             _ => None,

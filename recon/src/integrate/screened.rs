@@ -267,11 +267,11 @@ impl ScreenedPoisson {
 fn apply(g: &GradientField, lambda: &[f32], x: &[f32], y: &mut [f32], row_sums: &mut [f64]) -> f64 {
     let (w, h) = (g.width, g.height);
     y[..w * h].par_chunks_mut(w).zip(row_sums[..h].par_iter_mut()).enumerate().for_each(|(yy, (row, rs))| {
-        let mut s = 0.0f64;
-        for (xx, yi) in row.iter_mut().enumerate() {
+        let (up, down) = (yy > 0, yy + 1 < h);
+        let at = |xx: usize| -> f32 {
             let i = yy * w + xx;
             let mut v = lambda[i].max(0.0) * x[i];
-            if yy > 0 {
+            if up {
                 v -= g.wy[i - w] * (x[i - w] - x[i]);
             }
             if xx > 0 {
@@ -280,13 +280,35 @@ fn apply(g: &GradientField, lambda: &[f32], x: &[f32], y: &mut [f32], row_sums: 
             if xx + 1 < w {
                 v += g.wx[i] * (x[i] - x[i + 1]);
             }
-            if yy + 1 < h {
+            if down {
                 v += g.wy[i] * (x[i] - x[i + w]);
             }
-            *yi = v;
-            s += f64::from(x[i]) * f64::from(v);
+            v
+        };
+        if !(up && down) || w < 3 {
+            for (xx, yi) in row.iter_mut().enumerate() {
+                *yi = at(xx);
+            }
+        } else {
+            // Interior row: the same terms in the same order, without the
+            // border tests (the loop vectorises).
+            let b = yy * w;
+            let (xu, xc, xd) = (&x[b - w..b], &x[b..b + w], &x[b + w..b + 2 * w]);
+            let (wu, wc, wxr, lam) = (&g.wy[b - w..b], &g.wy[b..b + w], &g.wx[b..b + w], &lambda[b..b + w]);
+            row[0] = at(0);
+            row[w - 1] = at(w - 1);
+            for xx in 1..w - 1 {
+                let c = xc[xx];
+                let mut v = lam[xx].max(0.0) * c;
+                v -= wu[xx] * (xu[xx] - c);
+                v -= wxr[xx - 1] * (xc[xx - 1] - c);
+                v += wxr[xx] * (c - xc[xx + 1]);
+                v += wc[xx] * (c - xd[xx]);
+                row[xx] = v;
+            }
         }
-        *rs = s;
+        let xr = &x[yy * w..(yy + 1) * w];
+        *rs = xr.iter().zip(row.iter()).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
     });
     row_sums[..h].iter().sum()
 }
@@ -344,6 +366,44 @@ fn dot(a: &[f32], b: &[f32]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// (L_w + diag λ)·x against an edge-by-edge scatter, with its x·Ax.
+    #[test]
+    fn apply_matches_the_edge_scatter() {
+        let (w, h) = (17, 13);
+        let mut g = GradientField::new(w, h);
+        let n = w * h;
+        let f = |i: usize, k: usize| ((i * 2654435761 + k * 40503) % 1000) as f32 / 1000.0;
+        for i in 0..n {
+            g.wx[i] = if i % 7 == 0 { 0.0 } else { f(i, 1) };
+            g.wy[i] = if i % 5 == 0 { 0.0 } else { f(i, 2) };
+        }
+        let lambda: Vec<f32> = (0..n).map(|i| if i % 3 == 0 { 0.0 } else { f(i, 3) }).collect();
+        let x: Vec<f32> = (0..n).map(|i| f(i, 4) - 0.5).collect();
+        let mut want = vec![0.0f32; n];
+        for i in 0..n {
+            want[i] += lambda[i] * x[i];
+            let (xx, yy) = (i % w, i / w);
+            if xx + 1 < w {
+                let d = g.wx[i] * (x[i] - x[i + 1]);
+                want[i] += d;
+                want[i + 1] -= d;
+            }
+            if yy + 1 < h {
+                let d = g.wy[i] * (x[i] - x[i + w]);
+                want[i] += d;
+                want[i + w] -= d;
+            }
+        }
+        let mut y = vec![0.0f32; n];
+        let mut rs = vec![0.0f64; h];
+        let xax = apply(&g, &lambda, &x, &mut y, &mut rs);
+        for i in 0..n {
+            assert!((y[i] - want[i]).abs() < 1e-5, "at {i}: {} vs {}", y[i], want[i]);
+        }
+        let e: f64 = x.iter().zip(&want).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
+        assert!((xax - e).abs() < 1e-4, "{xax} vs {e}");
+    }
 
     /// Piece labels against a flood fill seeded in raster order, on cut
     /// patterns from none to most edges cut (snakes, islands, U shapes).
