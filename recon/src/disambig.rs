@@ -15,7 +15,7 @@ use rayon::prelude::*;
 
 use crate::geom::{Pinhole, Roi};
 use crate::nearest::{NearestSeed, NONE};
-use crate::normals::{box_filter3, NormalCandidates};
+use crate::normals::{box_filter3, box_filter3_rows, NormalCandidates};
 use crate::{check_len, ReconError};
 
 /// Where a pixel's normal came from.
@@ -298,6 +298,8 @@ impl Disambiguator {
         let (w, h) = (self.width, self.height);
         let n = w * h;
         check_len("candidates", n, cands.cand.len())?;
+        check_len("candidates.weight", n, cands.weight.len())?;
+        check_len("candidates.zenith_sin", n, cands.zenith_sin.len())?;
         check_len("out.normals", n, out.normals.len())?;
         check_len("out.weight", n, out.weight.len())?;
         check_len("out.source", n, out.source.len())?;
@@ -370,7 +372,7 @@ impl Disambiguator {
                     // Ambiguous (the reference is nearly perpendicular to both
                     // tangents, e.g. averaged across a crease): decided in a second
                     // pass from the confident neighbours' choices.
-                    let ambiguous = margin < p.min_margin * cands.zenith_rad[i].sin().min(1.0);
+                    let ambiguous = margin < p.min_margin * cands.zenith_sin[i].min(1.0);
                     am[k] = u8::from(ambiguous);
                     let wt = cw;
                     // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
@@ -412,7 +414,8 @@ impl Disambiguator {
                 };
             }
         });
-        box_filter3(&self.sa, &mut self.ta, w, h, 2 * r + 2);
+        // Only rows with an ambiguous pixel read the means.
+        box_filter3_rows(&self.sa, &mut self.ta, w, h, 2 * r + 2, Some(&self.amb));
         let ta = &self.ta;
         out.normals.par_chunks_mut(chunk).zip(out.source.par_chunks(chunk)).enumerate().for_each(|(band, (on, os))| {
             for k in 0..on.len() {
@@ -449,7 +452,8 @@ impl Disambiguator {
                 src[i] == SRC_POL_STEREO && amb[i] == 0 && cands.weight[i] > 0.0 && dot3(chosen[i], sb[i]) >= min_cos,
             );
         });
-        self.nearest.compute(&self.tmp, self.params.hole_fill_px, &mut self.near);
+        // Only hole pixels are filled: rows without one are not answered.
+        self.nearest.compute(&self.tmp, self.params.hole_fill_px, Some(holes), &mut self.near);
         // Which candidate each filled pixel takes (1 + index; 0 = kept), read
         // while the seeds' choices are still in `out` (seeds are never filled).
         let near = &self.near;

@@ -39,11 +39,12 @@ impl NearestSeed {
     }
 
     /// `out[i]` = the index of a seed nearest to pixel i if it is within
-    /// `radius` px, else `NONE`.
-    pub fn compute(&mut self, seed: &[u8], radius: usize, out: &mut [u32]) {
+    /// `radius` px, else `NONE`. With `query`, only rows holding a query
+    /// pixel (≠ 0) are answered; the other rows read `NONE`.
+    pub fn compute(&mut self, seed: &[u8], radius: usize, query: Option<&[u8]>, out: &mut [u32]) {
         let (w, h) = (self.width, self.height);
         let n = w * h;
-        if seed.len() < n || out.len() < n {
+        if seed.len() < n || out.len() < n || query.is_some_and(|q| q.len() < n) {
             out.fill(NONE);
             return;
         }
@@ -109,6 +110,10 @@ impl NearestSeed {
             .for_each(|(band, ((blk, v), z))| {
                 for (k, orow) in blk.chunks_mut(w).enumerate() {
                     let y = band * rows_per_band + k;
+                    if query.is_some_and(|q| q[y * w..(y + 1) * w].iter().all(|v| *v == 0)) {
+                        orow.fill(NONE);
+                        continue;
+                    }
                     envelope_row(&col_row[y * w..(y + 1) * w], y, w, r2, v, z, orow);
                 }
             });
@@ -201,7 +206,15 @@ mod tests {
             for r in [0usize, 1, 3, 7, 50] {
                 let mut ns = NearestSeed::new(w, h);
                 let mut out = vec![0u32; w * h];
-                ns.compute(&seed, r, &mut out);
+                // Every third row queried: the others read NONE, the queried ones are exact.
+                let query: Vec<u8> = (0..w * h).map(|i| u8::from((i / w) % 3 == 1 && i % 5 == 0)).collect();
+                let mut out_q = vec![0u32; w * h];
+                ns.compute(&seed, r, Some(&query), &mut out_q);
+                ns.compute(&seed, r, None, &mut out);
+                for i in 0..w * h {
+                    let want_q = if (i / w) % 3 == 1 { out[i] } else { NONE };
+                    assert_eq!(out_q[i], want_q, "query: density {density} r {r} pixel {i}");
+                }
                 let want = brute(&seed, w, h, r);
                 for i in 0..w * h {
                     if want[i].is_infinite() {
@@ -221,7 +234,7 @@ mod tests {
     fn no_seeds_gives_none() {
         let mut ns = NearestSeed::new(8, 5);
         let mut out = vec![0u32; 40];
-        ns.compute(&[0u8; 40], 10, &mut out);
+        ns.compute(&[0u8; 40], 10, None, &mut out);
         assert!(out.iter().all(|v| *v == NONE));
     }
 }

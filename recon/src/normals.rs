@@ -200,6 +200,8 @@ pub struct NormalCandidates {
     /// [azimuth φ, azimuth φ + π], unit, camera frame.
     pub cand: Vec<[[f32; 3]; 2]>,
     pub zenith_rad: Vec<f32>,
+    /// sin of `zenith_rad` (the disambiguation's margin scales with it).
+    pub zenith_sin: Vec<f32>,
     /// 0..1: how far the azimuth can be trusted (DoP ramp; 0 when flagged).
     pub weight: Vec<f32>,
     pub flags: Vec<u8>,
@@ -213,6 +215,7 @@ impl NormalCandidates {
             height,
             cand: vec![[[0.0; 3]; 2]; n],
             zenith_rad: vec![0.0; n],
+            zenith_sin: vec![0.0; n],
             weight: vec![0.0; n],
             flags: vec![0; n],
         }
@@ -292,7 +295,14 @@ impl NormalEstimator {
 
     /// One pixel's candidates from the pooled Stokes sums.
     #[inline]
-    fn candidate(&self, i: usize, cand: &mut [[f32; 3]; 2], zen: &mut f32, weight: &mut f32, flags_out: &mut u8) {
+    fn candidate(
+        &self,
+        i: usize,
+        cand: &mut [[f32; 3]; 2],
+        (zen, zsin): (&mut f32, &mut f32),
+        weight: &mut f32,
+        flags_out: &mut u8,
+    ) {
         let p = self.params;
         let own_valid = self.sc[i][2] > 0.0;
         let [s1, s2, cnt] = self.acc[i];
@@ -301,6 +311,7 @@ impl NormalEstimator {
             *flags_out = FLAG_INVALID;
             *weight = 0.0;
             *zen = 0.0;
+            *zsin = 0.0;
             *cand = [[v[0], v[1], v[2]]; 2];
             return;
         }
@@ -328,6 +339,7 @@ impl NormalEstimator {
         let b = [ct * v[0] - st * t[0], ct * v[1] - st * t[1], ct * v[2] - st * t[2]];
         *cand = [a, b];
         *zen = theta;
+        *zsin = st;
         *weight = wt;
         *flags_out = flags;
     }
@@ -348,6 +360,7 @@ impl NormalEstimator {
         let (w, h) = (self.roi.width, self.roi.height);
         check_len("candidates", w * h, out.cand.len())?;
         check_len("candidates.zenith", w * h, out.zenith_rad.len())?;
+        check_len("candidates.zenith_sin", w * h, out.zenith_sin.len())?;
         check_len("candidates.weight", w * h, out.weight.len())?;
         check_len("candidates.flags", w * h, out.flags.len())?;
         out.width = w;
@@ -375,15 +388,21 @@ impl NormalEstimator {
         out.cand
             .par_chunks_mut(chunk)
             .zip(out.zenith_rad.par_chunks_mut(chunk))
+            .zip(out.zenith_sin.par_chunks_mut(chunk))
             .zip(out.weight.par_chunks_mut(chunk))
             .zip(out.flags.par_chunks_mut(chunk))
             .enumerate()
-            .for_each(|(band, (((cand, zen), wts), flg))| {
+            .for_each(|(band, ((((cand, zen), zs), wts), flg))| {
                 let i0 = band * chunk;
-                for (k, (((cd, zr), wo), fo)) in
-                    cand.iter_mut().zip(zen.iter_mut()).zip(wts.iter_mut()).zip(flg.iter_mut()).enumerate()
+                for (k, ((((cd, zr), zsn), wo), fo)) in cand
+                    .iter_mut()
+                    .zip(zen.iter_mut())
+                    .zip(zs.iter_mut())
+                    .zip(wts.iter_mut())
+                    .zip(flg.iter_mut())
+                    .enumerate()
                 {
-                    this.candidate(i0 + k, cd, zr, wo, fo);
+                    this.candidate(i0 + k, cd, (zr, zsn), wo, fo);
                 }
             });
         Ok(())
@@ -401,6 +420,19 @@ const BOX_BAND: usize = 64;
 /// columns first (running sums down bands of rows, in parallel), then rows
 /// in place (each row in parallel, a small ring keeps the values leaving the window).
 pub(crate) fn box_filter3(src: &[[f32; 3]], dst: &mut [[f32; 3]], w: usize, h: usize, r: usize) {
+    box_filter3_rows(src, dst, w, h, r, None);
+}
+
+/// `box_filter3`, with `need`: only rows holding a pixel ≠ 0 in it get the
+/// row pass (the others hold column sums only: not to be read).
+pub(crate) fn box_filter3_rows(
+    src: &[[f32; 3]],
+    dst: &mut [[f32; 3]],
+    w: usize,
+    h: usize,
+    r: usize,
+    need: Option<&[u8]>,
+) {
     if r == 0 {
         dst.copy_from_slice(src);
         return;
@@ -450,7 +482,10 @@ pub(crate) fn box_filter3(src: &[[f32; 3]], dst: &mut [[f32; 3]], w: usize, h: u
     });
     // Rows in place.
     let rr = r.min(31);
-    dst[..n].par_chunks_mut(w).for_each(|row| {
+    dst[..n].par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        if need.is_some_and(|m| m.get(y * w..(y + 1) * w).is_some_and(|mr| mr.iter().all(|v| *v == 0))) {
+            return;
+        }
         // Ring of the last rr + 1 original values (the one leaving is rr + 1 back),
         // indexed by a wrapping cursor (no division per pixel).
         let len = rr + 1;
@@ -534,6 +569,13 @@ mod tests {
         for r in [1usize, 2, 5, 17, 31] {
             let mut dst = vec![[0.0f32; 3]; w * h];
             box_filter3(&src, &mut dst, w, h, r);
+            // With a row mask: the needed rows are the same.
+            let need: Vec<u8> = (0..w * h).map(|i| u8::from((i / w) % 4 == 1 && i % w == 3)).collect();
+            let mut part = vec![[0.0f32; 3]; w * h];
+            super::box_filter3_rows(&src, &mut part, w, h, r, Some(&need));
+            for i in (0..w * h).filter(|i| (i / w) % 4 == 1) {
+                assert_eq!(part[i], dst[i], "r {r}: row mask at {i}");
+            }
             for y in 0..h {
                 for x in 0..w {
                     let mut e = [0.0f32; 3];
