@@ -3,10 +3,13 @@
 //! polarization and TOF noise: V-plates at 0.5 m and staircases at 1–2 m,
 //! against the renderer's dense truth.
 //!
-//! The stereo reference is a STAND-IN (the real matcher is not merged): the
-//! true depth turned into disparity, blurred over a matching window, with
+//! The stereo reference here is a STAND-IN of the matcher: the true depth
+//! turned into disparity, blurred over a matching window, with
 //! window-correlated disparity noise, a pixel-locking bias, failures at
-//! depth jumps and random holes. See `StereoStandIn`.
+//! depth jumps and random holes (see `StereoStandIn`), so that the chain is
+//! judged against a stereo error of known size. The real matcher
+//! (`stairsense_recon::stereo`) is judged on rendered pairs in its own tests
+//! and runs in the daemon (`tests/recon_cli.rs`).
 
 use stairsense_drivers::dump::{DenseTruth, SceneLabel, StairTruth};
 use stairsense_drivers::{CameraModel, PixelFormat, Rig, Transform};

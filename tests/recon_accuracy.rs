@@ -2,7 +2,8 @@
 //! polarization noise: shot + read noise, Mono12p, superpixel demosaic;
 //! TOF: distance/IR-dependent noise, multipath bias at concave corners,
 //! flying pixels, 91 mm parallax). Stereo is the stand-in of
-//! `recon_eval::stereo_standin` (the real matcher is not merged yet).
+//! `recon_eval::stereo_standin` (a stereo error of known size; the real
+//! matcher runs on rendered pairs in the daemon, `tests/recon_cli.rs`).
 //!
 //! Tuning used only V-plate seeds 0, 1, 2 and upstairs seed 1 (in
 //! `explore_tuning_seeds`). The asserted cases use seeds 5, 14 (90°), 12
