@@ -11,6 +11,9 @@ use std::sync::Arc;
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
 
+/// `dct2` or `dct3`: (rows a, b or None, scratch).
+type PairFn = fn(&PairDct, &mut [f32], Option<&mut [f32]>, &mut [Complex32]);
+
 /// One transform length's plans and twiddles (shared by every band).
 pub struct PairDct {
     n: usize,
@@ -157,12 +160,7 @@ impl PairDct {
         self.rows(blk, scratch, Self::dct3);
     }
 
-    fn rows(
-        &self,
-        blk: &mut [f32],
-        scratch: &mut [Complex32],
-        f: fn(&Self, &mut [f32], Option<&mut [f32]>, &mut [Complex32]),
-    ) {
+    fn rows(&self, blk: &mut [f32], scratch: &mut [Complex32], f: PairFn) {
         let mut pairs = blk.chunks_exact_mut(2 * self.n);
         for pr in &mut pairs {
             let (a, b) = pr.split_at_mut(self.n);

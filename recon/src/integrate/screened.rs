@@ -165,7 +165,8 @@ impl ScreenedPoisson {
             let mut start = (y * w) as u32;
             for (x, l) in row.iter_mut().enumerate() {
                 let i = y * w + x;
-                if x > 0 && !(g.wx[i - 1] > 0.0) {
+                // A cut edge (weight 0, or NaN) starts a new run.
+                if x > 0 && g.wx[i - 1].partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
                     start = i as u32;
                 }
                 *l = start;
@@ -207,8 +208,8 @@ impl ScreenedPoisson {
         }
         // Number the sets in raster order of their roots (a root precedes its set's other runs).
         let mut next = 0u32;
-        for i in 0..w * h {
-            if label[i] != i as u32 {
+        for (i, l) in label.iter().enumerate() {
+            if *l != i as u32 {
                 continue;
             }
             let r = find(parent, i as u32) as usize;
