@@ -104,6 +104,17 @@ pub struct PriorBuilder {
     inv32: Vec<f32>,
     /// (cell, z) of the last frame's points inside the ROI.
     hits: Vec<(u32, f32)>,
+    /// Per ROI column: the upsampling's cell columns x0, x1, weight tx and
+    /// nearest cell column (they depend only on the column).
+    cols: Vec<ColTap>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct ColTap {
+    x0: usize,
+    x1: usize,
+    tx: f32,
+    near: usize,
 }
 
 impl PriorBuilder {
@@ -134,6 +145,16 @@ impl PriorBuilder {
             inv: vec![0.0; n],
             inv32: vec![0.0; n],
             hits: Vec::with_capacity(640 * 480),
+            cols: (0..roi.width)
+                .map(|c| {
+                    // Cell-centre coordinates; beyond the outer centres the weights extrapolate linearly.
+                    let fx = (c as f32 + 0.5) / k as f32 - 0.5;
+                    let x0 = (fx.floor().max(0.0) as usize).min(cw.saturating_sub(2));
+                    let x1 = (x0 + 1).min(cw - 1);
+                    let tx = if x1 > x0 { fx - x0 as f32 } else { 0.0 };
+                    ColTap { x0, x1, tx, near: (c / k).min(cw - 1) }
+                })
+                .collect(),
         })
     }
 
@@ -375,12 +396,10 @@ impl PriorBuilder {
         let y0 = (fy.floor().max(0.0) as usize).min(ch.saturating_sub(2));
         let y1 = (y0 + 1).min(ch - 1);
         let ty = if y1 > y0 { fy - y0 as f32 } else { 0.0 };
-        for c in 0..edge.len() {
-            let fx = (c as f32 + 0.5) / k as f32 - 0.5;
-            let x0 = (fx.floor().max(0.0) as usize).min(cw.saturating_sub(2));
-            let x1 = (x0 + 1).min(cw - 1);
-            let tx = if x1 > x0 { fx - x0 as f32 } else { 0.0 };
-            let near = (r / k).min(ch - 1) * cw + (c / k).min(cw - 1);
+        let near_row = (r / k).min(ch - 1) * cw;
+        for (c, ct) in self.cols.iter().enumerate().take(edge.len()) {
+            let ColTap { x0, x1, tx, near: nx } = *ct;
+            let near = near_row + nx;
             let idx = [y0 * cw + x0, y0 * cw + x1, y1 * cw + x0, y1 * cw + x1];
             let wts = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
             let zn = self.z[near];
