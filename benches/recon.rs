@@ -1,8 +1,8 @@
 //! The reconstruction chain (issue 8) on the acceptance scenes themselves:
 //! a 90° V-plate at 0.5 m (seed 5) and upstairs at 1.2 m (seed 7), rendered
 //! in memory by `recon_eval` with the stereo stand-in, 600×500 ROI, stereo
-//! + TOF. `recon/benches/integrate.rs` times the same chain on a cheaper
-//! analytic input (it converges in 4 CG iterations; these scenes take 6).
+//! and TOF. `recon/benches/integrate.rs` times the same chain on a cheaper
+//! analytic input (it converges in 4 CG iterations; these scenes take 5–6).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use stairsense::recon_eval::{eval_params, frame_roi, pinhole, render_frame, rigid, stereo_standin, StereoStandIn};
