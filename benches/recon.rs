@@ -7,7 +7,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use stairsense::recon_eval::{eval_params, frame_roi, pinhole, render_frame, rigid, stereo_standin, StereoStandIn};
 use stairsense_hw_mocks::synth::Scene;
-use stairsense_recon::surface::{PolInput, ReconInput, ReconOutput, Reconstructor, StereoInput};
+use stairsense_recon::surface::{PolInput, ReconInput, ReconOutput, Reconstructor, StageTimes, StereoInput};
 
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("recon_chain");
@@ -29,32 +29,18 @@ fn bench(c: &mut Criterion) {
             tof_age_ms: 0.0,
         };
         // Per-stage medians over 20 frames, printed before criterion's figure.
-        let mut t: Vec<[u32; 8]> = Vec::new();
+        let mut t = Vec::with_capacity(20);
         for _ in 0..20 {
             if rec.reconstruct_into(&input, &mut out).is_err() {
                 return;
             }
-            let s = out.stats.times;
-            t.push([
-                s.normals_us,
-                s.prior_us,
-                s.stereo_us,
-                s.disambig_us,
-                s.fuse_us,
-                s.gradients_us,
-                s.solve_us,
-                s.total_us,
-            ]);
+            t.push(out.stats.times);
         }
-        let med: Vec<u32> = (0..8)
-            .map(|k| {
-                t.sort_by_key(|r| r[k]);
-                t[10][k]
-            })
-            .collect();
         println!(
-            "stages {name}: normals {} prior {} stereo {} disambig {} fuse {} gradients {} solve {} total {} us ({} CG iterations, {} pieces)",
-            med[0], med[1], med[2], med[3], med[4], med[5], med[6], med[7], out.stats.solve.iterations, out.stats.solve.pieces
+            "stages {name}: {} ({} CG iterations, {} pieces)",
+            StageTimes::median_line(&t),
+            out.stats.solve.iterations,
+            out.stats.solve.pieces
         );
         g.bench_function(name, |b| b.iter(|| rec.reconstruct_into(&input, &mut out)));
     }

@@ -9,7 +9,9 @@ use stairsense_recon::integrate::fc::FrankotChellappa;
 use stairsense_recon::integrate::screened::{ScreenedParams, ScreenedPoisson};
 use stairsense_recon::integrate::GradientField;
 use stairsense_recon::normals::diffuse_dop;
-use stairsense_recon::surface::{PolInput, ReconInput, ReconOutput, ReconParams, Reconstructor, StereoInput};
+use stairsense_recon::surface::{
+    PolInput, ReconInput, ReconOutput, ReconParams, Reconstructor, StageTimes, StereoInput,
+};
 use stairsense_recon::{Pinhole, RigidTransform, Roi};
 
 const CAM: Pinhole = Pinhole { width: 1224, height: 1024, fx: 1846.3, fy: 1847.0, cx: 604.0, cy: 519.0 };
@@ -101,32 +103,13 @@ fn bench(c: &mut Criterion) {
     // Per-stage times (µs, median of 30 frames), printed before criterion's figures.
     for (name, inp) in [("stereo+tof", input), ("tof only", ReconInput { stereo: None, right_camera: false, ..input })]
     {
-        let mut t: Vec<[u32; 8]> = (0..30)
+        let t: Vec<_> = (0..30)
             .map(|_| {
                 rec.reconstruct_into(&inp, &mut out).unwrap();
-                let s = out.stats.times;
-                [
-                    s.normals_us,
-                    s.prior_us,
-                    s.stereo_us,
-                    s.disambig_us,
-                    s.fuse_us,
-                    s.gradients_us,
-                    s.solve_us,
-                    s.total_us,
-                ]
+                out.stats.times
             })
             .collect();
-        let med: Vec<u32> = (0..8)
-            .map(|k| {
-                t.sort_by_key(|r| r[k]);
-                t[15][k]
-            })
-            .collect();
-        println!(
-            "stages {name}: normals {} prior {} stereo {} disambig {} fuse {} gradients {} solve {} total {} us ({:?})",
-            med[0], med[1], med[2], med[3], med[4], med[5], med[6], med[7], out.stats.solve
-        );
+        println!("stages {name}: {} ({:?})", StageTimes::median_line(&t), out.stats.solve);
     }
     c.bench_function("reconstruct_600x500_stereo_tof", |b| b.iter(|| rec.reconstruct_into(&input, &mut out).unwrap()));
     let tof_only = ReconInput { stereo: None, right_camera: false, ..input };

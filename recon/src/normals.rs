@@ -136,13 +136,19 @@ impl ZenithLut {
         self.dop_max
     }
 
-    /// θ for `dop` (linear between entries); DoP ≥ ρ_max gives π/2.
+    /// The entry below `dop` and the fraction t to the next (indexed by √(ρ/ρ_max)).
     #[inline]
-    pub fn zenith(&self, dop: f32) -> f32 {
+    fn locate(&self, dop: f32) -> (usize, f32) {
         let len = self.lut.len() - 1;
         let u = (dop.max(0.0) / self.dop_max).min(1.0).sqrt() * len as f32;
         let i = (u as usize).min(len - 1);
-        let t = u - i as f32;
+        (i, u - i as f32)
+    }
+
+    /// θ for `dop` (linear between entries); DoP ≥ ρ_max gives π/2.
+    #[inline]
+    pub fn zenith(&self, dop: f32) -> f32 {
+        let (i, t) = self.locate(dop);
         match (self.lut.get(i), self.lut.get(i + 1)) {
             (Some(a), Some(b)) => a + (b - a) * t,
             _ => std::f32::consts::FRAC_PI_2,
@@ -154,10 +160,7 @@ impl ZenithLut {
     /// for the LUT's steps), without a sin_cos per pixel.
     #[inline]
     pub fn zenith_sin_cos(&self, dop: f32) -> (f32, f32, f32) {
-        let len = self.lut.len() - 1;
-        let u = (dop.max(0.0) / self.dop_max).min(1.0).sqrt() * len as f32;
-        let i = (u as usize).min(len - 1);
-        let t = u - i as f32;
+        let (i, t) = self.locate(dop);
         match (self.lut.get(i), self.lut.get(i + 1), self.sc.get(i)) {
             (Some(a), Some(b), Some([sa, ca])) => {
                 let d = (b - a) * t;

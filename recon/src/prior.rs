@@ -29,6 +29,13 @@ pub struct PriorParams {
     pub jump_rel: f32,
 }
 
+impl PriorParams {
+    /// The depth difference above which two neighbours are on different surfaces.
+    pub fn jump_mm(&self, z: f32) -> f32 {
+        self.jump_min_mm.max(self.jump_rel * z)
+    }
+}
+
 impl Default for PriorParams {
     fn default() -> Self {
         PriorParams {
@@ -163,10 +170,6 @@ impl PriorBuilder {
         self.roi = roi;
     }
 
-    fn jump(&self, z: f32) -> f32 {
-        self.params.jump_min_mm.max(self.params.jump_rel * z)
-    }
-
     /// Builds the prior from TOF points in the TOF frame (mm; non-finite z = no point).
     pub fn build_into(&mut self, points_tof_mm: &[[f32; 3]], out: &mut DepthPrior) -> Result<PriorStats, ReconError> {
         let (w, h) = (self.roi.width, self.roi.height);
@@ -261,7 +264,7 @@ impl PriorBuilder {
                     if !zmax.is_finite() {
                         continue;
                     }
-                    let j = self.jump(zmax);
+                    let j = self.params.jump_mm(zmax);
                     for (dx, dy) in NB8 {
                         let (x, y) = (cx as isize + dx, cy as isize + dy);
                         if x < 0 || y < 0 || x >= cw as isize || y >= ch as isize {
@@ -292,7 +295,6 @@ impl PriorBuilder {
             *iv = 1.0 / f64::from(*z);
         }
         let (tmp, inv, params) = (&self.tmp, &self.inv, self.params);
-        let jump = |z: f32| params.jump_min_mm.max(params.jump_rel * z);
         // Cell rows in parallel (each cell reads only `tmp` and `inv`).
         self.z.par_chunks_mut(cw).enumerate().for_each(|(cy, zrow)| {
             for (cx, zo) in zrow.iter_mut().enumerate() {
@@ -301,7 +303,7 @@ impl PriorBuilder {
                 if !z0.is_finite() {
                     continue;
                 }
-                let j = jump(z0);
+                let j = params.jump_mm(z0);
                 let iz0 = inv[c];
                 let mut m = [0.0f64; 9];
                 for dy in -r..=r {
@@ -343,7 +345,7 @@ impl PriorBuilder {
                 if self.measured[c] == 1 {
                     stats.cells_filled += 1;
                 }
-                let j = self.jump(z0);
+                let j = self.params.jump_mm(z0);
                 for (dx, dy) in NB8 {
                     let (x, y) = (cx as isize + dx, cy as isize + dy);
                     if x < 0 || y < 0 || x >= cw as isize || y >= ch as isize {
@@ -415,7 +417,7 @@ impl PriorBuilder {
                 normals[c] = [0.0, 0.0, -1.0];
                 continue;
             }
-            let j = self.jump(zn);
+            let j = self.params.jump_mm(zn);
             let (mut zs, mut ws) = (0.0f32, 0.0f32);
             let mut ns = [0.0f32; 3];
             for (q, wq) in idx.iter().zip(wts) {
@@ -462,7 +464,7 @@ impl PriorBuilder {
     /// Normal from central differences over ±smooth_cells within one surface (one-sided at jumps).
     fn cell_normal(&self, cx: usize, cy: usize) -> Option<[f32; 3]> {
         let p0 = self.cell_point(cx, cy)?;
-        let j = self.jump(p0[2]);
+        let j = self.params.jump_mm(p0[2]);
         let s = self.params.smooth_cells.max(1);
         let pick = |x: isize, y: isize| -> Option<[f32; 3]> {
             if x < 0 || y < 0 || x >= self.cw as isize || y >= self.ch as isize {

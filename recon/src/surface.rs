@@ -185,6 +185,39 @@ pub struct StageTimes {
     pub total_us: u32,
 }
 
+impl StageTimes {
+    /// Stage names, in the order of `as_array`.
+    pub const NAMES: [&'static str; 8] =
+        ["normals", "prior", "stereo", "disambig", "fuse", "gradients", "solve", "total"];
+
+    pub fn as_array(&self) -> [u32; 8] {
+        [
+            self.normals_us,
+            self.prior_us,
+            self.stereo_us,
+            self.disambig_us,
+            self.fuse_us,
+            self.gradients_us,
+            self.solve_us,
+            self.total_us,
+        ]
+    }
+
+    /// Per-stage medians of a run of frames (for the benchmarks' breakdowns), as "name µs" pairs.
+    pub fn median_line(frames: &[StageTimes]) -> String {
+        let mut col: Vec<u32> = Vec::with_capacity(frames.len());
+        let mut parts = Vec::with_capacity(8);
+        for (k, name) in Self::NAMES.iter().enumerate() {
+            col.clear();
+            col.extend(frames.iter().map(|t| t.as_array()[k]));
+            col.sort_unstable();
+            let med = col.get(col.len() / 2).copied().unwrap_or(0);
+            parts.push(format!("{name} {med}"));
+        }
+        format!("{} us", parts.join(" "))
+    }
+}
+
 /// Microseconds since `t0`, saturating.
 fn us_since(t0: std::time::Instant) -> u32 {
     u32::try_from(t0.elapsed().as_micros()).unwrap_or(u32::MAX)
@@ -427,7 +460,7 @@ impl Reconstructor {
                 .map(|(_, z)| (*z, *z))
                 .reduce(|| (f32::INFINITY, 0.0f32), |a, b| (a.0.min(b.0), a.1.max(b.1)));
             let pj = self.params.prior;
-            let (lo, hi) = (lo - pj.jump_min_mm.max(pj.jump_rel * lo), hi + pj.jump_min_mm.max(pj.jump_rel * hi));
+            let (lo, hi) = (lo - pj.jump_mm(lo), hi + pj.jump_mm(hi));
             let pr = &mut self.prior;
             pr.valid.par_iter_mut().zip(pr.edge.par_iter_mut()).zip(pr.depth_mm.par_iter()).for_each(|((v, e), z)| {
                 if *v != 0 && !(*z >= lo && *z <= hi) {
@@ -493,9 +526,7 @@ impl Reconstructor {
                     // sees past occluders from its own viewpoint and has multipath bias).
                     let zs = stereo.map(|s| (s.valid[i] != 0, s.depth_mm[i]));
                     let tof_agrees = |zt: f32| match zs {
-                        Some((true, z)) if z.is_finite() => {
-                            (zt - z).abs() <= params.prior.jump_min_mm.max(params.prior.jump_rel * z)
-                        }
+                        Some((true, z)) if z.is_finite() => (zt - z).abs() <= params.prior.jump_mm(z),
                         _ => true,
                     };
                     if tof_ok && prior.valid[i] != 0 {
@@ -573,7 +604,7 @@ impl Reconstructor {
                         // Stereo jumps between 4-neighbours.
                         let z0 = s.depth_mm[i];
                         if s.valid[i] != 0 && z0.is_finite() {
-                            let j = params.prior.jump_min_mm.max(params.prior.jump_rel * z0);
+                            let j = params.prior.jump_mm(z0);
                             for k in [(x + 1 < w).then(|| i + 1), (y + 1 < h).then(|| i + w)].into_iter().flatten() {
                                 if s.valid[k] != 0 && (s.depth_mm[k] - z0).abs() > j {
                                     c = true;
