@@ -63,6 +63,10 @@ pub struct DisambigParams {
     /// ... but only where that choice is within this angle (°) of the pixel's
     /// candidate: the same surface, not a riser next to a tread.
     pub fill_max_deg: f32,
+    /// Confident pixels whose other candidate is within this angle (°) of
+    /// the mean choice around them (the second pass's window) take it: the
+    /// flipped-island cleanup (0 = off).
+    pub island_deg: f32,
 }
 
 impl Default for DisambigParams {
@@ -76,6 +80,7 @@ impl Default for DisambigParams {
             hole_dilate_px: 4,
             hole_fill_px: 12,
             fill_max_deg: 20.0,
+            island_deg: 35.0,
         }
     }
 }
@@ -108,6 +113,8 @@ pub struct DisambigStats {
     /// Hole pixels decided from their nearest stereo-decided neighbour.
     pub pol_fill: usize,
     pub none: usize,
+    /// Confident pixels turned by the flipped-island cleanup.
+    pub island: usize,
 }
 
 /// Preallocated disambiguator for one ROI size.
@@ -360,6 +367,7 @@ impl Disambiguator {
                         on[k] = if p.radius > 0 { rn } else { raw.unwrap_or(rn) };
                         ow[k] = p.ref_weight;
                         os[k] = ref_src;
+                        am[k] = AMB_REF;
                         if ref_src == SRC_REF_STEREO {
                             st.ref_stereo += 1;
                         } else {
@@ -373,7 +381,7 @@ impl Disambiguator {
                     // tangents, e.g. averaged across a crease): decided in a second
                     // pass from the confident neighbours' choices.
                     let ambiguous = margin < p.min_margin * cands.zenith_sin[i].min(1.0);
-                    am[k] = u8::from(ambiguous);
+                    am[k] = if ambiguous { AMB_YES } else { AMB_NO };
                     let wt = cw;
                     // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
                     // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
@@ -395,6 +403,7 @@ impl Disambiguator {
                 ref_tof: a.ref_tof + b.ref_tof,
                 pol_fill: 0,
                 none: a.none + b.none,
+                island: 0,
             });
         if let (Some(hm), true, true, true) = (holes, stereo.is_some(), tof.is_some(), p.hole_fill_px > 0) {
             let filled = self.fill_holes(cands, hm, out);
@@ -402,36 +411,57 @@ impl Disambiguator {
             st.pol_fill = filled;
         }
         // Second pass: ambiguous pixels take the candidate closer to the mean
-        // choice of the confident ones around them (radius 2r + 2).
+        // choice of the confident ones around them (radius 2r + 2); with
+        // `island_deg`, confident ones whose other candidate is much nearer
+        // that mean are turned too (`flip_island`).
         let amb = &self.amb;
+        let is_pol = |s: u8| s == SRC_POL_STEREO || s == SRC_POL_TOF || s == SRC_POL_FILL;
         self.sa.par_chunks_mut(chunk).enumerate().for_each(|(band, sa)| {
             for (k, v) in sa.iter_mut().enumerate() {
                 let i = band * chunk + k;
-                *v = if amb[i] == 0 && cands.weight[i] > 0.0 && out.source[i] != SRC_NONE {
+                *v = if amb[i] == AMB_NO && cands.weight[i] > 0.0 && out.source[i] != SRC_NONE {
                     out.normals[i]
                 } else {
                     [0.0; 3]
                 };
             }
         });
-        // Only rows with an ambiguous pixel read the means.
-        box_filter3_rows(&self.sa, &mut self.ta, w, h, 2 * r + 2, Some(&self.amb));
+        let islands = p.island_deg > 0.0;
+        // Without the island test only rows with an ambiguous pixel read the means.
+        box_filter3_rows(&self.sa, &mut self.ta, w, h, 2 * r + 2, (!islands).then_some(&self.amb[..]));
+        let island_cos = p.island_deg.to_radians().cos();
         let ta = &self.ta;
-        out.normals.par_chunks_mut(chunk).zip(out.source.par_chunks(chunk)).enumerate().for_each(|(band, (on, os))| {
-            for k in 0..on.len() {
-                let i = band * chunk + k;
-                if amb[i] == 0 || os[k] == SRC_NONE || cands.weight[i] <= 0.0 {
-                    continue;
+        st.island = out
+            .normals
+            .par_chunks_mut(chunk)
+            .zip(out.source.par_chunks(chunk))
+            .enumerate()
+            .map(|(band, (on, os))| {
+                let mut turned = 0usize;
+                for k in 0..on.len() {
+                    let i = band * chunk + k;
+                    let cw = cands.weight[i];
+                    let test = amb[i] == AMB_YES || (islands && amb[i] == AMB_NO && is_pol(os[k]));
+                    if !test || os[k] == SRC_NONE || cw <= 0.0 {
+                        continue;
+                    }
+                    let m = ta[i];
+                    let l0 = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
+                    if l0 < 1e-6 {
+                        continue;
+                    }
+                    let m = [m[0] / l0, m[1] / l0, m[2] / l0];
+                    if amb[i] == AMB_YES {
+                        let (pol, _, _) = nearer(cands.cand[i], m);
+                        on[k] = lean(pol, m, cw);
+                    } else if let Some(other) = flip_island(cands.cand[i], on[k], m, island_cos) {
+                        on[k] = lean(other, m, cw);
+                        turned += 1;
+                    }
                 }
-                let m = ta[i];
-                if m[0] * m[0] + m[1] * m[1] + m[2] * m[2] < 1e-12 {
-                    continue;
-                }
-                let (pol, _, _) = nearer(cands.cand[i], m);
-                let l0 = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
-                on[k] = lean(pol, [m[0] / l0, m[1] / l0, m[2] / l0], cands.weight[i]);
-            }
-        });
+                turned
+            })
+            .sum();
         Ok(st)
     }
 }
@@ -449,7 +479,10 @@ impl Disambiguator {
         // choice (not the rims of depth jumps, where the stereo normal bends).
         self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
             *t = u8::from(
-                src[i] == SRC_POL_STEREO && amb[i] == 0 && cands.weight[i] > 0.0 && dot3(chosen[i], sb[i]) >= min_cos,
+                src[i] == SRC_POL_STEREO
+                    && amb[i] == AMB_NO
+                    && cands.weight[i] > 0.0
+                    && dot3(chosen[i], sb[i]) >= min_cos,
             );
         });
         // Only hole pixels are filled: rows without one are not answered.
@@ -488,7 +521,7 @@ impl Disambiguator {
                     on[k] = lean(cands.cand[i][usize::from(pick[i] - 1)], tb[i], wt);
                     ow[k] = wt + (1.0 - wt) * p.ref_weight;
                     os[k] = SRC_POL_FILL;
-                    am[k] = 0;
+                    am[k] = AMB_NO;
                     filled += 1;
                 }
                 filled
@@ -500,6 +533,26 @@ impl Disambiguator {
 fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
+
+/// A confident pixel inside a small island of flipped choices (the stereo
+/// reference's noise is correlated over its matching window, so over a few
+/// pixels it can point nearer the wrong candidate): its other candidate,
+/// when that lies within `min_cos` of the mean choice `m` around it and
+/// nearer it than `chosen`. Across a crease `m` is a blend far from both
+/// faces, so nothing turns there.
+fn flip_island(c: [[f32; 3]; 2], chosen: [f32; 3], m: [f32; 3], min_cos: f32) -> Option<[f32; 3]> {
+    // The current choice is the candidate nearer the (leaned) normal.
+    let cur = usize::from(dot3(c[1], chosen) > dot3(c[0], chosen));
+    let other = c[1 - cur];
+    let d_other = dot3(other, m);
+    (d_other >= min_cos && d_other > dot3(c[cur], m)).then_some(other)
+}
+
+/// `amb` per pixel: confident, ambiguous (decided by its neighbours), or
+/// the reference normal taken (neither a neighbour nor decided again).
+const AMB_NO: u8 = 0;
+const AMB_YES: u8 = 1;
+const AMB_REF: u8 = 2;
 
 /// The candidate nearer the reference `r` (the first on a tie), and both dot products.
 fn nearer(c: [[f32; 3]; 2], r: [f32; 3]) -> ([f32; 3], f32, f32) {

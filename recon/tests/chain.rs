@@ -230,6 +230,52 @@ fn narrow_holes_take_the_stereo_rims_choice() {
     assert!(wrong_fill <= 120, "with the fill: {wrong_fill} wrong");
 }
 
+/// Small islands where the stereo reference points nearer the wrong
+/// candidate (its noise is correlated over the matching window) are turned
+/// back by the mean choice around them; the V's crease, where that mean is
+/// a blend of both faces, stays where the reference put it.
+#[test]
+fn flipped_islands_are_turned_back_and_the_crease_stays() {
+    let (nl, nr) = (unit([0.7, 0.0, -0.714]), unit([-0.7, 0.0, -0.714]));
+    let c = whole_image_candidates(nl, nr);
+    let n = 160 * 120;
+    let truth = |i: usize| if i % 160 < 80 { nl } else { nr };
+    // The reference is right except in three 5×5 islands, where it is the other face's normal.
+    let island = |i: usize| {
+        let (x, y) = (i % 160, i / 160);
+        [(30, 30), (120, 90), (60, 100)].iter().any(|&(cx, cy)| x.abs_diff(cx) <= 2 && y.abs_diff(cy) <= 2)
+    };
+    let stereo: Vec<[f32; 3]> = (0..n)
+        .map(|i| {
+            let t = if island(i) {
+                if i % 160 < 80 {
+                    nr
+                } else {
+                    nl
+                }
+            } else {
+                truth(i)
+            };
+            t.map(|v| v as f32)
+        })
+        .collect();
+    let valid = vec![1u8; n];
+    let run = |p: DisambigParams| {
+        let mut d = Disambiguator::new(160, 120, p).unwrap();
+        let mut out = Disambiguated::new(160, 120);
+        let st = d.resolve_into(&c, Some(RefField { normals: &stereo, valid: &valid }), None, None, &mut out).unwrap();
+        let wrong: Vec<usize> = (0..n).filter(|&i| dot(out.normals[i], truth(i)) < 0.999).collect();
+        (wrong, st)
+    };
+    let (wrong, st) = run(DisambigParams { island_deg: 0.0, ..DisambigParams::default() });
+    assert_eq!(st.island, 0);
+    assert!(wrong.iter().filter(|&&i| island(i)).count() >= 3 * 9, "islands' cores flip without the cleanup");
+    let (wrong, st) = run(DisambigParams::default());
+    // Only the crease's own columns can tie (the reference averaged across it).
+    assert!(wrong.iter().all(|&i| (i % 160).abs_diff(80) <= 1), "wrong at {:?}", &wrong[..wrong.len().min(8)]);
+    assert!(st.island >= 3 * 9 && st.island <= 3 * 25, "{st:?}");
+}
+
 /// The Canny hole region covers the invalid stereo pixels and the rims of a depth jump.
 #[test]
 fn stereo_holes_from_canny() {
