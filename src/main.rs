@@ -938,8 +938,8 @@ fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, 
     println!("pipeline bench: {what} for {seconds:.0} s at the sensor rate");
     println!("  frames published {}, edge drops {drops}, bad frames {}", summary.frames, h.bad_frames);
     println!(
-        "  pairing: {} paired, {} pol without TOF, {} TOF without pol",
-        h.pairing.paired, h.pairing.unpaired_pol, h.pairing.unpaired_tof
+        "  pairing: {} paired, {} pol without TOF, {} TOF without pol, {} right frames unpaired",
+        h.pairing.paired, h.pairing.unpaired_pol, h.pairing.unpaired_tof, h.pairing.unpaired_right
     );
     if let Some(c) = recon_counts {
         println!(

@@ -205,6 +205,9 @@ impl fmt::Display for ReplayReport {
             "  pairing (±tolerance): {} paired, {} polarization frames without TOF, {} TOF frames without polarization",
             h.pairing.paired, h.pairing.unpaired_pol, h.pairing.unpaired_tof
         )?;
+        if h.pairing.unpaired_right > 0 {
+            writeln!(f, "  {} right-camera frames no left frame took", h.pairing.unpaired_right)?;
+        }
         if h.bad_frames > 0 {
             writeln!(f, "  {} bad frames (counted, skipped)", h.bad_frames)?;
         }

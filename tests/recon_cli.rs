@@ -86,6 +86,8 @@ fn a_stereo_dump_is_reconstructed_every_third_frame_with_its_error_against_truth
     }
     assert!(r["recon_error_mm"]["rmse"].as_f64().unwrap() > 0.0, "{r}");
     assert!(text.contains("reconstruction: 4 frames") && text.contains("against dense truth"), "{text}");
+    // Every right frame was taken by a left frame (none dropped unpaired).
+    assert_eq!(v["summary"]["health"]["pairing"]["unpaired_right"], 0, "{}", v["summary"]["health"]["pairing"]);
     // Every reconstruction with a TOF frame refines that frame's flight (the
     // window covers the first nosing here), and moves it by little from the
     // depth stage's: its first nosing is within 30 mm of the depth stage's,

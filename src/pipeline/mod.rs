@@ -164,6 +164,7 @@ struct Shared {
     paired: AtomicU64,
     unpaired_pol: AtomicU64,
     unpaired_tof: AtomicU64,
+    unpaired_right: AtomicU64,
     published: AtomicU64,
     last_error: Mutex<Option<String>>,
     detector: AtomicU64,
@@ -203,6 +204,7 @@ impl Shared {
         self.paired.store(p.paired, Ordering::Relaxed);
         self.unpaired_pol.store(p.unpaired_pol, Ordering::Relaxed);
         self.unpaired_tof.store(p.unpaired_tof, Ordering::Relaxed);
+        self.unpaired_right.store(p.unpaired_right, Ordering::Relaxed);
     }
 
     fn progress(&self) -> u64 {
@@ -307,6 +309,7 @@ impl Pipeline {
             paired: AtomicU64::new(0),
             unpaired_pol: AtomicU64::new(0),
             unpaired_tof: AtomicU64::new(0),
+            unpaired_right: AtomicU64::new(0),
             published: AtomicU64::new(0),
             last_error: Mutex::new(None),
             detector: AtomicU64::new(stairsense_msgs::DETECTOR_OFF as u64),
@@ -499,10 +502,13 @@ fn pair_stage(
     let mut acquired: [(u64, u64); pairing::PENDING * 2] = [(u64::MAX, 0); pairing::PENDING * 2];
     let mut slot = 0usize;
     let near = |r: &Frame, pol: &Frame| r.meta.host_rx_ns.abs_diff(pol.meta.host_rx_ns) <= tolerance_ns;
+    // Right frames dropped unpaired (counted into the pairer's stats).
+    let mut right_dropped = 0u64;
     let forward = |mut pair: Pair,
                    acquired: &[(u64, u64)],
                    rights: &mut VecDeque<Frame>,
-                   held: &mut Option<(Pair, StageTimes)>| {
+                   held: &mut Option<(Pair, StageTimes)>,
+                   right_dropped: &mut u64| {
         let t = pair.pol.meta.host_rx_ns;
         let best = rights
             .iter()
@@ -513,6 +519,7 @@ fn pair_stage(
         if let Some(k) = best {
             // The older ones can match no later left frame: their buffers go back now.
             rights.drain(..k);
+            *right_dropped += k as u64;
             pair.right = rights.pop_front();
         }
         let start = monotonic_ns();
@@ -541,7 +548,7 @@ fn pair_stage(
             Err(RecvTimeoutError::Timeout) => {
                 pairer.expire(|f| waited(&acquired, f, now, wait_ns), &mut emit);
                 for p in out.drain(..) {
-                    forward(p, &acquired, &mut rights, &mut held);
+                    forward(p, &acquired, &mut rights, &mut held, &mut right_dropped);
                 }
                 // On stop, acquisition ends first and closes the edge: the queues drain.
                 continue;
@@ -566,13 +573,13 @@ fn pair_stage(
                         if near(&frame, &pair.pol) {
                             pair.right = Some(frame);
                         } else {
-                            push_right(&mut rights, frame);
+                            right_dropped += push_right(&mut rights, frame);
                         }
                         let _ = tx.send((pair, times));
                     }
                     other => {
                         held = other;
-                        push_right(&mut rights, frame);
+                        right_dropped += push_right(&mut rights, frame);
                     }
                 }
             }
@@ -580,29 +587,31 @@ fn pair_stage(
         }
         pairer.expire(|f| waited(&acquired, f, now, wait_ns), &mut emit);
         for p in out.drain(..) {
-            forward(p, &acquired, &mut rights, &mut held);
+            forward(p, &acquired, &mut rights, &mut held, &mut right_dropped);
         }
+        pairer.stats.unpaired_right = right_dropped;
         sh.set_pairing(&pairer.stats);
     }
     pairer.flush(&mut |p| out.push(p));
     for p in out.drain(..) {
-        forward(p, &acquired, &mut rights, &mut held);
+        forward(p, &acquired, &mut rights, &mut held, &mut right_dropped);
     }
     if let Some(h) = held.take() {
         let _ = tx.send(h);
     }
+    pairer.stats.unpaired_right = right_dropped + rights.len() as u64;
     sh.set_pairing(&pairer.stats);
 }
 
 /// Right frames kept for pairing (the pairer rarely holds a left frame longer).
 const RIGHT_RING: usize = 3;
 
-/// Appends a right frame, dropping the oldest when the ring is full.
-fn push_right(rights: &mut VecDeque<Frame>, frame: Frame) {
-    if rights.len() >= RIGHT_RING {
-        rights.pop_front();
-    }
+/// Appends a right frame, dropping the oldest when the ring is full;
+/// returns how many were dropped (0 or 1).
+fn push_right(rights: &mut VecDeque<Frame>, frame: Frame) -> u64 {
+    let dropped = rights.len() >= RIGHT_RING && rights.pop_front().is_some();
     rights.push_back(frame);
+    u64::from(dropped)
 }
 
 /// Whether a pending polarization frame has waited `wait_ns` since acquisition.
@@ -871,6 +880,7 @@ fn fill_snapshot(h: &mut HealthSnapshot, sh: &Shared, latencies: &StageLatencies
         paired: load(&sh.paired),
         unpaired_pol: load(&sh.unpaired_pol),
         unpaired_tof: load(&sh.unpaired_tof),
+        unpaired_right: load(&sh.unpaired_right),
     };
     if h.stages.is_empty() {
         h.stages =
@@ -1082,4 +1092,40 @@ fn output_stage(
     fill_snapshot(&mut health, sh, &latencies, health_seq);
     let _ = sink.health(&health);
     Ok(PipelineSummary { frames, health, records })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use stairsense_drivers::{BufferPool, FrameMeta, PixelFormat};
+
+    fn right(pool: &BufferPool, seq: u64) -> Frame {
+        let t = seq * 33_000_000;
+        Frame {
+            meta: FrameMeta {
+                stream: StreamId::PolRight,
+                seq,
+                device_ts_ns: t,
+                host_rx_ns: t,
+                width: 2,
+                height: 2,
+                pixel_format: PixelFormat::Mono8,
+                layout: None,
+                exposure_us: 0.0,
+                gain_db: 0.0,
+            },
+            payload: pool.try_take().unwrap(),
+        }
+    }
+
+    /// The right frames' ring keeps the newest `RIGHT_RING`, and says what it drops.
+    #[test]
+    fn the_right_ring_drops_the_oldest_and_counts_it() {
+        let pool = BufferPool::new(8, 4);
+        let mut rights = VecDeque::with_capacity(RIGHT_RING);
+        let dropped: Vec<u64> = (0..5).map(|s| push_right(&mut rights, right(&pool, s))).collect();
+        assert_eq!(dropped, [0, 0, 0, 1, 1]);
+        let seqs: Vec<u64> = rights.iter().map(|f| f.meta.seq).collect();
+        assert_eq!(seqs, [2, 3, 4]);
+    }
 }

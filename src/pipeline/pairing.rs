@@ -29,6 +29,9 @@ pub struct PairingStats {
     pub paired: u64,
     pub unpaired_pol: u64,
     pub unpaired_tof: u64,
+    /// Right-camera frames that no left frame took (older than the one
+    /// taken, pushed out of the pairing stage's ring, or left at the end).
+    pub unpaired_right: u64,
 }
 
 /// The pairing state.
@@ -175,7 +178,7 @@ mod tests {
         p.push_tof(frame(&pool, StreamId::TofDepth, 2, 300), &mut out);
         p.flush(&mut out);
         assert_eq!(got, vec![(0, Some(0)), (1, None), (2, Some(1)), (3, None), (4, None)]);
-        assert_eq!(p.stats, PairingStats { paired: 2, unpaired_pol: 3, unpaired_tof: 1 });
+        assert_eq!(p.stats, PairingStats { paired: 2, unpaired_pol: 3, unpaired_tof: 1, unpaired_right: 0 });
         assert_eq!(pool.available(), 64, "every frame was released");
     }
 
