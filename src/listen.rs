@@ -23,8 +23,9 @@ use iceoryx2::waitset::WaitSetRunResult;
 use serde_json::json;
 use stairsense_msgs::{
     monotonic_ns, sensor_state_name, DepthStats, HealthMsg, PolarHeader, ReconHeader, StairsMsg, EVENT_PUBLISHER_DEAD,
-    EVENT_PUBLISHER_GONE, PLANE_AOP, PLANE_DOP, PLANE_INTENSITY, SENSOR_NAMES, SERVICE_EVENTS, SERVICE_HEALTH,
-    SERVICE_POLAR, SERVICE_RECON, SERVICE_STAIRS, STAIRS_FLAG_REFINED_BY_POLARIZATION, STEP_FLAG_NOSING_REFINED,
+    EVENT_PUBLISHER_GONE, PLANE_AOP, PLANE_DOP, PLANE_INTENSITY, RECON_REASON_NONE, RECON_STATE_OFF, SENSOR_NAMES,
+    SERVICE_EVENTS, SERVICE_HEALTH, SERVICE_POLAR, SERVICE_RECON, SERVICE_STAIRS, STAIRS_FLAG_REFINED_BY_POLARIZATION,
+    STEP_FLAG_NOSING_REFINED,
 };
 
 /// Longest single WaitSet wait. iceoryx2 records SIGINT/SIGTERM in a flag that
@@ -457,12 +458,24 @@ impl Printer<'_> {
                 "latency_us": latency as f64 / 1e3, "gap": missing, "uptime_ns": m.uptime_ns,
                 "sensors": sensors, "stages": stages,
                 "last_error": m.last_error_str(), "last_error_ns": m.last_error_ns,
+                "detector": m.detector_name(),
+                "recon": {
+                    "state": m.recon_state_name(),
+                    "status": ReconHeader::status_name(m.recon_status),
+                    "reason": ReconHeader::reason_name(m.recon_reason),
+                },
             });
             writeln!(self.out, "{v}")?;
         } else {
             write!(self.out, "health seq {:>6} uptime {:.1} s", m.seq, m.uptime_ns as f64 / 1e9)?;
             for (i, s) in m.sensors.iter().enumerate().filter(|(_, s)| s.present != 0) {
                 write!(self.out, "  {} {} {:.1} fps", SENSOR_NAMES[i], sensor_state_name(s.state), s.fps)?;
+            }
+            if m.recon != RECON_STATE_OFF {
+                write!(self.out, "  recon {} {}", m.recon_state_name(), ReconHeader::status_name(m.recon_status))?;
+                if m.recon_reason != RECON_REASON_NONE {
+                    write!(self.out, "/{}", ReconHeader::reason_name(m.recon_reason))?;
+                }
             }
             if m.last_error_ns != 0 {
                 write!(self.out, "  last error: {}", m.last_error_str())?;

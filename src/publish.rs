@@ -135,6 +135,7 @@ impl OutputSink for IpcOutputSink {
             _ => {}
         }
         h.detector = s.detector;
+        (h.recon, h.recon_status, h.recon_reason) = (s.recon.state, s.recon.status, s.recon.reason);
         self.last_health_ns = now;
         self.pubs.publish_health(h).map(|_| ()).map_err(sink_err("health"))
     }

@@ -9,7 +9,7 @@
 //! frame offered off the rate or while the worker is busy is skipped and
 //! counted. The worker owns every buffer it needs (allocated at start).
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
@@ -17,7 +17,7 @@ use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 use serde::Serialize;
 use stairsense_drivers::dump::DenseTruth;
 use stairsense_drivers::{CameraModel, Rig, Transform};
-use stairsense_msgs::StairsMsg;
+use stairsense_msgs::{StairsMsg, RECON_REASON_NONE, RECON_STATUS_NONE};
 use stairsense_recon::stereo::{self, Rectification, StereoDepth, StereoMatcher, StereoParams};
 use stairsense_recon::surface::{
     Degraded, PolInput, ReconInput, ReconOutput, ReconParams, Reconstructor, Status, StereoInput,
@@ -136,6 +136,8 @@ struct Counters {
     skipped_busy: AtomicU64,
     done: AtomicU64,
     failed: AtomicU64,
+    /// The latest attempt failed (set on a failure, cleared on a success).
+    last_failed: AtomicBool,
 }
 
 struct Shared {
@@ -154,6 +156,22 @@ pub struct ReconCounts {
     pub skipped_busy: u64,
     pub done: u64,
     pub failed: u64,
+}
+
+/// The stage's state for the health message (`HealthMsg::recon*`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct ReconHealth {
+    /// `RECON_STATE_*`.
+    pub state: u8,
+    /// The latest reconstruction's `RECON_STATUS_*` and `RECON_REASON_*`.
+    pub status: u8,
+    pub reason: u8,
+}
+
+impl ReconHealth {
+    /// No reconstruction stage.
+    pub const OFF: ReconHealth =
+        ReconHealth { state: stairsense_msgs::RECON_STATE_OFF, status: RECON_STATUS_NONE, reason: RECON_REASON_NONE };
 }
 
 /// The running stage. Dropping it (or `finish`) stops the thread.
@@ -449,6 +467,7 @@ impl ReconStage {
         let sized = |p: &Products| p.dop.len() == n && p.aop.len() == n && p.intensity.len() == n && p.mask.len() == n;
         if !sized(left) {
             c.failed.fetch_add(1, Ordering::Relaxed);
+            c.last_failed.store(true, Ordering::Relaxed);
             let _ = self.free_tx.try_send(slot);
             return false;
         }
@@ -506,6 +525,19 @@ impl ReconStage {
             skipped_busy: l(&c.skipped_busy),
             done: l(&c.done),
             failed: l(&c.failed),
+        }
+    }
+
+    /// What the health message says of this stage: its `RECON_STATE_*`, and
+    /// the latest reconstruction's status and reason codes.
+    pub fn health(&self) -> ReconHealth {
+        let failed = self.shared.counters.last_failed.load(Ordering::Relaxed);
+        let (status, reason) =
+            self.latest().map_or((RECON_STATUS_NONE, RECON_REASON_NONE), |s| (s.status_code, s.reason_code));
+        ReconHealth {
+            state: if failed { stairsense_msgs::RECON_STATE_FAILED } else { stairsense_msgs::RECON_STATE_ON },
+            status,
+            reason,
         }
     }
 
@@ -648,6 +680,7 @@ impl Worker {
             Ok(s) => s,
             Err(e) => {
                 sh.counters.failed.fetch_add(1, Ordering::Relaxed);
+                sh.counters.last_failed.store(true, Ordering::Relaxed);
                 self.error(sh, format!("reconstruction, frame {}: {e}", slot.polar_seq));
                 return;
             }
@@ -689,6 +722,7 @@ impl Worker {
             self.error(sh, e.to_string());
         }
         sh.counters.done.fetch_add(1, Ordering::Relaxed);
+        sh.counters.last_failed.store(false, Ordering::Relaxed);
         if let Ok(mut g) = sh.latest.lock() {
             *g = Some(summary);
         }

@@ -489,12 +489,16 @@ fn roundtrip_to_rust_and_python_subscribers() {
     let pubs = IpcPublishers::new(&test_config(&prefix)).unwrap();
     let py = python();
 
-    let rust = Proc::rust_listener(&prefix, "all", Some(2 * N), LONG);
-    let pyproc = py.as_ref().map(|py| python_listener(py, &prefix, "all", 2 * N));
+    // N polar and N stairs samples, then one health sample.
+    let rust = Proc::rust_listener(&prefix, "all", Some(2 * N + 1), LONG);
+    let pyproc = py.as_ref().map(|py| python_listener(py, &prefix, "all", 2 * N + 1));
     let subs = 1 + pyproc.is_some() as usize;
     wait_until("subscribers to connect", LONG, || {
         let c = pubs.connections();
-        c.polar_subscribers == subs && c.stairs_subscribers == subs && c.listeners == subs
+        c.polar_subscribers == subs
+            && c.stairs_subscribers == subs
+            && c.health_subscribers == subs
+            && c.listeners == subs
     });
 
     let frames: Vec<Products> = (0..N).map(products).collect();
@@ -505,6 +509,10 @@ fn roundtrip_to_rust_and_python_subscribers() {
         assert_eq!(s.subscribers, subs);
         std::thread::sleep(Duration::from_millis(5));
     }
+    let mut health = HealthMsg { seq: 3, detector: DETECTOR_FAILED, ..HealthMsg::ZERO };
+    (health.recon, health.recon_status, health.recon_reason) =
+        (RECON_STATE_ON, RECON_STATUS_DEGRADED, RECON_REASON_NO_RIGHT_CAMERA);
+    pubs.publish_health(&health).unwrap();
 
     let mut outputs = vec![("rust", rust.finish(LONG))];
     if let Some(p) = pyproc {
@@ -523,6 +531,11 @@ fn roundtrip_to_rust_and_python_subscribers() {
         for (seq, v) in stairs.iter().enumerate() {
             check_stairs_line(v, seq as u64);
         }
+        let health = samples(lines, "health");
+        assert_eq!(health.len(), 1, "{who}: health samples");
+        assert_eq!(health[0]["detector"], "failed", "{who}: {}", health[0]);
+        let want = serde_json::json!({"state": "on", "status": "degraded", "reason": "no_right_camera"});
+        assert_eq!(health[0]["recon"], want, "{who}: {}", health[0]);
         let summary = lines.iter().find(|v| v.get("summary").is_some()).unwrap();
         assert_eq!(summary["summary"]["stop"], "count", "{who}: {summary}");
         assert_eq!(summary["summary"]["polar"]["gaps"], 0, "{who}: {summary}");
@@ -766,6 +779,9 @@ fn python_mirrors_match_rust_layout() {
             stages,
             last_error,
             detector,
+            recon,
+            recon_status,
+            recon_reason,
             _reserved1
         ]
     );
@@ -945,6 +961,8 @@ fn listen_text_output_all_services() {
     health.sensors[SENSOR_TOF_DEPTH].present = 1;
     health.sensors[SENSOR_TOF_DEPTH].state = SENSOR_RECONNECTING;
     health.set_last_error("tof_depth: device disconnected", 5);
+    (health.recon, health.recon_status, health.recon_reason) =
+        (RECON_STATE_ON, RECON_STATUS_DEGRADED, RECON_REASON_NO_TOF);
     pubs.publish_health(&health).unwrap();
     pubs.publish_stairs(&stairs_msg(3)).unwrap();
     pubs.publish_polar(&polar_header(9), &products(9)).unwrap();
@@ -967,6 +985,7 @@ fn listen_text_output_all_services() {
     let h = line("health");
     assert!(h.contains("seq      7") && h.contains("pol_left streaming 30.0 fps"), "{h}");
     assert!(h.contains("tof_depth reconnecting") && h.contains("last error: tof_depth: device disconnected"), "{h}");
+    assert!(h.contains("recon on degraded/no_tof"), "{h}");
     let s = line("stairs");
     assert!(s.contains("upstairs") && s.contains("steps  3") && s.contains("riser 170 mm"), "{s}");
     let p = line("polar");

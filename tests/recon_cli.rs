@@ -86,6 +86,8 @@ fn a_stereo_dump_is_reconstructed_every_third_frame_with_its_error_against_truth
     }
     assert!(r["recon_error_mm"]["rmse"].as_f64().unwrap() > 0.0, "{r}");
     assert!(text.contains("reconstruction: 4 frames") && text.contains("against dense truth"), "{text}");
+    // Health: the stage runs, and its latest result (frame 9) is ok.
+    assert_eq!(v["summary"]["health"]["recon"], serde_json::json!({"state": 1, "status": 1, "reason": 0}));
     // Every right frame was taken by a left frame (none dropped unpaired).
     assert_eq!(v["summary"]["health"]["pairing"]["unpaired_right"], 0, "{}", v["summary"]["health"]["pairing"]);
     // Every reconstruction with a TOF frame refines that frame's flight (the
@@ -144,4 +146,6 @@ fn without_a_right_camera_the_surface_comes_from_tof_alone_and_says_so() {
         assert_eq!(e["stereo_coverage"], 0.0, "{e}");
         assert!(e["valid_fraction"].as_f64().unwrap() > 0.5, "{e}");
     }
+    // Health says the same of the latest one: degraded, no right camera.
+    assert_eq!(v["summary"]["health"]["recon"], serde_json::json!({"state": 1, "status": 2, "reason": 1}));
 }

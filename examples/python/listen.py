@@ -188,7 +188,10 @@ class HealthMsg(ctypes.Structure):
         ("stages", StageHealth * MAX_STAGES),
         ("last_error", ctypes.c_char * 128),
         ("detector", ctypes.c_uint32),
-        ("_reserved1", ctypes.c_uint32),
+        ("recon", ctypes.c_uint8),
+        ("recon_status", ctypes.c_uint8),
+        ("recon_reason", ctypes.c_uint8),
+        ("_reserved1", ctypes.c_uint8),
     ]
 
     @staticmethod
@@ -384,6 +387,11 @@ def handle_health(sample, track, args, out):
         "latency_us": (recv_ns - m.publish_ns) / 1e3, "gap": missing, "uptime_ns": m.uptime_ns,
         "sensors": sensors, "stages": stages, "last_error": m.last_error.decode("utf-8", "replace"),
         "detector": ["off", "on", "failed"][m.detector] if m.detector < 3 else "invalid",
+        "recon": {
+            "state": ["off", "on", "failed"][m.recon] if m.recon < 3 else "invalid",
+            "status": RECON_STATUSES.get(m.recon_status, "invalid"),
+            "reason": RECON_REASONS.get(m.recon_reason, "invalid"),
+        },
         "errors": errors,
     }, args, out)
     return not errors

@@ -112,6 +112,10 @@ typedef struct stairsense_polar_header {
 #define STAIRSENSE_DETECTOR_ON 1u
 #define STAIRSENSE_DETECTOR_FAILED 2u
 
+#define STAIRSENSE_RECON_STATE_OFF 0u
+#define STAIRSENSE_RECON_STATE_ON 1u
+#define STAIRSENSE_RECON_STATE_FAILED 2u
+
 #define STAIRSENSE_REASON_NONE 0
 #define STAIRSENSE_REASON_NO_DEPTH 1
 #define STAIRSENSE_REASON_NO_SURFACES 2
@@ -205,7 +209,10 @@ typedef struct stairsense_health_msg {
     stairsense_stage_health_t stages[STAIRSENSE_MAX_STAGES];
     char last_error[STAIRSENSE_LAST_ERROR_LEN]; /* UTF-8, NUL-padded */
     uint32_t detector;       /* STAIRSENSE_DETECTOR_*: off means depth-only */
-    uint32_t _reserved1;
+    uint8_t recon;           /* STAIRSENSE_RECON_STATE_* */
+    uint8_t recon_status;    /* latest reconstruction: STAIRSENSE_RECON_STATUS_* */
+    uint8_t recon_reason;    /* and its STAIRSENSE_RECON_REASON_* */
+    uint8_t _reserved1;
 } stairsense_health_msg_t;
 
 /* ------------------------------------------------------------ recon */
@@ -360,7 +367,10 @@ STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, sensors, 40);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, stages, 232);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, last_error, 616);
 STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, detector, 744);
-STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, _reserved1, 748);
+STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, recon, 748);
+STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, recon_status, 749);
+STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, recon_reason, 750);
+STAIRSENSE_CHECK_OFFSET(stairsense_health_msg_t, _reserved1, 751);
 
 STAIRSENSE_CHECK_SIZE(stairsense_recon_header_t, 1112, 8);
 STAIRSENSE_CHECK_OFFSET(stairsense_recon_header_t, version, 0);

@@ -520,9 +520,23 @@ pub struct HealthMsg {
     /// One of `DETECTOR_*`: whether the learned detector runs (off means
     /// the verdict is depth-only).
     pub detector: u32,
+    /// One of `RECON_STATE_*`: whether the polarization reconstruction runs.
+    pub recon: u8,
+    /// The latest reconstruction's `RECON_STATUS_*` and `RECON_REASON_*`
+    /// (as its `recon` sample's header; `RECON_STATUS_NONE` before the first).
+    pub recon_status: u8,
+    pub recon_reason: u8,
     /// Always 0.
-    pub _reserved1: u32,
+    pub _reserved1: u8,
 }
+
+/// [`HealthMsg::recon`]: no reconstruction stage (no stereo rig or window configured).
+pub const RECON_STATE_OFF: u8 = 0;
+/// The reconstruction stage runs; its latest result is `recon_status`.
+pub const RECON_STATE_ON: u8 = 1;
+/// Its latest attempt failed (an error, not a degraded input): the reason
+/// is in the daemon's log; `recon_status` is the last one that succeeded.
+pub const RECON_STATE_FAILED: u8 = 2;
 
 /// [`HealthMsg::detector`]: no detector configured: depth-only.
 pub const DETECTOR_OFF: u32 = 0;
@@ -554,8 +568,31 @@ impl HealthMsg {
         stages: [StageHealth::ZERO; MAX_STAGES],
         last_error: [0; LAST_ERROR_LEN],
         detector: DETECTOR_OFF,
+        recon: RECON_STATE_OFF,
+        recon_status: RECON_STATUS_NONE,
+        recon_reason: RECON_REASON_NONE,
         _reserved1: 0,
     };
+
+    /// Name of `detector` ("off", "on", "failed", "invalid").
+    pub fn detector_name(&self) -> &'static str {
+        match self.detector {
+            DETECTOR_OFF => "off",
+            DETECTOR_ON => "on",
+            DETECTOR_FAILED => "failed",
+            _ => "invalid",
+        }
+    }
+
+    /// Name of `recon` ("off", "on", "failed", "invalid").
+    pub fn recon_state_name(&self) -> &'static str {
+        match self.recon {
+            RECON_STATE_OFF => "off",
+            RECON_STATE_ON => "on",
+            RECON_STATE_FAILED => "failed",
+            _ => "invalid",
+        }
+    }
 
     /// Sets `last_error` (truncated at a char boundary) and `last_error_ns`.
     pub fn set_last_error(&mut self, message: &str, at_ns: u64) {

@@ -153,6 +153,9 @@ fn header_matches_rust_layout() {
             stages,
             last_error,
             detector,
+            recon,
+            recon_status,
+            recon_reason,
             _reserved1,
         ]
     );
@@ -247,6 +250,9 @@ fn header_constants_match_rust_constants() {
     assert_eq!(num("RECON_REASON_MAX"), RECON_REASON_MAX as u64);
     assert_eq!(d("RECON_SEQ_NONE"), "UINT64_MAX");
     assert_eq!(RECON_SEQ_NONE, u64::MAX);
+    assert_eq!(num("RECON_STATE_OFF"), RECON_STATE_OFF as u64);
+    assert_eq!(num("RECON_STATE_ON"), RECON_STATE_ON as u64);
+    assert_eq!(num("RECON_STATE_FAILED"), RECON_STATE_FAILED as u64);
     assert_eq!(num("RECON_STAGE_STEREO"), RECON_STAGE_STEREO as u64);
     assert_eq!(num("RECON_STAGE_RECONSTRUCTION"), RECON_STAGE_RECONSTRUCTION as u64);
     assert_eq!(num("RECON_STAGE_PUBLISH"), RECON_STAGE_PUBLISH as u64);

@@ -152,6 +152,8 @@ pub struct HealthSnapshot {
     pub last_error: Option<String>,
     /// `stairsense_msgs::DETECTOR_*`.
     pub detector: u32,
+    /// The reconstruction stage's state (`ReconHealth::OFF` without one).
+    pub recon: crate::recon::ReconHealth,
 }
 
 /// Counters the threads share, lock-free except the rare last error.
@@ -360,6 +362,7 @@ impl Pipeline {
         }
         // The reconstruction refines the flights the depth stage fits.
         let flights = recon.as_ref().map(|r| r.flights());
+        let recon_health = recon.clone();
         {
             let (sh, threads, det) = (shared.clone(), opts.polar_threads, detector.clone());
             stages.push(spawn("polar", move || {
@@ -373,7 +376,9 @@ impl Pipeline {
             })?);
         }
         let sh = shared.clone();
-        let output = spawn("publish", move || output_stage(&out_rx, &sh, latencies, &opts, output_sink))?;
+        let output = spawn("publish", move || {
+            output_stage(&out_rx, &sh, latencies, &opts, output_sink, recon_health.as_deref())
+        })?;
         Ok(Pipeline { shared, acquisition, stages, output: Some(output) })
     }
 
@@ -843,12 +848,20 @@ impl HealthSnapshot {
             published: 0,
             last_error: None,
             detector: stairsense_msgs::DETECTOR_OFF,
+            recon: crate::recon::ReconHealth::OFF,
         }
     }
 }
 
 /// Refreshes `h` in place; allocates only on first use and when the last error text grows.
-fn fill_snapshot(h: &mut HealthSnapshot, sh: &Shared, latencies: &StageLatencies, seq: u64) {
+fn fill_snapshot(
+    h: &mut HealthSnapshot,
+    sh: &Shared,
+    latencies: &StageLatencies,
+    seq: u64,
+    recon: Option<&ReconStage>,
+) {
+    h.recon = recon.map_or(crate::recon::ReconHealth::OFF, |r| r.health());
     let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
     h.seq = seq;
     h.uptime_ns = monotonic_ns().saturating_sub(sh.started_ns);
@@ -1047,6 +1060,7 @@ fn output_stage(
     mut latencies: StageLatencies,
     opts: &PipelineOptions,
     sink: OutputSinkFactory,
+    recon: Option<&ReconStage>,
 ) -> Result<PipelineSummary, PipelineError> {
     let mut sink = sink()?;
     let mut records = Vec::new();
@@ -1082,14 +1096,14 @@ fn output_stage(
         let now = monotonic_ns();
         if now >= next_health {
             next_health = now + period_ns;
-            fill_snapshot(&mut health, sh, &latencies, health_seq);
+            fill_snapshot(&mut health, sh, &latencies, health_seq, recon);
             health_seq += 1;
             if let Err(e) = sink.health(&health) {
                 sh.error(e.to_string());
             }
         }
     }
-    fill_snapshot(&mut health, sh, &latencies, health_seq);
+    fill_snapshot(&mut health, sh, &latencies, health_seq, recon);
     let _ = sink.health(&health);
     Ok(PipelineSummary { frames, health, records })
 }
