@@ -9,7 +9,10 @@
 //! dot product with the reference (the candidates differ only in the sign of
 //! their tangential part). `radius` > 0 makes the decision per region: the
 //! reference is averaged over the window first, so one noisy reference pixel
-//! cannot flip a pixel whose neighbours agree.
+//! cannot flip a pixel whose neighbours agree. The stereo reference's noise
+//! is correlated over its matching window, so whole small islands can still
+//! flip: a last pass turns those back to the mean choice around them
+//! (`island_deg`).
 
 use rayon::prelude::*;
 
