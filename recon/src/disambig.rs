@@ -362,6 +362,7 @@ impl Disambiguator {
                         on[k] = cands.cand[i][0];
                         ow[k] = 0.0;
                         os[k] = SRC_NONE;
+                        am[k] = AMB_REF;
                         st.none += 1;
                         continue;
                     };
@@ -418,7 +419,6 @@ impl Disambiguator {
         // `island_deg`, confident ones whose other candidate is much nearer
         // that mean are turned too (`flip_island`).
         let amb = &self.amb;
-        let is_pol = |s: u8| s == SRC_POL_STEREO || s == SRC_POL_TOF || s == SRC_POL_FILL;
         self.sa.par_chunks_mut(chunk).enumerate().for_each(|(band, sa)| {
             for (k, v) in sa.iter_mut().enumerate() {
                 let i = band * chunk + k;
@@ -444,7 +444,8 @@ impl Disambiguator {
                 for k in 0..on.len() {
                     let i = band * chunk + k;
                     let cw = cands.weight[i];
-                    let test = amb[i] == AMB_YES || (islands && amb[i] == AMB_NO && is_pol(os[k]));
+                    // Every confident pixel is a polarization choice (the others are AMB_REF).
+                    let test = amb[i] == AMB_YES || (islands && amb[i] == AMB_NO);
                     if !test || os[k] == SRC_NONE || cw <= 0.0 {
                         continue;
                     }
@@ -551,8 +552,10 @@ fn flip_island(c: [[f32; 3]; 2], chosen: [f32; 3], m: [f32; 3], min_cos: f32) ->
     (d_other >= min_cos && d_other > dot3(c[cur], m)).then_some(other)
 }
 
-/// `amb` per pixel: confident, ambiguous (decided by its neighbours), or
-/// the reference normal taken (neither a neighbour nor decided again).
+/// `amb` per pixel, written for every pixel each frame: a confident
+/// polarization choice, an ambiguous one (decided by its neighbours), or no
+/// choice (the reference normal taken, or none): neither a neighbour nor
+/// decided again.
 const AMB_NO: u8 = 0;
 const AMB_YES: u8 = 1;
 const AMB_REF: u8 = 2;

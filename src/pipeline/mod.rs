@@ -507,13 +507,11 @@ fn pair_stage(
     let mut acquired: [(u64, u64); pairing::PENDING * 2] = [(u64::MAX, 0); pairing::PENDING * 2];
     let mut slot = 0usize;
     let near = |r: &Frame, pol: &Frame| r.meta.host_rx_ns.abs_diff(pol.meta.host_rx_ns) <= tolerance_ns;
-    // Right frames dropped unpaired (counted into the pairer's stats).
-    let mut right_dropped = 0u64;
     let forward = |mut pair: Pair,
                    acquired: &[(u64, u64)],
                    rights: &mut VecDeque<Frame>,
                    held: &mut Option<(Pair, StageTimes)>,
-                   right_dropped: &mut u64| {
+                   unpaired_right: &mut u64| {
         let t = pair.pol.meta.host_rx_ns;
         let best = rights
             .iter()
@@ -524,7 +522,7 @@ fn pair_stage(
         if let Some(k) = best {
             // The older ones can match no later left frame: their buffers go back now.
             rights.drain(..k);
-            *right_dropped += k as u64;
+            *unpaired_right += k as u64;
             pair.right = rights.pop_front();
         }
         let start = monotonic_ns();
@@ -553,7 +551,7 @@ fn pair_stage(
             Err(RecvTimeoutError::Timeout) => {
                 pairer.expire(|f| waited(&acquired, f, now, wait_ns), &mut emit);
                 for p in out.drain(..) {
-                    forward(p, &acquired, &mut rights, &mut held, &mut right_dropped);
+                    forward(p, &acquired, &mut rights, &mut held, &mut pairer.stats.unpaired_right);
                 }
                 // On stop, acquisition ends first and closes the edge: the queues drain.
                 continue;
@@ -578,13 +576,13 @@ fn pair_stage(
                         if near(&frame, &pair.pol) {
                             pair.right = Some(frame);
                         } else {
-                            right_dropped += push_right(&mut rights, frame);
+                            pairer.stats.unpaired_right += push_right(&mut rights, frame);
                         }
                         let _ = tx.send((pair, times));
                     }
                     other => {
                         held = other;
-                        right_dropped += push_right(&mut rights, frame);
+                        pairer.stats.unpaired_right += push_right(&mut rights, frame);
                     }
                 }
             }
@@ -592,19 +590,19 @@ fn pair_stage(
         }
         pairer.expire(|f| waited(&acquired, f, now, wait_ns), &mut emit);
         for p in out.drain(..) {
-            forward(p, &acquired, &mut rights, &mut held, &mut right_dropped);
+            forward(p, &acquired, &mut rights, &mut held, &mut pairer.stats.unpaired_right);
         }
-        pairer.stats.unpaired_right = right_dropped;
         sh.set_pairing(&pairer.stats);
     }
     pairer.flush(&mut |p| out.push(p));
     for p in out.drain(..) {
-        forward(p, &acquired, &mut rights, &mut held, &mut right_dropped);
+        forward(p, &acquired, &mut rights, &mut held, &mut pairer.stats.unpaired_right);
     }
     if let Some(h) = held.take() {
         let _ = tx.send(h);
     }
-    pairer.stats.unpaired_right = right_dropped + rights.len() as u64;
+    // Right frames still in the ring at the end were taken by no left frame.
+    pairer.stats.unpaired_right += rights.len() as u64;
     sh.set_pairing(&pairer.stats);
 }
 
@@ -1110,34 +1108,17 @@ fn output_stage(
 
 #[cfg(test)]
 mod tests {
+    use super::pairing::tests::frame;
     use super::*;
-    use stairsense_drivers::{BufferPool, FrameMeta, PixelFormat};
-
-    fn right(pool: &BufferPool, seq: u64) -> Frame {
-        let t = seq * 33_000_000;
-        Frame {
-            meta: FrameMeta {
-                stream: StreamId::PolRight,
-                seq,
-                device_ts_ns: t,
-                host_rx_ns: t,
-                width: 2,
-                height: 2,
-                pixel_format: PixelFormat::Mono8,
-                layout: None,
-                exposure_us: 0.0,
-                gain_db: 0.0,
-            },
-            payload: pool.try_take().unwrap(),
-        }
-    }
+    use stairsense_drivers::BufferPool;
 
     /// The right frames' ring keeps the newest `RIGHT_RING`, and says what it drops.
     #[test]
     fn the_right_ring_drops_the_oldest_and_counts_it() {
         let pool = BufferPool::new(8, 4);
         let mut rights = VecDeque::with_capacity(RIGHT_RING);
-        let dropped: Vec<u64> = (0..5).map(|s| push_right(&mut rights, right(&pool, s))).collect();
+        let dropped: Vec<u64> =
+            (0..5).map(|s| push_right(&mut rights, frame(&pool, StreamId::PolRight, s, s * 33))).collect();
         assert_eq!(dropped, [0, 0, 0, 1, 1]);
         let seqs: Vec<u64> = rights.iter().map(|f| f.meta.seq).collect();
         assert_eq!(seqs, [2, 3, 4]);

@@ -139,11 +139,12 @@ impl Pairer {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use stairsense_drivers::{BufferPool, FrameMeta, PixelFormat, StreamId};
 
-    fn frame(pool: &BufferPool, stream: StreamId, seq: u64, t_ms: u64) -> Frame {
+    /// A 2×2 frame of `stream` captured (and received) at `t_ms`.
+    pub(crate) fn frame(pool: &BufferPool, stream: StreamId, seq: u64, t_ms: u64) -> Frame {
         Frame {
             meta: FrameMeta {
                 stream,
