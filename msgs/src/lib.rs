@@ -530,7 +530,7 @@ pub struct HealthMsg {
     pub _reserved1: u8,
 }
 
-/// [`HealthMsg::recon`]: no reconstruction stage (no stereo rig or window configured).
+/// [`HealthMsg::recon`]: no reconstruction stage (no rig, `[recon] enabled = false`, or its set-up failed: logged).
 pub const RECON_STATE_OFF: u8 = 0;
 /// The reconstruction stage runs; its latest result is `recon_status`.
 pub const RECON_STATE_ON: u8 = 1;
