@@ -140,13 +140,18 @@ impl ScreenedPoisson {
                         *zi = *ri;
                     }
                 });
+            stats.iterations = it + 1;
+            // The last iteration, or a converged one, needs no new direction:
+            // its preconditioner solve (the costliest step) is skipped.
+            stats.rel_residual = (dot(&self.r, &self.r).sqrt() / bnorm) as f32;
+            if it + 1 == self.params.max_iters || stats.rel_residual <= self.params.rel_tol {
+                break;
+            }
             self.dct.solve_in_place(&mut self.z, lbar)?;
-            let (rz_new, rr) = dot2(&self.r, &self.z);
+            let rz_new = dot(&self.r, &self.z);
             let beta = (rz_new / rz) as f32;
             rz = rz_new;
             self.p.par_iter_mut().zip(&self.z).for_each(|(pi, zi)| *pi = zi + beta * *pi);
-            stats.iterations = it + 1;
-            stats.rel_residual = (rr.sqrt() / bnorm) as f32;
         }
         self.correct_offsets(x, prior, lambda, pieces);
         Ok(stats)
@@ -337,20 +342,6 @@ fn add_prior(b: &mut [f32], lambda: &[f32], prior: &[f32]) -> f64 {
 
 /// Chunk of the parallel reductions (fixed, so the sums do not depend on the thread count).
 const RED_CHUNK: usize = 16384;
-
-/// (Σ a·b, Σ a·a) in one pass, in the same fixed tree as `dot`.
-fn dot2(a: &[f32], b: &[f32]) -> (f64, f64) {
-    let n = a.len().min(b.len());
-    if n <= RED_CHUNK {
-        return a[..n].iter().zip(&b[..n]).fold((0.0, 0.0), |(s, q), (x, y)| {
-            let x = f64::from(*x);
-            (s + x * f64::from(*y), q + x * x)
-        });
-    }
-    let m = n / 2;
-    let (l, r) = rayon::join(|| dot2(&a[..m], &b[..m]), || dot2(&a[m..n], &b[m..n]));
-    (l.0 + r.0, l.1 + r.1)
-}
 
 /// Σ a·b in f64, halved recursively by index (a fixed tree: the result does
 /// not depend on how rayon schedules the halves).
