@@ -379,15 +379,67 @@ impl Reconstructor {
         out.height = h;
         out.stats = ReconStats::default();
         let t_start = std::time::Instant::now();
-        self.normals.estimate_into(input.pol.dop, input.pol.aop, input.pol.mask, &mut self.cands)?;
-        out.stats.times.normals_us = us_since(t_start);
+        // The three inputs are independent: normals, TOF prior and stereo
+        // reference run side by side (each is parallel itself; together the
+        // serial parts of one, such as the z-buffer and Canny's hysteresis,
+        // overlap the others' work). Each stage's time is its own wall time.
+        let Reconstructor { cam, roi, params, normals, cands, prior_builder, prior, dis, stereo_n, stereo_nv, .. } =
+            self;
+        let (normals_res, (prior_res, stereo_res)) = rayon::join(
+            || {
+                let t = std::time::Instant::now();
+                normals.estimate_into(input.pol.dop, input.pol.aop, input.pol.mask, cands).map(|()| us_since(t))
+            },
+            || {
+                rayon::join(
+                    || -> Result<(Option<PriorStats>, u32), ReconError> {
+                        let t = std::time::Instant::now();
+                        let st = match input.tof_points_mm {
+                            Some(pts) => Some(prior_builder.build_into(pts, prior)?),
+                            None => None,
+                        };
+                        Ok((st, us_since(t)))
+                    },
+                    || -> Result<(bool, u32), ReconError> {
+                        let t = std::time::Instant::now();
+                        let Some(s) = input.stereo else { return Ok((false, us_since(t))) };
+                        let ok = s.valid.iter().zip(s.depth_mm).any(|(v, z)| *v != 0 && z.is_finite() && *z > 0.0);
+                        if ok {
+                            dis.stereo_holes_into(s.depth_mm, s.valid)?;
+                            match s.normals {
+                                Some(f) => {
+                                    check_len("stereo.normals", n, f.normals.len())?;
+                                    check_len("stereo.normals_valid", n, f.valid.len())?;
+                                    stereo_n.copy_from_slice(f.normals);
+                                    stereo_nv.copy_from_slice(f.valid);
+                                }
+                                None => normals_from_depth_into(
+                                    cam,
+                                    roi,
+                                    s.depth_mm,
+                                    s.valid,
+                                    params.stereo_normal_radius,
+                                    params.prior.jump_rel,
+                                    stereo_n,
+                                    stereo_nv,
+                                )?,
+                            }
+                        }
+                        Ok((ok, us_since(t)))
+                    },
+                )
+            },
+        );
+        out.stats.times.normals_us = normals_res?;
+        let (prior_stats, prior_us) = prior_res?;
+        let (stereo_ok, stereo_us) = stereo_res?;
+        out.stats.times.stereo_us = stereo_us;
+        let holes_ready = stereo_ok;
         let t = std::time::Instant::now();
-
-        // TOF prior.
         let mut tof_ok = false;
-        if let Some(pts) = input.tof_points_mm {
-            out.stats.prior = self.prior_builder.build_into(pts, &mut self.prior)?;
-            tof_ok = out.stats.prior.cells_measured > 0;
+        if let Some(st) = prior_stats {
+            out.stats.prior = st;
+            tof_ok = st.cells_measured > 0;
         }
         if !tof_ok {
             self.prior.valid.fill(0);
@@ -395,37 +447,7 @@ impl Reconstructor {
             self.prior.weight.fill(0.0);
             self.prior.depth_mm.fill(f32::NAN);
         }
-        out.stats.times.prior_us = us_since(t);
-        let t = std::time::Instant::now();
-        // Stereo reference.
-        let mut stereo_ok = false;
-        let mut holes_ready = false;
-        if let Some(s) = input.stereo {
-            stereo_ok = s.valid.iter().zip(s.depth_mm).any(|(v, z)| *v != 0 && z.is_finite() && *z > 0.0);
-            if stereo_ok {
-                self.dis.stereo_holes_into(s.depth_mm, s.valid)?;
-                holes_ready = true;
-                match s.normals {
-                    Some(f) => {
-                        check_len("stereo.normals", n, f.normals.len())?;
-                        check_len("stereo.normals_valid", n, f.valid.len())?;
-                        self.stereo_n.copy_from_slice(f.normals);
-                        self.stereo_nv.copy_from_slice(f.valid);
-                    }
-                    None => normals_from_depth_into(
-                        &self.cam,
-                        &self.roi,
-                        s.depth_mm,
-                        s.valid,
-                        self.params.stereo_normal_radius,
-                        self.params.prior.jump_rel,
-                        &mut self.stereo_n,
-                        &mut self.stereo_nv,
-                    )?,
-                }
-            }
-        }
-        out.stats.times.stereo_us = us_since(t);
+        out.stats.times.prior_us = prior_us.saturating_add(us_since(t));
         let t = std::time::Instant::now();
         let status = if !stereo_ok && !tof_ok {
             Status::Degraded(Degraded::NoReference)
