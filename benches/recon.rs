@@ -28,9 +28,9 @@ fn bench(c: &mut Criterion) {
             right_camera: true,
             tof_age_ms: 0.0,
         };
-        // Per-stage medians over 20 frames, printed before criterion's figure.
-        let mut t = Vec::with_capacity(20);
-        for _ in 0..20 {
+        // Per-stage medians and minima over 40 frames, printed before criterion's figure.
+        let mut t = Vec::with_capacity(40);
+        for _ in 0..40 {
             if rec.reconstruct_into(&input, &mut out).is_err() {
                 return;
             }
@@ -42,6 +42,7 @@ fn bench(c: &mut Criterion) {
             out.stats.solve.iterations,
             out.stats.solve.pieces
         );
+        println!("stages {name} (min): {}", StageTimes::min_line(&t));
         g.bench_function(name, |b| b.iter(|| rec.reconstruct_into(&input, &mut out)));
     }
     g.finish();

@@ -205,14 +205,24 @@ impl StageTimes {
 
     /// Per-stage medians of a run of frames (for the benchmarks' breakdowns), as "name µs" pairs.
     pub fn median_line(frames: &[StageTimes]) -> String {
+        Self::rank_line(frames, |n| n / 2)
+    }
+
+    /// Per-stage minima (the least disturbed frame of each stage: on a shared
+    /// machine the figure that changes least between runs).
+    pub fn min_line(frames: &[StageTimes]) -> String {
+        Self::rank_line(frames, |_| 0)
+    }
+
+    fn rank_line(frames: &[StageTimes], rank: impl Fn(usize) -> usize) -> String {
         let mut col: Vec<u32> = Vec::with_capacity(frames.len());
         let mut parts = Vec::with_capacity(8);
         for (k, name) in Self::NAMES.iter().enumerate() {
             col.clear();
             col.extend(frames.iter().map(|t| t.as_array()[k]));
             col.sort_unstable();
-            let med = col.get(col.len() / 2).copied().unwrap_or(0);
-            parts.push(format!("{name} {med}"));
+            let v = col.get(rank(col.len())).copied().unwrap_or(0);
+            parts.push(format!("{name} {v}"));
         }
         format!("{} us", parts.join(" "))
     }
