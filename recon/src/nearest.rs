@@ -39,8 +39,11 @@ impl NearestSeed {
     }
 
     /// `out[i]` = the index of a seed nearest to pixel i if it is within
-    /// `radius` px, else `NONE`. With `query`, only rows holding a query
-    /// pixel (≠ 0) are answered; the other rows read `NONE`.
+    /// `radius` px, else `NONE`. With `query`, only the query pixels (≠ 0)
+    /// are answered; the others read `NONE`. A query pixel's nearest seed is
+    /// at most `radius` columns away, so each row's envelope spans only its
+    /// query runs widened by the radius (the seeds are dense, the holes
+    /// queried are few).
     pub fn compute(&mut self, seed: &[u8], radius: usize, query: Option<&[u8]>, out: &mut [u32]) {
         let (w, h) = (self.width, self.height);
         let n = w * h;
@@ -110,18 +113,57 @@ impl NearestSeed {
             .for_each(|(band, ((blk, v), z))| {
                 for (k, orow) in blk.chunks_mut(w).enumerate() {
                     let y = band * rows_per_band + k;
-                    if query.is_some_and(|q| q[y * w..(y + 1) * w].iter().all(|v| *v == 0)) {
-                        orow.fill(NONE);
+                    let crow = &col_row[y * w..(y + 1) * w];
+                    let Some(q) = query else {
+                        envelope_row(crow, 0, w as u32, y, r2, v, z, orow);
                         continue;
+                    };
+                    orow.fill(NONE);
+                    let qrow = &q[y * w..(y + 1) * w];
+                    // Runs of query pixels, merged while their widened spans overlap.
+                    let mut x = 0;
+                    while let Some(a) = qrow[x..].iter().position(|v| *v != 0).map(|d| x + d) {
+                        let mut b = a;
+                        let mut next = a + 1;
+                        while let Some(c) = qrow[next..].iter().position(|v| *v != 0).map(|d| next + d) {
+                            if c > b + 2 * radius + 1 {
+                                break;
+                            }
+                            b = c;
+                            next = c + 1;
+                        }
+                        let (lo, hi) = (a.saturating_sub(radius), (b + radius + 1).min(w));
+                        envelope_row(&crow[lo..hi], lo, w as u32, y, r2, v, z, &mut orow[lo..hi]);
+                        // Only query pixels are answered.
+                        for (o, qv) in orow[lo..hi].iter_mut().zip(&qrow[lo..hi]) {
+                            if *qv == 0 {
+                                *o = NONE;
+                            }
+                        }
+                        x = b + 1;
+                        if x >= w {
+                            break;
+                        }
                     }
-                    envelope_row(&col_row[y * w..(y + 1) * w], y, w, r2, v, z, orow);
                 }
             });
     }
 }
 
-/// One row of the row pass; `v`, `z` are scratch of w and w + 1.
-fn envelope_row(col_row: &[i32], y: usize, w: usize, r2: f32, v: &mut [u32], z: &mut [f32], out: &mut [u32]) {
+/// One row of the row pass over the columns x0..x0 + col_row.len() of a
+/// grid `stride` wide; `v`, `z` are scratch of at least that length and one more.
+#[allow(clippy::too_many_arguments)]
+fn envelope_row(
+    col_row: &[i32],
+    x0: usize,
+    stride: u32,
+    y: usize,
+    r2: f32,
+    v: &mut [u32],
+    z: &mut [f32],
+    out: &mut [u32],
+) {
+    let w = col_row.len();
     let f = |q: usize| -> f32 {
         let r = col_row[q];
         ((r - y as i32) as f32).powi(2)
@@ -164,7 +206,7 @@ fn envelope_row(col_row: &[i32], y: usize, w: usize, r2: f32, v: &mut [u32], z: 
         }
         let q = v[j] as usize;
         let d2 = (x as f32 - q as f32).powi(2) + f(q);
-        *o = if d2 <= r2 { col_row[q] as u32 * w as u32 + q as u32 } else { NONE };
+        *o = if d2 <= r2 { col_row[q] as u32 * stride + (x0 + q) as u32 } else { NONE };
     }
 }
 
@@ -207,13 +249,19 @@ mod tests {
                 let mut ns = NearestSeed::new(w, h);
                 let mut out = vec![0u32; w * h];
                 // Every third row queried: the others read NONE, the queried ones are exact.
-                let query: Vec<u8> = (0..w * h).map(|i| u8::from((i / w) % 3 == 1 && i % 5 == 0)).collect();
-                let mut out_q = vec![0u32; w * h];
-                ns.compute(&seed, r, Some(&query), &mut out_q);
+                // Queries: scattered pixels on every third row, and blocks
+                // (runs of several widths, like the stereo holes): the query
+                // pixels get the same seed as the whole-grid answer.
+                let scattered: Vec<u8> = (0..w * h).map(|i| u8::from((i / w) % 3 == 1 && i % 5 == 0)).collect();
+                let blocks: Vec<u8> = (0..w * h).map(|i| u8::from(((i % w) / 6 + (i / w) / 4) % 3 == 0)).collect();
                 ns.compute(&seed, r, None, &mut out);
-                for i in 0..w * h {
-                    let want_q = if (i / w) % 3 == 1 { out[i] } else { NONE };
-                    assert_eq!(out_q[i], want_q, "query: density {density} r {r} pixel {i}");
+                for query in [&scattered, &blocks] {
+                    let mut out_q = vec![0u32; w * h];
+                    ns.compute(&seed, r, Some(query), &mut out_q);
+                    for i in 0..w * h {
+                        let want_q = if query[i] != 0 { out[i] } else { NONE };
+                        assert_eq!(out_q[i], want_q, "query: density {density} r {r} pixel {i}");
+                    }
                 }
                 let want = brute(&seed, w, h, r);
                 for i in 0..w * h {
