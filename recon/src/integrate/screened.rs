@@ -44,11 +44,7 @@ pub struct ScreenedPoisson {
     z: Vec<f32>,
     p: Vec<f32>,
     ap: Vec<f32>,
-    label: Vec<u32>,
-    /// Union–find parents of `label_pieces` (over runs, indexed by a run's first pixel).
-    parent: Vec<u32>,
-    /// Piece number of each run, at its first pixel.
-    run_piece: Vec<u32>,
+    pieces: Pieces,
     /// Per-piece sums of `correct_offsets`, one set per half of the image.
     num: [Vec<f64>; 2],
     den: [Vec<f64>; 2],
@@ -67,9 +63,7 @@ impl ScreenedPoisson {
             z: vec![0.0; n],
             p: vec![0.0; n],
             ap: vec![0.0; n],
-            label: vec![0; n],
-            parent: vec![0; n],
-            run_piece: vec![0; n],
+            pieces: Pieces { label: vec![0; n], parent: vec![0; n], run_piece: vec![0; n] },
             num: [vec![0.0; n], vec![0.0; n]],
             den: [vec![0.0; n], vec![0.0; n]],
             row_sums: vec![0.0; height],
@@ -104,8 +98,10 @@ impl ScreenedPoisson {
         let lbar = ((lsum / n as f64) as f32).max(1e-12);
         // Initial guess: the plain (unweighted) Neumann integration, each piece
         // shifted onto the prior; exact when gradients and prior agree.
-        self.dct.solve_in_place(x, 0.0)?;
-        let pieces = self.label_pieces(g);
+        // The pieces (mostly serial union–find) are found while the DCT solve runs.
+        let (dct, labels) = (&mut self.dct, &mut self.pieces);
+        let (solved, pieces) = rayon::join(|| dct.solve_in_place(x, 0.0), || labels.label(g));
+        solved?;
         self.correct_offsets(x, prior, lambda, pieces);
         let bnorm = dot(&self.b, &self.b).sqrt().max(1e-30);
         apply(g, lambda, x, &mut self.ap, &mut self.row_sums);
@@ -157,13 +153,62 @@ impl ScreenedPoisson {
         Ok(stats)
     }
 
+    /// Shifts each piece by the λ-weighted mean of (ℓp − x): the exact
+    /// minimiser over per-piece constants. The sums run over the two halves
+    /// of the image in parallel and are added in a fixed order.
+    fn correct_offsets(&mut self, x: &mut [f32], prior: &[f32], lambda: &[f32], pieces: usize) {
+        let n = x.len();
+        let m = n / 2;
+        let label = &self.pieces.label;
+        let [na, nb] = &mut self.num;
+        let [da, db] = &mut self.den;
+        let xs: &[f32] = x;
+        let half = |range: std::ops::Range<usize>, num: &mut [f64], den: &mut [f64]| {
+            num[..pieces].fill(0.0);
+            den[..pieces].fill(0.0);
+            for i in range {
+                let l = lambda[i];
+                if l > 0.0 && prior[i].is_finite() {
+                    let k = label[i] as usize;
+                    num[k] += f64::from(l) * f64::from(prior[i] - xs[i]);
+                    den[k] += f64::from(l);
+                }
+            }
+        };
+        rayon::join(|| half(0..m, na, da), || half(m..n, nb, db));
+        for k in 0..pieces {
+            na[k] += nb[k];
+            da[k] += db[k];
+        }
+        let (num, den) = (&self.num[0], &self.den[0]);
+        x.par_iter_mut().zip(&self.pieces.label).for_each(|(xi, k)| {
+            let k = *k as usize;
+            if den[k] > 0.0 {
+                *xi += (num[k] / den[k]) as f32;
+            }
+        });
+    }
+}
+
+/// The pieces of the grid that cut edges separate (`label` each pixel's
+/// piece), with the union–find scratch that finds them.
+#[derive(Debug)]
+struct Pieces {
+    label: Vec<u32>,
+    /// Union–find parents (over runs, indexed by a run's first pixel).
+    parent: Vec<u32>,
+    /// Piece number of each run, at its first pixel.
+    run_piece: Vec<u32>,
+}
+
+impl Pieces {
     /// Connected pieces over edges of weight > 0; returns their number.
     /// Each row's runs (pixels joined by x edges) are found in parallel; runs
     /// are then joined over the y edges by union–find, one union per change
     /// of the run pair along a row (a set's root is its first pixel in raster
     /// order). Pieces are numbered by that first pixel: the order a flood
     /// fill seeded in raster order would give.
-    fn label_pieces(&mut self, g: &GradientField) -> usize {
+    fn label(&mut self, g: &GradientField) -> usize {
         let (w, h) = (g.width, g.height);
         // Each pixel's run: the index of the run's first pixel.
         self.label.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
@@ -228,42 +273,6 @@ impl ScreenedPoisson {
         let run_piece = &self.run_piece;
         self.label.par_iter_mut().for_each(|l| *l = run_piece[*l as usize]);
         next as usize
-    }
-
-    /// Shifts each piece by the λ-weighted mean of (ℓp − x): the exact
-    /// minimiser over per-piece constants. The sums run over the two halves
-    /// of the image in parallel and are added in a fixed order.
-    fn correct_offsets(&mut self, x: &mut [f32], prior: &[f32], lambda: &[f32], pieces: usize) {
-        let n = x.len();
-        let m = n / 2;
-        let label = &self.label;
-        let [na, nb] = &mut self.num;
-        let [da, db] = &mut self.den;
-        let xs: &[f32] = x;
-        let half = |range: std::ops::Range<usize>, num: &mut [f64], den: &mut [f64]| {
-            num[..pieces].fill(0.0);
-            den[..pieces].fill(0.0);
-            for i in range {
-                let l = lambda[i];
-                if l > 0.0 && prior[i].is_finite() {
-                    let k = label[i] as usize;
-                    num[k] += f64::from(l) * f64::from(prior[i] - xs[i]);
-                    den[k] += f64::from(l);
-                }
-            }
-        };
-        rayon::join(|| half(0..m, na, da), || half(m..n, nb, db));
-        for k in 0..pieces {
-            na[k] += nb[k];
-            da[k] += db[k];
-        }
-        let (num, den) = (&self.num[0], &self.den[0]);
-        x.par_iter_mut().zip(&self.label).for_each(|(xi, k)| {
-            let k = *k as usize;
-            if den[k] > 0.0 {
-                *xi += (num[k] / den[k]) as f32;
-            }
-        });
     }
 }
 
@@ -412,7 +421,7 @@ mod tests {
                 state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
                 g.wy[i] = if (state >> 33) % 1000 < cut_per_mille { 0.0 } else { 1.0 };
             }
-            let pieces = sp.label_pieces(&g);
+            let pieces = sp.pieces.label(&g);
             let mut want = vec![u32::MAX; w * h];
             let mut next = 0u32;
             for s in 0..w * h {
@@ -445,7 +454,7 @@ mod tests {
                 next += 1;
             }
             assert_eq!(pieces, next as usize, "pattern {t}");
-            assert_eq!(sp.label, want, "pattern {t}");
+            assert_eq!(sp.pieces.label, want, "pattern {t}");
         }
     }
 }
