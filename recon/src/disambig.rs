@@ -327,16 +327,25 @@ impl Disambiguator {
         out.width = w;
         out.height = h;
         let r = self.params.radius;
-        if let Some(s) = stereo {
-            // Hole pixels must not leak into the region averages outside the holes.
-            self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
-                *t = u8::from(s.valid[i] != 0 && holes.is_none_or(|hm| hm[i] == 0));
-            });
-            smooth_ref(RefField { normals: s.normals, valid: &self.tmp }, &mut self.sa, &mut self.sb, w, h, r);
-        }
-        if let Some(t) = tof {
-            smooth_ref(t, &mut self.ta, &mut self.tb, w, h, r);
-        }
+        // The two references' window means are independent: side by side,
+        // each filter's pass barriers are filled with the other's work.
+        let (tmp, sa, sb, ta, tb) = (&mut self.tmp, &mut self.sa, &mut self.sb, &mut self.ta, &mut self.tb);
+        rayon::join(
+            || {
+                if let Some(s) = stereo {
+                    // Hole pixels must not leak into the region averages outside the holes.
+                    tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
+                        *t = u8::from(s.valid[i] != 0 && holes.is_none_or(|hm| hm[i] == 0));
+                    });
+                    smooth_ref(RefField { normals: s.normals, valid: tmp }, sa, sb, w, h, r);
+                }
+            },
+            || {
+                if let Some(t) = tof {
+                    smooth_ref(t, ta, tb, w, h, r);
+                }
+            },
+        );
         let p = self.params;
         let (sb, tb) = (&self.sb, &self.tb);
         let chunk = w * crate::normals::ROW_BAND;
