@@ -120,18 +120,8 @@ impl NearestSeed {
                     };
                     orow.fill(NONE);
                     let qrow = &q[y * w..(y + 1) * w];
-                    // Runs of query pixels, merged while their widened spans overlap.
-                    let mut x = 0;
-                    while let Some(a) = qrow[x..].iter().position(|v| *v != 0).map(|d| x + d) {
-                        let mut b = a;
-                        let mut next = a + 1;
-                        while let Some(c) = qrow[next..].iter().position(|v| *v != 0).map(|d| next + d) {
-                            if c > b + 2 * radius + 1 {
-                                break;
-                            }
-                            b = c;
-                            next = c + 1;
-                        }
+                    // The envelope over one span of query pixels a..=b, widened by the radius.
+                    let mut span = |a: usize, b: usize| {
                         let (lo, hi) = (a.saturating_sub(radius), (b + radius + 1).min(w));
                         envelope_row(&crow[lo..hi], lo, w as u32, y, r2, v, z, &mut orow[lo..hi]);
                         // Only query pixels are answered.
@@ -140,10 +130,21 @@ impl NearestSeed {
                                 *o = NONE;
                             }
                         }
-                        x = b + 1;
-                        if x >= w {
-                            break;
-                        }
+                    };
+                    // Query pixels join one span while their widened spans overlap.
+                    let mut open: Option<(usize, usize)> = None;
+                    for c in qrow.iter().enumerate().filter(|(_, qv)| **qv != 0).map(|(c, _)| c) {
+                        open = match open {
+                            Some((a, b)) if c <= b + 2 * radius + 1 => Some((a, c)),
+                            Some((a, b)) => {
+                                span(a, b);
+                                Some((c, c))
+                            }
+                            None => Some((c, c)),
+                        };
+                    }
+                    if let Some((a, b)) = open {
+                        span(a, b);
                     }
                 }
             });
@@ -248,7 +249,6 @@ mod tests {
             for r in [0usize, 1, 3, 7, 50] {
                 let mut ns = NearestSeed::new(w, h);
                 let mut out = vec![0u32; w * h];
-                // Every third row queried: the others read NONE, the queried ones are exact.
                 // Queries: scattered pixels on every third row, and blocks
                 // (runs of several widths, like the stereo holes): the query
                 // pixels get the same seed as the whole-grid answer.

@@ -444,7 +444,6 @@ impl Reconstructor {
         let (prior_stats, prior_us) = prior_res?;
         let (stereo_ok, stereo_us) = stereo_res?;
         out.stats.times.stereo_us = stereo_us;
-        let holes_ready = stereo_ok;
         let t = std::time::Instant::now();
         let mut tof_ok = false;
         if let Some(st) = prior_stats {
@@ -505,7 +504,7 @@ impl Reconstructor {
         let tof_ref = tof_ok.then_some(RefField { normals: &self.prior.normals, valid: &self.prior.valid });
         match self.params.disambiguation {
             Disambiguation::Full => {
-                let holes = holes_ready.then(|| self.dis.holes());
+                let holes = stereo_ok.then(|| self.dis.holes());
                 // The hole mask is borrowed from the disambiguator itself: copy it out first.
                 let holes_copy: Option<&[u8]> = match holes {
                     Some(hm) => {
