@@ -118,7 +118,7 @@ fn a_sigkilled_daemon_restarts_and_subscribers_resume() {
             after += 1;
         }
     }
-    assert!(before.iter().all(|v| v["verdict"] == "unknown"));
+    assert!(before.iter().all(|v| v["verdict"] == "unknown"), "{before:?}");
     kill(&l, "-TERM");
     let _ = l.wait();
     stop(d2);
