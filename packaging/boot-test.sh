@@ -217,6 +217,13 @@ if [ "$rt" = 45 ]; then
 else
   echo "note probe: RLIMIT_RTPRIO is $rt here, not 45: this environment keeps systemd from raising it; SCHED_FIFO not checked"
 fi
+nice_lim=$(awk '/Max nice priority/ {print $4}' /proc/self/limits)
+if [ "$nice_lim" = 1 ]; then
+  t "SCHED_IDLE back to SCHED_OTHER at nice 19 (LimitNICE=+19)" sh -c 'chrt -i -p 0 $$ && renice -n 19 -p $$ && chrt -o -p 0 $$'
+  n "nice 18 refused" sh -c 'renice -n 19 -p $$ && renice -n 18 -p $$'
+else
+  echo "note probe: RLIMIT_NICE is $nice_lim here, not 1: SCHED_IDLE lift not checked"
+fi
 echo "note probe: RLIMIT_MEMLOCK $(awk '/Max locked memory/ {print $4}' /proc/self/limits) bytes (unit: 1 GiB)"
 if command -v python3 >/dev/null 2>&1; then
   python3 - <<'PY'

@@ -186,6 +186,8 @@ pub struct ReconStage {
     /// Lossless replay: wait for a free slot instead of skipping (same dump, same output).
     blocking: bool,
     worker: Option<JoinHandle<()>>,
+    /// The recon threads' ids (the worker and its pool), for the stop.
+    tids: Arc<Mutex<Vec<libc::pid_t>>>,
 }
 
 const SLOTS: usize = 2;
@@ -208,13 +210,46 @@ pub fn set_thread_nice(nice: i32) -> bool {
 /// Puts the calling thread in SCHED_IDLE (it runs only on CPU time no
 /// other thread wants), falling back to a raised nice value; where both are
 /// refused it runs at the default, which is only slower for the other stages.
-fn lower_priority(nice: libc::c_int) {
+/// Records the thread's id in `tids` for `lift_priorities`.
+fn lower_priority(nice: libc::c_int, tids: &Mutex<Vec<libc::pid_t>>) {
     let param = libc::sched_param { sched_priority: 0 };
     // SAFETY: a plain syscall on the calling thread (pid 0); `param` is valid.
-    let ok = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) == 0 } || set_thread_nice(nice);
-    if !ok {
+    let idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) == 0 };
+    // In SCHED_IDLE the nice value is unused until `lift_priorities`: at 19,
+    // the lift back to SCHED_OTHER needs only RLIMIT_NICE ≥ 1 (the unit's
+    // `LimitNICE=+19`), not CAP_SYS_NICE.
+    let ok = if idle { set_thread_nice(19) } else { set_thread_nice(nice) };
+    if !idle && !ok {
         tracing::debug!("recon: could not lower the thread's priority");
     }
+    // SAFETY: a plain syscall without arguments.
+    let tid = unsafe { libc::syscall(libc::SYS_gettid) } as libc::pid_t;
+    if let Ok(mut g) = tids.lock() {
+        g.push(tid);
+    }
+}
+
+/// Moves the recon threads out of SCHED_IDLE (to SCHED_OTHER, nice 0 where
+/// permitted, else 19) for the stop. Every thread of a process must run to
+/// exit: SCHED_IDLE threads on cores that other processes keep busy get
+/// scheduled so rarely that the exit waited seconds for them (4–6 s with
+/// three CPU hogs on 2 cores). Best effort: without CAP_SYS_NICE or
+/// RLIMIT_NICE ≥ 1 the kernel refuses and the threads stay as they are.
+fn lift_priorities(tids: &Mutex<Vec<libc::pid_t>>) {
+    let Ok(g) = tids.lock() else { return };
+    let param = libc::sched_param { sched_priority: 0 };
+    let mut lifted = 0;
+    for &tid in g.iter() {
+        // SAFETY: plain syscalls on threads of this process; `param` is valid.
+        // A thread that already exited makes them fail with ESRCH, harmlessly.
+        unsafe {
+            if libc::sched_setscheduler(tid, libc::SCHED_OTHER, &param) == 0 {
+                lifted += 1;
+                let _ = libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 0);
+            }
+        }
+    }
+    tracing::debug!(lifted, threads = g.len(), "recon: threads lifted out of SCHED_IDLE for the stop");
 }
 
 /// The angle image's default ROI: `width`×`height` centred (clamped to the image).
@@ -397,16 +432,18 @@ impl ReconStage {
         // Its own pool (the matcher and the solver split rows across it),
         // every thread in SCHED_IDLE: the reconstruction is best effort and
         // must not delay the stairs verdict on shared cores.
+        let tids = Arc::new(Mutex::new(Vec::with_capacity(cfg.threads + 1)));
+        let (pool_tids, worker_tids) = (Arc::clone(&tids), Arc::clone(&tids));
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(cfg.threads)
             .thread_name(|i| format!("recon-{i}"))
-            .start_handler(|_| lower_priority(RECON_NICE))
+            .start_handler(move |_| lower_priority(RECON_NICE, &pool_tids))
             .build()
             .map_err(|e| ReconSetupError::Thread(e.to_string()))?;
         let handle = std::thread::Builder::new()
             .name("recon".into())
             .spawn(move || {
-                lower_priority(RECON_NICE);
+                lower_priority(RECON_NICE, &worker_tids);
                 for slot in rx {
                     pool.install(|| worker.run(&slot, &sh));
                     if back.try_send(slot).is_err() {
@@ -424,6 +461,7 @@ impl ReconStage {
             every_n: u64::from(cfg.every_n_frames.max(1)),
             blocking,
             worker: Some(handle),
+            tids,
         })
     }
 
@@ -555,11 +593,12 @@ impl ReconStage {
     /// Closes the work channel and lets the worker finish the frame in hand:
     /// to the end in lossless replay (its result belongs to the output),
     /// else for at most `STOP_WAIT`, then it is left to end on its own
-    /// (a best-effort thread at nice 10 on loaded cores must not delay a
-    /// shutdown).
+    /// (a best-effort thread on loaded cores must not delay a shutdown).
+    /// The threads leave SCHED_IDLE first (`lift_priorities`).
     fn stop(&mut self) {
         self.tx = None;
         let Some(w) = self.worker.take() else { return };
+        lift_priorities(&self.tids);
         if self.blocking {
             let _ = w.join();
             return;

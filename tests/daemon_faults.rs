@@ -111,14 +111,22 @@ fn a_sigkilled_daemon_restarts_and_subscribers_resume() {
     // and the subscriber that outlived the first daemon receives from the second.
     let d2 = daemon(&prefix);
     let t0 = Instant::now();
-    let mut after = 0;
-    while after < 5 {
+    let mut after = Vec::new();
+    while after.len() < 5 {
         let v = recv_n(&rx, 1, Duration::from_secs(15).saturating_sub(t0.elapsed()).max(Duration::from_millis(1)));
         if v[0]["publish_ns"].as_u64().unwrap() > killed_ns {
-            after += 1;
+            after.extend(v);
         }
     }
-    assert!(before.iter().all(|v| v["verdict"] == "unknown"), "{before:?}");
+    // The flat dump never shows stairs, before or after the restart. (Which
+    // of "unknown" and "none" a sample carries depends on how many frames the
+    // daemon had seen when the listener joined: a loaded machine starts it late.)
+    for v in before.iter().chain(&after) {
+        assert!(v["verdict"] == "unknown" || v["verdict"] == "none", "{v}");
+    }
+    // The restarted daemon's samples arrive in order.
+    let seqs: Vec<u64> = after.iter().map(|v| v["seq"].as_u64().unwrap()).collect();
+    assert!(seqs.windows(2).all(|w| w[1] > w[0]), "{seqs:?}");
     kill(&l, "-TERM");
     let _ = l.wait();
     stop(d2);

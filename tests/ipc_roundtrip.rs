@@ -587,9 +587,16 @@ fn recon_roundtrip_to_rust_and_python_subscribers() {
         let pubs = pubs.clone();
         std::thread::spawn(move || {
             let inputs: Vec<_> = (0..N).map(recon_input).collect();
-            for (hdr, depth) in &inputs {
+            for (i, (hdr, depth)) in inputs.iter().enumerate() {
                 let p = pubs.publish_recon(hdr, depth).unwrap();
-                assert_eq!((p.subscribers, p.listeners), (subs, subs));
+                assert_eq!(p.subscribers, subs, "seq {i}");
+                // The wake-up goes out after the sample: a subscriber that has
+                // all N samples may already have left before the last one's.
+                if i + 1 < inputs.len() {
+                    assert_eq!(p.listeners, subs, "seq {i}");
+                } else {
+                    assert!(p.listeners <= subs, "seq {i}: {} listeners", p.listeners);
+                }
                 std::thread::sleep(Duration::from_millis(5));
             }
         })
