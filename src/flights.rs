@@ -4,10 +4,18 @@
 //!
 //! The depth stage writes each analysed TOF frame in order (a copy into a
 //! preallocated ring: no allocation); the reconstruction waits, bounded,
-//! until the depth stage has got that far, then copies the entry out. The
-//! lock is held only for those copies, never while either side computes.
+//! until the depth stage has got that far, then copies the entry out.
+//!
+//! The writer never waits on the reader. The reconstruction runs in
+//! SCHED_IDLE, and a reader preempted inside a lock the depth stage needs
+//! would hold the verdict back for as long as other work keeps the cores
+//! busy (a priority inversion). So each entry has its own lock, which the
+//! writer only tries (a reader copying that very entry is 8 frames behind:
+//! the writer skips it and counts it); the reader's wait has a lock of its
+//! own, which the writer never takes.
 
-use std::sync::{Condvar, Mutex, MutexGuard};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Condvar, Mutex, MutexGuard, TryLockError};
 use std::time::Duration;
 
 use stairsense_msgs::StairsMsg;
@@ -17,6 +25,14 @@ use crate::depth::{DepthResult, StairModel, Verdict};
 /// Entries kept: the depth stage runs ahead of the reconstruction by a few
 /// TOF frames at most (one reconstruction takes ~3 TOF periods).
 pub const FLIGHTS: usize = 8;
+
+/// How often the writer tries an entry's lock before it skips the entry.
+const WRITER_TRIES: u32 = 64;
+
+/// The reader's longest sleep between checks: the writer notifies without
+/// the reader's lock, so a wake-up between the reader's check and its wait
+/// is lost and costs at most this.
+const READER_POLL: Duration = Duration::from_millis(2);
 
 /// One TOF frame's result as the refinement needs it.
 #[derive(Debug, Clone)]
@@ -48,17 +64,17 @@ impl Flight {
     }
 }
 
-struct Book {
-    ring: Vec<Flight>,
-    /// The last TOF frame the depth stage is done with (analysed or rejected).
-    done: Option<u64>,
-    closed: bool,
-}
-
 /// Shared between the depth stage (writer) and the reconstruction (reader).
 pub struct FlightBook {
-    book: Mutex<Book>,
+    ring: Vec<Mutex<Flight>>,
+    /// One past the last TOF frame the depth stage is done with (0: none yet).
+    done_end: AtomicU64,
+    closed: AtomicBool,
+    /// The reader's, for `cv` (the writer only notifies).
+    wait: Mutex<()>,
     cv: Condvar,
+    /// Entries the writer skipped because the reader held them.
+    skipped_busy: AtomicU64,
 }
 
 /// What a lookup found.
@@ -79,79 +95,108 @@ impl Default for FlightBook {
     }
 }
 
+/// A poisoned lock still holds consistent data here (plain copies).
+fn relock<'a, T>(r: Result<MutexGuard<'a, T>, std::sync::PoisonError<MutexGuard<'a, T>>>) -> MutexGuard<'a, T> {
+    r.unwrap_or_else(|e| e.into_inner())
+}
+
 impl FlightBook {
     pub fn new() -> FlightBook {
         FlightBook {
-            book: Mutex::new(Book { ring: (0..FLIGHTS).map(|_| Flight::empty()).collect(), done: None, closed: false }),
+            ring: (0..FLIGHTS).map(|_| Mutex::new(Flight::empty())).collect(),
+            done_end: AtomicU64::new(0),
+            closed: AtomicBool::new(false),
+            wait: Mutex::new(()),
             cv: Condvar::new(),
+            skipped_busy: AtomicU64::new(0),
         }
     }
 
-    /// A poisoned lock still holds consistent data here (plain copies).
-    fn lock(&self) -> MutexGuard<'_, Book> {
-        self.book.lock().unwrap_or_else(|e| e.into_inner())
+    /// Entries the writer skipped because the reader was copying them.
+    pub fn skipped_busy(&self) -> u64 {
+        self.skipped_busy.load(Ordering::Relaxed)
+    }
+
+    /// The entry of `tof_seq`, or None (counted) while the reader holds it.
+    fn try_entry(&self, tof_seq: u64) -> Option<MutexGuard<'_, Flight>> {
+        let slot = &self.ring[(tof_seq % FLIGHTS as u64) as usize];
+        for _ in 0..WRITER_TRIES {
+            match slot.try_lock() {
+                Ok(g) => return Some(g),
+                Err(TryLockError::Poisoned(p)) => return Some(p.into_inner()),
+                Err(TryLockError::WouldBlock) => std::hint::spin_loop(),
+            }
+        }
+        self.skipped_busy.fetch_add(1, Ordering::Relaxed);
+        None
+    }
+
+    /// The depth stage is done with `tof_seq`: wakes a waiting reader.
+    fn mark_done(&self, tof_seq: u64) {
+        self.done_end.fetch_max(tof_seq.saturating_add(1), Ordering::Release);
+        self.cv.notify_all();
     }
 
     /// The depth stage's result for TOF frame `tof_seq`.
     pub fn record(&self, tof_seq: u64, result: &DepthResult, stairs: &StairsMsg) {
-        let mut b = self.lock();
-        let e = &mut b.ring[(tof_seq % FLIGHTS as u64) as usize];
-        e.tof_seq = tof_seq;
-        e.stairs = *stairs;
-        match &result.model {
-            Some(m) => e.model.clone_from(m),
-            None => {
-                e.model.steps.clear();
-                e.model.direction = Verdict::None;
+        if let Some(mut e) = self.try_entry(tof_seq) {
+            e.tof_seq = tof_seq;
+            e.stairs = *stairs;
+            match &result.model {
+                Some(m) => e.model.clone_from(m),
+                None => {
+                    e.model.steps.clear();
+                    e.model.direction = Verdict::None;
+                }
             }
+            e.up = result.up;
         }
-        e.up = result.up;
-        b.done = Some(b.done.map_or(tof_seq, |d| d.max(tof_seq)));
-        drop(b);
-        self.cv.notify_all();
+        self.mark_done(tof_seq);
     }
 
     /// TOF frame `tof_seq` was rejected (or there is no analyser): nothing to refine.
     pub fn skipped(&self, tof_seq: u64) {
-        let mut b = self.lock();
-        let e = &mut b.ring[(tof_seq % FLIGHTS as u64) as usize];
-        if e.tof_seq == tof_seq {
-            e.tof_seq = u64::MAX;
+        if let Some(mut e) = self.try_entry(tof_seq) {
+            if e.tof_seq == tof_seq {
+                e.tof_seq = u64::MAX;
+            }
         }
-        b.done = Some(b.done.map_or(tof_seq, |d| d.max(tof_seq)));
-        drop(b);
-        self.cv.notify_all();
+        self.mark_done(tof_seq);
     }
 
     /// No more frames: wakes a waiting reader.
     pub fn close(&self) {
-        self.lock().closed = true;
+        self.closed.store(true, Ordering::Release);
         self.cv.notify_all();
+    }
+
+    fn has(&self, tof_seq: u64) -> bool {
+        self.done_end.load(Ordering::Acquire) > tof_seq
     }
 
     /// Waits up to `wait` for the depth stage to be done with `tof_seq`,
     /// then copies its entry into `out`.
     pub fn get(&self, tof_seq: u64, wait: Duration, out: &mut Flight) -> Lookup {
         let deadline = std::time::Instant::now() + wait;
-        let mut b = self.lock();
-        while !b.closed && b.done.is_none_or(|d| d < tof_seq) {
+        while !self.has(tof_seq) && !self.closed.load(Ordering::Acquire) {
             let left = deadline.saturating_duration_since(std::time::Instant::now());
             if left.is_zero() {
                 return Lookup::NotYet;
             }
-            b = match self.cv.wait_timeout(b, left) {
-                Ok((g, _)) => g,
-                Err(e) => e.into_inner().0,
-            };
+            let g = relock(self.wait.lock());
+            if self.has(tof_seq) || self.closed.load(Ordering::Acquire) {
+                break;
+            }
+            drop(self.cv.wait_timeout(g, left.min(READER_POLL)));
         }
-        if b.done.is_none_or(|d| d < tof_seq) {
+        if !self.has(tof_seq) {
             return Lookup::NotYet;
         }
-        let e = &b.ring[(tof_seq % FLIGHTS as u64) as usize];
+        let e = relock(self.ring[(tof_seq % FLIGHTS as u64) as usize].lock());
         if e.tof_seq != tof_seq {
             return Lookup::Missing;
         }
-        out.copy_from(e);
+        out.copy_from(&e);
         Lookup::Found
     }
 }
@@ -214,5 +259,23 @@ mod tests {
         assert_eq!(book.get(100, Duration::from_millis(1), &mut out), Lookup::NotYet);
         book.close();
         assert_eq!(book.get(100, Duration::from_secs(5), &mut out), Lookup::NotYet);
+    }
+
+    /// A reader holding an entry (preempted mid-copy) does not block the
+    /// writer: on this same thread a blocking lock would never return. The
+    /// entry is skipped and counted, and the reader is told it is missing.
+    #[test]
+    fn the_writer_skips_an_entry_the_reader_holds() {
+        let book = FlightBook::new();
+        book.record(1, &result(151.0), &StairsMsg::ZERO);
+        let held = book.ring[(1 + FLIGHTS) % FLIGHTS].lock().unwrap();
+        book.record(1 + FLIGHTS as u64, &result(159.0), &StairsMsg::ZERO);
+        book.record(2, &result(152.0), &StairsMsg::ZERO);
+        assert_eq!(book.skipped_busy(), 1);
+        drop(held);
+        let mut out = Flight::scratch();
+        assert_eq!(book.get(1 + FLIGHTS as u64, Duration::ZERO, &mut out), Lookup::Missing);
+        assert_eq!(book.get(2, Duration::ZERO, &mut out), Lookup::Found);
+        assert_eq!(out.model.steps[0].riser_mm, 152.0);
     }
 }

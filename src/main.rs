@@ -943,8 +943,9 @@ fn bench_pipeline(dump: Option<PathBuf>, config: Option<PathBuf>, seconds: f64, 
     );
     if let Some(c) = recon_counts {
         println!(
-            "  recon (best effort, SCHED_IDLE): {} done, {} skipped while busy, {} off the rate, {} failed",
-            c.done, c.skipped_busy, c.skipped_rate, c.failed
+            "  recon (best effort, SCHED_IDLE): {} done, {} skipped while busy, {} off the rate, {} failed, \
+             {} depth flights skipped while it read them",
+            c.done, c.skipped_busy, c.skipped_rate, c.failed, c.flights_skipped_busy
         );
     }
     for (stage, l) in &h.stages {

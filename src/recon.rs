@@ -9,7 +9,7 @@
 //! frame offered off the rate or while the worker is busy is skipped and
 //! counted. The worker owns every buffer it needs (allocated at start).
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
@@ -138,6 +138,10 @@ struct Counters {
     failed: AtomicU64,
     /// The latest attempt failed (set on a failure, cleared on a success).
     last_failed: AtomicBool,
+    /// The latest reconstruction's codes for `health` (1 << 16 | status << 8
+    /// | reason; 0 before the first): an atomic, not `latest`'s mutex, so that
+    /// the verdict's path never waits on the SCHED_IDLE thread.
+    last_codes: AtomicU32,
 }
 
 struct Shared {
@@ -156,6 +160,9 @@ pub struct ReconCounts {
     pub skipped_busy: u64,
     pub done: u64,
     pub failed: u64,
+    /// Depth-stage flights not kept because this stage was copying that entry
+    /// (the depth stage never waits for it).
+    pub flights_skipped_busy: u64,
 }
 
 /// The stage's state for the health message (`HealthMsg::recon*`).
@@ -563,6 +570,7 @@ impl ReconStage {
             skipped_busy: l(&c.skipped_busy),
             done: l(&c.done),
             failed: l(&c.failed),
+            flights_skipped_busy: self.flights.skipped_busy(),
         }
     }
 
@@ -570,8 +578,9 @@ impl ReconStage {
     /// the latest reconstruction's status and reason codes.
     pub fn health(&self) -> ReconHealth {
         let failed = self.shared.counters.last_failed.load(Ordering::Relaxed);
+        let codes = self.shared.counters.last_codes.load(Ordering::Relaxed);
         let (status, reason) =
-            self.latest().map_or((RECON_STATUS_NONE, RECON_REASON_NONE), |s| (s.status_code, s.reason_code));
+            if codes == 0 { (RECON_STATUS_NONE, RECON_REASON_NONE) } else { ((codes >> 8) as u8, codes as u8) };
         ReconHealth {
             state: if failed { stairsense_msgs::RECON_STATE_FAILED } else { stairsense_msgs::RECON_STATE_ON },
             status,
@@ -762,6 +771,8 @@ impl Worker {
         }
         sh.counters.done.fetch_add(1, Ordering::Relaxed);
         sh.counters.last_failed.store(false, Ordering::Relaxed);
+        let codes = 1 << 16 | u32::from(summary.status_code) << 8 | u32::from(summary.reason_code);
+        sh.counters.last_codes.store(codes, Ordering::Relaxed);
         if let Ok(mut g) = sh.latest.lock() {
             *g = Some(summary);
         }

@@ -9,7 +9,7 @@
 //! | `stairs` | [`StairsMsg`] | `max_subscribers`, buffer `subscriber_buffer`, history `history` |
 //! | `health` | [`HealthMsg`] | as `stairs` |
 //! | `recon` | `[f32]` depth map (z mm, NaN = invalid) + [`ReconHeader`] user header | `recon_max_subscribers`, buffer `recon_buffer`, history 0, one borrowed sample per subscriber |
-//! | `events` | event ids `EVENT_POLAR/STAIRS/HEALTH/RECON` after every send | listeners for all subscribers; `EVENT_PUBLISHER_DEAD` when the daemon was found dead |
+//! | `events` | event ids `EVENT_POLAR/STAIRS/HEALTH/RECON` after every send | listeners for all subscribers; two notifiers per daemon (`recon` has its own, see below), so a stop gives two `EVENT_PUBLISHER_GONE` and a crash two `EVENT_PUBLISHER_DEAD` |
 //!
 //! Every publish-subscribe service has **safe overflow** on: the publisher
 //! never blocks on a slow subscriber, the subscriber's oldest sample is
@@ -48,7 +48,10 @@
 //! `publish_recon` is called from the reconstruction thread a few times a
 //! second: use [`ThreadsafePublishers`] (the daemon shares one behind an `Arc`);
 //! its ports are mutex-protected, so it may be called concurrently with the
-//! other `publish_*`.
+//! other `publish_*`. It uses its own publisher and notifier: that thread runs
+//! in SCHED_IDLE, and one preempted while holding a lock the stairs publish
+//! also needs would hold the verdict back for as long as other work keeps
+//! the cores busy (a priority inversion).
 
 use std::mem::MaybeUninit;
 use std::time::Duration;
@@ -207,6 +210,10 @@ pub struct Publishers<S: Service> {
     health: Publisher<S, HealthMsg, ()>,
     recon: Publisher<S, [f32], ReconHeader>,
     notifier: Notifier<S>,
+    /// `publish_recon`'s own: the best-effort reconstruction thread (SCHED_IDLE)
+    /// must share no lock with the verdict's path, and a notifier's
+    /// connection list is behind one.
+    recon_notifier: Notifier<S>,
     polar_service: pubsub_factory::PortFactory<S, [f32], PolarHeader>,
     stairs_service: pubsub_factory::PortFactory<S, StairsMsg, ()>,
     health_service: pubsub_factory::PortFactory<S, HealthMsg, ()>,
@@ -342,7 +349,8 @@ impl<S: Service> Publishers<S> {
         let events_service = node
             .service_builder(&events_name)
             .event()
-            .max_notifiers(cfg.max_publishers)
+            // Two per daemon: `notifier` and `recon_notifier`.
+            .max_notifiers(2 * cfg.max_publishers)
             .max_listeners(cfg.max_subscribers + cfg.polar_max_subscribers + cfg.recon_max_subscribers)
             .event_id_max_value(EVENT_ID_MAX)
             .notifier_dropped_event(EventId::new(EVENT_PUBLISHER_GONE))
@@ -353,6 +361,10 @@ impl<S: Service> Publishers<S> {
             .notifier_builder()
             .create()
             .map_err(|source| IpcError::Notifier { service: events_name.to_string(), source })?;
+        let recon_notifier = events_service
+            .notifier_builder()
+            .create()
+            .map_err(|source| IpcError::Notifier { service: events_name.to_string(), source })?;
 
         Ok(Publishers {
             polar,
@@ -360,6 +372,7 @@ impl<S: Service> Publishers<S> {
             health,
             recon,
             notifier,
+            recon_notifier,
             polar_service,
             stairs_service,
             health_service,
@@ -561,7 +574,8 @@ impl<S: Service> Publishers<S> {
             hdr.stairs.publish_ns = publish_ns;
         }
         let subscribers = sample.send().map_err(|source| IpcError::Send { service: SERVICE_RECON, source })?;
-        let listeners = self.notify(EVENT_RECON)?;
+        let listeners =
+            self.recon_notifier.notify_with_custom_event_id(EventId::new(EVENT_RECON)).map_err(IpcError::Notify)?;
         Ok(Published { publish_ns, subscribers, listeners })
     }
 
