@@ -50,6 +50,8 @@ pub struct ScreenedPoisson {
     den: [Vec<f64>; 2],
     /// Per-row partial sums of `apply`'s x·y.
     row_sums: Vec<f64>,
+    /// Per-`RED_CHUNK` partial sums of r·r in the CG update.
+    chunk_sums: Vec<f64>,
 }
 
 impl ScreenedPoisson {
@@ -67,6 +69,7 @@ impl ScreenedPoisson {
             num: [vec![0.0; n], vec![0.0; n]],
             den: [vec![0.0; n], vec![0.0; n]],
             row_sums: vec![0.0; height],
+            chunk_sums: vec![0.0; n.div_ceil(RED_CHUNK)],
         })
     }
 
@@ -121,13 +124,14 @@ impl ScreenedPoisson {
                 break;
             }
             let alpha = (rz / pap) as f32;
-            // x += αp, r −= α·Ap and z = r in one pass.
+            // x += αp, r −= α·Ap and z = r in one pass, with each chunk's r·r.
             x.par_chunks_mut(RED_CHUNK)
                 .zip(self.p.par_chunks(RED_CHUNK))
                 .zip(self.r.par_chunks_mut(RED_CHUNK))
                 .zip(self.z.par_chunks_mut(RED_CHUNK))
                 .zip(self.ap.par_chunks(RED_CHUNK))
-                .for_each(|((((xc, pc), rc), zc), ac)| {
+                .zip(self.chunk_sums.par_iter_mut())
+                .for_each(|(((((xc, pc), rc), zc), ac), cs)| {
                     for ((((xi, pi), ri), zi), ai) in
                         xc.iter_mut().zip(pc).zip(rc.iter_mut()).zip(zc.iter_mut()).zip(ac)
                     {
@@ -135,11 +139,13 @@ impl ScreenedPoisson {
                         *ri -= alpha * ai;
                         *zi = *ri;
                     }
+                    *cs = dot_serial(rc, rc);
                 });
             stats.iterations = it + 1;
             // The last iteration, or a converged one, needs no new direction:
             // its preconditioner solve (the costliest step) is skipped.
-            stats.rel_residual = (dot(&self.r, &self.r).sqrt() / bnorm) as f32;
+            let rr: f64 = self.chunk_sums.iter().sum();
+            stats.rel_residual = (rr.sqrt() / bnorm) as f32;
             if it + 1 == self.params.max_iters || stats.rel_residual <= self.params.rel_tol {
                 break;
             }
@@ -322,8 +328,7 @@ fn apply(g: &GradientField, lambda: &[f32], x: &[f32], y: &mut [f32], row_sums: 
                 row[xx] = v;
             }
         }
-        let xr = &x[yy * w..(yy + 1) * w];
-        *rs = xr.iter().zip(row.iter()).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
+        *rs = dot_serial(&x[yy * w..(yy + 1) * w], row);
     });
     row_sums[..h].iter().sum()
 }
@@ -357,11 +362,31 @@ const RED_CHUNK: usize = 16384;
 fn dot(a: &[f32], b: &[f32]) -> f64 {
     let n = a.len().min(b.len());
     if n <= RED_CHUNK {
-        return a[..n].iter().zip(&b[..n]).map(|(x, y)| f64::from(*x) * f64::from(*y)).sum();
+        return dot_serial(&a[..n], &b[..n]);
     }
     let m = n / 2;
     let (l, r) = rayon::join(|| dot(&a[..m], &b[..m]), || dot(&a[m..n], &b[m..n]));
     l + r
+}
+
+/// Σ a·b in f64 over eight interleaved partial sums, added pairwise at the
+/// end: a fixed order, but no chain of dependent additions (one sum of
+/// products ran at the adder's latency and did not vectorise).
+fn dot_serial(a: &[f32], b: &[f32]) -> f64 {
+    const L: usize = 8;
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; L];
+    for (ca, cb) in a.chunks_exact(L).zip(b.chunks_exact(L)) {
+        for j in 0..L {
+            acc[j] += f64::from(ca[j]) * f64::from(cb[j]);
+        }
+    }
+    let tail = n - n % L;
+    for (j, (x, y)) in a[tail..].iter().zip(&b[tail..]).enumerate() {
+        acc[j] += f64::from(*x) * f64::from(*y);
+    }
+    ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]))
 }
 
 #[cfg(test)]
@@ -404,6 +429,18 @@ mod tests {
         }
         let e: f64 = x.iter().zip(&want).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
         assert!((xax - e).abs() < 1e-4, "{xax} vs {e}");
+    }
+
+    /// The eight-way sum against a plain f64 sum, on lengths with every tail.
+    #[test]
+    fn dot_serial_matches_the_plain_sum() {
+        for n in [0usize, 1, 7, 8, 9, 600, 16385] {
+            let a: Vec<f32> = (0..n).map(|i| ((i * 37 % 101) as f32 - 50.0) / 7.0).collect();
+            let b: Vec<f32> = (0..n).map(|i| ((i * 53 % 89) as f32 - 44.0) / 3.0).collect();
+            let want: f64 = a.iter().zip(&b).map(|(x, y)| f64::from(*x) * f64::from(*y)).sum();
+            let got = dot_serial(&a, &b);
+            assert!((got - want).abs() <= 1e-9 * want.abs().max(1.0), "n {n}: {got} vs {want}");
+        }
     }
 
     /// Piece labels against a flood fill seeded in raster order, on cut
