@@ -45,6 +45,8 @@ EVENT_STAIRS = 2
 EVENT_HEALTH = 3
 EVENT_RECON = 4
 EVENT_PUBLISHER_GONE = 14
+# The longest wait between drains (as `stairsense listen`'s 200 ms slice).
+WAIT_SLICE_S = 0.2
 EVENT_PUBLISHER_DEAD = 15
 EVENT_ID_MAX = 15
 POLAR_STAGES = 4
@@ -597,14 +599,17 @@ def main() -> int:
         if args.count is not None and received >= args.count:
             stop = "count"
             break
+        # Wait in slices of at most WAIT_SLICE_S and drain after each: a
+        # wake-up can be missed (iceoryx2 does not retry a notifier's failed
+        # connection to a new listener), and samples must not sit unread.
         if timeout is None:
-            wait = iox2.Duration.from_secs(3600)
+            wait = iox2.Duration.from_secs_f64(WAIT_SLICE_S)
         else:
             remaining = timeout - (time.monotonic() - last_data)
             if remaining <= 0:
                 stop = "timeout"
                 break
-            wait = iox2.Duration.from_secs_f64(remaining)
+            wait = iox2.Duration.from_secs_f64(min(remaining, WAIT_SLICE_S))
         notifications, result = waitset.wait_and_process_with_timeout(wait)
         for attachment in notifications:
             if attachment.has_event_from(guard):
