@@ -1030,3 +1030,47 @@ fn threadsafe_publishers_move_between_threads() {
     assert_eq!(summary.stairs.received, 3);
     assert_eq!((summary.stairs.first_seq, summary.stairs.last_seq, summary.stairs.gaps), (Some(0), Some(2), 0));
 }
+
+/// Samples sent with no wake-up at all (a raw publisher on `stairs`, no
+/// notifier) still reach a Rust and a Python subscriber, well within their
+/// 20–30 s timeouts: both wait in 200 ms slices and drain after each, so a
+/// missed notification (iceoryx2 does not retry a notifier's failed
+/// connection to a new listener) leaves no sample unread.
+#[test]
+fn subscribers_drain_without_wake_ups() {
+    const N: u64 = 3;
+    let prefix = unique_prefix("nowake");
+    let pubs = IpcPublishers::new(&test_config(&prefix)).unwrap();
+    let py = python();
+    let rust = Proc::rust_listener(&prefix, "stairs", Some(N), LONG);
+    let pyproc = py.as_ref().map(|py| python_listener(py, &prefix, "stairs", N));
+    let subs = 1 + pyproc.is_some() as usize;
+    wait_until("stairs subscribers to connect", LONG, || pubs.connections().stairs_subscribers == subs);
+    let node = iceoryx2::prelude::NodeBuilder::new()
+        .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
+        .create::<iceoryx2::prelude::ipc::Service>()
+        .unwrap();
+    let name = iceoryx2::prelude::ServiceName::new(&service_name(&prefix, SERVICE_STAIRS)).unwrap();
+    let svc = node.service_builder(&name).publish_subscribe::<StairsMsg>().open().unwrap();
+    let raw = svc.publisher_builder().create().unwrap();
+    let t0 = Instant::now();
+    for seq in 0..N {
+        let mut m = stairs_msg(seq);
+        m.version = MSG_VERSION;
+        m.publish_ns = monotonic_ns();
+        raw.send_copy(m).unwrap();
+    }
+    let mut outputs = vec![("rust", rust.finish(LONG))];
+    if let Some(p) = pyproc {
+        outputs.push(("python", p.finish(LONG)));
+    }
+    let took = t0.elapsed();
+    for (who, (code, lines)) in &outputs {
+        assert_eq!(*code, 0, "{who} subscriber exit status; output {lines:#?}");
+        let seqs: Vec<u64> = samples(lines, "stairs").iter().map(|v| v["seq"].as_u64().unwrap_or(u64::MAX)).collect();
+        assert_eq!(seqs, (0..N).collect::<Vec<_>>(), "{who}: every sample, in order");
+    }
+    // Woken by no event, they would sit until their timeouts (20 s, 30 s).
+    assert!(took < Duration::from_secs(10), "the subscribers took {took:?}");
+    drop(pubs);
+}
