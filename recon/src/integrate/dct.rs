@@ -83,20 +83,14 @@ impl DctPoisson {
             row.dct2_rows(blk, sc);
         });
         transpose(b, &mut self.t, w, h);
-        self.t.par_chunks_mut(rows_h * h).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
-            col.dct2_rows(blk, sc);
-        });
+        // Columns: DCT-II, the eigenvalue division and DCT-III in one pass.
         // DCT-III ∘ DCT-II = N/2 per dimension (rustdct's convention, kept by pairdct).
         let norm = 4.0 / (w as f32 * h as f32);
-        self.t.par_chunks_mut(rows_h * h).zip(self.eig.par_chunks(rows_h * h)).for_each(|(blk, eb)| {
-            for (v, e) in blk.iter_mut().zip(eb) {
-                let d = e + lambda;
-                *v = if d > 0.0 { *v * norm / d } else { 0.0 };
-            }
-        });
-        self.t.par_chunks_mut(rows_h * h).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
-            col.dct3_rows(blk, sc);
-        });
+        self.t
+            .par_chunks_mut(rows_h * h)
+            .zip(self.eig.par_chunks(rows_h * h))
+            .zip(self.scratch.par_chunks_mut(sl))
+            .for_each(|((blk, eb), sc)| col.filter_rows(blk, eb, lambda, norm, sc));
         transpose(&self.t, b, h, w);
         b.par_chunks_mut(rows_w * w).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
             row.dct3_rows(blk, sc);

@@ -160,6 +160,34 @@ impl PairDct {
         self.rows(blk, scratch, Self::dct3);
     }
 
+    /// DCT-II, then `x · norm / (eig + lambda)` (0 where that divisor is not
+    /// positive), then DCT-III, two rows at a time: each pair stays in cache
+    /// through all three steps (`eig` has `blk`'s layout).
+    pub fn filter_rows(&self, blk: &mut [f32], eig: &[f32], lambda: f32, norm: f32, scratch: &mut [Complex32]) {
+        let n = self.n;
+        let scale = |x: &mut [f32], e: &[f32]| {
+            for (v, e) in x.iter_mut().zip(e) {
+                let d = e + lambda;
+                *v = if d > 0.0 { *v * norm / d } else { 0.0 };
+            }
+        };
+        let mut pairs = blk.chunks_exact_mut(2 * n);
+        let mut eigs = eig.chunks_exact(2 * n);
+        for (pr, ep) in (&mut pairs).zip(&mut eigs) {
+            let (a, b) = pr.split_at_mut(n);
+            self.dct2(a, Some(&mut *b), scratch);
+            scale(a, &ep[..n]);
+            scale(b, &ep[n..]);
+            self.dct3(a, Some(b), scratch);
+        }
+        let rest = pairs.into_remainder();
+        if rest.len() == n {
+            self.dct2(rest, None, scratch);
+            scale(rest, eigs.remainder());
+            self.dct3(rest, None, scratch);
+        }
+    }
+
     fn rows(&self, blk: &mut [f32], scratch: &mut [Complex32], f: PairFn) {
         let mut pairs = blk.chunks_exact_mut(2 * self.n);
         for pr in &mut pairs {
@@ -213,6 +241,28 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The fused filter against the three separate passes, bit for bit, on
+    /// an odd number of rows (the last alone) and a zero divisor.
+    #[test]
+    fn filter_rows_matches_the_separate_passes() {
+        let (n, count) = (500, 5);
+        let pd = PairDct::new(n);
+        let mut sc = vec![Complex32::new(0.0, 0.0); pd.scratch_len()];
+        let src = rows(n, count);
+        let eig: Vec<f32> = (0..n * count).map(|i| (i % 97) as f32 * 0.05).collect();
+        let (lambda, norm) = (0.0, 4.0 / (n * count) as f32);
+        let mut want = src.clone();
+        pd.dct2_rows(&mut want, &mut sc);
+        for (v, e) in want.iter_mut().zip(&eig) {
+            let d = e + lambda;
+            *v = if d > 0.0 { *v * norm / d } else { 0.0 };
+        }
+        pd.dct3_rows(&mut want, &mut sc);
+        let mut got = src.clone();
+        pd.filter_rows(&mut got, &eig, lambda, norm, &mut sc);
+        assert_eq!(got, want);
     }
 
     /// DCT-III ∘ DCT-II = N/2 on paired rows.
