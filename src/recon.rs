@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
+use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
 use serde::Serialize;
 use stairsense_drivers::dump::DenseTruth;
 use stairsense_drivers::{CameraModel, Rig, Transform};
@@ -198,6 +198,10 @@ pub struct ReconStage {
 }
 
 const SLOTS: usize = 2;
+
+/// The worker's longest park between looks at its channel (it is unparked
+/// on every offer and at the stop: this only bounds a missed wake-up).
+const WORKER_PARK: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// How long a stop waits for the reconstruction in hand (outside lossless replay).
 const STOP_WAIT: std::time::Duration = std::time::Duration::from_millis(300);
@@ -451,7 +455,20 @@ impl ReconStage {
             .name("recon".into())
             .spawn(move || {
                 lower_priority(RECON_NICE, &worker_tids);
-                for slot in rx {
+                // Never blocked inside the channel: a receiver waiting there is
+                // registered under the channel's lock, which every `try_send`
+                // of the polar stage then takes (a SCHED_IDLE thread preempted
+                // while registering would hold the polar stage up). It parks
+                // instead; `offer` and `stop` unpark it.
+                loop {
+                    let slot = match rx.try_recv() {
+                        Ok(slot) => slot,
+                        Err(TryRecvError::Empty) => {
+                            std::thread::park_timeout(WORKER_PARK);
+                            continue;
+                        }
+                        Err(TryRecvError::Disconnected) => break,
+                    };
                     pool.install(|| worker.run(&slot, &sh));
                     if back.try_send(slot).is_err() {
                         break;
@@ -539,10 +556,15 @@ impl ReconStage {
         (slot.polar_seq, slot.capture_ns, slot.target) = (polar_seq, capture_ns, target);
         let Some(tx) = self.tx.as_ref() else { return false };
         if self.blocking {
-            return tx.send(slot).is_ok();
+            let sent = tx.send(slot).is_ok();
+            self.unpark_worker();
+            return sent;
         }
         match tx.try_send(slot) {
-            Ok(()) => true,
+            Ok(()) => {
+                self.unpark_worker();
+                true
+            }
             Err(TrySendError::Full(slot) | TrySendError::Disconnected(slot)) => {
                 c.skipped_busy.fetch_add(1, Ordering::Relaxed);
                 let _ = self.free_tx.try_send(slot);
@@ -604,10 +626,18 @@ impl ReconStage {
     /// else for at most `STOP_WAIT`, then it is left to end on its own
     /// (a best-effort thread on loaded cores must not delay a shutdown).
     /// The threads leave SCHED_IDLE first (`lift_priorities`).
+    /// Wakes the worker (lock-free: a futex wake at most).
+    fn unpark_worker(&self) {
+        if let Some(w) = &self.worker {
+            w.thread().unpark();
+        }
+    }
+
     fn stop(&mut self) {
         self.tx = None;
         let Some(w) = self.worker.take() else { return };
         lift_priorities(&self.tids);
+        w.thread().unpark();
         if self.blocking {
             let _ = w.join();
             return;
