@@ -174,17 +174,22 @@ impl FlightBook {
         self.done_end.load(Ordering::Acquire) > tof_seq
     }
 
+    /// Nothing more to wait for: `tof_seq` is done, or the writer closed.
+    fn settled(&self, tof_seq: u64) -> bool {
+        self.has(tof_seq) || self.closed.load(Ordering::Acquire)
+    }
+
     /// Waits up to `wait` for the depth stage to be done with `tof_seq`,
     /// then copies its entry into `out`.
     pub fn get(&self, tof_seq: u64, wait: Duration, out: &mut Flight) -> Lookup {
         let deadline = std::time::Instant::now() + wait;
-        while !self.has(tof_seq) && !self.closed.load(Ordering::Acquire) {
+        while !self.settled(tof_seq) {
             let left = deadline.saturating_duration_since(std::time::Instant::now());
             if left.is_zero() {
                 return Lookup::NotYet;
             }
             let g = relock(self.wait.lock());
-            if self.has(tof_seq) || self.closed.load(Ordering::Acquire) {
+            if self.settled(tof_seq) {
                 break;
             }
             drop(self.cv.wait_timeout(g, left.min(READER_POLL)));

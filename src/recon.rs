@@ -139,14 +139,13 @@ struct Counters {
     /// The latest attempt failed (set on a failure, cleared on a success).
     last_failed: AtomicBool,
     /// The latest reconstruction's codes for `health` (1 << 16 | status << 8
-    /// | reason; 0 before the first): an atomic, not `latest`'s mutex, so that
-    /// the verdict's path never waits on the SCHED_IDLE thread.
+    /// | reason; 0 before the first): an atomic, not a mutex, so that the
+    /// verdict's path never waits on the SCHED_IDLE thread.
     last_codes: AtomicU32,
 }
 
 struct Shared {
     counters: Counters,
-    latest: Mutex<Option<ReconSummary>>,
     log: Mutex<Vec<ReconSummary>>,
     keep_log: bool,
     last_error: Mutex<Option<String>>,
@@ -209,13 +208,16 @@ const STOP_WAIT: std::time::Duration = std::time::Duration::from_millis(300);
 /// The recon threads' nice value where SCHED_IDLE is refused (the pipeline's stages run at 0).
 const RECON_NICE: libc::c_int = 10;
 
+/// The calling thread's kernel id (Linux: nice and policy are per thread).
+fn gettid() -> libc::pid_t {
+    // SAFETY: a plain syscall without arguments.
+    unsafe { libc::syscall(libc::SYS_gettid) as libc::pid_t }
+}
+
 /// Raises the calling thread's nice value (lower priority); false where refused.
 pub fn set_thread_nice(nice: i32) -> bool {
-    // SAFETY: plain syscalls on the calling thread (Linux: per-thread nice by its tid).
-    unsafe {
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        libc::setpriority(libc::PRIO_PROCESS, tid, nice) == 0
-    }
+    // SAFETY: a plain syscall on the calling thread.
+    unsafe { libc::setpriority(libc::PRIO_PROCESS, gettid() as libc::id_t, nice) == 0 }
 }
 
 /// Puts the calling thread in SCHED_IDLE (it runs only on CPU time no
@@ -229,14 +231,13 @@ fn lower_priority(nice: libc::c_int, tids: &Mutex<Vec<libc::pid_t>>) {
     // In SCHED_IDLE the nice value is unused until `lift_priorities`: at 19,
     // the lift back to SCHED_OTHER needs only RLIMIT_NICE ≥ 1 (the unit's
     // `LimitNICE=+19`), not CAP_SYS_NICE.
-    let ok = if idle { set_thread_nice(19) } else { set_thread_nice(nice) };
-    if !idle && !ok {
+    if idle {
+        let _ = set_thread_nice(19);
+    } else if !set_thread_nice(nice) {
         tracing::debug!("recon: could not lower the thread's priority");
     }
-    // SAFETY: a plain syscall without arguments.
-    let tid = unsafe { libc::syscall(libc::SYS_gettid) } as libc::pid_t;
     if let Ok(mut g) = tids.lock() {
-        g.push(tid);
+        g.push(gettid());
     }
 }
 
@@ -433,7 +434,6 @@ impl ReconStage {
         }
         let shared = Arc::new(Shared {
             counters: Counters::default(),
-            latest: Mutex::new(None),
             log: Mutex::new(Vec::new()),
             keep_log,
             last_error: Mutex::new(None),
@@ -576,11 +576,6 @@ impl ReconStage {
     /// The book the depth stage writes its flights into (the pipeline hands it over).
     pub fn flights(&self) -> Arc<FlightBook> {
         Arc::clone(&self.flights)
-    }
-
-    /// The latest reconstruction, if any.
-    pub fn latest(&self) -> Option<ReconSummary> {
-        self.shared.latest.lock().ok().and_then(|g| *g)
     }
 
     pub fn counts(&self) -> ReconCounts {
@@ -803,9 +798,6 @@ impl Worker {
         sh.counters.last_failed.store(false, Ordering::Relaxed);
         let codes = 1 << 16 | u32::from(summary.status_code) << 8 | u32::from(summary.reason_code);
         sh.counters.last_codes.store(codes, Ordering::Relaxed);
-        if let Ok(mut g) = sh.latest.lock() {
-            *g = Some(summary);
-        }
         if sh.keep_log {
             if let Ok(mut g) = sh.log.lock() {
                 g.push(summary);

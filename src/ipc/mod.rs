@@ -465,7 +465,7 @@ impl<S: Service> Publishers<S> {
             hdr.publish_ns = publish_ns;
         }
         let subscribers = sample.send().map_err(|source| IpcError::Send { service: SERVICE_POLAR, source })?;
-        let listeners = self.notify(EVENT_POLAR)?;
+        let listeners = notify(&self.notifier, EVENT_POLAR)?;
         Ok(Published { publish_ns, subscribers, listeners })
     }
 
@@ -479,7 +479,7 @@ impl<S: Service> Publishers<S> {
         out.publish_ns = publish_ns;
         let subscribers =
             sample.write_payload(out).send().map_err(|source| IpcError::Send { service: SERVICE_STAIRS, source })?;
-        let listeners = self.notify(EVENT_STAIRS)?;
+        let listeners = notify(&self.notifier, EVENT_STAIRS)?;
         Ok(Published { publish_ns, subscribers, listeners })
     }
 
@@ -495,7 +495,7 @@ impl<S: Service> Publishers<S> {
         // SAFETY: `write` initialised the whole payload.
         let sample = unsafe { sample.assume_init() };
         let subscribers = sample.send().map_err(|source| IpcError::Send { service: SERVICE_HEALTH, source })?;
-        let listeners = self.notify(EVENT_HEALTH)?;
+        let listeners = notify(&self.notifier, EVENT_HEALTH)?;
         Ok(Published { publish_ns, subscribers, listeners })
     }
 
@@ -574,13 +574,8 @@ impl<S: Service> Publishers<S> {
             hdr.stairs.publish_ns = publish_ns;
         }
         let subscribers = sample.send().map_err(|source| IpcError::Send { service: SERVICE_RECON, source })?;
-        let listeners =
-            self.recon_notifier.notify_with_custom_event_id(EventId::new(EVENT_RECON)).map_err(IpcError::Notify)?;
+        let listeners = notify(&self.recon_notifier, EVENT_RECON)?;
         Ok(Published { publish_ns, subscribers, listeners })
-    }
-
-    fn notify(&self, event: usize) -> Result<usize, IpcError> {
-        self.notifier.notify_with_custom_event_id(EventId::new(event)).map_err(IpcError::Notify)
     }
 
     /// Removes resources of dead nodes (crashed subscribers or an earlier
@@ -589,6 +584,11 @@ impl<S: Service> Publishers<S> {
         let state = self.node.blocking_cleanup_dead_nodes(timeout);
         state.cleanups as usize
     }
+}
+
+/// Sends `event` to every listener; returns how many it reached.
+fn notify<S: Service>(notifier: &Notifier<S>, event: usize) -> Result<usize, IpcError> {
+    notifier.notify_with_custom_event_id(EventId::new(event)).map_err(IpcError::Notify)
 }
 
 /// A `PolarHeader` for the frame `meta` as sequence number `seq`: capture
