@@ -265,9 +265,8 @@ fn explore_tuning_seeds() {
             }
             println!("    worst at ({}, {}) {:?}", worst.1 % c.roi.width, worst.1 / c.roi.width, out.stats.solve);
             // Error profile across the ROI's middle row (every 2 px around the centre column).
-            let y = c.roi.height / 2;
-            let prof: Vec<String> = (c.roi.width / 2 - 16..c.roi.width / 2 + 16)
-                .step_by(2)
+            let (wx, y) = (worst.1 % c.roi.width, worst.1 / c.roi.width);
+            let prof: Vec<String> = (wx.saturating_sub(12)..(wx + 12).min(c.roi.width))
                 .map(|x| {
                     let gi = (c.roi.row0 + y) * c.f.cam.width as usize + c.roi.col0 + x;
                     format!("{:.2}", out.depth_mm[y * c.roi.width + x] - c.f.truth_depth_mm[gi])
@@ -480,5 +479,137 @@ fn explore_faces() {
                 st / nt.max(1) as f64
             );
         }
+    }
+}
+
+/// Up from the reconstruction's treads (pooled scatter about each tread's
+/// centroid, treads picked by truth) against the depth stage's up:
+/// `--ignored --nocapture explore_tread_up` (EXPLORE_SEEDS="41 42").
+#[test]
+#[ignore]
+fn explore_tread_up() {
+    let seeds: Vec<u64> = std::env::var("EXPLORE_SEEDS")
+        .unwrap_or_else(|_| "1".into())
+        .split_whitespace()
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    for seed in seeds {
+        let dist = 1.0 + 0.2 * ((seed % 6) as f64);
+        let c = case(Scene::Upstairs, seed, Some(dist));
+        let (out, tofp, _) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
+        let cmp = stairsense::recon_eval::compare_steps(&c.f, &c.roi, &out).unwrap();
+        let cam = stairsense::recon_eval::pinhole(&c.f.cam);
+        let iw = c.f.cam.width as usize;
+        let up = c.f.pol_from_world.rotate([0.0, 0.0, 1.0]);
+        let mut line = format!("seed {seed} at {dist:.1} m: depth stage up error {:.3}°", cmp.up_error_deg[1]);
+        for (name, est) in [("recon", &out.depth_mm), ("tof", &tofp), ("truth", &c.f.truth_depth_mm)] {
+            // Per level (truth height rounded to 40 mm): Σp, Σpp^T, n.
+            let mut lv: std::collections::BTreeMap<i64, (nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>, usize, f64)> =
+                Default::default();
+            for y in 0..c.roi.height {
+                for x in 0..c.roi.width {
+                    let gi = (c.roi.row0 + y) * iw + c.roi.col0 + x;
+                    let (zt, n) = (c.f.truth_depth_mm[gi], c.f.truth_normals[gi]);
+                    let ze = if name == "truth" { zt } else { est[y * c.roi.width + x] };
+                    if !(zt.is_finite() && ze.is_finite()) {
+                        continue;
+                    }
+                    let nu = f64::from(n[0]) * up[0] + f64::from(n[1]) * up[1] + f64::from(n[2]) * up[2];
+                    if nu < 0.99 {
+                        continue;
+                    }
+                    let r = cam.ray((c.roi.col0 + x) as f64, (c.roi.row0 + y) as f64);
+                    let pt = [r[0] * f64::from(zt), r[1] * f64::from(zt), f64::from(zt)];
+                    let h = pt[0] * up[0] + pt[1] * up[1] + pt[2] * up[2];
+                    let p = nalgebra::Vector3::new(r[0] * f64::from(ze), r[1] * f64::from(ze), f64::from(ze));
+                    let e =
+                        lv.entry((h / 40.0).round() as i64).or_insert((Default::default(), Default::default(), 0, 0.0));
+                    e.3 += h;
+                    e.0 += p;
+                    e.1 += p * p.transpose();
+                    e.2 += 1;
+                }
+            }
+            let mut s = nalgebra::Matrix3::<f64>::zeros();
+            let hs: Vec<String> = lv
+                .iter()
+                .filter(|v| v.1 .2 >= 400)
+                .map(|(_, (sp, _, k, ht))| {
+                    let m = sp / *k as f64;
+                    format!("{:+.2}", m[0] * up[0] + m[1] * up[1] + m[2] * up[2] - ht / *k as f64)
+                })
+                .collect();
+            line += &format!(" [{}]", hs.join(" "));
+            for (sp, spp, k, _) in lv.values().filter(|v| v.2 >= 400) {
+                let m = sp / *k as f64;
+                s += spp - m * m.transpose() * *k as f64;
+            }
+            let eig = nalgebra::SymmetricEigen::new(s);
+            let v = eig.eigenvectors.column(eig.eigenvalues.imin());
+            let d = (v[0] * up[0] + v[1] * up[1] + v[2] * up[2]).abs().min(1.0);
+            line += &format!("  {name} {:.3}°", d.acos().to_degrees());
+        }
+        println!("{line}");
+    }
+}
+
+/// The chosen normals, their source and the error along the row through
+/// the worst pixel of a 90° V-plate (tuning seed, EXPLORE_SEED, default 2):
+/// `--ignored --nocapture explore_crease_row`. Source numbers as
+/// `disambig::SRC_*`; "stereo" is the stand-in's error and validity there.
+#[test]
+#[ignore]
+fn explore_crease_row() {
+    use stairsense::recon_eval::{pinhole, rigid};
+    use stairsense_recon::surface::{PolInput, ReconInput, ReconOutput, Reconstructor, StereoInput};
+    let c = case(Scene::Vplate, knob("EXPLORE_SEED").unwrap_or(2), None);
+    let mut rec = Reconstructor::new(pinhole(&c.f.cam), c.roi, rigid(&c.f.pol_from_tof), explore_params()).unwrap();
+    let mut out = ReconOutput::new(&c.roi);
+    let input = ReconInput {
+        pol: PolInput { dop: &c.f.dop, aop: &c.f.aop, mask: &c.f.mask },
+        tof_points_mm: Some(&c.f.tof_points_mm),
+        stereo: Some(StereoInput { depth_mm: &c.stereo.0, valid: &c.stereo.1, normals: None }),
+        right_camera: true,
+        tof_age_ms: 0.0,
+    };
+    rec.reconstruct_into(&input, &mut out).unwrap();
+    let (w, iw) = (c.roi.width, c.f.cam.width as usize);
+    let gi = |i: usize| (c.roi.row0 + i / w) * iw + c.roi.col0 + i % w;
+    let err = |i: usize| (out.depth_mm[i] - c.f.truth_depth_mm[gi(i)]).abs();
+    let worst =
+        (0..w * c.roi.height).filter(|i| err(*i).is_finite()).max_by(|a, b| err(*a).total_cmp(&err(*b))).unwrap();
+    let (ch, cands) = (rec.chosen(), rec.candidates());
+    let y = worst / w;
+    println!("worst {:.2} mm at ({}, {y})", err(worst), worst % w);
+    if knob::<u8>("EXPLORE_MAP").is_some() {
+        // Stereo validity (#: valid) and the chosen source around the worst pixel.
+        for yy in (y.saturating_sub(40)..(y + 40).min(c.roi.height)).step_by(4) {
+            let row: String = ((worst % w).saturating_sub(40)..(worst % w + 40).min(w))
+                .map(|x| if c.stereo.1[yy * w + x] != 0 { '#' } else { char::from(b'0' + ch.source[yy * w + x]) })
+                .collect();
+            println!("  {yy:4} {row}");
+        }
+    }
+    for x in (worst % w).saturating_sub(16)..(worst % w + 12).min(w) {
+        let i = y * w + x;
+        let (t, n, ca) = (c.f.truth_normals[gi(i)], ch.normals[i], cands.cand[i]);
+        println!(
+            "x {x} err {:+.2} src {} wt {:.2} chosen ({:+.2},{:+.2},{:+.2}) truth ({:+.2},{:+.2},{:+.2}) candidates ({:+.2},{:+.2}) ({:+.2},{:+.2}) stereo {:+.1} valid {}",
+            out.depth_mm[i] - c.f.truth_depth_mm[gi(i)],
+            ch.source[i],
+            ch.weight[i],
+            n[0],
+            n[1],
+            n[2],
+            t[0],
+            t[1],
+            t[2],
+            ca[0][0],
+            ca[0][1],
+            ca[1][0],
+            ca[1][1],
+            c.stereo.0[i] - c.f.truth_depth_mm[gi(i)],
+            c.stereo.1[i]
+        );
     }
 }
