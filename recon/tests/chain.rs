@@ -457,3 +457,50 @@ fn a_moved_window_reconstructs_as_one_built_there() {
     assert!(matches!(e, Err(ReconError::RoiOutside { .. })), "{e:?}");
     assert_eq!(moved.roi(), there);
 }
+
+/// One-sided differences where a neighbour is missing, out of the window or
+/// across a depth jump; no normal where both neighbours along an axis are.
+#[test]
+fn normals_from_depth_one_sided_at_holes_jumps_and_borders() {
+    let (w, h) = (160usize, 120usize);
+    let roi = Roi { col0: 0, row0: 0, width: w, height: h };
+    let n = unit([0.3, -0.4, -0.8]);
+    // Two parallel planes: c = 500 left of column 80, 600 from it (a 20 % jump).
+    let mut depth = vec![0.0f32; roi.len()];
+    for y in 0..h {
+        for x in 0..w {
+            let r = CAM.ray(x as f64, y as f64);
+            let c = if x < 80 { 500.0 } else { 600.0 };
+            depth[y * w + x] = (-c / (n[0] * r[0] + n[1] * r[1] + n[2] * r[2])) as f32;
+        }
+    }
+    let mut valid = vec![1u8; roi.len()];
+    // Row 40: column 32 missing (pixel 30 loses its right neighbour, 34 its left);
+    // columns 48 and 52 missing (pixel 50 has neither horizontal neighbour).
+    for x in [32, 48, 52] {
+        valid[40 * w + x] = 0;
+    }
+    // A non-finite depth counts as missing too (pixel (60, 70) loses its lower neighbour).
+    depth[72 * w + 60] = f32::NAN;
+    let mut out = vec![[0.0f32; 3]; roi.len()];
+    let mut ov = vec![0u8; roi.len()];
+    normals_from_depth_into(&CAM, &roi, &depth, &valid, 2, 0.05, &mut out, &mut ov).unwrap();
+    let at = |x: usize, y: usize| (ov[y * w + x], dot(out[y * w + x], n));
+    for (x, y, why) in [
+        (30, 40, "right neighbour missing"),
+        (34, 40, "left neighbour missing"),
+        (60, 70, "lower neighbour not finite"),
+        (78, 60, "right neighbour across the jump"),
+        (81, 60, "left neighbour across the jump"),
+        (0, 0, "corner"),
+        (w - 1, h - 1, "opposite corner"),
+        (1, 90, "left border"),
+    ] {
+        let (v, d) = at(x, y);
+        assert_eq!(v, 1, "({x}, {y}): {why}");
+        assert!(d > 0.99999, "({x}, {y}) {why}: n·truth {d}");
+    }
+    assert_eq!(at(50, 40).0, 0, "both horizontal neighbours missing");
+    assert_eq!(at(32, 40).0, 0, "a missing pixel has no normal");
+    assert_eq!(out[40 * w + 50], [0.0, 0.0, -1.0]);
+}
