@@ -388,6 +388,18 @@ pub fn run(
     inputs: Inputs,
     stereo: &(Vec<f32>, Vec<u8>),
 ) -> Result<(ReconOutput, Vec<f32>, Status), ReconEvalError> {
+    let (rec, out, status) = reconstruct(f, roi, params, inputs, stereo)?;
+    Ok((out, rec.prior().depth_mm.clone(), status))
+}
+
+/// `run`, keeping the reconstructor (its candidates, chosen normals and prior).
+pub fn reconstruct(
+    f: &Frame,
+    roi: Roi,
+    params: ReconParams,
+    inputs: Inputs,
+    stereo: &(Vec<f32>, Vec<u8>),
+) -> Result<(Reconstructor, ReconOutput, Status), ReconEvalError> {
     let mut rec = Reconstructor::new(pinhole(&f.cam), roi, rigid(&f.pol_from_tof), params)?;
     let mut out = ReconOutput::new(&roi);
     let input = ReconInput {
@@ -399,8 +411,7 @@ pub fn run(
         tof_age_ms: 0.0,
     };
     let status = rec.reconstruct_into(&input, &mut out)?;
-    let tof_prior = rec.prior().depth_mm.clone();
-    Ok((out, tof_prior, status))
+    Ok((rec, out, status))
 }
 
 /// Step geometry of one frame, the depth stage's against the same flight

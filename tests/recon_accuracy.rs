@@ -265,8 +265,9 @@ fn explore_tuning_seeds() {
             }
             println!("    worst at ({}, {}) {:?}", worst.1 % c.roi.width, worst.1 / c.roi.width, out.stats.solve);
             // Error profile across the ROI's middle row (every 2 px around the centre column).
-            let (wx, y) = (worst.1 % c.roi.width, worst.1 / c.roi.width);
-            let prof: Vec<String> = (wx.saturating_sub(12)..(wx + 12).min(c.roi.width))
+            let y = c.roi.height / 2;
+            let prof: Vec<String> = (c.roi.width / 2 - 16..c.roi.width / 2 + 16)
+                .step_by(2)
                 .map(|x| {
                     let gi = (c.roi.row0 + y) * c.f.cam.width as usize + c.roi.col0 + x;
                     format!("{:.2}", out.depth_mm[y * c.roi.width + x] - c.f.truth_depth_mm[gi])
@@ -436,19 +437,22 @@ fn refined_steps_beat_the_depth_stage() {
     }
 }
 
+/// The upstairs cases of EXPLORE_SEEDS (default "1"), seed s at 1.0 + 0.2·(s mod 6) m.
+fn explore_upstairs() -> impl Iterator<Item = (u64, f64, Case)> {
+    let seeds = std::env::var("EXPLORE_SEEDS").unwrap_or_else(|_| "1".into());
+    let seeds: Vec<u64> = seeds.split_whitespace().filter_map(|s| s.parse().ok()).collect();
+    seeds.into_iter().map(|seed| {
+        let dist = 1.0 + 0.2 * ((seed % 6) as f64);
+        (seed, dist, case(Scene::Upstairs, seed, Some(dist)))
+    })
+}
+
 /// Signed depth error of the reconstruction on riser and tread pixels:
 /// `--ignored --nocapture explore_faces` (EXPLORE_SEEDS="41 42").
 #[test]
 #[ignore]
 fn explore_faces() {
-    let seeds: Vec<u64> = std::env::var("EXPLORE_SEEDS")
-        .unwrap_or_else(|_| "1".into())
-        .split_whitespace()
-        .filter_map(|s| s.parse().ok())
-        .collect();
-    for seed in seeds {
-        let dist = 1.0 + 0.2 * ((seed % 6) as f64);
-        let c = case(Scene::Upstairs, seed, Some(dist));
+    for (seed, dist, c) in explore_upstairs() {
         let (out, tofp, _) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
         let iw = c.f.cam.width as usize;
         let up = c.f.pol_from_world.rotate([0.0, 0.0, 1.0]);
@@ -488,14 +492,7 @@ fn explore_faces() {
 #[test]
 #[ignore]
 fn explore_tread_up() {
-    let seeds: Vec<u64> = std::env::var("EXPLORE_SEEDS")
-        .unwrap_or_else(|_| "1".into())
-        .split_whitespace()
-        .filter_map(|s| s.parse().ok())
-        .collect();
-    for seed in seeds {
-        let dist = 1.0 + 0.2 * ((seed % 6) as f64);
-        let c = case(Scene::Upstairs, seed, Some(dist));
+    for (seed, dist, c) in explore_upstairs() {
         let (out, tofp, _) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
         let cmp = stairsense::recon_eval::compare_steps(&c.f, &c.roi, &out).unwrap();
         let cam = stairsense::recon_eval::pinhole(&c.f.cam);
@@ -539,7 +536,6 @@ fn explore_tread_up() {
                     format!("{:+.2}", m[0] * up[0] + m[1] * up[1] + m[2] * up[2] - ht / *k as f64)
                 })
                 .collect();
-            line += &format!(" [{}]", hs.join(" "));
             for (sp, spp, k, _) in lv.values().filter(|v| v.2 >= 400) {
                 let m = sp / *k as f64;
                 s += spp - m * m.transpose() * *k as f64;
@@ -547,7 +543,8 @@ fn explore_tread_up() {
             let eig = nalgebra::SymmetricEigen::new(s);
             let v = eig.eigenvectors.column(eig.eigenvalues.imin());
             let d = (v[0] * up[0] + v[1] * up[1] + v[2] * up[2]).abs().min(1.0);
-            line += &format!("  {name} {:.3}°", d.acos().to_degrees());
+            // The shared normal's angle to the true up, then each tread's mean height error (mm).
+            line += &format!("  {name} {:.3}° [{}]", d.acos().to_degrees(), hs.join(" "));
         }
         println!("{line}");
     }
@@ -560,19 +557,8 @@ fn explore_tread_up() {
 #[test]
 #[ignore]
 fn explore_crease_row() {
-    use stairsense::recon_eval::{pinhole, rigid};
-    use stairsense_recon::surface::{PolInput, ReconInput, ReconOutput, Reconstructor, StereoInput};
     let c = case(Scene::Vplate, knob("EXPLORE_SEED").unwrap_or(2), None);
-    let mut rec = Reconstructor::new(pinhole(&c.f.cam), c.roi, rigid(&c.f.pol_from_tof), explore_params()).unwrap();
-    let mut out = ReconOutput::new(&c.roi);
-    let input = ReconInput {
-        pol: PolInput { dop: &c.f.dop, aop: &c.f.aop, mask: &c.f.mask },
-        tof_points_mm: Some(&c.f.tof_points_mm),
-        stereo: Some(StereoInput { depth_mm: &c.stereo.0, valid: &c.stereo.1, normals: None }),
-        right_camera: true,
-        tof_age_ms: 0.0,
-    };
-    rec.reconstruct_into(&input, &mut out).unwrap();
+    let (rec, out, _) = stairsense::recon_eval::reconstruct(&c.f, c.roi, explore_params(), FULL, &c.stereo).unwrap();
     let (w, iw) = (c.roi.width, c.f.cam.width as usize);
     let gi = |i: usize| (c.roi.row0 + i / w) * iw + c.roi.col0 + i % w;
     let err = |i: usize| (out.depth_mm[i] - c.f.truth_depth_mm[gi(i)]).abs();
