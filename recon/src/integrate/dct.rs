@@ -82,18 +82,30 @@ impl DctPoisson {
         b.par_chunks_mut(rows_w * w).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
             row.dct2_rows(blk, sc);
         });
-        transpose(b, &mut self.t, w, h);
-        // Columns: DCT-II, the eigenvalue division and DCT-III in one pass.
+        // Columns: DCT-II, the eigenvalue division and DCT-III in one pass, on
+        // blocks of GATHER columns gathered (transposed) into `t` just before,
+        // while they are in cache: no separate transpose pass over the plane.
         // DCT-III ∘ DCT-II = N/2 per dimension (rustdct's convention, kept by pairdct).
         let norm = 4.0 / (w as f32 * h as f32);
+        let src: &[f32] = b;
         self.t
             .par_chunks_mut(rows_h * h)
             .zip(self.eig.par_chunks(rows_h * h))
             .zip(self.scratch.par_chunks_mut(sl))
-            .for_each(|((blk, eb), sc)| col.filter_rows(blk, eb, lambda, norm, sc));
-        transpose(&self.t, b, h, w);
-        b.par_chunks_mut(rows_w * w).zip(self.scratch.par_chunks_mut(sl)).for_each(|(blk, sc)| {
-            row.dct3_rows(blk, sc);
+            .enumerate()
+            .for_each(|(band, ((blk, eb), sc))| {
+                for (k, (sub, se)) in blk.chunks_mut(GATHER * h).zip(eb.chunks(GATHER * h)).enumerate() {
+                    gather_transposed(src, w, band * rows_h + k * GATHER, sub, h);
+                    col.filter_rows(sub, se, lambda, norm, sc);
+                }
+            });
+        // Rows again: each block of GATHER rows gathered back from `t`, then DCT-III.
+        let t: &[f32] = &self.t;
+        b.par_chunks_mut(rows_w * w).zip(self.scratch.par_chunks_mut(sl)).enumerate().for_each(|(band, (blk, sc))| {
+            for (k, sub) in blk.chunks_mut(GATHER * w).enumerate() {
+                gather_transposed(t, h, band * rows_w + k * GATHER, sub, w);
+                row.dct3_rows(sub, sc);
+            }
         });
         Ok(())
     }
@@ -138,21 +150,18 @@ pub fn divergence_rhs(g: &GradientField, weighted: Option<()>, b: &mut [f32]) ->
     Ok(())
 }
 
-/// Blocked transpose of a w×h row-major array into h×w (bands of
-/// destination rows in parallel).
-fn transpose(src: &[f32], dst: &mut [f32], w: usize, h: usize) {
-    const B: usize = 32;
-    // Destination row x holds source column x: a band of B destination rows.
-    dst.par_chunks_mut(B * h).enumerate().for_each(|(band, blk)| {
-        let x0 = band * B;
-        let xn = blk.len() / h;
-        for y0 in (0..h).step_by(B) {
-            for y in y0..(y0 + B).min(h) {
-                let srow = &src[y * w + x0..y * w + x0 + xn];
-                for (dx, v) in srow.iter().enumerate() {
-                    blk[dx * h + y] = *v;
-                }
-            }
+/// Rows per gathered block of the column pass and the last row pass: even
+/// (the rows are paired as in whole bands, so the output does not change),
+/// and a block of columns (16 × 4 B) is one cache line of each source row.
+const GATHER: usize = 16;
+
+/// `dst` (row length `dst_w`) gets columns `col0..` of `src` (row length
+/// `src_w`, `dst_w` rows) as its rows: a transpose of one block.
+fn gather_transposed(src: &[f32], src_w: usize, col0: usize, dst: &mut [f32], dst_w: usize) {
+    let cols = dst.len() / dst_w;
+    for (y, srow) in src.chunks_exact(src_w).take(dst_w).enumerate() {
+        for (dx, v) in srow[col0..col0 + cols].iter().enumerate() {
+            dst[dx * dst_w + y] = *v;
         }
-    });
+    }
 }
