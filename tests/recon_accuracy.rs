@@ -610,7 +610,8 @@ fn explore_crease_row() {
 #[ignore]
 fn explore_normal_bias() {
     for (seed, dist, c) in explore_upstairs() {
-        let (rec, out, _) = stairsense::recon_eval::reconstruct(&c.f, c.roi, explore_params(), FULL, &c.stereo).unwrap();
+        let (rec, out, _) =
+            stairsense::recon_eval::reconstruct(&c.f, c.roi, explore_params(), FULL, &c.stereo).unwrap();
         let cmp = stairsense::recon_eval::compare_steps(&c.f, &c.roi, &out).unwrap();
         let mut nsum = [0.0f64; 3];
         let cam = stairsense::recon_eval::pinhole(&c.f.cam);
@@ -629,7 +630,13 @@ fn explore_normal_bias() {
                     continue;
                 }
                 let nu = f64::from(nt[0]) * up[0] + f64::from(nt[1]) * up[1] + f64::from(nt[2]) * up[2];
-                let k = if nu > 0.99 { 0 } else if nu.abs() < 0.05 { 1 } else { continue };
+                let k = if nu > 0.99 {
+                    0
+                } else if nu.abs() < 0.05 {
+                    1
+                } else {
+                    continue;
+                };
                 let ne = chosen.normals[i];
                 let d: f64 = (0..3).map(|j| f64::from(ne[j]) * f64::from(nt[j])).sum();
                 let ang = d.clamp(-1.0, 1.0).acos().to_degrees();
