@@ -62,8 +62,25 @@ impl GradientField {
         if let Some(c) = cut {
             check_len("cut", w * h, c.len())?;
         }
-        let is_cut = |i: usize| cut.is_some_and(|c| c[i] != 0);
+        if w == 0 {
+            return Ok(());
+        }
         let (p, q) = (&self.p, &self.q);
+        // Edge weight: the smaller pixel weight, 0 where either end is cut.
+        fn weights(out: &mut [f32], wa: &[f32], wb: &[f32], cut: Option<(&[u8], &[u8])>) {
+            match cut {
+                Some((ca, cb)) => {
+                    for ((((o, a), b), ka), kb) in out.iter_mut().zip(wa).zip(wb).zip(ca).zip(cb) {
+                        *o = if *ka != 0 || *kb != 0 { 0.0 } else { a.min(*b) };
+                    }
+                }
+                None => {
+                    for ((o, a), b) in out.iter_mut().zip(wa).zip(wb) {
+                        *o = a.min(*b);
+                    }
+                }
+            }
+        }
         self.gx
             .par_chunks_mut(w)
             .zip(self.wx.par_chunks_mut(w))
@@ -71,24 +88,26 @@ impl GradientField {
             .zip(self.wy.par_chunks_mut(w))
             .enumerate()
             .for_each(|(y, (((gx, wx), gy), wy))| {
-                for x in 0..w {
-                    let i = y * w + x;
-                    if x + 1 < w {
-                        let j = i + 1;
-                        gx[x] = 0.5 * (p[i] + p[j]);
-                        wx[x] = if is_cut(i) || is_cut(j) { 0.0 } else { pixel_weight[i].min(pixel_weight[j]) };
-                    } else {
-                        gx[x] = 0.0;
-                        wx[x] = 0.0;
+                // Rows without per-pixel border tests (the loops vectorise).
+                let b = y * w;
+                let (pr, pw) = (&p[b..b + w], &pixel_weight[b..b + w]);
+                let cr = cut.map(|c| &c[b..b + w]);
+                for ((g, a), c) in gx.iter_mut().zip(pr).zip(&pr[1..]) {
+                    *g = 0.5 * (a + c);
+                }
+                weights(&mut wx[..w - 1], pw, &pw[1..], cr.map(|c| (c, &c[1..])));
+                gx[w - 1] = 0.0;
+                wx[w - 1] = 0.0;
+                if y + 1 < h {
+                    let (qr, qd) = (&q[b..b + w], &q[b + w..b + 2 * w]);
+                    for ((g, a), c) in gy.iter_mut().zip(qr).zip(qd) {
+                        *g = 0.5 * (a + c);
                     }
-                    if y + 1 < h {
-                        let j = i + w;
-                        gy[x] = 0.5 * (q[i] + q[j]);
-                        wy[x] = if is_cut(i) || is_cut(j) { 0.0 } else { pixel_weight[i].min(pixel_weight[j]) };
-                    } else {
-                        gy[x] = 0.0;
-                        wy[x] = 0.0;
-                    }
+                    let cd = cut.map(|c| (&c[b..b + w], &c[b + w..b + 2 * w]));
+                    weights(wy, pw, &pixel_weight[b + w..b + 2 * w], cd);
+                } else {
+                    gy.fill(0.0);
+                    wy.fill(0.0);
                 }
             });
         Ok(())
@@ -141,4 +160,51 @@ pub fn log_gradients_from_normals(
             })
             .sum();
     Ok(bad)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::GradientField;
+
+    /// Edge gradients and weights against the per-edge definition, with and
+    /// without cuts, on grids down to one column or one row.
+    #[test]
+    fn edges_from_pixels_match_the_per_edge_definition() {
+        for (w, h) in [(17usize, 13usize), (1, 5), (6, 1), (2, 2)] {
+            let n = w * h;
+            let f = |i: usize, k: usize| ((i * 2654435761 + k * 40503) % 1000) as f32 / 1000.0;
+            let mut g = GradientField::new(w, h);
+            for i in 0..n {
+                g.p[i] = f(i, 1) - 0.5;
+                g.q[i] = f(i, 2) - 0.5;
+            }
+            let pw: Vec<f32> = (0..n).map(|i| f(i, 3)).collect();
+            let cut: Vec<u8> = (0..n).map(|i| u8::from(i % 7 == 3)).collect();
+            for c in [None, Some(&cut[..])] {
+                g.edges_from_pixels(&pw, c).unwrap();
+                let is_cut = |i: usize| c.is_some_and(|c| c[i] != 0);
+                for i in 0..n {
+                    let (x, y) = (i % w, i / w);
+                    let (gx, wx) = if x + 1 < w {
+                        let cw = if is_cut(i) || is_cut(i + 1) { 0.0 } else { pw[i].min(pw[i + 1]) };
+                        (0.5 * (g.p[i] + g.p[i + 1]), cw)
+                    } else {
+                        (0.0, 0.0)
+                    };
+                    let (gy, wy) = if y + 1 < h {
+                        let cw = if is_cut(i) || is_cut(i + w) { 0.0 } else { pw[i].min(pw[i + w]) };
+                        (0.5 * (g.q[i] + g.q[i + w]), cw)
+                    } else {
+                        (0.0, 0.0)
+                    };
+                    assert_eq!(
+                        (g.gx[i], g.wx[i], g.gy[i], g.wy[i]),
+                        (gx, wx, gy, wy),
+                        "{w}x{h} at {i}, cut {}",
+                        c.is_some()
+                    );
+                }
+            }
+        }
+    }
 }
