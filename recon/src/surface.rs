@@ -625,25 +625,37 @@ impl Reconstructor {
             log_gradients_from_normals(&self.cam, &self.roi, &self.chosen.normals, &mut self.weight, &mut self.grads)?;
         let cut = if self.params.cut_dilate_px > 0 {
             let prior = &self.prior;
+            let pj = params.prior;
             self.cut_tmp.par_chunks_mut(w).enumerate().for_each(|(y, crow)| {
-                for (x, co) in crow.iter_mut().enumerate() {
-                    let i = y * w + x;
-                    // TOF jumps only where stereo cannot speak (its own jumps are sharper).
-                    let stereo_here = stereo.is_some_and(|s| s.valid[i] != 0);
-                    let mut c = tof_ok && prior.edge[i] != 0 && !stereo_here;
-                    if let Some(s) = stereo {
-                        // Stereo jumps between 4-neighbours.
-                        let z0 = s.depth_mm[i];
-                        if s.valid[i] != 0 && z0.is_finite() {
-                            let j = params.prior.jump_mm(z0);
-                            for k in [(x + 1 < w).then(|| i + 1), (y + 1 < h).then(|| i + w)].into_iter().flatten() {
-                                if s.valid[k] != 0 && (s.depth_mm[k] - z0).abs() > j {
-                                    c = true;
-                                }
+                let b = y * w;
+                let edge = &prior.edge[b..b + w];
+                let Some(s) = stereo else {
+                    for (co, e) in crow.iter_mut().zip(edge) {
+                        *co = u8::from(tof_ok && *e != 0);
+                    }
+                    return;
+                };
+                // TOF jumps only where stereo cannot speak (its own jumps are
+                // sharper); stereo jumps between 4-neighbours. Row slices, no
+                // per-pixel border tests: the right and lower neighbours of the
+                // last column / row count as invalid.
+                let (v, z) = (&s.valid[b..b + w], &s.depth_mm[b..b + w]);
+                let below = (y + 1 < h).then(|| (&s.valid[b + w..b + 2 * w], &s.depth_mm[b + w..b + 2 * w]));
+                let jumps = |z0: f32, vk: u8, zk: f32| vk != 0 && (zk - z0).abs() > pj.jump_mm(z0);
+                for x in 0..w {
+                    let (vi, z0) = (v[x], z[x]);
+                    let mut c = tof_ok && edge[x] != 0 && vi == 0;
+                    if vi != 0 && z0.is_finite() {
+                        if x + 1 < w && jumps(z0, v[x + 1], z[x + 1]) {
+                            c = true;
+                        }
+                        if let Some((vd, zd)) = below {
+                            if jumps(z0, vd[x], zd[x]) {
+                                c = true;
                             }
                         }
                     }
-                    *co = u8::from(c);
+                    crow[x] = u8::from(c);
                 }
             });
             crate::disambig::dilate(&self.cut_tmp, &mut self.cut, &mut self.cut_tmp2, w, h, self.params.cut_dilate_px);

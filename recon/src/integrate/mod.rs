@@ -141,20 +141,19 @@ pub fn log_gradients_from_normals(
             .map(|(y, (((prow, qrow), wrow), nrow))| {
                 let yy = ((roi.row0 + y) as f64 - cam.cy) / cam.fy;
                 let mut bad = 0usize;
-                for x in 0..w {
+                // Without branches (the loop vectorises): a NaN or infinite
+                // gradient fails the bound test like a steep one.
+                for (x, (((po, qo), wo), n)) in
+                    prow.iter_mut().zip(qrow.iter_mut()).zip(wrow.iter_mut()).zip(nrow).enumerate()
+                {
                     let xx = ((roi.col0 + x) as f64 - cam.cx) / cam.fx;
-                    let n = nrow[x];
                     let d = n[0] * xx as f32 + n[1] * yy as f32 + n[2];
-                    let (p, q) = if d < -1e-3 { (-n[0] / (fx * d), -n[1] / (fy * d)) } else { (f32::NAN, f32::NAN) };
-                    if p.is_finite() && q.is_finite() && p.abs() <= MAX_LOG_GRADIENT && q.abs() <= MAX_LOG_GRADIENT {
-                        prow[x] = p;
-                        qrow[x] = q;
-                    } else {
-                        prow[x] = 0.0;
-                        qrow[x] = 0.0;
-                        wrow[x] = 0.0;
-                        bad += 1;
-                    }
+                    let (p, q) = (-n[0] / (fx * d), -n[1] / (fy * d));
+                    let ok = d < -1e-3 && p.abs() <= MAX_LOG_GRADIENT && q.abs() <= MAX_LOG_GRADIENT;
+                    *po = if ok { p } else { 0.0 };
+                    *qo = if ok { q } else { 0.0 };
+                    *wo = if ok { *wo } else { 0.0 };
+                    bad += usize::from(!ok);
                 }
                 bad
             })
