@@ -490,12 +490,14 @@ impl Disambiguator {
         let min_cos = self.params.fill_max_deg.to_radians().cos();
         // Seeds: confident stereo decisions whose reference agrees with the
         // choice (not the rims of depth jumps, where the stereo normal bends).
+        // Evaluated without short cuts (the loop vectorises; `sb` is read
+        // everywhere, unit or not: only its stereo-decided pixels count).
         self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
             *t = u8::from(
-                src[i] == SRC_POL_STEREO
-                    && amb[i] == AMB_NO
-                    && cands.weight[i] > 0.0
-                    && dot3(chosen[i], sb[i]) >= min_cos,
+                (src[i] == SRC_POL_STEREO)
+                    & (amb[i] == AMB_NO)
+                    & (cands.weight[i] > 0.0)
+                    & (dot3(chosen[i], sb[i]) >= min_cos),
             );
         });
         // Only hole pixels are filled: rows without one are not answered.
@@ -504,9 +506,13 @@ impl Disambiguator {
         // while the seeds' choices are still in `out` (seeds are never filled).
         let near = &self.near;
         self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
-            let j = near[i];
             *t = 0;
-            if j == NONE || holes[i] == 0 || cands.weight[i] <= 0.0 || src[i] != SRC_POL_TOF {
+            // The hole mask first: most pixels are not in a hole.
+            if holes[i] == 0 {
+                return;
+            }
+            let j = near[i];
+            if j == NONE || cands.weight[i] <= 0.0 || src[i] != SRC_POL_TOF {
                 return;
             }
             let (_, da, db) = nearer(cands.cand[i], chosen[j as usize]);
