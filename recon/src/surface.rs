@@ -636,9 +636,9 @@ impl Reconstructor {
                     return;
                 };
                 // TOF jumps only where stereo cannot speak (its own jumps are
-                // sharper); stereo jumps between 4-neighbours. Row slices, no
-                // per-pixel border tests: the right and lower neighbours of the
-                // last column / row count as invalid.
+                // sharper); stereo jumps between 4-neighbours. Row slices,
+                // without per-pixel `Option` tests; the last column and row
+                // have no right or lower neighbour to jump to.
                 let (v, z) = (&s.valid[b..b + w], &s.depth_mm[b..b + w]);
                 let below = (y + 1 < h).then(|| (&s.valid[b + w..b + 2 * w], &s.depth_mm[b + w..b + 2 * w]));
                 let jumps = |z0: f32, vk: u8, zk: f32| vk != 0 && (zk - z0).abs() > pj.jump_mm(z0);
