@@ -609,27 +609,38 @@ fn explore_crease_row() {
 #[test]
 #[ignore]
 fn explore_normal_bias() {
+    /// Sums over one face class's pixels whose chosen normal is the right candidate.
+    #[derive(Default, Clone, Copy)]
+    struct Face {
+        px: f64,
+        angle_deg: f64,
+        zenith_err_deg: f64,
+        chosen: [f64; 3],
+        truth: [f64; 3],
+        weight: f64,
+        /// Pixels whose chosen normal is more than 30° off (not summed above).
+        wrong: usize,
+    }
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let f64s = |n: [f32; 3]| n.map(f64::from);
     for (seed, dist, c) in explore_upstairs() {
         let (rec, out, _) =
             stairsense::recon_eval::reconstruct(&c.f, c.roi, explore_params(), FULL, &c.stereo).unwrap();
         let cmp = stairsense::recon_eval::compare_steps(&c.f, &c.roi, &out).unwrap();
-        let mut nsum = [0.0f64; 3];
         let cam = stairsense::recon_eval::pinhole(&c.f.cam);
         let iw = c.f.cam.width as usize;
         let up = c.f.pol_from_world.rotate([0.0, 0.0, 1.0]);
-        let chosen = rec.chosen();
-        let cands = rec.candidates();
-        // [count, Σangle, Σzenith err, Σerr vec x3, Σ dop-weight, wrong]
-        let mut acc = [[0.0f64; 8]; 2];
+        let (chosen, cands) = (rec.chosen(), rec.candidates());
+        let mut faces = [Face::default(); 2];
         for y in 0..c.roi.height {
             for x in 0..c.roi.width {
                 let gi = (c.roi.row0 + y) * iw + c.roi.col0 + x;
-                let (zt, nt) = (c.f.truth_depth_mm[gi], c.f.truth_normals[gi]);
+                let (zt, nt) = (c.f.truth_depth_mm[gi], f64s(c.f.truth_normals[gi]));
                 let i = y * c.roi.width + x;
                 if !zt.is_finite() || cands.weight[i] <= 0.0 {
                     continue;
                 }
-                let nu = f64::from(nt[0]) * up[0] + f64::from(nt[1]) * up[1] + f64::from(nt[2]) * up[2];
+                let nu = dot(nt, up);
                 let k = if nu > 0.99 {
                     0
                 } else if nu.abs() < 0.05 {
@@ -637,53 +648,46 @@ fn explore_normal_bias() {
                 } else {
                     continue;
                 };
-                let ne = chosen.normals[i];
-                let d: f64 = (0..3).map(|j| f64::from(ne[j]) * f64::from(nt[j])).sum();
-                let ang = d.clamp(-1.0, 1.0).acos().to_degrees();
+                let ne = f64s(chosen.normals[i]);
+                let ang = dot(ne, nt).clamp(-1.0, 1.0).acos().to_degrees();
+                let f = &mut faces[k];
                 if ang > 30.0 {
-                    acc[k][7] += 1.0;
+                    f.wrong += 1;
                     continue;
                 }
                 let r = cam.ray((c.roi.col0 + x) as f64, (c.roi.row0 + y) as f64);
                 let rn = (r[0] * r[0] + r[1] * r[1] + 1.0).sqrt();
-                let zen = |n: [f32; 3]| {
-                    let c = -(f64::from(n[0]) * r[0] + f64::from(n[1]) * r[1] + f64::from(n[2])) / rn;
-                    c.clamp(-1.0, 1.0).acos().to_degrees()
-                };
-                let a = &mut acc[k];
-                a[0] += 1.0;
-                a[1] += ang;
+                // Zenith: the angle to the unit vector towards the camera.
+                let zen = |n: [f64; 3]| (-dot(n, [r[0], r[1], 1.0]) / rn).clamp(-1.0, 1.0).acos().to_degrees();
+                f.px += 1.0;
+                f.angle_deg += ang;
                 // The candidates' own zenith (before any leaning on a reference).
-                a[2] += f64::from(cands.zenith_rad[i]).to_degrees() - zen(nt);
+                f.zenith_err_deg += f64::from(cands.zenith_rad[i]).to_degrees() - zen(nt);
                 for j in 0..3 {
-                    a[3 + j] += f64::from(ne[j] - nt[j]);
-                    if k == 0 {
-                        nsum[j] += f64::from(ne[j]);
-                    }
+                    f.chosen[j] += ne[j];
+                    f.truth[j] += nt[j];
                 }
-                a[6] += f64::from(cands.weight[i]);
+                f.weight += f64::from(cands.weight[i]);
             }
         }
-        let nl = (nsum[0] * nsum[0] + nsum[1] * nsum[1] + nsum[2] * nsum[2]).sqrt();
-        let d = (nsum[0] * up[0] + nsum[1] * up[1] + nsum[2] * up[2]) / nl;
+        let tread = faces[0].chosen;
+        let cos_up = dot(tread, up) / dot(tread, tread).sqrt();
         println!(
             "seed {seed} at {dist:.1} m: mean tread normal {:.3}° from the true up, depth stage's up {:.3}°",
-            d.min(1.0).acos().to_degrees(),
+            cos_up.min(1.0).acos().to_degrees(),
             cmp.up_error_deg[1]
         );
-        for (k, name) in ["tread", "riser"].iter().enumerate() {
-            let a = acc[k];
-            let n = a[0].max(1.0);
+        for (f, name) in faces.iter().zip(["tread", "riser"]) {
+            let n = f.px.max(1.0);
+            let e: Vec<String> = (0..3).map(|j| format!("{:+.4}", (f.chosen[j] - f.truth[j]) / n)).collect();
             println!(
-                "seed {seed} at {dist:.1} m {name}: {:.0} px, mean angle {:.2}°, zenith err {:+.3}°, err vec ({:+.4} {:+.4} {:+.4}), weight {:.2}, wrong {:.0}",
-                a[0],
-                a[1] / n,
-                a[2] / n,
-                a[3] / n,
-                a[4] / n,
-                a[5] / n,
-                a[6] / n,
-                a[7]
+                "seed {seed} at {dist:.1} m {name}: {:.0} px, mean angle {:.2}°, zenith err {:+.3}°, err vec ({}), weight {:.2}, wrong {}",
+                f.px,
+                f.angle_deg / n,
+                f.zenith_err_deg / n,
+                e.join(" "),
+                f.weight / n,
+                f.wrong
             );
         }
     }

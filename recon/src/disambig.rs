@@ -490,8 +490,8 @@ impl Disambiguator {
         let min_cos = self.params.fill_max_deg.to_radians().cos();
         // Seeds: confident stereo decisions whose reference agrees with the
         // choice (not the rims of depth jumps, where the stereo normal bends).
-        // Evaluated without short cuts (the loop vectorises; `sb` is read
-        // everywhere, unit or not: only its stereo-decided pixels count).
+        // Evaluated without short cuts (the loop vectorises; `sb` is read at
+        // every pixel, and only the stereo-decided ones count).
         self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
             *t = u8::from(
                 (src[i] == SRC_POL_STEREO)

@@ -644,18 +644,12 @@ impl Reconstructor {
                 let jumps = |z0: f32, vk: u8, zk: f32| vk != 0 && (zk - z0).abs() > pj.jump_mm(z0);
                 for x in 0..w {
                     let (vi, z0) = (v[x], z[x]);
-                    let mut c = tof_ok && edge[x] != 0 && vi == 0;
-                    if vi != 0 && z0.is_finite() {
-                        if x + 1 < w && jumps(z0, v[x + 1], z[x + 1]) {
-                            c = true;
-                        }
-                        if let Some((vd, zd)) = below {
-                            if jumps(z0, vd[x], zd[x]) {
-                                c = true;
-                            }
-                        }
-                    }
-                    crow[x] = u8::from(c);
+                    let tof_cut = tof_ok && edge[x] != 0 && vi == 0;
+                    let stereo_cut = vi != 0
+                        && z0.is_finite()
+                        && ((x + 1 < w && jumps(z0, v[x + 1], z[x + 1]))
+                            || below.is_some_and(|(vd, zd)| jumps(z0, vd[x], zd[x])));
+                    crow[x] = u8::from(tof_cut || stereo_cut);
                 }
             });
             crate::disambig::dilate(&self.cut_tmp, &mut self.cut, &mut self.cut_tmp2, w, h, self.params.cut_dilate_px);
