@@ -543,6 +543,15 @@ impl Reconstructor {
         let motion_mm = params.tof_motion_mm_per_s * input.tof_age_ms.abs().min(1e4) * 1e-3;
         let prior = &self.prior;
         let stereo = input.stereo.filter(|_| stereo_ok);
+        // The weights as one division per source and pixel:
+        // TOF g²/((floor/z)² + rel² + (motion/z)²) = g²z²/(floor² + motion² + rel²z²),
+        // stereo g²/σ_z² with σ_z = z·σ_d/(fx·B): (g²(fx·B/σ_d)²)/z².
+        let tof_fm2 = params.tof_sigma_floor_mm * params.tof_sigma_floor_mm + motion_mm * motion_mm;
+        let tof_rel2 = params.tof_sigma_rel * params.tof_sigma_rel;
+        let stereo_k = {
+            let s = fx * params.stereo_baseline_mm / params.stereo_sigma_disp_px;
+            g2 * s * s
+        };
         self.lp
             .par_chunks_mut(chunk)
             .zip(self.lambda.par_chunks_mut(chunk))
@@ -567,9 +576,7 @@ impl Reconstructor {
                             // pieces cut off from the stereo (its bias must not bend the shape).
                             let hole_scale =
                                 if stereo_ok && !matches!(zs, Some((true, _))) { params.tof_hole_scale } else { 1.0 };
-                            let (fl, rel) = (params.tof_sigma_floor_mm / z, params.tof_sigma_rel);
-                            let mo = motion_mm / z;
-                            let l = hole_scale * prior.weight[i] * g2 / (fl * fl + rel * rel + mo * mo);
+                            let l = hole_scale * prior.weight[i] * g2 * (z * z) / (tof_fm2 + tof_rel2 * (z * z));
                             num += l * z.ln();
                             den += l;
                         }
@@ -577,8 +584,7 @@ impl Reconstructor {
                     if let Some(s) = stereo {
                         let z = s.depth_mm[i];
                         if s.valid[i] != 0 && z.is_finite() && z > 0.0 {
-                            let sr = z * params.stereo_sigma_disp_px / (fx * params.stereo_baseline_mm);
-                            let l = g2 / (sr * sr);
+                            let l = stereo_k / (z * z);
                             num += l * z.ln();
                             den += l;
                         }
