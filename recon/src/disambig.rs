@@ -664,59 +664,90 @@ pub fn normals_from_depth_into(
     // coordinates (f32: 5 lookups per pixel).
     let (ax, bx) = ((1.0 / cam.fx) as f32, ((roi.col0 as f64 - cam.cx) / cam.fx) as f32);
     let (ay, by) = ((1.0 / cam.fy) as f32, ((roi.row0 as f64 - cam.cy) / cam.fy) as f32);
+    let rays = RowRays { ax, bx, ay, by };
+    normals.par_chunks_mut(w).zip(normals_valid.par_chunks_mut(w)).enumerate().for_each(|(y, (nrow, vrow))| {
+        normals_row(y, h, s, depth_mm, valid, rays, jump_rel, nrow, vrow);
+    });
+    Ok(())
+}
+
+/// The ray (col − cx)/fx, (row − cy)/fy as an affine map of the ROI coordinates.
+#[derive(Clone, Copy)]
+struct RowRays {
+    ax: f32,
+    bx: f32,
+    ay: f32,
+    by: f32,
+}
+
+/// One row of `normals_from_depth_into`. Compiled also for AVX2 and chosen at
+/// run time (the shipped build targets baseline x86-64): the same operations
+/// in the same order, so the same bits, in about half the time.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+#[allow(clippy::too_many_arguments)]
+fn normals_row(
+    y: usize,
+    h: usize,
+    s: isize,
+    depth_mm: &[f32],
+    valid: &[u8],
+    rays: RowRays,
+    jump_rel: f32,
+    nrow: &mut [[f32; 3]],
+    vrow: &mut [u8],
+) {
+    let w = nrow.len();
+    let RowRays { ax, bx, ay, by } = rays;
     // Each neighbour is read once, as its point or p0 (the same
     // differences as a match on both neighbours' Options, without them).
     let usable = |i: usize| {
         let z = depth_mm[i];
         valid[i] != 0 && z.is_finite() && z > 0.0
     };
-    normals.par_chunks_mut(w).zip(normals_valid.par_chunks_mut(w)).enumerate().for_each(|(y, (nrow, vrow))| {
-        let yf = ay * y as f32 + by;
-        let (yu, yd) = (y as isize - s, y as isize + s);
-        let (up_row, down_row) = (yu >= 0, yd < h as isize);
-        let (yuf, ydf) = (ay * yu as f32 + by, ay * yd as f32 + by);
-        for x in 0..w {
-            let i = y * w + x;
-            vrow[x] = 0;
-            nrow[x] = [0.0, 0.0, -1.0];
-            if !usable(i) {
-                continue;
-            }
-            let z0 = depth_mm[i];
-            let x0f = ax * x as f32 + bx;
-            let p0 = [x0f * z0, yf * z0, z0];
-            let j = jump_rel * z0;
-            // A neighbour's point, or p0 where it is unusable, out of the
-            // window or across a jump (a one-sided difference then).
-            let nb = |k: Option<usize>, dx: f32, dy: f32| -> ([f32; 3], bool) {
-                match k {
-                    Some(k) if usable(k) && (depth_mm[k] - z0).abs() < j => {
-                        let z = depth_mm[k];
-                        ([dx * z, dy * z, z], true)
-                    }
-                    _ => (p0, false),
-                }
-            };
-            let xs = |xx: isize| ax * xx as f32 + bx;
-            let (xr, xl) = (x as isize + s, x as isize - s);
-            let (a, oka) = nb((xr < w as isize).then(|| i + s as usize), xs(xr), yf);
-            let (b, okb) = nb((xl >= 0).then(|| i - s as usize), xs(xl), yf);
-            let (c, okc) = nb(down_row.then(|| i + s as usize * w), x0f, ydf);
-            let (d, okd) = nb(up_row.then(|| i - s as usize * w), x0f, yuf);
-            if !((oka || okb) && (okc || okd)) {
-                continue;
-            }
-            let du = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-            let dv = [c[0] - d[0], c[1] - d[1], c[2] - d[2]];
-            let n = crate::prior::cross(du, dv);
-            let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-            if l < 1e-12 {
-                continue;
-            }
-            let sg = if n[0] * p0[0] + n[1] * p0[1] + n[2] * p0[2] > 0.0 { -1.0 } else { 1.0 };
-            nrow[x] = [sg * n[0] / l, sg * n[1] / l, sg * n[2] / l];
-            vrow[x] = 1;
+    let yf = ay * y as f32 + by;
+    let (yu, yd) = (y as isize - s, y as isize + s);
+    let (up_row, down_row) = (yu >= 0, yd < h as isize);
+    let (yuf, ydf) = (ay * yu as f32 + by, ay * yd as f32 + by);
+    for x in 0..w {
+        let i = y * w + x;
+        vrow[x] = 0;
+        nrow[x] = [0.0, 0.0, -1.0];
+        if !usable(i) {
+            continue;
         }
-    });
-    Ok(())
+        let z0 = depth_mm[i];
+        let x0f = ax * x as f32 + bx;
+        let p0 = [x0f * z0, yf * z0, z0];
+        let j = jump_rel * z0;
+        // A neighbour's point, or p0 where it is unusable, out of the
+        // window or across a jump (a one-sided difference then).
+        let nb = |k: Option<usize>, dx: f32, dy: f32| -> ([f32; 3], bool) {
+            match k {
+                Some(k) if usable(k) && (depth_mm[k] - z0).abs() < j => {
+                    let z = depth_mm[k];
+                    ([dx * z, dy * z, z], true)
+                }
+                _ => (p0, false),
+            }
+        };
+        let xs = |xx: isize| ax * xx as f32 + bx;
+        let (xr, xl) = (x as isize + s, x as isize - s);
+        let (a, oka) = nb((xr < w as isize).then(|| i + s as usize), xs(xr), yf);
+        let (b, okb) = nb((xl >= 0).then(|| i - s as usize), xs(xl), yf);
+        let (c, okc) = nb(down_row.then(|| i + s as usize * w), x0f, ydf);
+        let (d, okd) = nb(up_row.then(|| i - s as usize * w), x0f, yuf);
+        if !((oka || okb) && (okc || okd)) {
+            continue;
+        }
+        let du = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let dv = [c[0] - d[0], c[1] - d[1], c[2] - d[2]];
+        let n = crate::prior::cross(du, dv);
+        let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        if l < 1e-12 {
+            continue;
+        }
+        let sg = if n[0] * p0[0] + n[1] * p0[1] + n[2] * p0[2] > 0.0 { -1.0 } else { 1.0 };
+        nrow[x] = [sg * n[0] / l, sg * n[1] / l, sg * n[2] / l];
+        vrow[x] = 1;
+    }
 }
