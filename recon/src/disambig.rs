@@ -660,18 +660,20 @@ pub fn normals_from_depth_into(
     }
     check_len("normals", w * h, normals.len())?;
     let s = radius.max(1) as isize;
-    // The ray (col − cx)/fx, (row − cy)/fy as an affine map of the ROI
-    // coordinates (f32: 5 lookups per pixel).
-    let (ax, bx) = ((1.0 / cam.fx) as f32, ((roi.col0 as f64 - cam.cx) / cam.fx) as f32);
-    let (ay, by) = ((1.0 / cam.fy) as f32, ((roi.row0 as f64 - cam.cy) / cam.fy) as f32);
-    let rays = RowRays { ax, bx, ay, by };
+    let rays = RowRays {
+        ax: (1.0 / cam.fx) as f32,
+        bx: ((roi.col0 as f64 - cam.cx) / cam.fx) as f32,
+        ay: (1.0 / cam.fy) as f32,
+        by: ((roi.row0 as f64 - cam.cy) / cam.fy) as f32,
+    };
     normals.par_chunks_mut(w).zip(normals_valid.par_chunks_mut(w)).enumerate().for_each(|(y, (nrow, vrow))| {
         normals_row(y, h, s, depth_mm, valid, rays, jump_rel, nrow, vrow);
     });
     Ok(())
 }
 
-/// The ray (col − cx)/fx, (row − cy)/fy as an affine map of the ROI coordinates.
+/// The ray (col − cx)/fx, (row − cy)/fy as an affine map of the ROI
+/// coordinates (f32: no lookups per pixel).
 #[derive(Clone, Copy)]
 struct RowRays {
     ax: f32,
@@ -682,7 +684,7 @@ struct RowRays {
 
 /// One row of `normals_from_depth_into`. Compiled also for AVX2 and chosen at
 /// run time (the shipped build targets baseline x86-64): the same operations
-/// in the same order, so the same bits, in about half the time.
+/// in the same order, so the same bits, wider vectors.
 #[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
 #[allow(clippy::too_many_arguments)]
 fn normals_row(
