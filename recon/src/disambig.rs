@@ -213,23 +213,7 @@ impl Disambiguator {
                 return;
             }
             let (a, c, b) = (&zc[(y - 1) * w..y * w], &zc[y * w..(y + 1) * w], &zc[(y + 1) * w..(y + 2) * w]);
-            let inv = 1.0 / (8.0 * zref);
-            for x in 1..w - 1 {
-                let gx = (a[x + 1] + 2.0 * c[x + 1] + b[x + 1]) - (a[x - 1] + 2.0 * c[x - 1] + b[x - 1]);
-                let gy = (b[x - 1] + 2.0 * b[x] + b[x + 1]) - (a[x - 1] + 2.0 * a[x] + a[x + 1]);
-                mrow[x] = (gx * gx + gy * gy).sqrt() * inv;
-                // Gradient direction in four sectors without atan2 (tan 22.5° = 0.4142).
-                let (ax, ay) = (gx.abs(), gy.abs());
-                drow[x] = if ay <= 0.414_213_57 * ax {
-                    0
-                } else if ax <= 0.414_213_57 * ay {
-                    2
-                } else if (gx > 0.0) == (gy > 0.0) {
-                    1
-                } else {
-                    3
-                };
-            }
+            sobel_row(a, c, b, 1.0 / (8.0 * zref), mrow, drow);
         });
         // Non-maximum suppression (rows in parallel), then hysteresis from
         // the strong pixels in raster order.
@@ -357,57 +341,8 @@ impl Disambiguator {
             .zip(self.amb.par_chunks_mut(chunk))
             .enumerate()
             .map(|(band, (((on, ow), os), am))| {
-                let mut st = DisambigStats::default();
-                for k in 0..on.len() {
-                    let i = band * chunk + k;
-                    let in_hole = holes.is_some_and(|hm| hm[i] != 0);
-                    let stereo_ok = stereo.is_some_and(|s| s.valid[i] != 0) && !in_hole;
-                    let tof_ok = tof.is_some_and(|t| t.valid[i] != 0);
-                    let (rn, raw, pol_src, ref_src) = if stereo_ok {
-                        (sb[i], stereo.map(|s| s.normals[i]), SRC_POL_STEREO, SRC_REF_STEREO)
-                    } else if tof_ok {
-                        (tb[i], tof.map(|t| t.normals[i]), SRC_POL_TOF, SRC_REF_TOF)
-                    } else {
-                        on[k] = cands.cand[i][0];
-                        ow[k] = 0.0;
-                        os[k] = SRC_NONE;
-                        am[k] = AMB_REF;
-                        st.none += 1;
-                        continue;
-                    };
-                    let cw = cands.weight[i];
-                    if cw <= 0.0 {
-                        on[k] = if p.radius > 0 { rn } else { raw.unwrap_or(rn) };
-                        ow[k] = p.ref_weight;
-                        os[k] = ref_src;
-                        am[k] = AMB_REF;
-                        if ref_src == SRC_REF_STEREO {
-                            st.ref_stereo += 1;
-                        } else {
-                            st.ref_tof += 1;
-                        }
-                        continue;
-                    }
-                    let (pol, da, db) = nearer(cands.cand[i], rn);
-                    let margin = 0.5 * (da - db).abs();
-                    // Ambiguous (the reference is nearly perpendicular to both
-                    // tangents, e.g. averaged across a crease): decided in a second
-                    // pass from the confident neighbours' choices.
-                    let ambiguous = margin < p.min_margin * cands.zenith_sin[i].min(1.0);
-                    am[k] = if ambiguous { AMB_YES } else { AMB_NO };
-                    let wt = cw;
-                    // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
-                    // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
-                    on[k] = lean(pol, rn, wt);
-                    ow[k] = wt + (1.0 - wt) * p.ref_weight;
-                    os[k] = pol_src;
-                    if pol_src == SRC_POL_STEREO {
-                        st.pol_stereo += 1;
-                    } else {
-                        st.pol_tof += 1;
-                    }
-                }
-                st
+                let refs = Refs { stereo, tof, holes, sb, tb };
+                resolve_band(cands, refs, &p, band * chunk, on, ow, os, am)
             })
             .reduce(DisambigStats::default, |a, b| DisambigStats {
                 pol_stereo: a.pol_stereo + b.pol_stereo,
@@ -448,35 +383,131 @@ impl Disambiguator {
             .par_chunks_mut(chunk)
             .zip(out.source.par_chunks(chunk))
             .enumerate()
-            .map(|(band, (on, os))| {
-                let mut turned = 0usize;
-                for k in 0..on.len() {
-                    let i = band * chunk + k;
-                    let cw = cands.weight[i];
-                    // Every confident pixel is a polarization choice (the others are AMB_REF).
-                    let test = amb[i] == AMB_YES || (islands && amb[i] == AMB_NO);
-                    if !test || os[k] == SRC_NONE || cw <= 0.0 {
-                        continue;
-                    }
-                    let m = ta[i];
-                    let l0 = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
-                    if l0 < 1e-6 {
-                        continue;
-                    }
-                    let m = [m[0] / l0, m[1] / l0, m[2] / l0];
-                    if amb[i] == AMB_YES {
-                        let (pol, _, _) = nearer(cands.cand[i], m);
-                        on[k] = lean(pol, m, cw);
-                    } else if let Some(other) = flip_island(cands.cand[i], on[k], m, island_cos) {
-                        on[k] = lean(other, m, cw);
-                        turned += 1;
-                    }
-                }
-                turned
-            })
+            .map(|(band, (on, os))| second_pass_band(cands, amb, ta, islands, island_cos, band * chunk, on, os))
             .sum();
         Ok(st)
     }
+}
+
+/// The references of the first pass (`resolve_band`).
+#[derive(Clone, Copy)]
+struct Refs<'a> {
+    stereo: Option<RefField<'a>>,
+    tof: Option<RefField<'a>>,
+    holes: Option<&'a [u8]>,
+    /// The stereo and TOF references' window means.
+    sb: &'a [[f32; 3]],
+    tb: &'a [[f32; 3]],
+}
+
+/// The first pass (eq. 19/20) over one band of pixels from `i0` on.
+/// Compiled also for AVX2 and chosen at run time (the shipped build targets
+/// baseline x86-64): the same operations in the same order, so the same bits.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+#[allow(clippy::too_many_arguments)]
+fn resolve_band<'a>(
+    cands: &NormalCandidates,
+    refs: Refs<'a>,
+    p: &DisambigParams,
+    i0: usize,
+    on: &mut [[f32; 3]],
+    ow: &mut [f32],
+    os: &mut [u8],
+    am: &mut [u8],
+) -> DisambigStats {
+    let Refs { stereo, tof, holes, sb, tb } = refs;
+    let mut st = DisambigStats::default();
+    for k in 0..on.len() {
+        let i = i0 + k;
+        let in_hole = holes.is_some_and(|hm| hm[i] != 0);
+        let stereo_ok = stereo.is_some_and(|s| s.valid[i] != 0) && !in_hole;
+        let tof_ok = tof.is_some_and(|t| t.valid[i] != 0);
+        let (rn, raw, pol_src, ref_src) = if stereo_ok {
+            (sb[i], stereo.map(|s| s.normals[i]), SRC_POL_STEREO, SRC_REF_STEREO)
+        } else if tof_ok {
+            (tb[i], tof.map(|t| t.normals[i]), SRC_POL_TOF, SRC_REF_TOF)
+        } else {
+            on[k] = cands.cand[i][0];
+            ow[k] = 0.0;
+            os[k] = SRC_NONE;
+            am[k] = AMB_REF;
+            st.none += 1;
+            continue;
+        };
+        let cw = cands.weight[i];
+        if cw <= 0.0 {
+            on[k] = if p.radius > 0 { rn } else { raw.unwrap_or(rn) };
+            ow[k] = p.ref_weight;
+            os[k] = ref_src;
+            am[k] = AMB_REF;
+            if ref_src == SRC_REF_STEREO {
+                st.ref_stereo += 1;
+            } else {
+                st.ref_tof += 1;
+            }
+            continue;
+        }
+        let (pol, da, db) = nearer(cands.cand[i], rn);
+        let margin = 0.5 * (da - db).abs();
+        // Ambiguous (the reference is nearly perpendicular to both
+        // tangents, e.g. averaged across a crease): decided in a second
+        // pass from the confident neighbours' choices.
+        let ambiguous = margin < p.min_margin * cands.zenith_sin[i].min(1.0);
+        am[k] = if ambiguous { AMB_YES } else { AMB_NO };
+        let wt = cw;
+        // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
+        // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
+        on[k] = lean(pol, rn, wt);
+        ow[k] = wt + (1.0 - wt) * p.ref_weight;
+        os[k] = pol_src;
+        if pol_src == SRC_POL_STEREO {
+            st.pol_stereo += 1;
+        } else {
+            st.pol_tof += 1;
+        }
+    }
+    st
+}
+
+/// The second pass over one band from `i0` on: ambiguous pixels, and with
+/// `islands` the confident ones, against the mean choice `ta` around them;
+/// returns the number of islands turned (dispatched as `resolve_band`).
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+#[allow(clippy::too_many_arguments)]
+fn second_pass_band(
+    cands: &NormalCandidates,
+    amb: &[u8],
+    ta: &[[f32; 3]],
+    islands: bool,
+    island_cos: f32,
+    i0: usize,
+    on: &mut [[f32; 3]],
+    os: &[u8],
+) -> usize {
+    let mut turned = 0usize;
+    for k in 0..on.len() {
+        let i = i0 + k;
+        let cw = cands.weight[i];
+        // Every confident pixel is a polarization choice (the others are AMB_REF).
+        let test = amb[i] == AMB_YES || (islands && amb[i] == AMB_NO);
+        if !test || os[k] == SRC_NONE || cw <= 0.0 {
+            continue;
+        }
+        let m = ta[i];
+        let l0 = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
+        if l0 < 1e-6 {
+            continue;
+        }
+        let m = [m[0] / l0, m[1] / l0, m[2] / l0];
+        if amb[i] == AMB_YES {
+            let (pol, _, _) = nearer(cands.cand[i], m);
+            on[k] = lean(pol, m, cw);
+        } else if let Some(other) = flip_island(cands.cand[i], on[k], m, island_cos) {
+            on[k] = lean(other, m, cw);
+            turned += 1;
+        }
+    }
+    turned
 }
 
 impl Disambiguator {
@@ -549,6 +580,7 @@ impl Disambiguator {
     }
 }
 
+#[inline(always)]
 fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
@@ -559,6 +591,7 @@ fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
 /// when that lies within `min_cos` of the mean choice `m` around it and
 /// nearer it than `chosen`. Across a crease `m` is a blend far from both
 /// faces, so nothing turns there.
+#[inline(always)]
 fn flip_island(c: [[f32; 3]; 2], chosen: [f32; 3], m: [f32; 3], min_cos: f32) -> Option<[f32; 3]> {
     // The current choice is the candidate nearer the (leaned) normal.
     let cur = usize::from(dot3(c[1], chosen) > dot3(c[0], chosen));
@@ -576,12 +609,14 @@ const AMB_YES: u8 = 1;
 const AMB_REF: u8 = 2;
 
 /// The candidate nearer the reference `r` (the first on a tie), and both dot products.
+#[inline(always)]
 fn nearer(c: [[f32; 3]; 2], r: [f32; 3]) -> ([f32; 3], f32, f32) {
     let (da, db) = (dot3(c[0], r), dot3(c[1], r));
     (if da >= db { c[0] } else { c[1] }, da, db)
 }
 
 /// `pol` leaned on the reference `rn` by 1 − wt, renormalised (`pol` if that vanishes).
+#[inline(always)]
 fn lean(pol: [f32; 3], rn: [f32; 3], wt: f32) -> [f32; 3] {
     let bl = [wt * pol[0] + (1.0 - wt) * rn[0], wt * pol[1] + (1.0 - wt) * rn[1], wt * pol[2] + (1.0 - wt) * rn[2]];
     let l = (bl[0] * bl[0] + bl[1] * bl[1] + bl[2] * bl[2]).sqrt();
@@ -592,6 +627,30 @@ fn lean(pol: [f32; 3], rn: [f32; 3], wt: f32) -> [f32; 3] {
     }
 }
 
+/// One row of the Canny's Sobel magnitude (relative to the depth scale, `inv`
+/// = 1/(8 z_ref)) and its direction in four sectors, from the rows above
+/// (`a`), at (`c`) and below (`b`). Dispatched as `renormalise_row`.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn sobel_row(a: &[f32], c: &[f32], b: &[f32], inv: f32, mrow: &mut [f32], drow: &mut [u8]) {
+    let w = mrow.len();
+    for x in 1..w - 1 {
+        let gx = (a[x + 1] + 2.0 * c[x + 1] + b[x + 1]) - (a[x - 1] + 2.0 * c[x - 1] + b[x - 1]);
+        let gy = (b[x - 1] + 2.0 * b[x] + b[x + 1]) - (a[x - 1] + 2.0 * a[x] + a[x + 1]);
+        mrow[x] = (gx * gx + gy * gy).sqrt() * inv;
+        // Gradient direction in four sectors without atan2 (tan 22.5° = 0.4142).
+        let (ax, ay) = (gx.abs(), gy.abs());
+        drow[x] = if ay <= 0.414_213_57 * ax {
+            0
+        } else if ax <= 0.414_213_57 * ay {
+            2
+        } else if (gx > 0.0) == (gy > 0.0) {
+            1
+        } else {
+            3
+        };
+    }
+}
+
 /// Window-averaged reference normal (valid pixels only), renormalised.
 fn smooth_ref(f: RefField<'_>, acc_in: &mut [[f32; 3]], acc_out: &mut [[f32; 3]], w: usize, h: usize, r: usize) {
     // Weighted by validity; the normal's own length carries the count.
@@ -599,10 +658,17 @@ fn smooth_ref(f: RefField<'_>, acc_in: &mut [[f32; 3]], acc_out: &mut [[f32; 3]]
         *a = if *v != 0 { *nm } else { [0.0; 3] };
     });
     box_filter3(acc_in, acc_out, w, h, r);
-    acc_out.par_iter_mut().for_each(|v| {
+    acc_out.par_chunks_mut(w.max(1)).for_each(renormalise_row);
+}
+
+/// Window sums to unit normals (none: facing the camera). Compiled also for
+/// AVX2 and chosen at run time: the same operations, so the same bits.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn renormalise_row(row: &mut [[f32; 3]]) {
+    for v in row {
         let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         *v = if l > 1e-9 { [v[0] / l, v[1] / l, v[2] / l] } else { [0.0, 0.0, -1.0] };
-    });
+    }
 }
 
 /// Square dilation of a 0/1 mask by r (separable; rows in parallel): along

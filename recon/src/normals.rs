@@ -86,7 +86,7 @@ impl SinCosTable {
     }
 
     /// (sin x, cos x) for finite x.
-    #[inline]
+    #[inline(always)]
     pub fn sin_cos(&self, x: f32) -> (f32, f32) {
         let t = x * (SC_LEN as f32 / std::f32::consts::TAU);
         let k = t.floor();
@@ -137,7 +137,7 @@ impl ZenithLut {
     }
 
     /// The entry below `dop` and the fraction t to the next (indexed by √(ρ/ρ_max)).
-    #[inline]
+    #[inline(always)]
     fn locate(&self, dop: f32) -> (usize, f32) {
         let len = self.lut.len() - 1;
         let u = (dop.max(0.0) / self.dop_max).min(1.0).sqrt() * len as f32;
@@ -158,7 +158,7 @@ impl ZenithLut {
     /// (θ, sin θ, cos θ) for `dop`: the entry's sine and cosine turned by the
     /// small step δ to θ (sin δ ≈ δ − δ³/6, cos δ ≈ 1 − δ²/2, exact in f32
     /// for the LUT's steps), without a sin_cos per pixel.
-    #[inline]
+    #[inline(always)]
     pub fn zenith_sin_cos(&self, dop: f32) -> (f32, f32, f32) {
         let (i, t) = self.locate(dop);
         match (self.lut.get(i), self.lut.get(i + 1), self.sc.get(i)) {
@@ -296,8 +296,9 @@ impl NormalEstimator {
         self.lut.zenith(dop)
     }
 
-    /// One pixel's candidates from the pooled Stokes sums.
-    #[inline]
+    /// One pixel's candidates from the pooled Stokes sums (always inlined:
+    /// into `candidates_band`'s dispatched versions).
+    #[inline(always)]
     fn candidate(
         &self,
         i: usize,
@@ -374,15 +375,9 @@ impl NormalEstimator {
         let trig = &self.trig;
         self.sc.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
             let base = (row0 + r) * cam_w + col0;
-            for (c, sc) in row.iter_mut().enumerate() {
-                let k = base + c;
-                let (d, a, m) = (dop[k], aop[k], mask[k]);
-                *sc = if m == 0 && d.is_finite() && a.is_finite() {
-                    let (s, co) = trig.sin_cos(2.0 * a);
-                    [d * gain * co, d * gain * s, 1.0]
-                } else {
-                    [0.0; 3]
-                };
+            let end = base + row.len();
+            if let (Some(d), Some(a), Some(m)) = (dop.get(base..end), aop.get(base..end), mask.get(base..end)) {
+                stokes_row(trig, gain, d, a, m, row);
             }
         });
         box_filter3(&self.sc, &mut self.acc, w, h, self.params.pool_radius);
@@ -396,19 +391,43 @@ impl NormalEstimator {
             .zip(out.flags.par_chunks_mut(chunk))
             .enumerate()
             .for_each(|(band, ((((cand, zen), zs), wts), flg))| {
-                let i0 = band * chunk;
-                for (k, ((((cd, zr), zsn), wo), fo)) in cand
-                    .iter_mut()
-                    .zip(zen.iter_mut())
-                    .zip(zs.iter_mut())
-                    .zip(wts.iter_mut())
-                    .zip(flg.iter_mut())
-                    .enumerate()
-                {
-                    this.candidate(i0 + k, cd, (zr, zsn), wo, fo);
-                }
+                candidates_band(this, band * chunk, cand, zen, zs, wts, flg);
             });
         Ok(())
+    }
+}
+
+/// One ROI row of normalised Stokes (DoP cos 2φ, DoP sin 2φ, valid).
+/// Compiled also for AVX2 and chosen at run time (the shipped build targets
+/// baseline x86-64): the same operations in the same order, so the same bits.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn stokes_row(trig: &SinCosTable, gain: f32, dop: &[f32], aop: &[f32], mask: &[u8], row: &mut [[f32; 3]]) {
+    for (((sc, d), a), m) in row.iter_mut().zip(dop).zip(aop).zip(mask) {
+        let (d, a) = (*d, *a);
+        *sc = if *m == 0 && d.is_finite() && a.is_finite() {
+            let (s, co) = trig.sin_cos(2.0 * a);
+            [d * gain * co, d * gain * s, 1.0]
+        } else {
+            [0.0; 3]
+        };
+    }
+}
+
+/// The candidates of one band of pixels from `i0` on (dispatched as `stokes_row`).
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn candidates_band(
+    this: &NormalEstimator,
+    i0: usize,
+    cand: &mut [[[f32; 3]; 2]],
+    zen: &mut [f32],
+    zs: &mut [f32],
+    wts: &mut [f32],
+    flg: &mut [u8],
+) {
+    for (k, ((((cd, zr), zsn), wo), fo)) in
+        cand.iter_mut().zip(zen.iter_mut()).zip(zs.iter_mut()).zip(wts.iter_mut()).zip(flg.iter_mut()).enumerate()
+    {
+        this.candidate(i0 + k, cd, (zr, zsn), wo, fo);
     }
 }
 
@@ -443,45 +462,11 @@ pub(crate) fn box_filter3_rows(
     let n = w * h;
     // Each band's first row: the full window sum.
     dst[..n].par_chunks_mut(w * BOX_BAND).enumerate().for_each(|(band, blk)| {
-        let y = band * BOX_BAND;
-        let drow = &mut blk[..w];
-        drow.fill([0.0; 3]);
-        for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
-            for (d, s) in drow.iter_mut().zip(&src[yy * w..(yy + 1) * w]) {
-                add3(d, s);
-            }
-        }
+        box_first_row(src, &mut blk[..w], band * BOX_BAND, h, r);
     });
     // The rows after each band's first: from the previous row (sequential inside a band).
     dst[..n].par_chunks_mut(w * BOX_BAND).enumerate().for_each(|(band, blk)| {
-        let y0 = band * BOX_BAND;
-        let rows = blk.len() / w;
-        for k in 1..rows {
-            let y = y0 + k;
-            let (head, tail) = blk.split_at_mut(k * w);
-            let prev = &head[(k - 1) * w..];
-            let cur = &mut tail[..w];
-            // cur = prev + entering row − leaving row, in one pass.
-            match (y + r < h, y > r) {
-                (true, true) => {
-                    let (inc, out) = (&src[(y + r) * w..(y + r + 1) * w], &src[(y - r - 1) * w..(y - r) * w]);
-                    for (((d, p), a), s) in cur.iter_mut().zip(prev).zip(inc).zip(out) {
-                        *d = [p[0] + a[0] - s[0], p[1] + a[1] - s[1], p[2] + a[2] - s[2]];
-                    }
-                }
-                (true, false) => {
-                    for ((d, p), a) in cur.iter_mut().zip(prev).zip(&src[(y + r) * w..(y + r + 1) * w]) {
-                        *d = [p[0] + a[0], p[1] + a[1], p[2] + a[2]];
-                    }
-                }
-                (false, true) => {
-                    for ((d, p), s) in cur.iter_mut().zip(prev).zip(&src[(y - r - 1) * w..(y - r) * w]) {
-                        *d = [p[0] - s[0], p[1] - s[1], p[2] - s[2]];
-                    }
-                }
-                (false, false) => cur.copy_from_slice(prev),
-            }
-        }
+        box_band_rows(src, blk, w, band * BOX_BAND, h, r);
     });
     // Rows in place.
     let rr = r.min(31);
@@ -489,42 +474,95 @@ pub(crate) fn box_filter3_rows(
         if need.is_some_and(|m| m.get(y * w..(y + 1) * w).is_some_and(|mr| mr.iter().all(|v| *v == 0))) {
             return;
         }
-        // Ring of the last rr + 1 original values (the one leaving is rr + 1 back),
-        // indexed by a wrapping cursor (no division per pixel).
-        let len = rr + 1;
-        let mut ring = [[0.0f32; 3]; 32];
-        let mut at = 0usize;
-        let mut acc = [0.0f32; 3];
-        for x in row.iter().take(rr.min(w)) {
-            add3(&mut acc, x);
-        }
-        for c in 0..w {
-            if c + rr < w {
-                let v = row[c + rr];
-                add3(&mut acc, &v);
-            }
-            if c > rr {
-                // ring[at] holds row[c − rr − 1] (stored len pixels ago).
-                let old = ring[at];
-                sub3(&mut acc, &old);
-            }
-            ring[at] = row[c];
-            at += 1;
-            if at == len {
-                at = 0;
-            }
-            row[c] = acc;
-        }
+        box_row(row, rr);
     });
 }
 
-#[inline]
+/// A band's first row of the column pass: the sum of the rows y − r ..= y + r
+/// (clamped). This and the other two passes are compiled also for AVX2 and
+/// chosen at run time: the same operations in the same order, wider vectors.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn box_first_row(src: &[[f32; 3]], drow: &mut [[f32; 3]], y: usize, h: usize, r: usize) {
+    let w = drow.len();
+    drow.fill([0.0; 3]);
+    for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+        for (d, s) in drow.iter_mut().zip(&src[yy * w..(yy + 1) * w]) {
+            add3(d, s);
+        }
+    }
+}
+
+/// The column pass over one band's rows after its first (from `y0` on): each
+/// from the previous row, plus the row entering, minus the one leaving.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn box_band_rows(src: &[[f32; 3]], blk: &mut [[f32; 3]], w: usize, y0: usize, h: usize, r: usize) {
+    let rows = blk.len() / w;
+    for k in 1..rows {
+        let y = y0 + k;
+        let (head, tail) = blk.split_at_mut(k * w);
+        let prev = &head[(k - 1) * w..];
+        let cur = &mut tail[..w];
+        // cur = prev + entering row − leaving row, in one pass.
+        match (y + r < h, y > r) {
+            (true, true) => {
+                let (inc, out) = (&src[(y + r) * w..(y + r + 1) * w], &src[(y - r - 1) * w..(y - r) * w]);
+                for (((d, p), a), s) in cur.iter_mut().zip(prev).zip(inc).zip(out) {
+                    *d = [p[0] + a[0] - s[0], p[1] + a[1] - s[1], p[2] + a[2] - s[2]];
+                }
+            }
+            (true, false) => {
+                for ((d, p), a) in cur.iter_mut().zip(prev).zip(&src[(y + r) * w..(y + r + 1) * w]) {
+                    *d = [p[0] + a[0], p[1] + a[1], p[2] + a[2]];
+                }
+            }
+            (false, true) => {
+                for ((d, p), s) in cur.iter_mut().zip(prev).zip(&src[(y - r - 1) * w..(y - r) * w]) {
+                    *d = [p[0] - s[0], p[1] - s[1], p[2] - s[2]];
+                }
+            }
+            (false, false) => cur.copy_from_slice(prev),
+        }
+    }
+}
+
+/// The row pass in place, radius `rr` ≤ 31: a small ring keeps the values
+/// leaving the window (indexed by a wrapping cursor: no division per pixel).
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn box_row(row: &mut [[f32; 3]], rr: usize) {
+    let w = row.len();
+    let len = rr + 1;
+    let mut ring = [[0.0f32; 3]; 32];
+    let mut at = 0usize;
+    let mut acc = [0.0f32; 3];
+    for x in row.iter().take(rr.min(w)) {
+        add3(&mut acc, x);
+    }
+    for c in 0..w {
+        if c + rr < w {
+            let v = row[c + rr];
+            add3(&mut acc, &v);
+        }
+        if c > rr {
+            // ring[at] holds row[c − rr − 1] (stored len pixels ago).
+            let old = ring[at];
+            sub3(&mut acc, &old);
+        }
+        ring[at] = row[c];
+        at += 1;
+        if at == len {
+            at = 0;
+        }
+        row[c] = acc;
+    }
+}
+
+#[inline(always)]
 fn add3(a: &mut [f32; 3], b: &[f32; 3]) {
     a[0] += b[0];
     a[1] += b[1];
     a[2] += b[2];
 }
-#[inline]
+#[inline(always)]
 fn sub3(a: &mut [f32; 3], b: &[f32; 3]) {
     a[0] -= b[0];
     a[1] -= b[1];

@@ -31,6 +31,7 @@ pub struct PriorParams {
 
 impl PriorParams {
     /// The depth difference above which two neighbours are on different surfaces.
+    #[inline]
     pub fn jump_mm(&self, z: f32) -> f32 {
         self.jump_min_mm.max(self.jump_rel * z)
     }
@@ -180,24 +181,11 @@ impl PriorBuilder {
         check_len("prior.edge", w * h, out.edge.len())?;
         out.width = w;
         out.height = h;
-        let (cw, ch, k) = (self.cw, self.ch, self.params.cell_px);
+        let (cw, ch) = (self.cw, self.ch);
         let mut stats = PriorStats::default();
         self.zmin.fill(f32::INFINITY);
         self.sum.fill(0.0);
         self.cnt.fill(0.0);
-        let cell_of = |s: &Self, p: &[f32; 3]| -> Option<(usize, f32)> {
-            if !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
-                return None;
-            }
-            let q = s.pol_from_tof.apply([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
-            let [u, v] = s.cam.project(q)?;
-            let (u, v) = (u + 0.5 - s.roi.col0 as f64, v + 0.5 - s.roi.row0 as f64);
-            if u < 0.0 || v < 0.0 || u >= s.roi.width as f64 || v >= s.roi.height as f64 {
-                return None;
-            }
-            let (cx, cy) = (u as usize / k, v as usize / k);
-            Some((cy * s.cw + cx, q[2] as f32))
-        };
         // Project once, in parallel (the point → cell map is kept for the
         // z-buffer passes; the buffer only grows when a frame brings more
         // points than any before).
@@ -206,10 +194,8 @@ impl PriorBuilder {
         hits.resize(points_tof_mm.len(), (u32::MAX, 0.0));
         {
             let me = &*self;
-            hits.par_iter_mut().zip(points_tof_mm.par_iter()).for_each(|(hit, p)| {
-                if let Some((c, z)) = cell_of(me, p) {
-                    *hit = (c as u32, z);
-                }
+            hits.par_chunks_mut(PROJECT_CHUNK).zip(points_tof_mm.par_chunks(PROJECT_CHUNK)).for_each(|(hc, pc)| {
+                project_chunk(me, pc, hc);
             });
         }
         hits.retain(|(c, _)| *c != u32::MAX);
@@ -377,13 +363,33 @@ impl PriorBuilder {
             .zip(out.normals.par_chunks_mut(w))
             .enumerate()
             .for_each(|(r, ((((edge, weight), depth), valid), normals))| {
-                this.upsample_row(r, edge, weight, depth, valid, normals);
+                upsample_row(this, r, edge, weight, depth, valid, normals);
             });
         Ok(stats)
     }
 
-    /// One ROI row of the prior from the cells.
-    fn upsample_row(
+    /// The cell a TOF point falls in and its depth in the polarization frame
+    /// (always inlined: into `project_chunk`'s dispatched versions).
+    #[inline(always)]
+    fn cell_of(&self, p: &[f32; 3]) -> Option<(usize, f32)> {
+        if !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
+            return None;
+        }
+        let q = self.pol_from_tof.apply([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
+        let [u, v] = self.cam.project(q)?;
+        let (u, v) = (u + 0.5 - self.roi.col0 as f64, v + 0.5 - self.roi.row0 as f64);
+        if u < 0.0 || v < 0.0 || u >= self.roi.width as f64 || v >= self.roi.height as f64 {
+            return None;
+        }
+        let k = self.params.cell_px;
+        let (cx, cy) = (u as usize / k, v as usize / k);
+        Some((cy * self.cw + cx, q[2] as f32))
+    }
+
+    /// One ROI row of the prior from the cells (always inlined: into
+    /// `upsample_row`'s dispatched versions).
+    #[inline(always)]
+    fn upsample_row_of(
         &self,
         r: usize,
         edge: &mut [u8],
@@ -494,6 +500,36 @@ impl PriorBuilder {
         let sgn = if n[0] * p0[0] + n[1] * p0[1] + n[2] * p0[2] > 0.0 { -1.0 } else { 1.0 };
         Some([sgn * n[0] / l, sgn * n[1] / l, sgn * n[2] / l])
     }
+}
+
+/// TOF points per parallel task of the projection.
+const PROJECT_CHUNK: usize = 4096;
+
+/// Each point's cell and depth (`(u32::MAX, 0)` outside the ROI), dispatched
+/// as `upsample_row`.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn project_chunk(this: &PriorBuilder, points: &[[f32; 3]], hits: &mut [(u32, f32)]) {
+    for (hit, p) in hits.iter_mut().zip(points) {
+        if let Some((c, z)) = this.cell_of(p) {
+            *hit = (c as u32, z);
+        }
+    }
+}
+
+/// `PriorBuilder::upsample_row_of`, compiled also for AVX2 and chosen at run
+/// time (the shipped build targets baseline x86-64): the same operations in
+/// the same order, so the same bits.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn upsample_row(
+    this: &PriorBuilder,
+    r: usize,
+    edge: &mut [u8],
+    weight: &mut [f32],
+    depth: &mut [f32],
+    valid: &mut [u8],
+    normals: &mut [[f32; 3]],
+) {
+    this.upsample_row_of(r, edge, weight, depth, valid, normals);
 }
 
 /// Value at (0, 0) of the least-squares plane from accumulated moments

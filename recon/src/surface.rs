@@ -552,54 +552,14 @@ impl Reconstructor {
             let s = fx * params.stereo_baseline_mm / params.stereo_sigma_disp_px;
             g2 * s * s
         };
+        let fc = FuseCtx { prior, stereo, params, tof_ok, stereo_ok, g2, tof_fm2, tof_rel2, stereo_k };
         self.lp
             .par_chunks_mut(chunk)
             .zip(self.lambda.par_chunks_mut(chunk))
             .zip(self.band_sums.par_iter_mut())
             .enumerate()
             .for_each(|(band, ((lp, lam), bs))| {
-                let (mut lsum, mut lw) = (0.0f64, 0.0f64);
-                for k in 0..lp.len() {
-                    let i = band * chunk + k;
-                    let (mut num, mut den) = (0.0f32, 0.0f32);
-                    // Stereo where it has a match; TOF only where it agrees with it (TOF
-                    // sees past occluders from its own viewpoint and has multipath bias).
-                    let zs = stereo.map(|s| (s.valid[i] != 0, s.depth_mm[i]));
-                    let tof_agrees = |zt: f32| match zs {
-                        Some((true, z)) if z.is_finite() => (zt - z).abs() <= params.prior.jump_mm(z),
-                        _ => true,
-                    };
-                    if tof_ok && prior.valid[i] != 0 {
-                        let z = prior.depth_mm[i];
-                        if z.is_finite() && z > 0.0 && tof_agrees(z) {
-                            // In stereo holes, with stereo elsewhere, the TOF only anchors
-                            // pieces cut off from the stereo (its bias must not bend the shape).
-                            let hole_scale =
-                                if stereo_ok && !matches!(zs, Some((true, _))) { params.tof_hole_scale } else { 1.0 };
-                            let l = hole_scale * prior.weight[i] * g2 * (z * z) / (tof_fm2 + tof_rel2 * (z * z));
-                            num += l * z.ln();
-                            den += l;
-                        }
-                    }
-                    if let Some(s) = stereo {
-                        let z = s.depth_mm[i];
-                        if s.valid[i] != 0 && z.is_finite() && z > 0.0 {
-                            let l = stereo_k / (z * z);
-                            num += l * z.ln();
-                            den += l;
-                        }
-                    }
-                    if den > 0.0 {
-                        lp[k] = num / den;
-                        lam[k] = den;
-                        lsum += f64::from(num);
-                        lw += f64::from(den);
-                    } else {
-                        lp[k] = f32::NAN;
-                        lam[k] = 0.0;
-                    }
-                }
-                *bs = [lsum, lw];
+                *bs = fuse_band(&fc, band * chunk, lp, lam);
             });
         let (mut lsum, mut lw) = (0.0f64, 0.0f64);
         for bs in &self.band_sums {
@@ -702,4 +662,68 @@ impl Reconstructor {
         out.stats.times.total_us = us_since(t_start);
         Ok(status)
     }
+}
+
+/// What the fused prior's bands read (`fuse_band`).
+struct FuseCtx<'a> {
+    prior: &'a DepthPrior,
+    stereo: Option<StereoInput<'a>>,
+    params: ReconParams,
+    tof_ok: bool,
+    stereo_ok: bool,
+    g2: f32,
+    /// floor² + motion², rel² of the TOF's σ; the stereo weight's g²(fx·B/σ_d)².
+    tof_fm2: f32,
+    tof_rel2: f32,
+    stereo_k: f32,
+}
+
+/// One band of the fused prior in ln z and its weights, from pixel `i0` on;
+/// returns the band's [Σ num, Σ den] (for the reference level). Compiled also
+/// for AVX2 and chosen at run time (the shipped build targets baseline
+/// x86-64): the same operations in the same order, so the same bits.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn fuse_band<'a>(fc: &FuseCtx<'a>, i0: usize, lp: &mut [f32], lam: &mut [f32]) -> [f64; 2] {
+    let FuseCtx { prior, stereo, params, tof_ok, stereo_ok, g2, tof_fm2, tof_rel2, stereo_k } = *fc;
+    let (mut lsum, mut lw) = (0.0f64, 0.0f64);
+    for k in 0..lp.len() {
+        let i = i0 + k;
+        let (mut num, mut den) = (0.0f32, 0.0f32);
+        // Stereo where it has a match; TOF only where it agrees with it (TOF
+        // sees past occluders from its own viewpoint and has multipath bias).
+        let zs = stereo.map(|s| (s.valid[i] != 0, s.depth_mm[i]));
+        let tof_agrees = |zt: f32| match zs {
+            Some((true, z)) if z.is_finite() => (zt - z).abs() <= params.prior.jump_mm(z),
+            _ => true,
+        };
+        if tof_ok && prior.valid[i] != 0 {
+            let z = prior.depth_mm[i];
+            if z.is_finite() && z > 0.0 && tof_agrees(z) {
+                // In stereo holes, with stereo elsewhere, the TOF only anchors
+                // pieces cut off from the stereo (its bias must not bend the shape).
+                let hole_scale = if stereo_ok && !matches!(zs, Some((true, _))) { params.tof_hole_scale } else { 1.0 };
+                let l = hole_scale * prior.weight[i] * g2 * (z * z) / (tof_fm2 + tof_rel2 * (z * z));
+                num += l * z.ln();
+                den += l;
+            }
+        }
+        if let Some(s) = stereo {
+            let z = s.depth_mm[i];
+            if s.valid[i] != 0 && z.is_finite() && z > 0.0 {
+                let l = stereo_k / (z * z);
+                num += l * z.ln();
+                den += l;
+            }
+        }
+        if den > 0.0 {
+            lp[k] = num / den;
+            lam[k] = den;
+            lsum += f64::from(num);
+            lw += f64::from(den);
+        } else {
+            lp[k] = f32::NAN;
+            lam[k] = 0.0;
+        }
+    }
+    [lsum, lw]
 }

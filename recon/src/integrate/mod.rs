@@ -140,25 +140,41 @@ pub fn log_gradients_from_normals(
             .enumerate()
             .map(|(y, (((prow, qrow), wrow), nrow))| {
                 let yy = ((roi.row0 + y) as f64 - cam.cy) / cam.fy;
-                let mut bad = 0usize;
-                // Without branches (the loop vectorises): a NaN or infinite
-                // gradient fails the bound test like a steep one.
-                for (x, (((po, qo), wo), n)) in
-                    prow.iter_mut().zip(qrow.iter_mut()).zip(wrow.iter_mut()).zip(nrow).enumerate()
-                {
-                    let xx = ((roi.col0 + x) as f64 - cam.cx) / cam.fx;
-                    let d = n[0] * xx as f32 + n[1] * yy as f32 + n[2];
-                    let (p, q) = (-n[0] / (fx * d), -n[1] / (fy * d));
-                    let ok = d < -1e-3 && p.abs() <= MAX_LOG_GRADIENT && q.abs() <= MAX_LOG_GRADIENT;
-                    *po = if ok { p } else { 0.0 };
-                    *qo = if ok { q } else { 0.0 };
-                    *wo = if ok { *wo } else { 0.0 };
-                    bad += usize::from(!ok);
-                }
-                bad
+                log_gradients_row(cam, roi.col0, yy, (fx, fy), nrow, prow, qrow, wrow)
             })
             .sum();
     Ok(bad)
+}
+
+/// One row of `log_gradients_from_normals` (ray ordinate `yy`); returns its
+/// rejected pixels. Compiled also for AVX2 and chosen at run time (the
+/// shipped build targets baseline x86-64): the same operations, so the same bits.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+#[allow(clippy::too_many_arguments)]
+fn log_gradients_row(
+    cam: &Pinhole,
+    col0: usize,
+    yy: f64,
+    (fx, fy): (f32, f32),
+    nrow: &[[f32; 3]],
+    prow: &mut [f32],
+    qrow: &mut [f32],
+    wrow: &mut [f32],
+) -> usize {
+    let mut bad = 0usize;
+    // Without branches (the loop vectorises): a NaN or infinite
+    // gradient fails the bound test like a steep one.
+    for (x, (((po, qo), wo), n)) in prow.iter_mut().zip(qrow.iter_mut()).zip(wrow.iter_mut()).zip(nrow).enumerate() {
+        let xx = ((col0 + x) as f64 - cam.cx) / cam.fx;
+        let d = n[0] * xx as f32 + n[1] * yy as f32 + n[2];
+        let (p, q) = (-n[0] / (fx * d), -n[1] / (fy * d));
+        let ok = d < -1e-3 && p.abs() <= MAX_LOG_GRADIENT && q.abs() <= MAX_LOG_GRADIENT;
+        *po = if ok { p } else { 0.0 };
+        *qo = if ok { q } else { 0.0 };
+        *wo = if ok { *wo } else { 0.0 };
+        bad += usize::from(!ok);
+    }
+    bad
 }
 
 #[cfg(test)]
