@@ -468,14 +468,61 @@ pub(crate) fn box_filter3_rows(
     dst[..n].par_chunks_mut(w * BOX_BAND).enumerate().for_each(|(band, blk)| {
         box_band_rows(src, blk, w, band * BOX_BAND, h, r);
     });
-    // Rows in place.
+    // Rows in place, four at a time where all four are needed (four
+    // independent running sums: the adder's latency is hidden).
     let rr = r.min(31);
-    dst[..n].par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        if need.is_some_and(|m| m.get(y * w..(y + 1) * w).is_some_and(|mr| mr.iter().all(|v| *v == 0))) {
+    let needed =
+        |y: usize| !need.is_some_and(|m| m.get(y * w..(y + 1) * w).is_some_and(|mr| mr.iter().all(|v| *v == 0)));
+    dst[..n].par_chunks_mut(ROW_GROUP * w).enumerate().for_each(|(g, grp)| {
+        let y0 = g * ROW_GROUP;
+        if grp.len() == ROW_GROUP * w && (0..ROW_GROUP).all(|k| needed(y0 + k)) {
+            box_rows4(grp, w, rr);
             return;
         }
-        box_row(row, rr);
+        for (k, row) in grp.chunks_mut(w).enumerate() {
+            if needed(y0 + k) {
+                box_row(row, rr);
+            }
+        }
     });
+}
+
+/// Rows per task of the box filter's row pass (`box_rows4`).
+const ROW_GROUP: usize = 4;
+
+/// `box_row` on four consecutive rows of `grp` (row length `w`) side by
+/// side: each row's sums in the same order as `box_row`'s, so the same bits.
+#[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
+fn box_rows4(grp: &mut [[f32; 3]], w: usize, rr: usize) {
+    let len = rr + 1;
+    let mut ring = [[[0.0f32; 3]; 32]; ROW_GROUP];
+    let mut at = 0usize;
+    let mut acc = [[0.0f32; 3]; ROW_GROUP];
+    let Some(grp) = grp.get_mut(..ROW_GROUP * w) else { return };
+    for (k, a) in acc.iter_mut().enumerate() {
+        for x in grp[k * w..(k + 1) * w].iter().take(rr.min(w)) {
+            add3(a, x);
+        }
+    }
+    for c in 0..w {
+        for k in 0..ROW_GROUP {
+            let row = &mut grp[k * w..(k + 1) * w];
+            if c + rr < w {
+                let v = row[c + rr];
+                add3(&mut acc[k], &v);
+            }
+            if c > rr {
+                let old = ring[k][at];
+                sub3(&mut acc[k], &old);
+            }
+            ring[k][at] = row[c];
+            row[c] = acc[k];
+        }
+        at += 1;
+        if at == len {
+            at = 0;
+        }
+    }
 }
 
 /// A band's first row of the column pass: the sum of the rows y − r ..= y + r
@@ -602,6 +649,28 @@ mod tests {
 
     /// The running-sum filter against the direct window sum (clipped at the
     /// borders), for radii up to the ring's length and three bands of rows.
+    /// Four rows side by side give each row's bits of the one-row pass, for
+    /// radii below, at and above the row length.
+    #[test]
+    fn four_rows_match_one_row_bit_for_bit() {
+        let w = 23;
+        let src: Vec<[f32; 3]> = (0..4 * w)
+            .map(|i| {
+                let f = i as f32;
+                [(f * 0.737).sin() * 3.1, (f * 1.913).cos() * 0.37 + 1e-3 * f, 1.0 / (1.0 + f)]
+            })
+            .collect();
+        for rr in [0usize, 1, 3, 8, 22, 31] {
+            let mut four = src.clone();
+            super::box_rows4(&mut four, w, rr);
+            let mut one = src.clone();
+            for row in one.chunks_mut(w) {
+                super::box_row(row, rr);
+            }
+            assert_eq!(four, one, "radius {rr}");
+        }
+    }
+
     #[test]
     fn box_filter_matches_the_direct_sum() {
         let (w, h) = (37, 150);
