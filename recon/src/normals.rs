@@ -296,9 +296,9 @@ impl NormalEstimator {
         self.lut.zenith(dop)
     }
 
-    /// One pixel's candidates from the pooled Stokes sums (always inlined:
-    /// into `candidates_band`'s dispatched versions).
-    #[inline(always)]
+    /// One pixel's candidates from the pooled Stokes sums: the reference
+    /// `candidates_band` is tested against.
+    #[cfg(test)]
     fn candidate(
         &self,
         i: usize,
@@ -413,7 +413,12 @@ fn stokes_row(trig: &SinCosTable, gain: f32, dop: &[f32], aop: &[f32], mask: &[u
     }
 }
 
-/// The candidates of one band of pixels from `i0` on (dispatched as `stokes_row`).
+/// The candidates of one band of pixels from `i0` on: `candidate`'s
+/// operations in the same order, so the same bits, in blocks of `CAND_BLOCK`
+/// pixels and three loops each: the per-pixel arithmetic without branches
+/// (both outcomes computed, one kept), which vectorises; the zenith LUT's
+/// lookups, which do not; the candidates from both. Compiled also for AVX2
+/// and chosen at run time (dispatched as `stokes_row`).
 #[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
 fn candidates_band(
     this: &NormalEstimator,
@@ -424,12 +429,82 @@ fn candidates_band(
     wts: &mut [f32],
     flg: &mut [u8],
 ) {
-    for (k, ((((cd, zr), zsn), wo), fo)) in
-        cand.iter_mut().zip(zen.iter_mut()).zip(zs.iter_mut()).zip(wts.iter_mut()).zip(flg.iter_mut()).enumerate()
-    {
-        this.candidate(i0 + k, cd, (zr, zsn), wo, fo);
+    let n = cand.len();
+    let (Some(acc), Some(sc), Some(view)) =
+        (this.acc.get(i0..i0 + n), this.sc.get(i0..i0 + n), this.view.get(i0..i0 + n))
+    else {
+        return;
+    };
+    let (zen, zs, wts, flg) = (&mut zen[..n], &mut zs[..n], &mut wts[..n], &mut flg[..n]);
+    let p = this.params;
+    let lut = &this.lut;
+    let dmax = lut.dop_max;
+    let mut u = [0.0f32; CAND_BLOCK];
+    let mut tv = [[0.0f32; 3]; CAND_BLOCK];
+    let mut wt = [0.0f32; CAND_BLOCK];
+    let mut fl = [0u8; CAND_BLOCK];
+    let mut tsc = [[0.0f32; 3]; CAND_BLOCK];
+    for b0 in (0..n).step_by(CAND_BLOCK) {
+        let m = CAND_BLOCK.min(n - b0);
+        let (acc, sc, view) = (&acc[b0..b0 + m], &sc[b0..b0 + m], &view[b0..b0 + m]);
+        // 1: DoP, its LUT coordinate (`ZenithLut::locate`), weight, flags, tangent.
+        for k in 0..m {
+            let [s1, s2, cnt] = acc[k];
+            let v = view[k];
+            let invalid = !(sc[k][2] > 0.0) || cnt <= 0.0;
+            let (s1, s2) = (s1 / cnt, s2 / cnt);
+            let rho = (s1 * s1 + s2 * s2).sqrt();
+            u[k] = rho;
+            let mut w = ((rho - p.dop_low) / (p.dop_full - p.dop_low)).clamp(0.0, 1.0);
+            w = w * w * (3.0 - 2.0 * w);
+            let specular = rho > dmax;
+            let flags = if specular {
+                FLAG_SPECULAR
+            } else if rho < p.dop_low {
+                FLAG_LOW_DOP
+            } else {
+                0
+            };
+            wt[k] = if invalid || specular { 0.0 } else { w };
+            fl[k] = if invalid { FLAG_INVALID } else { flags };
+            let c2 = if rho > 0.0 { s1 / rho } else { 1.0 };
+            let cp = (0.5 * (1.0 + c2)).max(0.0).sqrt();
+            let sp = (0.5 * (1.0 - c2)).max(0.0).sqrt() * if s2 < 0.0 { -1.0 } else { 1.0 };
+            let tz = -(cp * v[0] + sp * v[1]) / v[2];
+            let tl = (cp * cp + sp * sp + tz * tz).sqrt();
+            tv[k] = [cp / tl, sp / tl, tz / tl];
+        }
+        // 2: θ, sin θ, cos θ from the LUT.
+        for k in 0..m {
+            let (theta, st, ct) = lut.zenith_sin_cos(u[k]);
+            tsc[k] = [theta, st, ct];
+        }
+        // 3: the two candidates (the view ray itself where invalid).
+        let (cand, zen, zs, wts, flg) = (
+            &mut cand[b0..b0 + m],
+            &mut zen[b0..b0 + m],
+            &mut zs[b0..b0 + m],
+            &mut wts[b0..b0 + m],
+            &mut flg[b0..b0 + m],
+        );
+        for k in 0..m {
+            let v = view[k];
+            let [theta, st, ct] = tsc[k];
+            let t = tv[k];
+            let invalid = fl[k] == FLAG_INVALID;
+            let a = [ct * v[0] + st * t[0], ct * v[1] + st * t[1], ct * v[2] + st * t[2]];
+            let b = [ct * v[0] - st * t[0], ct * v[1] - st * t[1], ct * v[2] - st * t[2]];
+            cand[k] = if invalid { [v, v] } else { [a, b] };
+            zen[k] = if invalid { 0.0 } else { theta };
+            zs[k] = if invalid { 0.0 } else { st };
+            wts[k] = wt[k];
+            flg[k] = fl[k];
+        }
     }
 }
+
+/// Pixels per block of `candidates_band`'s three loops (on the stack).
+const CAND_BLOCK: usize = 64;
 
 /// Rows per parallel band of the per-pixel loops.
 pub(crate) const ROW_BAND: usize = 16;
@@ -618,7 +693,11 @@ fn sub3(a: &mut [f32; 3], b: &[f32; 3]) {
 
 #[cfg(test)]
 mod tests {
-    use super::{box_filter3, SinCosTable, ZenithLut, LUT_LEN};
+    use super::{
+        box_filter3, NormalCandidates, NormalEstimator, NormalParams, SinCosTable, ZenithLut, FLAG_INVALID,
+        FLAG_LOW_DOP, FLAG_SPECULAR, LUT_LEN,
+    };
+    use crate::geom::{Pinhole, Roi};
 
     /// The table's sine and cosine against libm over the AoP's 2φ range and
     /// beyond (1e-6: two f32 ulps of an argument near 2π).
@@ -649,6 +728,59 @@ mod tests {
 
     /// The running-sum filter against the direct window sum (clipped at the
     /// borders), for radii up to the ring's length and three bands of rows.
+    /// The blocked, branch-free band gives `candidate`'s bits on every kind
+    /// of pixel: invalid (masked, no count), zero, low, ramp, full and
+    /// specular DoP, both signs of s2, over a band longer than one block.
+    #[test]
+    fn candidate_band_matches_the_per_pixel_reference() {
+        let cam = Pinhole { width: 64, height: 48, fx: 50.0, fy: 52.0, cx: 31.5, cy: 23.5 };
+        let roi = Roi { col0: 3, row0: 2, width: 57, height: 9 };
+        let mut e = NormalEstimator::new(cam, roi, NormalParams::default()).unwrap();
+        let n = roi.width * roi.height;
+        let dmax = e.lut.dop_max();
+        for i in 0..n {
+            let f = i as f32;
+            let cnt = [0.0, 1.0, 9.0, 25.0, -1.0][i % 5];
+            let rho = [0.0, 0.002, 0.01, 0.1, 0.4, dmax * 1.01, dmax * 0.999][i % 7] * cnt;
+            let a = f * 0.61;
+            e.acc[i] = [rho * a.cos(), rho * a.sin(), cnt];
+            e.sc[i] = [0.0, 0.0, if i % 11 == 4 { 0.0 } else { 1.0 }];
+        }
+        let mut want = NormalCandidates::new(roi.width, roi.height);
+        for i in 0..n {
+            let (cd, zr, zs, wo, fo) = (
+                &mut want.cand[i],
+                &mut want.zenith_rad[i],
+                &mut want.zenith_sin[i],
+                &mut want.weight[i],
+                &mut want.flags[i],
+            );
+            e.candidate(i, cd, (zr, zs), wo, fo);
+        }
+        let mut got = NormalCandidates::new(roi.width, roi.height);
+        super::candidates_band(
+            &e,
+            0,
+            &mut got.cand,
+            &mut got.zenith_rad,
+            &mut got.zenith_sin,
+            &mut got.weight,
+            &mut got.flags,
+        );
+        let bits = |c: &NormalCandidates| -> Vec<u32> {
+            c.cand
+                .iter()
+                .flat_map(|p| p.iter().flatten().map(|v| v.to_bits()))
+                .chain(c.zenith_rad.iter().chain(&c.zenith_sin).chain(&c.weight).map(|v| v.to_bits()))
+                .collect()
+        };
+        assert_eq!(got.flags, want.flags);
+        assert_eq!(bits(&got), bits(&want));
+        for fl in [FLAG_INVALID, FLAG_SPECULAR, FLAG_LOW_DOP, 0] {
+            assert!(want.flags.contains(&fl), "flag {fl} not exercised");
+        }
+    }
+
     /// Four rows side by side give each row's bits of the one-row pass, for
     /// radii below, at and above the row length.
     #[test]
