@@ -451,7 +451,9 @@ fn candidates_band(
         for k in 0..m {
             let [s1, s2, cnt] = acc[k];
             let v = view[k];
-            let invalid = !(sc[k][2] > 0.0) || cnt <= 0.0;
+            // As in `candidate` (a NaN count does not make a pixel invalid).
+            let own_valid = sc[k][2] > 0.0;
+            let invalid = !own_valid || cnt <= 0.0;
             let (s1, s2) = (s1 / cnt, s2 / cnt);
             let rho = (s1 * s1 + s2 * s2).sqrt();
             u[k] = rho;
