@@ -417,57 +417,78 @@ fn resolve_band<'a>(
 ) -> DisambigStats {
     let Refs { stereo, tof, holes, sb, tb } = refs;
     let mut st = DisambigStats::default();
-    for k in 0..on.len() {
-        let i = i0 + k;
-        let in_hole = holes.is_some_and(|hm| hm[i] != 0);
-        let stereo_ok = stereo.is_some_and(|s| s.valid[i] != 0) && !in_hole;
-        let tof_ok = tof.is_some_and(|t| t.valid[i] != 0);
-        let (rn, raw, pol_src, ref_src) = if stereo_ok {
-            (sb[i], stereo.map(|s| s.normals[i]), SRC_POL_STEREO, SRC_REF_STEREO)
-        } else if tof_ok {
-            (tb[i], tof.map(|t| t.normals[i]), SRC_POL_TOF, SRC_REF_TOF)
-        } else {
-            on[k] = cands.cand[i][0];
-            ow[k] = 0.0;
-            os[k] = SRC_NONE;
-            am[k] = AMB_REF;
-            st.none += 1;
-            continue;
-        };
-        let cw = cands.weight[i];
-        if cw <= 0.0 {
-            on[k] = if p.radius > 0 { rn } else { raw.unwrap_or(rn) };
-            ow[k] = p.ref_weight;
-            os[k] = ref_src;
-            am[k] = AMB_REF;
-            if ref_src == SRC_REF_STEREO {
-                st.ref_stereo += 1;
+    // In blocks of LEAN_BLOCK pixels: the decisions (branchy), then the
+    // leaning of the polarization choices on their references in a loop of
+    // its own, which vectorises (`lean` on every pixel of the block, kept
+    // where it applies: the same operations, so the same bits).
+    let mut lean_rn = [[0.0f32; 3]; LEAN_BLOCK];
+    let mut lean_wt = [0.0f32; LEAN_BLOCK];
+    let mut leans = [false; LEAN_BLOCK];
+    let n = on.len();
+    for b0 in (0..n).step_by(LEAN_BLOCK) {
+        let m = LEAN_BLOCK.min(n - b0);
+        for kk in 0..m {
+            let k = b0 + kk;
+            leans[kk] = false;
+            let i = i0 + k;
+            let in_hole = holes.is_some_and(|hm| hm[i] != 0);
+            let stereo_ok = stereo.is_some_and(|s| s.valid[i] != 0) && !in_hole;
+            let tof_ok = tof.is_some_and(|t| t.valid[i] != 0);
+            let (rn, raw, pol_src, ref_src) = if stereo_ok {
+                (sb[i], stereo.map(|s| s.normals[i]), SRC_POL_STEREO, SRC_REF_STEREO)
+            } else if tof_ok {
+                (tb[i], tof.map(|t| t.normals[i]), SRC_POL_TOF, SRC_REF_TOF)
             } else {
-                st.ref_tof += 1;
+                on[k] = cands.cand[i][0];
+                ow[k] = 0.0;
+                os[k] = SRC_NONE;
+                am[k] = AMB_REF;
+                st.none += 1;
+                continue;
+            };
+            let cw = cands.weight[i];
+            if cw <= 0.0 {
+                on[k] = if p.radius > 0 { rn } else { raw.unwrap_or(rn) };
+                ow[k] = p.ref_weight;
+                os[k] = ref_src;
+                am[k] = AMB_REF;
+                if ref_src == SRC_REF_STEREO {
+                    st.ref_stereo += 1;
+                } else {
+                    st.ref_tof += 1;
+                }
+                continue;
             }
-            continue;
+            let (pol, da, db) = nearer(cands.cand[i], rn);
+            let margin = 0.5 * (da - db).abs();
+            // Ambiguous (the reference is nearly perpendicular to both
+            // tangents, e.g. averaged across a crease): decided in a second
+            // pass from the confident neighbours' choices.
+            let ambiguous = margin < p.min_margin * cands.zenith_sin[i].min(1.0);
+            am[k] = if ambiguous { AMB_YES } else { AMB_NO };
+            let wt = cw;
+            // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
+            // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
+            on[k] = pol;
+            (lean_rn[kk], lean_wt[kk], leans[kk]) = (rn, wt, true);
+            ow[k] = wt + (1.0 - wt) * p.ref_weight;
+            os[k] = pol_src;
+            if pol_src == SRC_POL_STEREO {
+                st.pol_stereo += 1;
+            } else {
+                st.pol_tof += 1;
+            }
         }
-        let (pol, da, db) = nearer(cands.cand[i], rn);
-        let margin = 0.5 * (da - db).abs();
-        // Ambiguous (the reference is nearly perpendicular to both
-        // tangents, e.g. averaged across a crease): decided in a second
-        // pass from the confident neighbours' choices.
-        let ambiguous = margin < p.min_margin * cands.zenith_sin[i].min(1.0);
-        am[k] = if ambiguous { AMB_YES } else { AMB_NO };
-        let wt = cw;
-        // Partly trusted pixels lean on the reference (low DoP, FIELD-NOTES §3), which also
-        // keeps every edge weight ≥ ref_weight: the integrator's system stays well conditioned.
-        on[k] = lean(pol, rn, wt);
-        ow[k] = wt + (1.0 - wt) * p.ref_weight;
-        os[k] = pol_src;
-        if pol_src == SRC_POL_STEREO {
-            st.pol_stereo += 1;
-        } else {
-            st.pol_tof += 1;
+        for (kk, o) in on[b0..b0 + m].iter_mut().enumerate() {
+            let l = lean(*o, lean_rn[kk], lean_wt[kk]);
+            *o = if leans[kk] { l } else { *o };
         }
     }
     st
 }
+
+/// Pixels per block of `resolve_band`'s two loops (on the stack).
+const LEAN_BLOCK: usize = 64;
 
 /// The second pass over one band from `i0` on: ambiguous pixels, and with
 /// `islands` the confident ones, against the mean choice `ta` around them;

@@ -405,51 +405,67 @@ impl PriorBuilder {
         let y1 = (y0 + 1).min(ch - 1);
         let ty = if y1 > y0 { fy - y0 as f32 } else { 0.0 };
         let near_row = (r / k).min(ch - 1) * cw;
-        for (c, ct) in self.cols.iter().enumerate().take(edge.len()) {
-            let ColTap { x0, x1, tx, near: nx } = *ct;
-            let near = near_row + nx;
-            let idx = [y0 * cw + x0, y0 * cw + x1, y1 * cw + x0, y1 * cw + x1];
-            let wts = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
-            let zn = self.z[near];
-            edge[c] = self.cedge[near];
-            weight[c] = match self.measured[near] {
-                2 => 1.0,
-                1 => 0.25,
-                _ => 0.0,
-            };
-            if !zn.is_finite() {
-                depth[c] = f32::NAN;
-                valid[c] = 0;
-                normals[c] = [0.0, 0.0, -1.0];
-                continue;
-            }
-            let j = self.params.jump_mm(zn);
-            let (mut zs, mut ws) = (0.0f32, 0.0f32);
-            let mut ns = [0.0f32; 3];
-            for (q, wq) in idx.iter().zip(wts) {
-                let zq = self.z[*q];
-                if zq.is_finite() && (zq - zn).abs() < j {
-                    zs += wq * self.inv32[*q];
-                    ws += wq;
-                    let nq = self.cn[*q];
-                    ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
+        // In blocks of UPSAMPLE_BLOCK pixels: the cells' taps (lookups and
+        // branches), then the depths and normals from their sums in a loop
+        // of its own, which vectorises (both outcomes computed, one kept:
+        // the same operations, so the same bits).
+        let w = edge.len().min(self.cols.len());
+        let mut sums = [[0.0f32; 6]; UPSAMPLE_BLOCK];
+        let mut fin = [false; UPSAMPLE_BLOCK];
+        for b0 in (0..w).step_by(UPSAMPLE_BLOCK) {
+            let m = UPSAMPLE_BLOCK.min(w - b0);
+            for (kk, ct) in self.cols[b0..b0 + m].iter().enumerate() {
+                let c = b0 + kk;
+                let ColTap { x0, x1, tx, near: nx } = *ct;
+                let near = near_row + nx;
+                let idx = [y0 * cw + x0, y0 * cw + x1, y1 * cw + x0, y1 * cw + x1];
+                let wts = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
+                let zn = self.z[near];
+                edge[c] = self.cedge[near];
+                weight[c] = match self.measured[near] {
+                    2 => 1.0,
+                    1 => 0.25,
+                    _ => 0.0,
+                };
+                fin[kk] = zn.is_finite();
+                if !fin[kk] {
+                    depth[c] = f32::NAN;
+                    valid[c] = 0;
+                    normals[c] = [0.0, 0.0, -1.0];
+                    continue;
                 }
+                let j = self.params.jump_mm(zn);
+                let (mut zs, mut ws) = (0.0f32, 0.0f32);
+                let mut ns = [0.0f32; 3];
+                for (q, wq) in idx.iter().zip(wts) {
+                    let zq = self.z[*q];
+                    if zq.is_finite() && (zq - zn).abs() < j {
+                        zs += wq * self.inv32[*q];
+                        ws += wq;
+                        let nq = self.cn[*q];
+                        ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
+                    }
+                }
+                sums[kk] = [zs, ws, ns[0], ns[1], ns[2], zn];
             }
-            // All four corners on the surface: the (extrapolating) bilinear value; else renormalised.
-            depth[c] = if (ws - 1.0).abs() < 1e-4 && zs > 0.0 {
-                1.0 / zs
-            } else if ws > 0.0 && zs > 0.0 {
-                ws / zs
-            } else {
-                zn
-            };
-            let l = (ns[0] * ns[0] + ns[1] * ns[1] + ns[2] * ns[2]).sqrt();
-            if l > 1e-6 {
-                normals[c] = [ns[0] / l, ns[1] / l, ns[2] / l];
-                valid[c] = 1;
-            } else {
-                normals[c] = [0.0, 0.0, -1.0];
-                valid[c] = 0;
+            let (depth, valid, normals) = (&mut depth[b0..b0 + m], &mut valid[b0..b0 + m], &mut normals[b0..b0 + m]);
+            for kk in 0..m {
+                let [zs, ws, n0, n1, n2, zn] = sums[kk];
+                // All four corners on the surface: the (extrapolating) bilinear value; else renormalised.
+                let d = if (ws - 1.0).abs() < 1e-4 && zs > 0.0 {
+                    1.0 / zs
+                } else if ws > 0.0 && zs > 0.0 {
+                    ws / zs
+                } else {
+                    zn
+                };
+                let l = (n0 * n0 + n1 * n1 + n2 * n2).sqrt();
+                let ok = l > 1e-6;
+                let nv = if ok { [n0 / l, n1 / l, n2 / l] } else { [0.0, 0.0, -1.0] };
+                let f = fin[kk];
+                depth[kk] = if f { d } else { depth[kk] };
+                normals[kk] = if f { nv } else { normals[kk] };
+                valid[kk] = if f { u8::from(ok) } else { valid[kk] };
             }
         }
     }
@@ -501,6 +517,9 @@ impl PriorBuilder {
         Some([sgn * n[0] / l, sgn * n[1] / l, sgn * n[2] / l])
     }
 }
+
+/// Pixels per block of `upsample_row_of`'s two loops (on the stack).
+const UPSAMPLE_BLOCK: usize = 64;
 
 /// TOF points per parallel task of the projection.
 const PROJECT_CHUNK: usize = 4096;

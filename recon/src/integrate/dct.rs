@@ -47,7 +47,7 @@ impl DctPoisson {
             }
         }
         let scratch_len = row.scratch_len().max(col.scratch_len()).max(1);
-        let bands = rayon::current_num_threads().clamp(1, 16);
+        let bands = BANDS;
         Ok(DctPoisson {
             width,
             height,
@@ -149,6 +149,12 @@ pub fn divergence_rhs(g: &GradientField, weighted: Option<()>, b: &mut [f32]) ->
     });
     Ok(())
 }
+
+/// Parallel bands of each pass: fixed (not the pool's thread count), so a
+/// solve's bits do not depend on the machine, and several per thread, so
+/// that work stealing evens out a thread held up elsewhere (with one band
+/// per thread, each pass waited for the slower half).
+const BANDS: usize = 8;
 
 /// Rows per gathered block of the column pass and the last row pass: even
 /// (the rows are paired as in whole bands, so the output does not change),
