@@ -407,11 +407,12 @@ impl PriorBuilder {
         let near_row = (r / k).min(ch - 1) * cw;
         // In blocks of UPSAMPLE_BLOCK pixels: the cells' taps (lookups and
         // branches), then the depths and normals from their sums in a loop
-        // of its own, which vectorises (both outcomes computed, one kept:
-        // the same operations, so the same bits).
+        // of its own, which vectorises (the same operations, so the same bits).
         let w = edge.len().min(self.cols.len());
-        let mut sums = [[0.0f32; 6]; UPSAMPLE_BLOCK];
-        let mut fin = [false; UPSAMPLE_BLOCK];
+        // The sums per pixel, one array each (Σ w/z, Σ w, Σ w·n, the nearest cell's z).
+        let (mut zsb, mut wsb, mut znb) =
+            ([0.0f32; UPSAMPLE_BLOCK], [0.0f32; UPSAMPLE_BLOCK], [0.0f32; UPSAMPLE_BLOCK]);
+        let mut nsb = [[0.0f32; UPSAMPLE_BLOCK]; 3];
         for b0 in (0..w).step_by(UPSAMPLE_BLOCK) {
             let m = UPSAMPLE_BLOCK.min(w - b0);
             for (kk, ct) in self.cols[b0..b0 + m].iter().enumerate() {
@@ -427,11 +428,10 @@ impl PriorBuilder {
                     1 => 0.25,
                     _ => 0.0,
                 };
-                fin[kk] = zn.is_finite();
-                if !fin[kk] {
-                    depth[c] = f32::NAN;
-                    valid[c] = 0;
-                    normals[c] = [0.0, 0.0, -1.0];
+                if !zn.is_finite() {
+                    // Sums that give what no cell gives: NaN depth, invalid, facing the camera.
+                    (zsb[kk], wsb[kk], znb[kk]) = (0.0, 0.0, f32::NAN);
+                    (nsb[0][kk], nsb[1][kk], nsb[2][kk]) = (0.0, 0.0, 0.0);
                     continue;
                 }
                 let j = self.params.jump_mm(zn);
@@ -446,11 +446,13 @@ impl PriorBuilder {
                         ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
                     }
                 }
-                sums[kk] = [zs, ws, ns[0], ns[1], ns[2], zn];
+                (zsb[kk], wsb[kk], znb[kk]) = (zs, ws, zn);
+                (nsb[0][kk], nsb[1][kk], nsb[2][kk]) = (ns[0], ns[1], ns[2]);
             }
             let (depth, valid, normals) = (&mut depth[b0..b0 + m], &mut valid[b0..b0 + m], &mut normals[b0..b0 + m]);
             for kk in 0..m {
-                let [zs, ws, n0, n1, n2, zn] = sums[kk];
+                let (zs, ws, zn) = (zsb[kk], wsb[kk], znb[kk]);
+                let (n0, n1, n2) = (nsb[0][kk], nsb[1][kk], nsb[2][kk]);
                 // All four corners on the surface: the (extrapolating) bilinear value; else renormalised.
                 let d = if (ws - 1.0).abs() < 1e-4 && zs > 0.0 {
                     1.0 / zs
@@ -462,10 +464,9 @@ impl PriorBuilder {
                 let l = (n0 * n0 + n1 * n1 + n2 * n2).sqrt();
                 let ok = l > 1e-6;
                 let nv = if ok { [n0 / l, n1 / l, n2 / l] } else { [0.0, 0.0, -1.0] };
-                let f = fin[kk];
-                depth[kk] = if f { d } else { depth[kk] };
-                normals[kk] = if f { nv } else { normals[kk] };
-                valid[kk] = if f { u8::from(ok) } else { valid[kk] };
+                depth[kk] = d;
+                normals[kk] = nv;
+                valid[kk] = u8::from(ok);
             }
         }
     }
