@@ -582,3 +582,78 @@ fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 pub(crate) fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The blocked upsampling against the per-pixel definition, bit for bit,
+    /// with cells without depth, cells across a jump and cells without a
+    /// normal, on a row longer than one block.
+    #[test]
+    fn blocked_upsampling_matches_the_per_pixel_definition() {
+        let cam = Pinhole { width: 200, height: 40, fx: 180.0, fy: 181.0, cx: 99.5, cy: 19.5 };
+        let roi = Roi { col0: 5, row0: 3, width: 150, height: 21 };
+        let id =
+            RigidTransform { rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], translation_mm: [0.0; 3] };
+        let mut b = PriorBuilder::new(cam, roi, id, PriorParams::default()).unwrap();
+        for (c, z) in b.z.iter_mut().enumerate() {
+            *z = match c % 13 {
+                3 => f32::NAN,
+                7 => 2400.0 + c as f32,
+                _ => 1500.0 + 0.37 * c as f32 + (c as f32 * 0.9).sin(),
+            };
+            b.measured[c] = (c % 3) as u8;
+            b.cedge[c] = u8::from(c % 5 == 1);
+            b.cn[c] = if c % 11 == 2 { [0.0; 3] } else { [(c as f32).sin() * 0.3, 0.2, -0.93] };
+            b.inv32[c] = 1.0 / *z;
+        }
+        for r in 0..roi.height {
+            let w = roi.width;
+            let (mut e, mut wt, mut d, mut v, mut n) =
+                (vec![9u8; w], vec![9.0f32; w], vec![9.0f32; w], vec![9u8; w], vec![[9.0f32; 3]; w]);
+            b.upsample_row_of(r, &mut e, &mut wt, &mut d, &mut v, &mut n);
+            let (cw, ch, k) = (b.cw, b.ch, b.params.cell_px);
+            let fy = (r as f32 + 0.5) / k as f32 - 0.5;
+            let y0 = (fy.floor().max(0.0) as usize).min(ch.saturating_sub(2));
+            let y1 = (y0 + 1).min(ch - 1);
+            let ty = if y1 > y0 { fy - y0 as f32 } else { 0.0 };
+            let near_row = (r / k).min(ch - 1) * cw;
+            for (c, ct) in b.cols.iter().enumerate() {
+                let near = near_row + ct.near;
+                let zn = b.z[near];
+                assert_eq!(e[c], b.cedge[near]);
+                assert_eq!(wt[c], [0.0, 0.25, 1.0][b.measured[near] as usize]);
+                if !zn.is_finite() {
+                    assert!(d[c].is_nan() && v[c] == 0 && n[c] == [0.0, 0.0, -1.0], "row {r} col {c}");
+                    continue;
+                }
+                let idx = [y0 * cw + ct.x0, y0 * cw + ct.x1, y1 * cw + ct.x0, y1 * cw + ct.x1];
+                let tx = ct.tx;
+                let wts = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
+                let j = b.params.jump_mm(zn);
+                let (mut zs, mut ws, mut ns) = (0.0f32, 0.0f32, [0.0f32; 3]);
+                for (q, wq) in idx.iter().zip(wts) {
+                    let zq = b.z[*q];
+                    if zq.is_finite() && (zq - zn).abs() < j {
+                        zs += wq * b.inv32[*q];
+                        ws += wq;
+                        let nq = b.cn[*q];
+                        ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
+                    }
+                }
+                let want = if (ws - 1.0).abs() < 1e-4 && zs > 0.0 {
+                    1.0 / zs
+                } else if ws > 0.0 && zs > 0.0 {
+                    ws / zs
+                } else {
+                    zn
+                };
+                assert_eq!(d[c].to_bits(), want.to_bits(), "row {r} col {c}");
+                let l = (ns[0] * ns[0] + ns[1] * ns[1] + ns[2] * ns[2]).sqrt();
+                let (wn, wv) = if l > 1e-6 { ([ns[0] / l, ns[1] / l, ns[2] / l], 1) } else { ([0.0, 0.0, -1.0], 0) };
+                assert_eq!((n[c], v[c]), (wn, wv), "row {r} col {c}");
+            }
+        }
+    }
+}
