@@ -506,36 +506,26 @@ fn second_pass_band(
     os: &[u8],
 ) -> usize {
     let mut turned = 0usize;
-    // In blocks of LEAN_BLOCK pixels: the window means normalised in a loop
-    // of their own, which vectorises (on every pixel of the block: the same
-    // operations, so the same bits), then the decisions.
-    let mut mn = [[0.0f32; 3]; LEAN_BLOCK];
-    let mut short = [false; LEAN_BLOCK];
-    let n = on.len();
-    for b0 in (0..n).step_by(LEAN_BLOCK) {
-        let m = LEAN_BLOCK.min(n - b0);
-        for (kk, mv) in ta[i0 + b0..i0 + b0 + m].iter().enumerate() {
-            let l0 = (mv[0] * mv[0] + mv[1] * mv[1] + mv[2] * mv[2]).sqrt();
-            short[kk] = l0 < 1e-6;
-            mn[kk] = [mv[0] / l0, mv[1] / l0, mv[2] / l0];
+    for k in 0..on.len() {
+        let i = i0 + k;
+        let cw = cands.weight[i];
+        // Every confident pixel is a polarization choice (the others are AMB_REF).
+        let test = amb[i] == AMB_YES || (islands && amb[i] == AMB_NO);
+        if !test || os[k] == SRC_NONE || cw <= 0.0 {
+            continue;
         }
-        for kk in 0..m {
-            let k = b0 + kk;
-            let i = i0 + k;
-            let cw = cands.weight[i];
-            // Every confident pixel is a polarization choice (the others are AMB_REF).
-            let test = amb[i] == AMB_YES || (islands && amb[i] == AMB_NO);
-            if !test || os[k] == SRC_NONE || cw <= 0.0 || short[kk] {
-                continue;
-            }
-            let m = mn[kk];
-            if amb[i] == AMB_YES {
-                let (pol, _, _) = nearer(cands.cand[i], m);
-                on[k] = lean(pol, m, cw);
-            } else if let Some(other) = flip_island(cands.cand[i], on[k], m, island_cos) {
-                on[k] = lean(other, m, cw);
-                turned += 1;
-            }
+        let m = ta[i];
+        let l0 = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
+        if l0 < 1e-6 {
+            continue;
+        }
+        let m = [m[0] / l0, m[1] / l0, m[2] / l0];
+        if amb[i] == AMB_YES {
+            let (pol, _, _) = nearer(cands.cand[i], m);
+            on[k] = lean(pol, m, cw);
+        } else if let Some(other) = flip_island(cands.cand[i], on[k], m, island_cos) {
+            on[k] = lean(other, m, cw);
+            turned += 1;
         }
     }
     turned
