@@ -386,6 +386,25 @@ impl PriorBuilder {
         Some((cy * self.cw + cx, q[2] as f32))
     }
 
+    /// Σ w/z, Σ w and Σ w·n over the four cells `idx` (bilinear weights
+    /// `wts`) on the surface of the nearest cell's depth `zn`.
+    #[inline(always)]
+    fn tap_sums(&self, idx: [usize; 4], wts: [f32; 4], zn: f32) -> (f32, f32, [f32; 3]) {
+        let j = self.params.jump_mm(zn);
+        let (mut zs, mut ws) = (0.0f32, 0.0f32);
+        let mut ns = [0.0f32; 3];
+        for (q, wq) in idx.iter().zip(wts) {
+            let zq = self.z[*q];
+            if zq.is_finite() && (zq - zn).abs() < j {
+                zs += wq * self.inv32[*q];
+                ws += wq;
+                let nq = self.cn[*q];
+                ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
+            }
+        }
+        (zs, ws, ns)
+    }
+
     /// One ROI row of the prior from the cells (always inlined: into
     /// `upsample_row`'s dispatched versions).
     #[inline(always)]
@@ -434,18 +453,7 @@ impl PriorBuilder {
                     (nsb[0][kk], nsb[1][kk], nsb[2][kk]) = (0.0, 0.0, 0.0);
                     continue;
                 }
-                let j = self.params.jump_mm(zn);
-                let (mut zs, mut ws) = (0.0f32, 0.0f32);
-                let mut ns = [0.0f32; 3];
-                for (q, wq) in idx.iter().zip(wts) {
-                    let zq = self.z[*q];
-                    if zq.is_finite() && (zq - zn).abs() < j {
-                        zs += wq * self.inv32[*q];
-                        ws += wq;
-                        let nq = self.cn[*q];
-                        ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
-                    }
-                }
+                let (zs, ws, ns) = self.tap_sums(idx, wts, zn);
                 (zsb[kk], wsb[kk], znb[kk]) = (zs, ws, zn);
                 (nsb[0][kk], nsb[1][kk], nsb[2][kk]) = (ns[0], ns[1], ns[2]);
             }
@@ -587,7 +595,8 @@ pub(crate) fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 mod tests {
     use super::*;
 
-    /// The blocked upsampling against the per-pixel definition, bit for bit,
+    /// The blocked upsampling against the per-pixel definition (the taps' sums
+    /// from `tap_sums`, which is not what changed), bit for bit,
     /// with cells without depth, cells across a jump and cells without a
     /// normal, on a row longer than one block.
     #[test]
@@ -631,17 +640,7 @@ mod tests {
                 let idx = [y0 * cw + ct.x0, y0 * cw + ct.x1, y1 * cw + ct.x0, y1 * cw + ct.x1];
                 let tx = ct.tx;
                 let wts = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
-                let j = b.params.jump_mm(zn);
-                let (mut zs, mut ws, mut ns) = (0.0f32, 0.0f32, [0.0f32; 3]);
-                for (q, wq) in idx.iter().zip(wts) {
-                    let zq = b.z[*q];
-                    if zq.is_finite() && (zq - zn).abs() < j {
-                        zs += wq * b.inv32[*q];
-                        ws += wq;
-                        let nq = b.cn[*q];
-                        ns = [ns[0] + wq * nq[0], ns[1] + wq * nq[1], ns[2] + wq * nq[2]];
-                    }
-                }
+                let (zs, ws, ns) = b.tap_sums(idx, wts, zn);
                 let want = if (ws - 1.0).abs() < 1e-4 && zs > 0.0 {
                     1.0 / zs
                 } else if ws > 0.0 && zs > 0.0 {

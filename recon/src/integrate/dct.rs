@@ -23,7 +23,6 @@ pub struct DctPoisson {
     t: Vec<f32>,
     scratch: Vec<Complex32>,
     scratch_len: usize,
-    bands: usize,
 }
 
 impl std::fmt::Debug for DctPoisson {
@@ -47,7 +46,6 @@ impl DctPoisson {
             }
         }
         let scratch_len = row.scratch_len().max(col.scratch_len()).max(1);
-        let bands = BANDS;
         Ok(DctPoisson {
             width,
             height,
@@ -55,9 +53,8 @@ impl DctPoisson {
             col,
             eig,
             t: vec![0.0; width * height],
-            scratch: vec![Complex32::new(0.0, 0.0); scratch_len * bands],
+            scratch: vec![Complex32::new(0.0, 0.0); scratch_len * BANDS],
             scratch_len,
-            bands,
         })
     }
 
@@ -73,7 +70,7 @@ impl DctPoisson {
     pub fn solve_in_place(&mut self, b: &mut [f32], lambda: f32) -> Result<(), ReconError> {
         let (w, h) = (self.width, self.height);
         check_len("rhs", w * h, b.len())?;
-        let (sl, bands) = (self.scratch_len, self.bands);
+        let (sl, bands) = (self.scratch_len, BANDS);
         // Even rows per band, so that only the last band may hold a row alone.
         let rows_w = h.div_ceil(bands).next_multiple_of(2).max(2);
         let rows_h = w.div_ceil(bands).next_multiple_of(2).max(2);
