@@ -5,8 +5,8 @@
 //! `recon_eval::stereo_standin` (a stereo error of known size; the real
 //! matcher runs on rendered pairs in the daemon, `tests/recon_cli.rs`).
 //!
-//! Tuning used only V-plate seeds 0, 1, 2 and upstairs seed 1 (in
-//! `explore_tuning_seeds`). The asserted cases use seeds 5, 14 (90°), 12
+//! Tuning used only V-plate seeds 0, 1, 2 and 20–31 and upstairs seed 1
+//! (in `explore_tuning_seeds` and `explore_vplate_seeds`). The asserted cases use seeds 5, 14 (90°), 12
 //! (30°), 13 (60°) and upstairs 7, 8, never looked at while tuning.
 //!
 //! Error: |z − z_true| over every ROI pixel with truth (600×500 ROI of the
@@ -217,6 +217,8 @@ fn explore_params() -> ReconParams {
         "EXPLORE_FILL" => disambig.hole_fill_px,
         "EXPLORE_FILL_DEG" => disambig.fill_max_deg,
         "EXPLORE_ISLAND_DEG" => disambig.island_deg,
+        "EXPLORE_CREASE_PX" => disambig.crease_px,
+        "EXPLORE_CREASE_SIGMAS" => disambig.crease_sigmas,
         "EXPLORE_TOL" => screened.rel_tol,
     }
     p
@@ -691,4 +693,25 @@ fn explore_normal_bias() {
             );
         }
     }
+}
+
+/// More V-plate tuning seeds (20–31; 0–2 as well with EXPLORE_SEEDS), mean
+/// and max per seed over the plate pixels: `--ignored --nocapture explore_vplate_seeds`.
+#[test]
+#[ignore]
+fn explore_vplate_seeds() {
+    let seeds: Vec<u64> = std::env::var("EXPLORE_SEEDS")
+        .unwrap_or_else(|_| "20 21 22 23 24 25 26 27 28 29 30 31".into())
+        .split_whitespace()
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    let mut worst = 0.0f64;
+    let mut line = String::new();
+    for seed in seeds {
+        let c = case(Scene::Vplate, seed, None);
+        let (e, _) = recon(&c, explore_params(), FULL, plate);
+        worst = worst.max(e.max_abs_mm);
+        line += &format!(" {seed}:{:.0}°:{:.3}/{:.3}", c.f.v_angle_deg.unwrap_or(0.0), e.mean_abs_mm, e.max_abs_mm);
+    }
+    println!("vtune{line}  worst {worst:.3}");
 }

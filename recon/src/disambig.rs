@@ -16,6 +16,7 @@
 
 use rayon::prelude::*;
 
+use crate::crease::RimDepth;
 use crate::geom::{Pinhole, Roi};
 use crate::nearest::{NearestSeed, NONE};
 use crate::normals::{box_filter3, box_filter3_rows, NormalCandidates};
@@ -34,6 +35,9 @@ pub const SRC_REF_TOF: u8 = 4;
 /// Polarization candidate chosen like the nearest stereo-decided pixel (a
 /// narrow stereo hole: its rims place a crease better than the coarse TOF).
 pub const SRC_POL_FILL: u8 = 5;
+/// Polarization candidate on the face the hole's rims place it on, across a
+/// crease in a stereo hole (`crease`).
+pub const SRC_POL_CREASE: u8 = 6;
 
 /// A reference normal field on the ROI grid (unit, facing the camera).
 #[derive(Debug, Clone, Copy)]
@@ -66,6 +70,19 @@ pub struct DisambigParams {
     /// ... but only where that choice is within this angle (°) of the pixel's
     /// candidate: the same surface, not a riser next to a tread.
     pub fill_max_deg: f32,
+    /// Hole pixels with a stereo-decided pixel of each of their candidates'
+    /// faces within this distance (px) take the face the rims' planes put
+    /// them on, where those bound a crease (`crease`; 0 = off). Off by
+    /// default: on the V-plate tuning seeds 64 px cuts the max error where a
+    /// large hole covers the crease (1.3–1.8 → 0.8–1.2 mm at 90°), but it
+    /// costs 4–6 ms per 600×500 frame on 2 cores, which the 50 ms budget
+    /// does not have (docs/PERFORMANCE.md).
+    pub crease_px: usize,
+    /// ... where the two planes are more than this many stereo σ apart; nearer
+    /// the crease (where the seeds' depth noise could swap them) the pixel
+    /// takes the face of the nearer of the two seeds: exact on a hole that
+    /// lies even about the crease, within the margin on one that does not.
+    pub crease_sigmas: f32,
     /// Confident pixels whose other candidate is within this angle (°) of
     /// the mean choice around them (the second pass's window) take it: the
     /// flipped-island cleanup (0 = off).
@@ -83,6 +100,8 @@ impl Default for DisambigParams {
             hole_dilate_px: 4,
             hole_fill_px: 12,
             fill_max_deg: 20.0,
+            crease_px: 0,
+            crease_sigmas: 1.0,
             island_deg: 35.0,
         }
     }
@@ -115,6 +134,8 @@ pub struct DisambigStats {
     pub ref_tof: usize,
     /// Hole pixels decided from their nearest stereo-decided neighbour.
     pub pol_fill: usize,
+    /// Hole pixels placed by the rims' planes across a crease.
+    pub pol_crease: usize,
     pub none: usize,
     /// Confident pixels turned by the flipped-island cleanup.
     pub island: usize,
@@ -143,6 +164,9 @@ pub struct Disambiguator {
     amb: Vec<u8>,
     nearest: NearestSeed,
     near: Vec<u32>,
+    /// The crease pass's seeds of the second candidate and their nearest.
+    tmp2: Vec<u8>,
+    near2: Vec<u32>,
 }
 
 impl Disambiguator {
@@ -173,6 +197,8 @@ impl Disambiguator {
             amb: vec![0; n],
             nearest: NearestSeed::new(width, height),
             near: vec![NONE; n],
+            tmp2: vec![0; n],
+            near2: vec![NONE; n],
         })
     }
 
@@ -287,6 +313,7 @@ impl Disambiguator {
         stereo: Option<RefField<'_>>,
         holes: Option<&[u8]>,
         tof: Option<RefField<'_>>,
+        rims: Option<RimDepth<'_>>,
         out: &mut Disambiguated,
     ) -> Result<DisambigStats, ReconError> {
         let (w, h) = (self.width, self.height);
@@ -307,6 +334,12 @@ impl Disambiguator {
         }
         if let Some(hm) = holes {
             check_len("holes", n, hm.len())?;
+        }
+        if let Some(rd) = rims {
+            check_len("rims.depth_mm", n, rd.depth_mm.len())?;
+            if rd.roi.width != w || rd.roi.height != h {
+                return Err(ReconError::Size { name: "rims.roi", expected: n, got: rd.roi.len() });
+            }
         }
         out.width = w;
         out.height = h;
@@ -350,6 +383,7 @@ impl Disambiguator {
                 ref_stereo: a.ref_stereo + b.ref_stereo,
                 ref_tof: a.ref_tof + b.ref_tof,
                 pol_fill: 0,
+                pol_crease: 0,
                 none: a.none + b.none,
                 island: 0,
             });
@@ -357,6 +391,14 @@ impl Disambiguator {
             let filled = self.fill_holes(cands, hm, out);
             st.pol_tof -= filled;
             st.pol_fill = filled;
+        }
+        // Hole pixels without a reference stay out (across a steep crease
+        // their mixed normals would join faces that the stereo anchors apart).
+        if let (Some(hm), Some(rd), true, true) = (holes, rims, stereo.is_some(), p.crease_px > 0) {
+            let [from_tof, from_fill] = self.place_creases(cands, hm, rd, out);
+            st.pol_tof -= from_tof;
+            st.pol_fill -= from_fill;
+            st.pol_crease = from_tof + from_fill;
         }
         // Second pass: ambiguous pixels take the candidate closer to the mean
         // choice of the confident ones around them (radius 2r + 2); with
@@ -598,6 +640,113 @@ impl Disambiguator {
                 filled
             })
             .sum()
+    }
+}
+
+impl Disambiguator {
+    /// Hole pixels across a crease take the candidate on the face the rims'
+    /// planes put them on (`crease::crease_pick`): the seeds are the fill's
+    /// (confident stereo decisions agreeing with their reference), split by
+    /// the candidate they chose, and each hole pixel looks up the nearest
+    /// seed of either kind within `crease_px`. Only pixels whose candidates
+    /// each match one of the two seeds' choices (within `fill_max_deg`: two
+    /// faces, not a riser beside a tread) are placed. Returns how many were
+    /// placed that the TOF, and the fill, had decided.
+    fn place_creases(
+        &mut self,
+        cands: &NormalCandidates,
+        holes: &[u8],
+        rims: RimDepth<'_>,
+        out: &mut Disambiguated,
+    ) -> [usize; 2] {
+        let (amb, sb) = (&self.amb, &self.sb);
+        let (src, chosen) = (&out.source, &out.normals);
+        let min_cos = self.params.fill_max_deg.to_radians().cos();
+        let depth = rims.depth_mm;
+        self.tmp.par_iter_mut().zip(self.tmp2.par_iter_mut()).enumerate().for_each(|(i, (t0, t1))| {
+            let seed = (src[i] == SRC_POL_STEREO)
+                & (amb[i] == AMB_NO)
+                & (cands.weight[i] > 0.0)
+                & (dot3(chosen[i], sb[i]) >= min_cos)
+                & depth[i].is_finite()
+                & (depth[i] > 0.0);
+            // The candidate it chose: the one nearer its (leaned) normal.
+            let c = cands.cand[i];
+            let second = dot3(c[1], chosen[i]) > dot3(c[0], chosen[i]);
+            *t0 = u8::from(seed & !second);
+            *t1 = u8::from(seed & second);
+        });
+        let r = self.params.crease_px;
+        self.nearest.compute(&self.tmp, r, Some(holes), &mut self.near);
+        self.nearest.compute(&self.tmp2, r, Some(holes), &mut self.near2);
+        // Which candidate each placed pixel takes (1 + index; 0 = kept), read
+        // while the seeds' choices are still in `out` (seeds are never placed).
+        let (near0, near1, w, sure) = (&self.near, &self.near2, self.width, self.params.crease_sigmas);
+        self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
+            *t = 0;
+            if holes[i] == 0 {
+                return;
+            }
+            let (j0, j1) = (near0[i], near1[i]);
+            if j0 == NONE || j1 == NONE || cands.weight[i] <= 0.0 {
+                return;
+            }
+            if src[i] != SRC_POL_TOF && src[i] != SRC_POL_FILL {
+                return;
+            }
+            let c = cands.cand[i];
+            let seed = |j: u32| {
+                let j = j as usize;
+                crate::crease::Seed { ray: rims.ray(j, w), z_mm: depth[j], normal: chosen[j] }
+            };
+            let seeds = [seed(j0), seed(j1)];
+            // Two faces: each candidate is its own seed's face, and the faces differ.
+            if dot3(c[0], seeds[0].normal) < min_cos || dot3(c[1], seeds[1].normal) < min_cos {
+                return;
+            }
+            if dot3(c[0], c[1]) >= min_cos {
+                return;
+            }
+            if let Some((k, apart_mm)) = crate::crease::crease_pick(c, rims.ray(i, w), seeds) {
+                let z = 0.5 * (seeds[0].z_mm + seeds[1].z_mm);
+                let k = if apart_mm > sure * rims.sigma_per_mm * z * z {
+                    k
+                } else {
+                    let d2 = |j: u32| {
+                        let (dx, dy) = ((j as usize % w).abs_diff(i % w), (j as usize / w).abs_diff(i / w));
+                        dx * dx + dy * dy
+                    };
+                    usize::from(d2(j1) < d2(j0))
+                };
+                *t = 1 + k as u8;
+            }
+        });
+        let (p, pick, tb) = (self.params, &self.tmp, &self.tb);
+        let chunk = self.width * crate::normals::ROW_BAND;
+        out.normals
+            .par_chunks_mut(chunk)
+            .zip(out.weight.par_chunks_mut(chunk))
+            .zip(out.source.par_chunks_mut(chunk))
+            .zip(self.amb.par_chunks_mut(chunk))
+            .enumerate()
+            .map(|(band, (((on, ow), os), am))| {
+                let mut placed = [0usize; 2];
+                for k in 0..on.len() {
+                    let i = band * chunk + k;
+                    if pick[i] == 0 {
+                        continue;
+                    }
+                    let wt = cands.weight[i];
+                    placed[usize::from(os[k] == SRC_POL_FILL)] += 1;
+                    // Partly trusted pixels lean on the TOF as the fill's do.
+                    on[k] = lean(cands.cand[i][usize::from(pick[i] - 1)], tb[i], wt);
+                    ow[k] = wt + (1.0 - wt) * p.ref_weight;
+                    os[k] = SRC_POL_CREASE;
+                    am[k] = AMB_NO;
+                }
+                placed
+            })
+            .reduce(|| [0, 0], |a, b| [a[0] + b[0], a[1] + b[1]])
     }
 }
 

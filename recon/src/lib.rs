@@ -9,6 +9,7 @@
 //! Conventions: camera frame x right, y down, z forward (mm); normals face
 //! the camera (n·ray < 0); planes are row-major over the ROI.
 
+pub mod crease;
 pub mod disambig;
 pub mod geom;
 pub mod integrate;

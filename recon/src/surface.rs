@@ -513,16 +513,25 @@ impl Reconstructor {
                     }
                     None => None,
                 };
+                // The rims' stereo depth places creases running through the holes.
+                let sigma_per_mm =
+                    self.params.stereo_sigma_disp_px / (self.cam.fx as f32 * self.params.stereo_baseline_mm);
+                let rims = input.stereo.filter(|_| stereo_ok).map(|s| crate::crease::RimDepth {
+                    depth_mm: s.depth_mm,
+                    sigma_per_mm,
+                    cam: self.cam,
+                    roi: self.roi,
+                });
                 out.stats.disambig =
-                    self.dis.resolve_into(&self.cands, stereo_ref, holes_copy, tof_ref, &mut self.chosen)?;
+                    self.dis.resolve_into(&self.cands, stereo_ref, holes_copy, tof_ref, rims, &mut self.chosen)?;
             }
             Disambiguation::StereoOnly => {
                 let r = if stereo_ok { stereo_ref } else { tof_ref };
-                out.stats.disambig = self.dis.resolve_into(&self.cands, r, None, None, &mut self.chosen)?;
+                out.stats.disambig = self.dis.resolve_into(&self.cands, r, None, None, None, &mut self.chosen)?;
             }
             Disambiguation::None => {
                 let r = if stereo_ok { stereo_ref } else { tof_ref };
-                out.stats.disambig = self.dis.resolve_into(&self.cands, r, None, None, &mut self.chosen)?;
+                out.stats.disambig = self.dis.resolve_into(&self.cands, r, None, None, None, &mut self.chosen)?;
                 for i in 0..n {
                     if self.cands.weight[i] > 0.0 {
                         self.chosen.normals[i] = self.cands.cand[i][0];

@@ -1,9 +1,10 @@
 //! Normals, disambiguation and the whole chain on small synthetic inputs
 //! made with the forward polarization model, plus bad-input handling.
 
+use stairsense_recon::crease::RimDepth;
 use stairsense_recon::disambig::{
-    normals_from_depth_into, DisambigParams, Disambiguated, Disambiguator, RefField, SRC_NONE, SRC_POL_FILL,
-    SRC_POL_STEREO, SRC_POL_TOF,
+    normals_from_depth_into, DisambigParams, Disambiguated, Disambiguator, RefField, SRC_NONE, SRC_POL_CREASE,
+    SRC_POL_FILL, SRC_POL_STEREO, SRC_POL_TOF,
 };
 use stairsense_recon::normals::{
     diffuse_dop, diffuse_dop_max, diffuse_zenith, NormalCandidates, NormalEstimator, NormalParams, FLAG_INVALID,
@@ -133,6 +134,7 @@ fn resolve_with_holes(
         Some(RefField { normals: stereo, valid: &valid }),
         Some(holes),
         Some(RefField { normals: tof, valid: &valid }),
+        None,
         out,
     )
     .unwrap()
@@ -186,13 +188,13 @@ fn disambiguation_stereo_then_tof_in_holes() {
     assert_eq!(st.pol_tof + st.pol_fill, 40 * 40);
     assert!(st.pol_tof >= 16 * 16 && st.pol_fill > 0, "{st:?}");
     // Without the hole mask the mirrored stereo block flips its pixels.
-    d.resolve_into(&c, Some(RefField { normals: &stereo, valid: &valid }), None, None, &mut out).unwrap();
+    d.resolve_into(&c, Some(RefField { normals: &stereo, valid: &valid }), None, None, None, &mut out).unwrap();
     let inner = |i: usize| (44..76).contains(&(i / 160)) && (24..56).contains(&(i % 160)) && c.weight[i] > 0.99;
     let total = (0..n).filter(|&i| inner(i)).count();
     let wrong = (0..n).filter(|&i| inner(i) && dot(out.normals[i], truth(i)) < 0.999).count();
     assert!(total > 200 && wrong == total, "wrong {wrong} of {total}");
     // No reference at all: nothing chosen.
-    d.resolve_into(&c, None, None, None, &mut out).unwrap();
+    d.resolve_into(&c, None, None, None, None, &mut out).unwrap();
     assert!(out.source.iter().all(|s| *s == SRC_NONE));
     assert!(out.weight.iter().all(|w| *w == 0.0));
 }
@@ -230,6 +232,73 @@ fn narrow_holes_take_the_stereo_rims_choice() {
     assert!(wrong_fill <= 120, "with the fill: {wrong_fill} wrong");
 }
 
+/// A crease inside a wide stereo hole that lies uneven about it (from 20 px
+/// left of the crease to 40 px right): the fill reaches only 12 px in from
+/// each rim and the TOF's crease is 6 px off, so the TOF moves it; the rims'
+/// planes, anchored on the stereo depth, put it back where it is.
+#[test]
+fn creases_in_wide_holes_are_placed_by_the_rims_planes() {
+    let roi = Roi { col0: 0, row0: 0, width: 160, height: 120 };
+    let (nl, nr) = (unit([0.7, 0.0, -0.714]), unit([-0.7, 0.0, -0.714]));
+    let c = whole_image_candidates(nl, nr);
+    let n = roi.len();
+    let truth = |x: usize| if x < 80 { nl } else { nr };
+    // A valley 500 mm away: the crease's ray is column 80, each face's plane
+    // through the crease point; the visible face is the nearer plane.
+    let crease = CAM.ray(80.0, 59.5).map(|v| v * 500.0);
+    let plane = |m: [f64; 3], col: f64, row: f64| {
+        let r = CAM.ray(col, row);
+        (m[0] * crease[0] + m[1] * crease[1] + m[2] * crease[2]) / (m[0] * r[0] + m[1] * r[1] + m[2] * r[2])
+    };
+    let depth: Vec<f32> = (0..n)
+        .map(|i| {
+            let (col, row) = ((i % 160) as f64, (i / 160) as f64);
+            plane(nl, col, row).min(plane(nr, col, row)) as f32
+        })
+        .collect();
+    assert!(depth[60 * 160 + 80] > depth[60 * 160 + 40] && depth[60 * 160 + 80] > depth[60 * 160 + 120]);
+    let stereo: Vec<[f32; 3]> = (0..n).map(|i| truth(i % 160).map(|v| v as f32)).collect();
+    let holes: Vec<u8> = (0..n).map(|i| u8::from((60..=120).contains(&(i % 160)))).collect();
+    let tof: Vec<[f32; 3]> = (0..n).map(|i| truth((i % 160).saturating_sub(6)).map(|v| v as f32)).collect();
+    let valid = vec![1u8; n];
+    let run = |crease_px: usize| {
+        let p = DisambigParams { crease_px, ..DisambigParams::default() };
+        let mut d = Disambiguator::new(160, 120, p).unwrap();
+        let mut out = Disambiguated::new(160, 120);
+        // The stereo depth here is exact: a small σ (0.02 px of disparity).
+        let rims = RimDepth { depth_mm: &depth, sigma_per_mm: 0.02 / (200.0 * 50.0), cam: CAM, roi };
+        let st = d
+            .resolve_into(
+                &c,
+                Some(RefField { normals: &stereo, valid: &valid }),
+                Some(&holes),
+                Some(RefField { normals: &tof, valid: &valid }),
+                Some(rims),
+                &mut out,
+            )
+            .unwrap();
+        // Rows 20–99: farther out this wide-angle test camera (fx 200) turns a
+        // face's mirrored candidate more than `fill_max_deg` off the other face,
+        // and the rims' planes stand aside there (the TOF decides).
+        let wrong = (0..n)
+            .filter(|&i| (20..100).contains(&(i / 160)))
+            .filter(|&i| c.weight[i] > 0.99 && dot(out.normals[i], truth(i % 160)) < 0.999)
+            .count();
+        (wrong, st, out)
+    };
+    let (wrong_tof, st, _) = run(0);
+    assert_eq!(st.pol_crease, 0);
+    assert!(wrong_tof >= 80 * 5, "without the rims' planes: {wrong_tof} wrong");
+    let (wrong, st, out) = run(64);
+    println!("wrong: without the rims' planes {wrong_tof}, with them {wrong} ({st:?})");
+    assert!(st.pol_crease > 80 * 30, "{st:?}");
+    assert_eq!(out.source[60 * 160 + 82], SRC_POL_CREASE);
+    // Only the crease's own column can tie (both planes meet on its ray).
+    assert!(wrong <= 80, "with the rims' planes: {wrong} wrong");
+    // The counts still add up to the hole's pixels.
+    assert_eq!(st.pol_tof + st.pol_fill + st.pol_crease, 120 * 61, "{st:?}");
+}
+
 /// Small islands where the stereo reference points nearer the wrong
 /// candidate (its noise is correlated over the matching window) are turned
 /// back by the mean choice around them; the V's crease, where that mean is
@@ -263,7 +332,8 @@ fn flipped_islands_are_turned_back_and_the_crease_stays() {
     let run = |p: DisambigParams| {
         let mut d = Disambiguator::new(160, 120, p).unwrap();
         let mut out = Disambiguated::new(160, 120);
-        let st = d.resolve_into(&c, Some(RefField { normals: &stereo, valid: &valid }), None, None, &mut out).unwrap();
+        let st =
+            d.resolve_into(&c, Some(RefField { normals: &stereo, valid: &valid }), None, None, None, &mut out).unwrap();
         let wrong: Vec<usize> = (0..n).filter(|&i| dot(out.normals[i], truth(i)) < 0.999).collect();
         (wrong, st)
     };

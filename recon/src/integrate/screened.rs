@@ -32,6 +32,9 @@ pub struct SolveStats {
     pub iterations: usize,
     pub rel_residual: f32,
     pub pieces: usize,
+    /// Pixels of pieces that no prior pixel anchors: their depth is unknown
+    /// (only their shape is), so they come out NaN.
+    pub unanchored_px: usize,
 }
 
 /// Preallocated screened solver for one grid size.
@@ -105,7 +108,7 @@ impl ScreenedPoisson {
         let (dct, labels) = (&mut self.dct, &mut self.pieces);
         let (solved, pieces) = rayon::join(|| dct.solve_in_place(x, 0.0), || labels.label(g));
         solved?;
-        self.correct_offsets(x, prior, lambda, pieces);
+        self.correct_offsets(x, prior, lambda, pieces, false);
         let bnorm = dot(&self.b, &self.b).sqrt().max(1e-30);
         apply(g, lambda, x, &mut self.ap, &mut self.row_sums);
         self.r.par_iter_mut().zip(self.b.par_iter().zip(&self.ap)).for_each(|(r, (b, a))| *r = b - a);
@@ -113,8 +116,12 @@ impl ScreenedPoisson {
         self.dct.solve_in_place(&mut self.z, lbar)?;
         self.p.copy_from_slice(&self.z);
         let mut rz = dot(&self.r, &self.z);
-        let mut stats =
-            SolveStats { iterations: 0, rel_residual: (dot(&self.r, &self.r).sqrt() / bnorm) as f32, pieces };
+        let mut stats = SolveStats {
+            iterations: 0,
+            rel_residual: (dot(&self.r, &self.r).sqrt() / bnorm) as f32,
+            pieces,
+            unanchored_px: 0,
+        };
         for it in 0..self.params.max_iters {
             if stats.rel_residual <= self.params.rel_tol {
                 break;
@@ -155,14 +162,23 @@ impl ScreenedPoisson {
             rz = rz_new;
             self.p.par_iter_mut().zip(&self.z).for_each(|(pi, zi)| *pi = zi + beta * *pi);
         }
-        self.correct_offsets(x, prior, lambda, pieces);
+        stats.unanchored_px = self.correct_offsets(x, prior, lambda, pieces, true);
         Ok(stats)
     }
 
     /// Shifts each piece by the λ-weighted mean of (ℓp − x): the exact
     /// minimiser over per-piece constants. The sums run over the two halves
-    /// of the image in parallel and are added in a fixed order.
-    fn correct_offsets(&mut self, x: &mut [f32], prior: &[f32], lambda: &[f32], pieces: usize) {
+    /// of the image in parallel and are added in a fixed order. With
+    /// `unanchored_nan`, pieces without a prior pixel become NaN; returns
+    /// their pixel count (0 without it).
+    fn correct_offsets(
+        &mut self,
+        x: &mut [f32],
+        prior: &[f32],
+        lambda: &[f32],
+        pieces: usize,
+        unanchored_nan: bool,
+    ) -> usize {
         let n = x.len();
         let m = n / 2;
         let label = &self.pieces.label;
@@ -187,12 +203,21 @@ impl ScreenedPoisson {
             da[k] += db[k];
         }
         let (num, den) = (&self.num[0], &self.den[0]);
-        x.par_iter_mut().zip(&self.pieces.label).for_each(|(xi, k)| {
-            let k = *k as usize;
-            if den[k] > 0.0 {
-                *xi += (num[k] / den[k]) as f32;
-            }
-        });
+        x.par_iter_mut()
+            .zip(&self.pieces.label)
+            .map(|(xi, k)| {
+                let k = *k as usize;
+                if den[k] > 0.0 {
+                    *xi += (num[k] / den[k]) as f32;
+                    0
+                } else if unanchored_nan {
+                    *xi = f32::NAN;
+                    1
+                } else {
+                    0
+                }
+            })
+            .sum()
     }
 }
 
@@ -392,6 +417,36 @@ fn dot_serial(a: &[f32], b: &[f32]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A piece that no prior pixel reaches has no depth: NaN, and counted;
+    /// the anchored piece beside it follows its prior.
+    #[test]
+    fn unanchored_pieces_come_out_nan() {
+        let (w, h) = (24, 16);
+        let n = w * h;
+        let mut g = GradientField::new(w, h);
+        for i in 0..n {
+            // A slope of 0.01 per column, cut between columns 11 and 12.
+            g.gx[i] = 0.01;
+            g.wx[i] = if i % w == 11 || i % w == w - 1 { 0.0 } else { 1.0 };
+            g.wy[i] = if i / w == h - 1 { 0.0 } else { 1.0 };
+        }
+        // The prior only on the left piece.
+        let prior: Vec<f32> = (0..n).map(|i| 0.01 * (i % w) as f32).collect();
+        let lambda: Vec<f32> = (0..n).map(|i| if i % w < 12 { 1e-3 } else { 0.0 }).collect();
+        let mut s = ScreenedPoisson::new(w, h, ScreenedParams::default()).unwrap();
+        let mut x = vec![0.0f32; n];
+        let st = s.solve_into(&g, &prior, &lambda, &mut x).unwrap();
+        assert_eq!(st.pieces, 2);
+        assert_eq!(st.unanchored_px, (w - 12) * h);
+        for (i, xi) in x.iter().enumerate() {
+            if i % w < 12 {
+                assert!(xi.is_finite(), "at {i}");
+            } else {
+                assert!(xi.is_nan(), "at {i}: {xi}");
+            }
+        }
+    }
 
     /// (L_w + diag λ)·x against an edge-by-edge scatter, with its x·Ax.
     #[test]
