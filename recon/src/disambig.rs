@@ -582,17 +582,9 @@ impl Disambiguator {
         let (amb, sb) = (&self.amb, &self.sb);
         let (src, chosen) = (&out.source, &out.normals);
         let min_cos = self.params.fill_max_deg.to_radians().cos();
-        // Seeds: confident stereo decisions whose reference agrees with the
-        // choice (not the rims of depth jumps, where the stereo normal bends).
-        // Evaluated without short cuts (the loop vectorises; `sb` is read at
-        // every pixel, and only the stereo-decided ones count).
+        // Seeds (`rim_seed`): `sb` is read at every pixel, only the stereo-decided ones count.
         self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
-            *t = u8::from(
-                (src[i] == SRC_POL_STEREO)
-                    & (amb[i] == AMB_NO)
-                    & (cands.weight[i] > 0.0)
-                    & (dot3(chosen[i], sb[i]) >= min_cos),
-            );
+            *t = u8::from(rim_seed(cands, src, amb, chosen, sb, min_cos, i));
         });
         // Only hole pixels are filled: rows without one are not answered.
         self.nearest.compute(&self.tmp, self.params.hole_fill_px, Some(holes), &mut self.near);
@@ -614,36 +606,10 @@ impl Disambiguator {
                 *t = if da >= db { 1 } else { 2 };
             }
         });
-        let (p, pick, tb) = (self.params, &self.tmp, &self.tb);
-        let chunk = self.width * crate::normals::ROW_BAND;
-        out.normals
-            .par_chunks_mut(chunk)
-            .zip(out.weight.par_chunks_mut(chunk))
-            .zip(out.source.par_chunks_mut(chunk))
-            .zip(self.amb.par_chunks_mut(chunk))
-            .enumerate()
-            .map(|(band, (((on, ow), os), am))| {
-                let mut filled = 0usize;
-                for k in 0..on.len() {
-                    let i = band * chunk + k;
-                    if pick[i] == 0 {
-                        continue;
-                    }
-                    let wt = cands.weight[i];
-                    // Partly trusted pixels lean on the TOF as before.
-                    on[k] = lean(cands.cand[i][usize::from(pick[i] - 1)], tb[i], wt);
-                    ow[k] = wt + (1.0 - wt) * p.ref_weight;
-                    os[k] = SRC_POL_FILL;
-                    am[k] = AMB_NO;
-                    filled += 1;
-                }
-                filled
-            })
-            .sum()
+        // Every pixel picked here was decided against the TOF.
+        self.take_picks(cands, SRC_POL_FILL, out)[0]
     }
-}
 
-impl Disambiguator {
     /// Hole pixels across a crease take the candidate on the face the rims'
     /// planes put them on (`crease::crease_pick`): the seeds are the fill's
     /// (confident stereo decisions agreeing with their reference), split by
@@ -664,12 +630,7 @@ impl Disambiguator {
         let min_cos = self.params.fill_max_deg.to_radians().cos();
         let depth = rims.depth_mm;
         self.tmp.par_iter_mut().zip(self.tmp2.par_iter_mut()).enumerate().for_each(|(i, (t0, t1))| {
-            let seed = (src[i] == SRC_POL_STEREO)
-                & (amb[i] == AMB_NO)
-                & (cands.weight[i] > 0.0)
-                & (dot3(chosen[i], sb[i]) >= min_cos)
-                & depth[i].is_finite()
-                & (depth[i] > 0.0);
+            let seed = rim_seed(cands, src, amb, chosen, sb, min_cos, i) & depth[i].is_finite() & (depth[i] > 0.0);
             // The candidate it chose: the one nearer its (leaned) normal.
             let c = cands.cand[i];
             let second = dot3(c[1], chosen[i]) > dot3(c[0], chosen[i]);
@@ -721,6 +682,14 @@ impl Disambiguator {
                 *t = 1 + k as u8;
             }
         });
+        self.take_picks(cands, SRC_POL_CREASE, out)
+    }
+
+    /// Pixels picked in `tmp` (1 + candidate index; 0 = kept) take that
+    /// candidate, leaned on the TOF where partly trusted, as confident
+    /// choices from `source`. Returns how many had been decided against the
+    /// TOF, and how many by the fill.
+    fn take_picks(&mut self, cands: &NormalCandidates, source: u8, out: &mut Disambiguated) -> [usize; 2] {
         let (p, pick, tb) = (self.params, &self.tmp, &self.tb);
         let chunk = self.width * crate::normals::ROW_BAND;
         out.normals
@@ -730,24 +699,39 @@ impl Disambiguator {
             .zip(self.amb.par_chunks_mut(chunk))
             .enumerate()
             .map(|(band, (((on, ow), os), am))| {
-                let mut placed = [0usize; 2];
+                let mut taken = [0usize; 2];
                 for k in 0..on.len() {
                     let i = band * chunk + k;
                     if pick[i] == 0 {
                         continue;
                     }
                     let wt = cands.weight[i];
-                    placed[usize::from(os[k] == SRC_POL_FILL)] += 1;
-                    // Partly trusted pixels lean on the TOF as the fill's do.
+                    taken[usize::from(os[k] == SRC_POL_FILL)] += 1;
                     on[k] = lean(cands.cand[i][usize::from(pick[i] - 1)], tb[i], wt);
                     ow[k] = wt + (1.0 - wt) * p.ref_weight;
-                    os[k] = SRC_POL_CREASE;
+                    os[k] = source;
                     am[k] = AMB_NO;
                 }
-                placed
+                taken
             })
             .reduce(|| [0, 0], |a, b| [a[0] + b[0], a[1] + b[1]])
     }
+}
+
+/// A seed of the fill and the crease pass: a confident stereo decision whose
+/// reference agrees with the choice (not the rims of depth jumps, where the
+/// stereo normal bends). Without short cuts, so callers' loops vectorise.
+#[inline(always)]
+fn rim_seed(
+    cands: &NormalCandidates,
+    src: &[u8],
+    amb: &[u8],
+    chosen: &[[f32; 3]],
+    sb: &[[f32; 3]],
+    min_cos: f32,
+    i: usize,
+) -> bool {
+    (src[i] == SRC_POL_STEREO) & (amb[i] == AMB_NO) & (cands.weight[i] > 0.0) & (dot3(chosen[i], sb[i]) >= min_cos)
 }
 
 #[inline(always)]

@@ -119,13 +119,15 @@ fn whole_image_candidates(nl: [f64; 3], nr: [f64; 3]) -> NormalCandidates {
     c
 }
 
-/// Eq. 19 against `stereo` outside `holes`, eq. 20 against `tof` inside, every reference valid.
+/// Eq. 19 against `stereo` outside `holes`, eq. 20 against `tof` inside
+/// (and the rims' planes with `rims`), every reference valid.
 fn resolve_with_holes(
     d: &mut Disambiguator,
     c: &NormalCandidates,
     stereo: &[[f32; 3]],
     holes: &[u8],
     tof: &[[f32; 3]],
+    rims: Option<RimDepth<'_>>,
     out: &mut Disambiguated,
 ) -> stairsense_recon::disambig::DisambigStats {
     let valid = vec![1u8; c.cand.len()];
@@ -134,7 +136,7 @@ fn resolve_with_holes(
         Some(RefField { normals: stereo, valid: &valid }),
         Some(holes),
         Some(RefField { normals: tof, valid: &valid }),
-        None,
+        rims,
         out,
     )
     .unwrap()
@@ -174,7 +176,7 @@ fn disambiguation_stereo_then_tof_in_holes() {
     let valid = vec![1u8; n];
     let mut d = Disambiguator::new(160, 120, DisambigParams::default()).unwrap();
     let mut out = Disambiguated::new(160, 120);
-    let st = resolve_with_holes(&mut d, &c, &stereo, &holes, &tof, &mut out);
+    let st = resolve_with_holes(&mut d, &c, &stereo, &holes, &tof, None, &mut out);
     // Off the crease (where the per-region reference mixes both planes, ±radius px) all must be right.
     let off_crease = |i: usize| (i % 160).abs_diff(80) > 4;
     let wrong =
@@ -218,7 +220,7 @@ fn narrow_holes_take_the_stereo_rims_choice() {
         let p = DisambigParams { hole_fill_px: fill, ..DisambigParams::default() };
         let mut d = Disambiguator::new(160, 120, p).unwrap();
         let mut out = Disambiguated::new(160, 120);
-        let st = resolve_with_holes(&mut d, &c, &stereo, &holes, &tof, &mut out);
+        let st = resolve_with_holes(&mut d, &c, &stereo, &holes, &tof, None, &mut out);
         let wrong = (0..n).filter(|&i| c.weight[i] > 0.99 && dot(out.normals[i], truth(i % 160)) < 0.999).count();
         (wrong, st)
     };
@@ -260,23 +262,13 @@ fn creases_in_wide_holes_are_placed_by_the_rims_planes() {
     let stereo: Vec<[f32; 3]> = (0..n).map(|i| truth(i % 160).map(|v| v as f32)).collect();
     let holes: Vec<u8> = (0..n).map(|i| u8::from((60..=120).contains(&(i % 160)))).collect();
     let tof: Vec<[f32; 3]> = (0..n).map(|i| truth((i % 160).saturating_sub(6)).map(|v| v as f32)).collect();
-    let valid = vec![1u8; n];
     let run = |crease_px: usize| {
         let p = DisambigParams { crease_px, ..DisambigParams::default() };
         let mut d = Disambiguator::new(160, 120, p).unwrap();
         let mut out = Disambiguated::new(160, 120);
         // The stereo depth here is exact: a small σ (0.02 px of disparity).
         let rims = RimDepth { depth_mm: &depth, sigma_per_mm: 0.02 / (200.0 * 50.0), cam: CAM, roi };
-        let st = d
-            .resolve_into(
-                &c,
-                Some(RefField { normals: &stereo, valid: &valid }),
-                Some(&holes),
-                Some(RefField { normals: &tof, valid: &valid }),
-                Some(rims),
-                &mut out,
-            )
-            .unwrap();
+        let st = resolve_with_holes(&mut d, &c, &stereo, &holes, &tof, Some(rims), &mut out);
         // Rows 20–99: farther out this wide-angle test camera (fx 200) turns a
         // face's mirrored candidate more than `fill_max_deg` off the other face,
         // and the rims' planes stand aside there (the TOF decides).
