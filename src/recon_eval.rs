@@ -250,14 +250,28 @@ fn box_blur(src: &[f64], dst: &mut [f64], w: usize, h: usize, r: usize) {
 }
 
 /// The stereo stand-in's depth and validity on the ROI grid.
+///
+/// Made on the ROI grown by the matching window and the failure band
+/// (clipped to the image), then cropped: the real matcher aggregates over
+/// margins around the ROI, so its windows are not cut at the ROI border and
+/// its noise there has the stated σ and no slant bias. The ROI's own noise
+/// and holes are drawn first, in ROI order, and the margin's noise from a
+/// second stream, so growing the grid leaves them as they were.
 pub fn stereo_standin(f: &Frame, roi: &Roi, s: &StereoStandIn, seed: u64) -> (Vec<f32>, Vec<u8>) {
-    let (w, h, iw) = (roi.width, roi.height, f.cam.width as usize);
+    let (iw, ih) = (f.cam.width as usize, f.cam.height as usize);
+    let (rw, rh) = (roi.width, roi.height);
+    let r = s.window_px / 2;
+    let m = r + s.edge_fail_px + 1;
+    let (c0, r0) = (roi.col0.saturating_sub(m), roi.row0.saturating_sub(m));
+    let (c1, r1) = ((roi.col0 + rw + m).min(iw), (roi.row0 + rh + m).min(ih));
+    let (w, h) = (c1 - c0, r1 - r0);
+    let (ox, oy) = (roi.col0 - c0, roi.row0 - r0);
     let fb = f.cam.fx * s.baseline_mm;
     let mut d = vec![0.0f64; w * h];
     let mut ok = vec![1u8; w * h];
     for y in 0..h {
         for x in 0..w {
-            let z = f.truth_depth_mm[(roi.row0 + y) * iw + roi.col0 + x];
+            let z = f.truth_depth_mm[(r0 + y) * iw + c0 + x];
             if z.is_finite() && z > 0.0 {
                 d[y * w + x] = fb / f64::from(z);
             } else {
@@ -273,12 +287,25 @@ pub fn stereo_standin(f: &Frame, roi: &Roi, s: &StereoStandIn, seed: u64) -> (Ve
             }
         }
     }
-    let r = s.window_px / 2;
     let mut db = vec![0.0; w * h];
     box_blur(&d, &mut db, w, h, r);
     let mut g = Gauss(seed ^ 0x5EED_57E2);
+    let mut g_margin = Gauss(seed ^ 0x3A26_17B5);
     // White noise blurred over the window has σ/(2r+1): scale it back to sigma_disp_px.
-    let white: Vec<f64> = (0..w * h).map(|_| g.normal() * s.sigma_disp_px * (2 * r + 1) as f64).collect();
+    let scale = s.sigma_disp_px * (2 * r + 1) as f64;
+    let mut white = vec![0.0; w * h];
+    for y in 0..rh {
+        for x in 0..rw {
+            white[(oy + y) * w + ox + x] = g.normal() * scale;
+        }
+    }
+    for y in 0..h {
+        for x in 0..w {
+            if !(oy..oy + rh).contains(&y) || !(ox..ox + rw).contains(&x) {
+                white[y * w + x] = g_margin.normal() * scale;
+            }
+        }
+    }
     let mut nb = vec![0.0; w * h];
     box_blur(&white, &mut nb, w, h, r);
     let mut fail = vec![0u8; w * h];
@@ -293,36 +320,37 @@ pub fn stereo_standin(f: &Frame, roi: &Roi, s: &StereoStandIn, seed: u64) -> (Ve
         }
     }
     let e = s.edge_fail_px;
-    let mut valid = vec![1u8; w * h];
+    let mut valid = vec![1u8; rw * rh];
     for y in 0..h {
         for x in 0..w {
             if fail[y * w + x] != 0 {
-                for yy in y.saturating_sub(e)..(y + e + 1).min(h) {
-                    for xx in x.saturating_sub(e)..(x + e + 1).min(w) {
-                        valid[yy * w + xx] = 0;
+                for yy in (y.saturating_sub(e)..(y + e + 1).min(h)).filter(|yy| (oy..oy + rh).contains(yy)) {
+                    for xx in (x.saturating_sub(e)..(x + e + 1).min(w)).filter(|xx| (ox..ox + rw).contains(xx)) {
+                        valid[(yy - oy) * rw + xx - ox] = 0;
                     }
                 }
             }
         }
     }
     for _ in 0..s.holes {
-        let (cx, cy) = (g.next_u() * w as f64, g.next_u() * h as f64);
+        let (cx, cy) = (g.next_u() * rw as f64, g.next_u() * rh as f64);
         let rad = s.hole_radius_px[0] + g.next_u() * (s.hole_radius_px[1] - s.hole_radius_px[0]);
-        for y in 0..h {
-            for x in 0..w {
+        for y in 0..rh {
+            for x in 0..rw {
                 let (dx, dy) = (x as f64 - cx, y as f64 - cy);
                 if dx * dx + dy * dy <= rad * rad {
-                    valid[y * w + x] = 0;
+                    valid[y * rw + x] = 0;
                 }
             }
         }
     }
-    let depth = (0..w * h)
+    let depth = (0..rw * rh)
         .map(|i| {
             if valid[i] == 0 {
                 return f32::NAN;
             }
-            let dd = db[i] + nb[i] + s.locking_px * (std::f64::consts::TAU * db[i]).sin();
+            let j = (oy + i / rw) * w + ox + i % rw;
+            let dd = db[j] + nb[j] + s.locking_px * (std::f64::consts::TAU * db[j]).sin();
             (fb / dd) as f32
         })
         .collect();

@@ -61,7 +61,7 @@ fn show(name: &str, e: &ErrStats) {
 
 /// The 90° V-plate at 0.5 m: mean ≤ 0.3 mm, max ≤ 0.8 mm over the plate pixels.
 #[test]
-#[ignore = "max not met: 1.19 / 0.84 mm, where the stereo stand-in's correlated error peaks, at the ROI border and inside (mean 0.14 mm is met); run with --ignored"]
+#[ignore = "max not met: 0.95 / 0.84 mm, where a crease lies under a stereo hole or the stereo stand-in's correlated error peaks (mean 0.14 mm is met); run with --ignored"]
 fn vplate_90_accuracy() {
     let mut results = Vec::new();
     for seed in [5u64, 14] {
@@ -425,7 +425,7 @@ fn explore_step_tally() {
 /// the same step's depth-stage value in the same frame; the depth stage's
 /// own figures (its TOF frame, every matched step) are printed beside them.
 #[test]
-#[ignore = "not met: nosing vertical 2.68 mm refined vs 2.41 mm depth stage (riser 0.81 vs 0.86 and nosing horizontal 2.00 vs 5.22 are met); run with --ignored"]
+#[ignore = "not met: nosing vertical 2.79 mm refined vs 2.49 mm depth stage (riser 0.76 vs 0.86 and nosing horizontal 2.02 vs 5.22 are met); run with --ignored"]
 fn refined_steps_beat_the_depth_stage() {
     let cases: [(u64, f64); 10] =
         [(61, 1.0), (62, 1.2), (63, 1.4), (64, 1.6), (65, 1.8), (66, 2.0), (67, 1.1), (68, 1.3), (69, 1.7), (70, 1.9)];
