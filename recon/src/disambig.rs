@@ -16,7 +16,7 @@
 
 use rayon::prelude::*;
 
-use crate::crease::RimDepth;
+use crate::crease::{RimDepth, RimGrid};
 use crate::geom::{Pinhole, Roi};
 use crate::nearest::{NearestSeed, NONE};
 use crate::normals::{box_filter3, box_filter3_rows, NormalCandidates};
@@ -70,18 +70,17 @@ pub struct DisambigParams {
     /// ... but only where that choice is within this angle (°) of the pixel's
     /// candidate: the same surface, not a riser next to a tread.
     pub fill_max_deg: f32,
-    /// Hole pixels with a stereo-decided pixel of each of their candidates'
+    /// Hole pixels with stereo-decided pixels of each of their candidates'
     /// faces within this distance (px) take the face the rims' planes put
-    /// them on, where those bound a crease (`crease`; 0 = off). Off by
-    /// default: on the V-plate tuning seeds 64 px cuts the max error where a
-    /// large hole covers the crease (1.3–1.8 → 0.8–1.2 mm at 90°), but it
-    /// costs 4–6 ms per 600×500 frame on 2 cores, which the 50 ms budget
-    /// does not have (docs/PERFORMANCE.md).
+    /// them on, where those bound a crease (`crease`; 0 = off). On the
+    /// V-plate tuning seeds it cuts the max error where a large hole covers
+    /// the crease (1.3–1.8 → 0.66–0.86 mm at 90°) for 1.5–2 ms per 600×500
+    /// frame on 2 cores (docs/PERFORMANCE.md).
     pub crease_px: usize,
-    /// ... where the two planes are more than this many stereo σ apart; nearer
-    /// the crease (where the seeds' depth noise could swap them) the pixel
-    /// takes the face of the nearer of the two seeds: exact on a hole that
-    /// lies even about the crease, within the margin on one that does not.
+    /// ... where the two planes are more than this many stereo σ (of one
+    /// pixel) apart; nearer the crossing, where the planes' own error could
+    /// swap them, the pixel takes the face of the nearer rim. The planes pool
+    /// about five independent stereo errors each, so half a σ.
     pub crease_sigmas: f32,
     /// Confident pixels whose other candidate is within this angle (°) of
     /// the mean choice around them (the second pass's window) take it: the
@@ -100,8 +99,8 @@ impl Default for DisambigParams {
             hole_dilate_px: 4,
             hole_fill_px: 12,
             fill_max_deg: 20.0,
-            crease_px: 0,
-            crease_sigmas: 1.0,
+            crease_px: 64,
+            crease_sigmas: 0.5,
             island_deg: 35.0,
         }
     }
@@ -164,9 +163,8 @@ pub struct Disambiguator {
     amb: Vec<u8>,
     nearest: NearestSeed,
     near: Vec<u32>,
-    /// The crease pass's seeds of the second candidate and their nearest.
-    tmp2: Vec<u8>,
-    near2: Vec<u32>,
+    /// The crease pass's seeds, pooled per face (`crease::RimGrid`).
+    rim_grid: RimGrid,
 }
 
 impl Disambiguator {
@@ -197,8 +195,7 @@ impl Disambiguator {
             amb: vec![0; n],
             nearest: NearestSeed::new(width, height),
             near: vec![NONE; n],
-            tmp2: vec![0; n],
-            near2: vec![NONE; n],
+            rim_grid: RimGrid::new(width, height),
         })
     }
 
@@ -611,13 +608,14 @@ impl Disambiguator {
     }
 
     /// Hole pixels across a crease take the candidate on the face the rims'
-    /// planes put them on (`crease::crease_pick`): the seeds are the fill's
+    /// planes put them on (`crease::RimGrid`): the seeds are the fill's
     /// (confident stereo decisions agreeing with their reference), split by
-    /// the candidate they chose, and each hole pixel looks up the nearest
-    /// seed of either kind within `crease_px`. Only pixels whose candidates
-    /// each match one of the two seeds' choices (within `fill_max_deg`: two
-    /// faces, not a riser beside a tread) are placed. Returns how many were
-    /// placed that the TOF, and the fill, had decided.
+    /// the candidate they chose and pooled per face on a coarse grid; each
+    /// hole pixel takes its cell's nearest pooled seeds of either kind within
+    /// `crease_px`. Only pixels whose candidates each match one of the two
+    /// faces' normals (within `fill_max_deg`: two faces, not a riser beside a
+    /// tread) are placed. Returns how many were placed that the TOF, and the
+    /// fill, had decided.
     fn place_creases(
         &mut self,
         cands: &NormalCandidates,
@@ -628,57 +626,38 @@ impl Disambiguator {
         let (amb, sb) = (&self.amb, &self.sb);
         let (src, chosen) = (&out.source, &out.normals);
         let min_cos = self.params.fill_max_deg.to_radians().cos();
-        let depth = rims.depth_mm;
-        self.tmp.par_iter_mut().zip(self.tmp2.par_iter_mut()).enumerate().for_each(|(i, (t0, t1))| {
-            let seed = rim_seed(cands, src, amb, chosen, sb, min_cos, i) & depth[i].is_finite() & (depth[i] > 0.0);
-            // The candidate it chose: the one nearer its (leaned) normal.
+        self.rim_grid.build(holes, &rims, self.params.crease_px, |i| {
+            if !(rim_seed(cands, src, amb, chosen, sb, min_cos, i)
+                && rims.depth_mm[i].is_finite()
+                && rims.depth_mm[i] > 0.0)
+            {
+                return None;
+            }
+            // Its face: the candidate it chose, the one nearer its (leaned) normal.
             let c = cands.cand[i];
-            let second = dot3(c[1], chosen[i]) > dot3(c[0], chosen[i]);
-            *t0 = u8::from(seed & !second);
-            *t1 = u8::from(seed & second);
+            let k = usize::from(dot3(c[1], chosen[i]) > dot3(c[0], chosen[i]));
+            Some((k, c[k]))
         });
-        let r = self.params.crease_px;
-        self.nearest.compute(&self.tmp, r, Some(holes), &mut self.near);
-        self.nearest.compute(&self.tmp2, r, Some(holes), &mut self.near2);
         // Which candidate each placed pixel takes (1 + index; 0 = kept), read
         // while the seeds' choices are still in `out` (seeds are never placed).
-        let (near0, near1, w, sure) = (&self.near, &self.near2, self.width, self.params.crease_sigmas);
+        let (grid, sure) = (&self.rim_grid, self.params.crease_sigmas);
         self.tmp.par_iter_mut().enumerate().for_each(|(i, t)| {
             *t = 0;
-            if holes[i] == 0 {
-                return;
-            }
-            let (j0, j1) = (near0[i], near1[i]);
-            if j0 == NONE || j1 == NONE || cands.weight[i] <= 0.0 {
+            if holes[i] == 0 || cands.weight[i] <= 0.0 {
                 return;
             }
             if src[i] != SRC_POL_TOF && src[i] != SRC_POL_FILL {
                 return;
             }
+            let Some(cell) = grid.crease(i) else { return };
             let c = cands.cand[i];
-            let seed = |j: u32| {
-                let j = j as usize;
-                crate::crease::Seed { ray: rims.ray(j, w), z_mm: depth[j], normal: chosen[j] }
-            };
-            let seeds = [seed(j0), seed(j1)];
-            // Two faces: each candidate is its own seed's face, and the faces differ.
-            if dot3(c[0], seeds[0].normal) < min_cos || dot3(c[1], seeds[1].normal) < min_cos {
+            // Two faces: each candidate is its own seeds' face, and the faces differ.
+            let (n0, n1) = (cell.planes.normal(0), cell.planes.normal(1));
+            if dot3(c[0], n0) < min_cos || dot3(c[1], n1) < min_cos || dot3(c[0], c[1]) >= min_cos {
                 return;
             }
-            if dot3(c[0], c[1]) >= min_cos {
-                return;
-            }
-            if let Some((k, apart_mm)) = crate::crease::crease_pick(c, rims.ray(i, w), seeds) {
-                let z = 0.5 * (seeds[0].z_mm + seeds[1].z_mm);
-                let k = if apart_mm > sure * rims.sigma_per_mm * z * z {
-                    k
-                } else {
-                    let d2 = |j: u32| {
-                        let (dx, dy) = ((j as usize % w).abs_diff(i % w), (j as usize / w).abs_diff(i / w));
-                        dx * dx + dy * dy
-                    };
-                    usize::from(d2(j1) < d2(j0))
-                };
+            if let Some((k, apart_mm)) = cell.planes.pick(grid.ray(i)) {
+                let k = if apart_mm > sure * rims.sigma_per_mm * cell.z_mm * cell.z_mm { k } else { cell.nearer };
                 *t = 1 + k as u8;
             }
         });
