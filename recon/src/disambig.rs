@@ -88,6 +88,10 @@ pub struct DisambigParams {
     pub island_deg: f32,
 }
 
+/// The largest `hole_fill_px` and `crease_px` (px): well beyond any ROI's
+/// useful reach, and far from overflowing the transforms' squared radius.
+pub const MAX_REACH_PX: usize = 4096;
+
 impl Default for DisambigParams {
     fn default() -> Self {
         DisambigParams {
@@ -174,6 +178,15 @@ impl Disambiguator {
         }
         if !(params.canny_high >= params.canny_low && params.canny_low >= 0.0) {
             return Err(ReconError::Parameter { name: "canny_high", value: f64::from(params.canny_high) });
+        }
+        // The nearest-seed transforms square their radius.
+        for (name, px) in [("hole_fill_px", params.hole_fill_px), ("crease_px", params.crease_px)] {
+            if px > MAX_REACH_PX {
+                return Err(ReconError::Parameter { name, value: px as f64 });
+            }
+        }
+        if !(params.crease_sigmas >= 0.0 && params.crease_sigmas.is_finite()) {
+            return Err(ReconError::Parameter { name: "crease_sigmas", value: f64::from(params.crease_sigmas) });
         }
         let n = width * height;
         Ok(Disambiguator {

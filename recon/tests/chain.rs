@@ -566,3 +566,21 @@ fn normals_from_depth_one_sided_at_holes_jumps_and_borders() {
     assert_eq!(at(32, 40).0, 0, "a missing pixel has no normal");
     assert_eq!(out[40 * w + 50], [0.0, 0.0, -1.0]);
 }
+
+/// Out-of-range disambiguation settings are refused with their name, not a
+/// panic (the transforms square their radius).
+#[test]
+fn bad_reach_and_margin_settings_are_refused() {
+    for (p, name) in [
+        (DisambigParams { crease_px: usize::MAX, ..DisambigParams::default() }, "crease_px"),
+        (DisambigParams { hole_fill_px: 1 << 40, ..DisambigParams::default() }, "hole_fill_px"),
+        (DisambigParams { crease_sigmas: f32::NAN, ..DisambigParams::default() }, "crease_sigmas"),
+        (DisambigParams { crease_sigmas: -1.0, ..DisambigParams::default() }, "crease_sigmas"),
+    ] {
+        match Disambiguator::new(160, 120, p) {
+            Err(stairsense_recon::ReconError::Parameter { name: got, .. }) => assert_eq!(got, name),
+            other => panic!("{name}: {other:?}"),
+        }
+    }
+    assert!(Disambiguator::new(160, 120, DisambigParams { crease_px: 4096, ..DisambigParams::default() }).is_ok());
+}
