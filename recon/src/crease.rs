@@ -396,7 +396,13 @@ mod tests {
     /// its seeds mixed with the other face's, a pixel gets no planes.
     #[test]
     fn the_grid_places_a_crease_under_an_uneven_hole() {
-        let (w, h) = (120usize, 40usize);
+        // A ROI whose sides are not whole cells too.
+        for (w, h) in [(120usize, 40usize), (123, 41)] {
+            grid_case(w, h);
+        }
+    }
+
+    fn grid_case(w: usize, h: usize) {
         let cam = Pinhole { width: w, height: h, fx: 1000.0, fy: 1000.0, cx: 60.0, cy: 20.0 };
         let roi = Roi { col0: 0, row0: 0, width: w, height: h };
         let (x_c, tilt) = (0.01f32, 45.0f32.to_radians());
