@@ -20,8 +20,10 @@
 //! So the seeds are pooled on a grid of `CELL_PX` cells: each face's plane
 //! goes through the centroid of its seeds within `POOL_CELLS` cells of the
 //! nearest cell that has any (several windows' worth of independent
-//! errors), with their mean normal. The nearest-cell search on that grid
-//! also costs a sixteenth of a per-pixel one.
+//! errors), with their mean normal, and only where most of the window's
+//! seeds chose that face (`POOL_PURITY`: scattered wrong choices on one
+//! riser are not a second face). The nearest-cell search on that grid also
+//! costs a sixteenth of a per-pixel one.
 
 use rayon::prelude::*;
 
@@ -39,7 +41,9 @@ pub struct RimDepth<'a> {
     pub roi: Roi,
 }
 
-/// One face's rim seed: its ray (x, y, 1), stereo depth and chosen normal.
+/// A point of one face's plane, as its ray (x, y, 1) and depth, and the
+/// plane's normal: the centroid and mean normal of the face's pooled rim
+/// seeds.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Seed {
     pub ray: [f32; 3],
