@@ -438,7 +438,7 @@ mod tests {
         // claims the other face): its windows are mixed, so no planes there.
         let mut mixed = RimGrid::new(w, h);
         mixed.build(&holes, &rims, 64, |i| {
-            let k = usize::from(i % w >= 70 || (i % w) % 3 == 0);
+            let k = usize::from(i % w >= 70 || (i % w).is_multiple_of(3));
             (!hole(i)).then(|| (k, normal[i]))
         });
         assert!(grid.crease(10 * w + 63).is_some() && mixed.crease(10 * w + 63).is_none());
