@@ -324,8 +324,9 @@ pub fn stereo_standin(f: &Frame, roi: &Roi, s: &StereoStandIn, seed: u64) -> (Ve
     for y in 0..h {
         for x in 0..w {
             if fail[y * w + x] != 0 {
-                for yy in (y.saturating_sub(e)..(y + e + 1).min(h)).filter(|yy| (oy..oy + rh).contains(yy)) {
-                    for xx in (x.saturating_sub(e)..(x + e + 1).min(w)).filter(|xx| (ox..ox + rw).contains(xx)) {
+                // The band around a failure, within the ROI.
+                for yy in y.saturating_sub(e).max(oy)..(y + e + 1).min(oy + rh) {
+                    for xx in x.saturating_sub(e).max(ox)..(x + e + 1).min(ox + rw) {
                         valid[(yy - oy) * rw + xx - ox] = 0;
                     }
                 }

@@ -61,7 +61,7 @@ fn show(name: &str, e: &ErrStats) {
 
 /// The 90° V-plate at 0.5 m: mean ≤ 0.3 mm, max ≤ 0.8 mm over the plate pixels.
 #[test]
-#[ignore = "max not met: 0.95 / 0.84 mm, where a crease lies under a stereo hole or the stereo stand-in's correlated error peaks (mean 0.14 mm is met); run with --ignored"]
+#[ignore = "max not met: 0.95 / 0.84 mm, where the surface follows the stereo stand-in's correlated error with right normals (mean 0.14 mm is met); run with --ignored"]
 fn vplate_90_accuracy() {
     let mut results = Vec::new();
     for seed in [5u64, 14] {

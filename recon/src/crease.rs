@@ -133,7 +133,7 @@ type Sums = [f32; 7];
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct CellCrease {
     pub planes: CreasePlanes,
-    /// The two seeds' mean depth (mm): the stereo σ there.
+    /// The two seeds' mean depth (mm), where the stereo σ of the tie test is taken.
     pub z_mm: f32,
     /// The face of the nearer seed cell (the tie's answer).
     pub nearer: usize,
@@ -155,7 +155,8 @@ pub(crate) struct RimGrid {
     nearest: NearestSeed,
     near: [Vec<u32>; 2],
     cells: Vec<Option<CellCrease>>,
-    /// The rays' affine map from ROI pixels: x = (col − a)/fx as col·b − c.
+    /// The rays' affine map from ROI pixels: ray x = x_roi·ray_x[0] + ray_x[1]
+    /// (1/fx and (col0 − cx)/fx), the same for y.
     ray_x: [f32; 2],
     ray_y: [f32; 2],
 }
