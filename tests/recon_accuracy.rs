@@ -61,7 +61,7 @@ fn show(name: &str, e: &ErrStats) {
 
 /// The 90° V-plate at 0.5 m: mean ≤ 0.3 mm, max ≤ 0.8 mm over the plate pixels.
 #[test]
-#[ignore = "max not met: 0.95 / 0.84 mm, where the surface follows the stereo stand-in's correlated error with right normals (mean 0.14 mm is met); run with --ignored"]
+#[ignore = "max not met on seed 5: 0.89 mm (seed 14: 0.78 mm), where the surface follows the stereo stand-in's correlated error with right normals (means 0.13 mm are met); run with --ignored"]
 fn vplate_90_accuracy() {
     let mut results = Vec::new();
     for seed in [5u64, 14] {
@@ -220,6 +220,7 @@ fn explore_params() -> ReconParams {
         "EXPLORE_CREASE_PX" => disambig.crease_px,
         "EXPLORE_CREASE_SIGMAS" => disambig.crease_sigmas,
         "EXPLORE_TOL" => screened.rel_tol,
+        "EXPLORE_ZREF" => grad_zenith_ref_deg,
     }
     p
 }
@@ -425,7 +426,7 @@ fn explore_step_tally() {
 /// the same step's depth-stage value in the same frame; the depth stage's
 /// own figures (its TOF frame, every matched step) are printed beside them.
 #[test]
-#[ignore = "not met: nosing vertical 2.79 mm refined vs 2.49 mm depth stage (riser 0.76 vs 0.86 and nosing horizontal 2.02 vs 5.22 are met); run with --ignored"]
+#[ignore = "not met: nosing vertical 2.78 mm refined vs 2.49 mm depth stage (riser 0.65 vs 0.86 and nosing horizontal 2.01 vs 5.22 are met); run with --ignored"]
 fn refined_steps_beat_the_depth_stage() {
     let cases: [(u64, f64); 10] =
         [(61, 1.0), (62, 1.2), (63, 1.4), (64, 1.6), (65, 1.8), (66, 2.0), (67, 1.1), (68, 1.3), (69, 1.7), (70, 1.9)];
@@ -622,6 +623,8 @@ fn explore_normal_bias() {
         weight: f64,
         /// Pixels whose chosen normal is more than 30° off (not summed above).
         wrong: usize,
+        /// ... of which the other candidate is within 30° (a flipped azimuth), per source.
+        flipped: [usize; 7],
     }
     let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     let f64s = |n: [f32; 3]| n.map(f64::from);
@@ -655,6 +658,10 @@ fn explore_normal_bias() {
                 let f = &mut faces[k];
                 if ang > 30.0 {
                     f.wrong += 1;
+                    let other = cands.cand[i].iter().map(|cn| dot(f64s(*cn), nt)).fold(-1.0f64, f64::max);
+                    if other.clamp(-1.0, 1.0).acos().to_degrees() <= 30.0 {
+                        f.flipped[usize::from(chosen.source[i]).min(6)] += 1;
+                    }
                     continue;
                 }
                 let r = cam.ray((c.roi.col0 + x) as f64, (c.roi.row0 + y) as f64);
@@ -683,13 +690,14 @@ fn explore_normal_bias() {
             let n = f.px.max(1.0);
             let e: Vec<String> = (0..3).map(|j| format!("{:+.4}", (f.chosen[j] - f.truth[j]) / n)).collect();
             println!(
-                "seed {seed} at {dist:.1} m {name}: {:.0} px, mean angle {:.2}°, zenith err {:+.3}°, err vec ({}), weight {:.2}, wrong {}",
+                "seed {seed} at {dist:.1} m {name}: {:.0} px, mean angle {:.2}°, zenith err {:+.3}°, err vec ({}), weight {:.2}, wrong {} (flipped per source {:?})",
                 f.px,
                 f.angle_deg / n,
                 f.zenith_err_deg / n,
                 e.join(" "),
                 f.weight / n,
-                f.wrong
+                f.wrong,
+                f.flipped
             );
         }
     }

@@ -39,6 +39,12 @@ pub const SRC_POL_FILL: u8 = 5;
 /// crease in a stereo hole (`crease`).
 pub const SRC_POL_CREASE: u8 = 6;
 
+/// Whether a source's normal is a polarization candidate (not a reference normal).
+#[inline(always)]
+pub fn is_pol_source(s: u8) -> bool {
+    matches!(s, SRC_POL_STEREO | SRC_POL_TOF | SRC_POL_FILL | SRC_POL_CREASE)
+}
+
 /// A reference normal field on the ROI grid (unit, facing the camera).
 #[derive(Debug, Clone, Copy)]
 pub struct RefField<'a> {

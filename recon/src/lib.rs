@@ -12,6 +12,7 @@
 pub mod crease;
 pub mod disambig;
 pub mod geom;
+pub mod gradnoise;
 pub mod integrate;
 pub mod nearest;
 pub mod normals;

@@ -51,6 +51,10 @@ pub struct ReconParams {
     /// σ of a polarization log-depth gradient (per px): sets how much the
     /// prior weighs against the gradients.
     pub grad_sigma: f32,
+    /// Zenith (deg) from which `grad_sigma` holds for a polarization normal;
+    /// nearer frontal its σ grows with the diffuse model's sensitivity of the
+    /// gradient to DoP noise (`gradnoise`). 0 = one σ for every zenith.
+    pub grad_zenith_ref_deg: f32,
     /// σ of the TOF prior: σ_z = hypot(tof_sigma_floor_mm, tof_sigma_rel·z). The
     /// floor is the part that does not shrink with distance (multipath at
     /// concave corners, flying pixels, the rig's residual): without it a
@@ -84,7 +88,8 @@ impl Default for ReconParams {
             screened: ScreenedParams::default(),
             solver: Solver::Screened,
             disambiguation: Disambiguation::Full,
-            grad_sigma: 2e-4,
+            grad_sigma: 1.7e-4,
+            grad_zenith_ref_deg: 45.0,
             tof_sigma_rel: 0.0025,
             tof_sigma_floor_mm: 10.0,
             tof_motion_mm_per_s: 1000.0,
@@ -297,6 +302,8 @@ pub struct Reconstructor {
     screened: ScreenedPoisson,
     fc: Option<FrankotChellappa>,
     dct_only: Option<DctPoisson>,
+    /// Per-zenith gain of the polarization gradients' weight (None: one σ).
+    zen_gain: Option<crate::gradnoise::ZenithGain>,
 }
 
 impl Reconstructor {
@@ -319,13 +326,21 @@ impl Reconstructor {
         if !(v.is_finite() && v >= 0.0) {
             return Err(ReconError::Parameter { name: "tof_motion_mm_per_s", value: f64::from(v) });
         }
+        let zr = params.grad_zenith_ref_deg;
+        if !(zr.is_finite() && (0.0..90.0).contains(&zr)) {
+            return Err(ReconError::Parameter { name: "grad_zenith_ref_deg", value: f64::from(zr) });
+        }
+        let normals = NormalEstimator::new(cam, roi, params.normals)?;
+        let zen_gain = (zr > 0.0).then(|| {
+            crate::gradnoise::ZenithGain::new(f64::from(params.normals.refractive_index), f64::from(zr).to_radians())
+        });
         let (w, h) = (roi.width, roi.height);
         let n = w * h;
         Ok(Reconstructor {
             cam,
             roi,
             params,
-            normals: NormalEstimator::new(cam, roi, params.normals)?,
+            normals,
             cands: NormalCandidates::new(w, h),
             prior_builder: PriorBuilder::new(cam, roi, pol_from_tof, params.prior)?,
             prior: DepthPrior::new(w, h),
@@ -345,6 +360,7 @@ impl Reconstructor {
             screened: ScreenedPoisson::new(w, h, params.screened)?,
             fc: (params.solver == Solver::FrankotChellappa).then(|| FrankotChellappa::new(w, h)).transpose()?,
             dct_only: (params.solver == Solver::Dct).then(|| DctPoisson::new(w, h)).transpose()?,
+            zen_gain,
         })
     }
 
@@ -561,7 +577,11 @@ impl Reconstructor {
             let s = fx * params.stereo_baseline_mm / params.stereo_sigma_disp_px;
             g2 * s * s
         };
-        let fc = FuseCtx { prior, stereo, params, tof_ok, stereo_ok, g2, tof_fm2, tof_rel2, stereo_k };
+        // Frontal polarization normals' larger gradient σ, as a heavier prior
+        // there (the same ratio as lighter gradients, but the edge weights stay
+        // near 1, where the solver's unweighted DCT preconditioner is exact).
+        let frontal = self.zen_gain.as_ref().map(|zg| (zg, &self.chosen.source[..], &self.cands.zenith_rad[..]));
+        let fc = FuseCtx { prior, stereo, params, tof_ok, stereo_ok, g2, tof_fm2, tof_rel2, stereo_k, frontal };
         self.lp
             .par_chunks_mut(chunk)
             .zip(self.lambda.par_chunks_mut(chunk))
@@ -673,6 +693,10 @@ impl Reconstructor {
     }
 }
 
+/// The least zenith gain applied (a prior at most 20× heavier): below it,
+/// about 11° at n = 1.5, the DoP ramp has already all but zeroed the pixel.
+const MIN_FRONTAL_GAIN: f32 = 0.05;
+
 /// What the fused prior's bands read (`fuse_band`).
 struct FuseCtx<'a> {
     prior: &'a DepthPrior,
@@ -685,6 +709,8 @@ struct FuseCtx<'a> {
     tof_fm2: f32,
     tof_rel2: f32,
     stereo_k: f32,
+    /// The zenith gain with the chosen normals' sources and the candidates' zenith.
+    frontal: Option<(&'a crate::gradnoise::ZenithGain, &'a [u8], &'a [f32])>,
 }
 
 /// One band of the fused prior in ln z and its weights, from pixel `i0` on;
@@ -693,7 +719,7 @@ struct FuseCtx<'a> {
 /// x86-64): the same operations in the same order, so the same bits.
 #[multiversion::multiversion(targets("x86_64+avx+avx2+fma"))]
 fn fuse_band<'a>(fc: &FuseCtx<'a>, i0: usize, lp: &mut [f32], lam: &mut [f32]) -> [f64; 2] {
-    let FuseCtx { prior, stereo, params, tof_ok, stereo_ok, g2, tof_fm2, tof_rel2, stereo_k } = *fc;
+    let FuseCtx { prior, stereo, params, tof_ok, stereo_ok, g2, tof_fm2, tof_rel2, stereo_k, frontal } = *fc;
     let (mut lsum, mut lw) = (0.0f64, 0.0f64);
     for k in 0..lp.len() {
         let i = i0 + k;
@@ -722,6 +748,13 @@ fn fuse_band<'a>(fc: &FuseCtx<'a>, i0: usize, lp: &mut [f32], lam: &mut [f32]) -
                 let l = stereo_k / (z * z);
                 num += l * z.ln();
                 den += l;
+            }
+        }
+        if let Some((zg, src, zen)) = frontal {
+            if crate::disambig::is_pol_source(src[i]) {
+                let f = 1.0 / zg.gain(zen[i]).max(MIN_FRONTAL_GAIN);
+                num *= f;
+                den *= f;
             }
         }
         if den > 0.0 {

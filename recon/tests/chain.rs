@@ -6,6 +6,7 @@ use stairsense_recon::disambig::{
     normals_from_depth_into, DisambigParams, Disambiguated, Disambiguator, RefField, SRC_NONE, SRC_POL_CREASE,
     SRC_POL_FILL, SRC_POL_STEREO, SRC_POL_TOF,
 };
+use stairsense_recon::integrate::screened::ScreenedParams;
 use stairsense_recon::normals::{
     diffuse_dop, diffuse_dop_max, diffuse_zenith, NormalCandidates, NormalEstimator, NormalParams, FLAG_INVALID,
     FLAG_SPECULAR,
@@ -481,6 +482,69 @@ fn bad_construction_is_an_error() {
     assert!(Reconstructor::new(bad_cam, ok, t, p).is_err());
     let bad_s = ReconParams { grad_sigma: 0.0, ..p };
     assert!(Reconstructor::new(CAM, ok, t, bad_s).is_err());
+    for v in [90.0, -1.0, f32::NAN] {
+        let bad_z = ReconParams { grad_zenith_ref_deg: v, ..p };
+        assert!(
+            matches!(
+                Reconstructor::new(CAM, ok, t, bad_z),
+                Err(ReconError::Parameter { name: "grad_zenith_ref_deg", .. })
+            ),
+            "{v}"
+        );
+    }
+}
+
+/// The frontal gradient σ (`gradnoise`): on a plane seen at 26–38° from the
+/// rays the surface leans more on a bumped stereo prior with it than
+/// without; on one seen at 54–66° (above the 45° reference) nothing changes,
+/// to the bit.
+#[test]
+fn frontal_normals_lean_on_the_prior_and_grazing_ones_do_not() {
+    let roi = Roi { col0: 60, row0: 40, width: 40, height: 40 };
+    let run = |tilt_deg: f64, zref: f32| {
+        let t = tilt_deg.to_radians();
+        let n = unit([t.sin(), 0.0, -t.cos()]);
+        let (dop, aop, mask) = planes(n, n);
+        let pts = plane_points(n, -500.0);
+        let truth = plane_depth(&roi, n, -500.0);
+        // A 1 mm bump in the stereo depth at the ROI's centre.
+        let bumped: Vec<f32> = truth
+            .iter()
+            .enumerate()
+            .map(|(i, z)| {
+                let (dx, dy) = ((i % roi.width) as f32 - 19.5, (i / roi.width) as f32 - 19.5);
+                z + (-(dx * dx + dy * dy) / 72.0).exp()
+            })
+            .collect();
+        let valid = vec![1u8; roi.len()];
+        // A heavier prior than the pipeline's (its screening length, ~8 px,
+        // then matches the bump), solved to convergence.
+        let screened = ScreenedParams { max_iters: 200, rel_tol: 1e-9 };
+        let p = ReconParams { grad_zenith_ref_deg: zref, grad_sigma: 2e-3, screened, ..ReconParams::default() };
+        let mut rec = Reconstructor::new(CAM, roi, RigidTransform::IDENTITY, p).unwrap();
+        let mut out = ReconOutput::new(&roi);
+        let input = ReconInput {
+            pol: PolInput { dop: &dop, aop: &aop, mask: &mask },
+            tof_points_mm: Some(&pts),
+            stereo: Some(StereoInput { depth_mm: &bumped, valid: &valid, normals: None }),
+            right_camera: true,
+            tof_age_ms: 0.0,
+        };
+        assert_eq!(rec.reconstruct_into(&input, &mut out).unwrap(), Status::Ok);
+        // The bump's share in the shape: the centre's error above the mean error.
+        let mean = out.depth_mm.iter().zip(&truth).map(|(a, b)| a - b).sum::<f32>() / roi.len() as f32;
+        let c = 20 * roi.width + 20;
+        (out.depth_mm[c] - truth[c] - mean, out.depth_mm.clone())
+    };
+    let (plain, _) = run(32.0, 0.0);
+    let (frontal, _) = run(32.0, 45.0);
+    assert!(
+        plain > 0.05 && frontal > 1.2 * plain,
+        "bump followed {plain} mm with one σ, {frontal} mm with the frontal σ"
+    );
+    let (_, a) = run(60.0, 0.0);
+    let (_, b) = run(60.0, 45.0);
+    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
 }
 
 /// The window follows the detector: moved, it reconstructs exactly as a
