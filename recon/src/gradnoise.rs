@@ -25,8 +25,9 @@ pub fn sensitivity(theta: f64, n: f64) -> f64 {
     zen.hypot(az)
 }
 
-/// The gradient weight's gain per zenith as a table: (s(θ_ref)/s(θ))² below
-/// θ_ref (the variance ratio), 1 from θ_ref up.
+/// The gain per zenith of a gradient's weight against the prior, as a table:
+/// (s(θ_ref)/s(θ))² below θ_ref (the variance ratio), 1 from θ_ref up. The
+/// chain applies it as a 1/gain heavier prior (`surface`).
 #[derive(Debug, Clone)]
 pub struct ZenithGain {
     lut: Vec<f32>,

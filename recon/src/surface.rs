@@ -302,7 +302,8 @@ pub struct Reconstructor {
     screened: ScreenedPoisson,
     fc: Option<FrankotChellappa>,
     dct_only: Option<DctPoisson>,
-    /// Per-zenith gain of the polarization gradients' weight (None: one σ).
+    /// Per-zenith gain of a polarization gradient's weight against the prior,
+    /// applied as a 1/gain heavier prior (None: one σ).
     zen_gain: Option<crate::gradnoise::ZenithGain>,
 }
 
