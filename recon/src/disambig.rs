@@ -92,6 +92,13 @@ pub struct DisambigParams {
     /// the mean choice around them (the second pass's window) take it: the
     /// flipped-island cleanup (0 = off).
     pub island_deg: f32,
+    /// Depth (mm) at which the stereo and TOF reference normals are equally
+    /// noisy; where both exist the reference is their blend with weights
+    /// 1 : (z/z₀)² (0 = stereo alone). A stereo normal's noise grows as z
+    /// (its depth σ as z², over a stencil z/fx wide per pixel), the TOF's
+    /// plane fits' stays about the same: at 2 m the stereo reference alone
+    /// flipped a third of the risers' azimuths (docs/PERFORMANCE.md).
+    pub ref_equal_depth_mm: f32,
 }
 
 /// The largest `hole_fill_px` and `crease_px` (px): well beyond any ROI's
@@ -112,6 +119,7 @@ impl Default for DisambigParams {
             crease_px: 64,
             crease_sigmas: 0.5,
             island_deg: 35.0,
+            ref_equal_depth_mm: 1500.0,
         }
     }
 }
@@ -193,6 +201,12 @@ impl Disambiguator {
         }
         if !(params.crease_sigmas >= 0.0 && params.crease_sigmas.is_finite()) {
             return Err(ReconError::Parameter { name: "crease_sigmas", value: f64::from(params.crease_sigmas) });
+        }
+        if !(params.ref_equal_depth_mm >= 0.0 && params.ref_equal_depth_mm.is_finite()) {
+            return Err(ReconError::Parameter {
+                name: "ref_equal_depth_mm",
+                value: f64::from(params.ref_equal_depth_mm),
+            });
         }
         let n = width * height;
         Ok(Disambiguator {
@@ -390,7 +404,7 @@ impl Disambiguator {
             .zip(self.amb.par_chunks_mut(chunk))
             .enumerate()
             .map(|(band, (((on, ow), os), am))| {
-                let refs = Refs { stereo, tof, holes, sb, tb };
+                let refs = Refs { stereo, tof, holes, sb, tb, depth: rims.map(|r| r.depth_mm) };
                 resolve_band(cands, refs, &p, band * chunk, on, ow, os, am)
             })
             .reduce(DisambigStats::default, |a, b| DisambigStats {
@@ -456,6 +470,8 @@ struct Refs<'a> {
     /// The stereo and TOF references' window means.
     sb: &'a [[f32; 3]],
     tb: &'a [[f32; 3]],
+    /// The stereo depth (mm), for the blend of the two references.
+    depth: Option<&'a [f32]>,
 }
 
 /// The first pass (eq. 19/20) over one band of pixels from `i0` on.
@@ -473,7 +489,7 @@ fn resolve_band<'a>(
     os: &mut [u8],
     am: &mut [u8],
 ) -> DisambigStats {
-    let Refs { stereo, tof, holes, sb, tb } = refs;
+    let Refs { stereo, tof, holes, sb, tb, depth } = refs;
     let mut st = DisambigStats::default();
     // In blocks of LEAN_BLOCK pixels: the decisions (branchy), then the
     // leaning of the polarization choices on their references in a loop of
@@ -493,7 +509,13 @@ fn resolve_band<'a>(
             let stereo_ok = stereo.is_some_and(|s| s.valid[i] != 0) && !in_hole;
             let tof_ok = tof.is_some_and(|t| t.valid[i] != 0);
             let (rn, raw, pol_src, ref_src) = if stereo_ok {
-                (sb[i], stereo.map(|s| s.normals[i]), SRC_POL_STEREO, SRC_REF_STEREO)
+                let rn = match depth {
+                    Some(d) if p.ref_equal_depth_mm > 0.0 && tof_ok && d[i].is_finite() => {
+                        blend_refs(sb[i], tb[i], d[i] / p.ref_equal_depth_mm)
+                    }
+                    _ => sb[i],
+                };
+                (rn, stereo.map(|s| s.normals[i]), SRC_POL_STEREO, SRC_REF_STEREO)
             } else if tof_ok {
                 (tb[i], tof.map(|t| t.normals[i]), SRC_POL_TOF, SRC_REF_TOF)
             } else {
@@ -543,6 +565,19 @@ fn resolve_band<'a>(
         }
     }
     st
+}
+
+/// The unit blend of the stereo and TOF window means, weighted 1 : q² (q = z/z₀).
+#[inline(always)]
+fn blend_refs(s: [f32; 3], t: [f32; 3], q: f32) -> [f32; 3] {
+    let a = 1.0 / (1.0 + q * q);
+    let v = [a * s[0] + (1.0 - a) * t[0], a * s[1] + (1.0 - a) * t[1], a * s[2] + (1.0 - a) * t[2]];
+    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if l > 1e-9 {
+        [v[0] / l, v[1] / l, v[2] / l]
+    } else {
+        s
+    }
 }
 
 /// Pixels per block of `resolve_band`'s two loops (on the stack).

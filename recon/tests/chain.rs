@@ -640,6 +640,8 @@ fn bad_reach_and_margin_settings_are_refused() {
         (DisambigParams { hole_fill_px: 1 << 40, ..DisambigParams::default() }, "hole_fill_px"),
         (DisambigParams { crease_sigmas: f32::NAN, ..DisambigParams::default() }, "crease_sigmas"),
         (DisambigParams { crease_sigmas: -1.0, ..DisambigParams::default() }, "crease_sigmas"),
+        (DisambigParams { ref_equal_depth_mm: -1.0, ..DisambigParams::default() }, "ref_equal_depth_mm"),
+        (DisambigParams { ref_equal_depth_mm: f32::INFINITY, ..DisambigParams::default() }, "ref_equal_depth_mm"),
     ] {
         match Disambiguator::new(160, 120, p) {
             Err(stairsense_recon::ReconError::Parameter { name: got, .. }) => assert_eq!(got, name),
