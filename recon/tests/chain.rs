@@ -292,6 +292,41 @@ fn creases_in_wide_holes_are_placed_by_the_rims_planes() {
     assert_eq!(st.pol_tof + st.pol_fill + st.pol_crease, 120 * 61, "{st:?}");
 }
 
+/// Where both references exist, eq. 19's reference is their blend with
+/// weights 1 : (z/z₀)²: a stereo reference pointing at the wrong candidate
+/// decides near by (its weight 0.9 at 0.5 m), but a TOF reference pointing
+/// at the right one wins far away (0.06 at 6 m); stereo alone (z₀ = 0)
+/// keeps the wrong choice there.
+#[test]
+fn far_pixels_lean_on_the_tof_reference() {
+    let roi = Roi { col0: 0, row0: 0, width: 160, height: 120 };
+    let nl = unit([0.6, 0.0, -0.8]);
+    let c = whole_image_candidates(nl, nl);
+    let n = roi.len();
+    let truth = nl.map(|v| v as f32);
+    let d3 = |a: [f32; 3], b: [f32; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    // Each pixel's farther candidate (the mirrored azimuth).
+    let wrong: Vec<[f32; 3]> =
+        c.cand.iter().map(|k| if d3(k[0], truth) < d3(k[1], truth) { k[0] } else { k[1] }).collect();
+    let right = vec![truth; n];
+    let holes = vec![0u8; n];
+    let run = |z_mm: f32, z0_mm: f32| {
+        let depth = vec![z_mm; n];
+        let p = DisambigParams { ref_equal_depth_mm: z0_mm, ..DisambigParams::default() };
+        let mut d = Disambiguator::new(160, 120, p).unwrap();
+        let mut out = Disambiguated::new(160, 120);
+        let rims = RimDepth { depth_mm: &depth, sigma_per_mm: 1e-6, cam: CAM, roi };
+        resolve_with_holes(&mut d, &c, &wrong, &holes, &right, Some(rims), &mut out);
+        (0..n).filter(|&i| c.weight[i] > 0.99).filter(|&i| d3(out.normals[i], truth) > 0.99).count()
+    };
+    let confident = (0..n).filter(|&i| c.weight[i] > 0.99).count();
+    assert!(confident > n / 2, "{confident}");
+    assert_eq!(run(500.0, 1500.0), 0, "near: the stereo reference decides");
+    assert_eq!(run(6000.0, 0.0), 0, "stereo alone");
+    let far = run(6000.0, 1500.0);
+    assert_eq!(far, confident, "far: the TOF reference decides");
+}
+
 /// Small islands where the stereo reference points nearer the wrong
 /// candidate (its noise is correlated over the matching window) are turned
 /// back by the mean choice around them; the V's crease, where that mean is
