@@ -427,7 +427,7 @@ fn explore_step_tally() {
 /// the same step's depth-stage value in the same frame; the depth stage's
 /// own figures (its TOF frame, every matched step) are printed beside them.
 #[test]
-#[ignore = "not met: nosing vertical 2.89 mm refined vs 2.53 mm depth stage (riser 0.74 vs 0.86 and nosing horizontal 1.82 vs 5.22 are met); run with --ignored"]
+#[ignore = "not met: nosing vertical 2.87 mm refined vs 2.53 mm depth stage (riser 0.73 vs 0.86 and nosing horizontal 1.89 vs 5.22 are met); run with --ignored"]
 fn refined_steps_beat_the_depth_stage() {
     let cases: [(u64, f64); 10] =
         [(61, 1.0), (62, 1.2), (63, 1.4), (64, 1.6), (65, 1.8), (66, 2.0), (67, 1.1), (68, 1.3), (69, 1.7), (70, 1.9)];

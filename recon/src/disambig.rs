@@ -97,7 +97,9 @@ pub struct DisambigParams {
     /// 1 : (z/z₀)² (0 = stereo alone). A stereo normal's noise grows as z
     /// (its depth σ as z², over a stencil z/fx wide per pixel), the TOF's
     /// plane fits' stays about the same: at 2 m the stereo reference alone
-    /// flipped a third of the risers' azimuths (docs/PERFORMANCE.md).
+    /// flipped a third of the risers' azimuths. 3 m: the stand-in's tuning
+    /// staircase wanted 1.5–3 m, the real matcher's (daemon replay) ≥ 3 m
+    /// (docs/PERFORMANCE.md).
     pub ref_equal_depth_mm: f32,
 }
 
@@ -119,7 +121,7 @@ impl Default for DisambigParams {
             crease_px: 64,
             crease_sigmas: 0.5,
             island_deg: 35.0,
-            ref_equal_depth_mm: 1500.0,
+            ref_equal_depth_mm: 3000.0,
         }
     }
 }
