@@ -16,10 +16,12 @@ fn bench(c: &mut Criterion) {
     {
         let Ok(f) = render_frame(scene, seed, dist, 0) else { return };
         let roi = frame_roi(&f, 600, 500);
-        let (sd, sv) = stereo_standin(&f, &roi, &StereoStandIn::default(), seed);
+        let standin = stereo_standin(&f, &roi, &StereoStandIn::default(), seed);
         let Ok(mut rec) = Reconstructor::new(pinhole(&f.cam), roi, rigid(&f.pol_from_tof), eval_params()) else {
             return;
         };
+        // The stand-in on the solve window (the ROI and its margin).
+        let Ok((sd, sv)) = standin.cut(&rec.window()) else { return };
         let mut out = ReconOutput::new(&roi);
         let input = ReconInput {
             pol: PolInput { dop: &f.dop, aop: &f.aop, mask: &f.mask },

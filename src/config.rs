@@ -281,6 +281,10 @@ pub struct ReconConfig {
     pub far_mm: f32,
     /// Threads of the reconstruction's own pool (run at a lower priority).
     pub threads: usize,
+    /// Stereo and the solve cover the window grown by this on every side
+    /// (inside the image); the window's border pixels then have gradients
+    /// on both sides. 0 = the window alone.
+    pub margin_px: u32,
 }
 
 impl Default for ReconConfig {
@@ -295,6 +299,7 @@ impl Default for ReconConfig {
             near_mm: 400.0,
             far_mm: 3000.0,
             threads: 2,
+            margin_px: 16,
         }
     }
 }
@@ -313,6 +318,9 @@ impl ReconConfig {
             if !(16..=4096).contains(&v) {
                 return Err((key, format!("{v} is out of range; allowed: 16..=4096")));
             }
+        }
+        if self.margin_px > 256 {
+            return Err(("recon.margin_px", format!("{} is out of range; allowed: 0..=256", self.margin_px)));
         }
         if !(1..=16).contains(&self.threads) {
             return Err(("recon.threads", format!("{} is out of range; allowed: 1..=16", self.threads)));
@@ -595,6 +603,7 @@ mod tests {
             ("[recon]\nroi = [0, 0, 8, 600]\n", "recon.roi", "at least 16 pixels"),
             ("[recon]\nnear_mm = 900.0\nfar_mm = 950.0\n", "recon.far_mm", "allowed: near_mm + 100"),
             ("[recon]\nroi_size = 3\n", "recon.roi_size", "unknown field `roi_size`"),
+            ("[recon]\nmargin_px = 300\n", "recon.margin_px", "allowed: 0..=256"),
             ("[sensors.polarization]\nfps = 0\n", "sensors.polarization.fps", "0 < fps"),
             (
                 "[sensors.polarization]\nroi = { offset_x = 1, offset_y = 0, width = 8, height = 8 }\n",

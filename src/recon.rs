@@ -290,6 +290,10 @@ pub fn follow(b: [f32; 4], roi: [u32; 4], image: [u32; 2]) -> [u32; 4] {
     [place(b[0], b[2], w, image[0], c0), place(b[1], b[3], h, image[1], r0), w, h]
 }
 
+fn stereo_roi(r: &Roi) -> stereo::Roi {
+    stereo::Roi { x: r.col0 as u32, y: r.row0 as u32, width: r.width as u32, height: r.height as u32 }
+}
+
 fn pinhole(c: &CameraModel) -> Pinhole {
     Pinhole { width: c.width as usize, height: c.height as usize, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy }
 }
@@ -367,6 +371,7 @@ impl ReconStage {
             stereo_baseline_mm: rig
                 .right_from_left
                 .map_or(50.0, |t| nalgebra::Vector3::from(t.translation_mm).norm() as f32),
+            margin_px: cfg.margin_px as usize,
             ..ReconParams::default()
         };
         // TOF points arrive in the polarization frame (the depth stage's cloud builder).
@@ -379,8 +384,11 @@ impl ReconStage {
                 // The reconstruction takes its stereo normals from the depth (its own
                 // radius, as in the acceptance runs): the matcher's would be discarded.
                 let sp = StereoParams { normals_radius_px: 0, ..StereoParams::default() };
-                let m = StereoMatcher::new(rect, sp, roi[2], roi[3], range.count() as u32)?;
-                Some((m, StereoDepth::new(roi[2], roi[3]), range))
+                // Stereo covers the solve window: the ROI and its margin.
+                let win = recon.window();
+                let (ww, wh) = (win.width as u32, win.height as u32);
+                let m = StereoMatcher::new(rect, sp, ww, wh, range.count() as u32)?;
+                Some((m, StereoDepth::new(ww, wh), range))
             }
             _ => None,
         };
@@ -706,12 +714,12 @@ impl Worker {
         let t0 = std::time::Instant::now();
         let mut stage_ns = [[0u64; 2]; 2];
         self.place(slot.target, sh);
-        let [c0, r0, w, h] = self.roi;
+        let win = self.recon.window();
         // Stereo, when both cameras gave a frame.
         let mut stereo_cov = 0.0f32;
         let mut stereo_ok = false;
         if let (Some((m, depth, range)), true) = (self.stereo.as_mut(), slot.has_right) {
-            let roi = stereo::Roi { x: c0, y: r0, width: w, height: h };
+            let roi = stereo_roi(&win);
             stage_ns[0][0] = start_ns;
             let r = m.compute_into(&slot.left, &slot.right, roi, *range, depth);
             stage_ns[0][1] = stairsense_msgs::monotonic_ns();
@@ -859,7 +867,7 @@ impl Worker {
         // Near the corners the rectified window can outgrow the matcher's
         // buffers (sized for the window's size): stay where stereo works.
         if let Some((m, _, _)) = self.stereo.as_ref() {
-            if !m.fits(stereo::Roi { x: want[0], y: want[1], width: want[2], height: want[3] }) {
+            if !m.fits(stereo_roi(&self.recon.window_at(want[0] as usize, want[1] as usize))) {
                 if !self.warned_place {
                     tracing::info!(want = ?want, at = ?self.roi, "recon: stereo cannot take the window there; it stays (logged once)");
                     self.warned_place = true;

@@ -249,23 +249,68 @@ fn box_blur(src: &[f64], dst: &mut [f64], w: usize, h: usize, r: usize) {
     }
 }
 
-/// The stereo stand-in's depth and validity on the ROI grid.
+/// How far around the ROI the stereo stand-in reaches (px): at least the
+/// reconstruction's `margin_px`, whose solve window is cut out of it.
+pub const STANDIN_MARGIN_PX: usize = 48;
+
+/// The stereo stand-in on `window` (the ROI grown by `STANDIN_MARGIN_PX`
+/// inside the image), and its ROI cut.
+#[derive(Debug, Clone)]
+pub struct StandInDepth {
+    pub window: Roi,
+    pub depth_mm: Vec<f32>,
+    pub valid: Vec<u8>,
+    /// Depth and validity on the ROI grid.
+    pub roi: (Vec<f32>, Vec<u8>),
+}
+
+impl StandInDepth {
+    /// Depth and validity cut to `win` (inside `window`).
+    pub fn cut(&self, win: &Roi) -> Result<(Vec<f32>, Vec<u8>), ReconEvalError> {
+        let w = &self.window;
+        let inside = win.col0 >= w.col0
+            && win.row0 >= w.row0
+            && win.col0 + win.width <= w.col0 + w.width
+            && win.row0 + win.height <= w.row0 + w.height;
+        if !inside {
+            return Err(ReconEvalError::Other(format!("stereo stand-in on {w:?} does not cover {win:?}")));
+        }
+        let (ox, oy) = (win.col0 - w.col0, win.row0 - w.row0);
+        let mut d = Vec::with_capacity(win.len());
+        let mut v = Vec::with_capacity(win.len());
+        for y in 0..win.height {
+            let b = (y + oy) * w.width + ox;
+            d.extend_from_slice(&self.depth_mm[b..b + win.width]);
+            v.extend_from_slice(&self.valid[b..b + win.width]);
+        }
+        Ok((d, v))
+    }
+}
+
+/// The stereo stand-in's depth and validity on the ROI and around it.
 ///
-/// Made on the ROI grown by the matching window and the failure band
+/// Made on the window grown by the matching window and the failure band
 /// (clipped to the image), then cropped: the real matcher aggregates over
-/// margins around the ROI, so its windows are not cut at the ROI border and
+/// margins around its window, so its windows are not cut at the border and
 /// its noise there has the stated σ and no slant bias. The ROI's own noise
-/// and holes are drawn first, in ROI order, and the margin's noise from a
-/// second stream, so growing the grid leaves them as they were.
-pub fn stereo_standin(f: &Frame, roi: &Roi, s: &StereoStandIn, seed: u64) -> (Vec<f32>, Vec<u8>) {
+/// and holes are drawn first, in ROI order, the noise of the ROI's own
+/// margin from a second stream, and the rest of the window's (noise and
+/// holes, those kept off the ROI) from a third: growing the window leaves
+/// the ROI's inputs as they were.
+pub fn stereo_standin(f: &Frame, roi: &Roi, s: &StereoStandIn, seed: u64) -> StandInDepth {
     let (iw, ih) = (f.cam.width as usize, f.cam.height as usize);
+    let win = roi.grown(STANDIN_MARGIN_PX, iw, ih);
     let (rw, rh) = (roi.width, roi.height);
     let r = s.window_px / 2;
     let m = r + s.edge_fail_px + 1;
-    let (c0, r0) = (roi.col0.saturating_sub(m), roi.row0.saturating_sub(m));
-    let (c1, r1) = ((roi.col0 + rw + m).min(iw), (roi.row0 + rh + m).min(ih));
+    // The grid: the window and its margin; inside it, the ROI's own margin.
+    let (c0, r0) = (win.col0.saturating_sub(m), win.row0.saturating_sub(m));
+    let (c1, r1) = ((win.col0 + win.width + m).min(iw), (win.row0 + win.height + m).min(ih));
+    let (oc0, or0) = (roi.col0.saturating_sub(m), roi.row0.saturating_sub(m));
+    let (oc1, or1) = ((roi.col0 + rw + m).min(iw), (roi.row0 + rh + m).min(ih));
     let (w, h) = (c1 - c0, r1 - r0);
     let (ox, oy) = (roi.col0 - c0, roi.row0 - r0);
+    let (wx, wy) = (win.col0 - c0, win.row0 - r0);
     let fb = f.cam.fx * s.baseline_mm;
     let mut d = vec![0.0f64; w * h];
     let mut ok = vec![1u8; w * h];
@@ -291,6 +336,7 @@ pub fn stereo_standin(f: &Frame, roi: &Roi, s: &StereoStandIn, seed: u64) -> (Ve
     box_blur(&d, &mut db, w, h, r);
     let mut g = Gauss(seed ^ 0x5EED_57E2);
     let mut g_margin = Gauss(seed ^ 0x3A26_17B5);
+    let mut g_ring = Gauss(seed ^ 0x71C9_0D4B);
     // White noise blurred over the window has σ/(2r+1): scale it back to sigma_disp_px.
     let scale = s.sigma_disp_px * (2 * r + 1) as f64;
     let mut white = vec![0.0; w * h];
@@ -299,10 +345,19 @@ pub fn stereo_standin(f: &Frame, roi: &Roi, s: &StereoStandIn, seed: u64) -> (Ve
             white[(oy + y) * w + ox + x] = g.normal() * scale;
         }
     }
+    let in_roi = |x: usize, y: usize| (oy..oy + rh).contains(&y) && (ox..ox + rw).contains(&x);
+    for y in (or0 - r0)..(or1 - r0) {
+        for x in (oc0 - c0)..(oc1 - c0) {
+            if !in_roi(x, y) {
+                white[y * w + x] = g_margin.normal() * scale;
+            }
+        }
+    }
     for y in 0..h {
         for x in 0..w {
-            if !(oy..oy + rh).contains(&y) || !(ox..ox + rw).contains(&x) {
-                white[y * w + x] = g_margin.normal() * scale;
+            let in_own = (or0 - r0..or1 - r0).contains(&y) && (oc0 - c0..oc1 - c0).contains(&x);
+            if !in_own {
+                white[y * w + x] = g_ring.normal() * scale;
             }
         }
     }
@@ -320,42 +375,62 @@ pub fn stereo_standin(f: &Frame, roi: &Roi, s: &StereoStandIn, seed: u64) -> (Ve
         }
     }
     let e = s.edge_fail_px;
-    let mut valid = vec![1u8; rw * rh];
+    let (ww, wh) = (win.width, win.height);
+    let mut valid = vec![1u8; ww * wh];
     for y in 0..h {
         for x in 0..w {
             if fail[y * w + x] != 0 {
-                // The band around a failure, within the ROI.
-                for yy in y.saturating_sub(e).max(oy)..(y + e + 1).min(oy + rh) {
-                    for xx in x.saturating_sub(e).max(ox)..(x + e + 1).min(ox + rw) {
-                        valid[(yy - oy) * rw + xx - ox] = 0;
+                // The band around a failure, within the window.
+                for yy in y.saturating_sub(e).max(wy)..(y + e + 1).min(wy + wh) {
+                    for xx in x.saturating_sub(e).max(wx)..(x + e + 1).min(wx + ww) {
+                        valid[(yy - wy) * ww + xx - wx] = 0;
                     }
                 }
             }
         }
     }
-    for _ in 0..s.holes {
-        let (cx, cy) = (g.next_u() * rw as f64, g.next_u() * rh as f64);
-        let rad = s.hole_radius_px[0] + g.next_u() * (s.hole_radius_px[1] - s.hole_radius_px[0]);
-        for y in 0..rh {
-            for x in 0..rw {
-                let (dx, dy) = (x as f64 - cx, y as f64 - cy);
-                if dx * dx + dy * dy <= rad * rad {
-                    valid[y * rw + x] = 0;
+    // Holes, centred in ROI coordinates; window pixel (x, y) is ROI (x − dx, y − dy).
+    let (dx0, dy0) = ((roi.col0 - win.col0) as f64, (roi.row0 - win.row0) as f64);
+    let hole = |valid: &mut [u8], cx: f64, cy: f64, rad: f64, off_roi: bool| {
+        for y in 0..wh {
+            for x in 0..ww {
+                let (px, py) = (x as f64 - dx0, y as f64 - dy0);
+                let inside = px >= 0.0 && py >= 0.0 && px < rw as f64 && py < rh as f64;
+                let (ddx, ddy) = (px - cx, py - cy);
+                if ddx * ddx + ddy * ddy <= rad * rad && !(off_roi && inside) {
+                    valid[y * ww + x] = 0;
                 }
             }
         }
+    };
+    for _ in 0..s.holes {
+        let (cx, cy) = (g.next_u() * rw as f64, g.next_u() * rh as f64);
+        let rad = s.hole_radius_px[0] + g.next_u() * (s.hole_radius_px[1] - s.hole_radius_px[0]);
+        hole(&mut valid, cx, cy, rad, false);
     }
-    let depth = (0..rw * rh)
+    // The rest of the window as holey as the ROI (per area).
+    let ring = (s.holes as f64 * (win.len() - roi.len()) as f64 / roi.len() as f64).round() as usize;
+    for _ in 0..ring {
+        let (cx, cy) = (g_ring.next_u() * ww as f64 - dx0, g_ring.next_u() * wh as f64 - dy0);
+        let rad = s.hole_radius_px[0] + g_ring.next_u() * (s.hole_radius_px[1] - s.hole_radius_px[0]);
+        hole(&mut valid, cx, cy, rad, true);
+    }
+    let depth: Vec<f32> = (0..ww * wh)
         .map(|i| {
             if valid[i] == 0 {
                 return f32::NAN;
             }
-            let j = (oy + i / rw) * w + ox + i % rw;
+            let j = (wy + i / ww) * w + wx + i % ww;
             let dd = db[j] + nb[j] + s.locking_px * (std::f64::consts::TAU * db[j]).sin();
             (fb / dd) as f32
         })
         .collect();
-    (depth, valid)
+    let mut out = StandInDepth { window: win, depth_mm: depth, valid, roi: (Vec::new(), Vec::new()) };
+    // The ROI lies inside its own grown window by construction.
+    if let Ok(c) = out.cut(roi) {
+        out.roi = c;
+    }
+    out
 }
 
 /// Error statistics over a pixel set.
@@ -415,10 +490,12 @@ pub fn run(
     roi: Roi,
     params: ReconParams,
     inputs: Inputs,
-    stereo: &(Vec<f32>, Vec<u8>),
+    stereo: &StandInDepth,
 ) -> Result<(ReconOutput, Vec<f32>, Status), ReconEvalError> {
     let (rec, out, status) = reconstruct(f, roi, params, inputs, stereo)?;
-    Ok((out, rec.prior().depth_mm.clone(), status))
+    let mut tof = vec![f32::NAN; roi.len()];
+    rec.crop_into(&rec.prior().depth_mm, &mut tof)?;
+    Ok((out, tof, status))
 }
 
 /// `run`, keeping the reconstructor (its candidates, chosen normals and prior).
@@ -427,14 +504,15 @@ pub fn reconstruct(
     roi: Roi,
     params: ReconParams,
     inputs: Inputs,
-    stereo: &(Vec<f32>, Vec<u8>),
+    stereo: &StandInDepth,
 ) -> Result<(Reconstructor, ReconOutput, Status), ReconEvalError> {
     let mut rec = Reconstructor::new(pinhole(&f.cam), roi, rigid(&f.pol_from_tof), params)?;
     let mut out = ReconOutput::new(&roi);
+    let (sd, sv) = stereo.cut(&rec.window())?;
     let input = ReconInput {
         pol: stairsense_recon::surface::PolInput { dop: &f.dop, aop: &f.aop, mask: &f.mask },
         tof_points_mm: inputs.tof.then_some(&f.tof_points_mm[..]),
-        stereo: inputs.stereo.then_some(StereoInput { depth_mm: &stereo.0, valid: &stereo.1, normals: None }),
+        stereo: inputs.stereo.then_some(StereoInput { depth_mm: &sd, valid: &sv, normals: None }),
         right_camera: inputs.stereo,
         // `pol_from_tof` is the true pose at the two frames' times: no motion left.
         tof_age_ms: 0.0,

@@ -35,7 +35,13 @@ fn plate(_: usize, n: [f32; 3]) -> bool {
 struct Case {
     f: Frame,
     roi: stairsense_recon::Roi,
-    stereo: (Vec<f32>, Vec<u8>),
+    stereo: stairsense::recon_eval::StandInDepth,
+}
+
+/// ROI pixel (x, y) → its index on the reconstructor's solve window.
+fn window_index(rec: &stairsense_recon::surface::Reconstructor) -> impl Fn(usize, usize) -> usize {
+    let (roi, win) = (rec.roi(), rec.window());
+    move |x, y| (y + roi.row0 - win.row0) * win.width + x + roi.col0 - win.col0
 }
 
 fn case(scene: Scene, seed: u64, dist: Option<f64>) -> Case {
@@ -87,7 +93,7 @@ fn vplate_30_60_report() {
     for seed in [12u64, 13] {
         let c = case(Scene::Vplate, seed, None);
         let (e, status) = recon(&c, eval_params(), FULL, plate);
-        let st = err_stats(&c.stereo.0, &c.f, &c.roi, plate);
+        let st = err_stats(&c.stereo.roi.0, &c.f, &c.roi, plate);
         println!("V-plate {:?}° seed {seed}, {status:?}", c.f.v_angle_deg);
         show("stereo + TOF, screened", &e);
         show("stereo stand-in alone", &st);
@@ -125,7 +131,7 @@ fn staircase_rmse_ratios() {
         let (out, tof_prior, status) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
         let e = err_stats(&out.depth_mm, &c.f, &c.roi, all);
         let et = err_stats(&tof_prior, &c.f, &c.roi, all);
-        let es = err_stats(&c.stereo.0, &c.f, &c.roi, all);
+        let es = err_stats(&c.stereo.roi.0, &c.f, &c.roi, all);
         println!("Upstairs seed {seed} at {dist} m, {status:?}, ROI {:?}", c.roi);
         show("stereo + TOF, screened", &e);
         show("TOF alone (splat into pol grid)", &et);
@@ -222,6 +228,7 @@ fn explore_params() -> ReconParams {
         "EXPLORE_TOL" => screened.rel_tol,
         "EXPLORE_ZREF" => grad_zenith_ref_deg,
         "EXPLORE_BLEND" => disambig.ref_equal_depth_mm,
+        "EXPLORE_MARGIN" => margin_px,
     }
     p
 }
@@ -247,7 +254,7 @@ fn explore_tuning_seeds() {
     for (scene, seed, dist) in which {
         let c = case(scene, seed, dist);
         println!("{scene:?} seed {seed} V {:?} roi {:?}", c.f.v_angle_deg, c.roi);
-        show("stereo stand-in alone", &err_stats(&c.stereo.0, &c.f, &c.roi, all));
+        show("stereo stand-in alone", &err_stats(&c.stereo.roi.0, &c.f, &c.roi, all));
         for (name, p, inp) in [
             ("full", base, FULL),
             ("tof only", base, Inputs { stereo: false, tof: true }),
@@ -460,7 +467,7 @@ fn explore_faces() {
         let (out, tofp, _) = run(&c.f, c.roi, eval_params(), FULL, &c.stereo).unwrap();
         let iw = c.f.cam.width as usize;
         let up = c.f.pol_from_world.rotate([0.0, 0.0, 1.0]);
-        for (name, est) in [("recon", &out.depth_mm), ("tof", &tofp), ("stereo", &c.stereo.0)] {
+        for (name, est) in [("recon", &out.depth_mm), ("tof", &tofp), ("stereo", &c.stereo.roi.0)] {
             let (mut sr, mut nr, mut st, mut nt) = (0.0f64, 0usize, 0.0f64, 0usize);
             for y in 0..c.roi.height {
                 for x in 0..c.roi.width {
@@ -569,25 +576,26 @@ fn explore_crease_row() {
     let worst =
         (0..w * c.roi.height).filter(|i| err(*i).is_finite()).max_by(|a, b| err(*a).total_cmp(&err(*b))).unwrap();
     let (ch, cands) = (rec.chosen(), rec.candidates());
+    let wi = window_index(&rec);
     let y = worst / w;
     println!("worst {:.2} mm at ({}, {y})", err(worst), worst % w);
     if knob::<u8>("EXPLORE_MAP").is_some() {
         // Stereo validity (#: valid) and the chosen source around the worst pixel.
         for yy in (y.saturating_sub(40)..(y + 40).min(c.roi.height)).step_by(4) {
             let row: String = ((worst % w).saturating_sub(40)..(worst % w + 40).min(w))
-                .map(|x| if c.stereo.1[yy * w + x] != 0 { '#' } else { char::from(b'0' + ch.source[yy * w + x]) })
+                .map(|x| if c.stereo.roi.1[yy * w + x] != 0 { '#' } else { char::from(b'0' + ch.source[wi(x, yy)]) })
                 .collect();
             println!("  {yy:4} {row}");
         }
     }
     for x in (worst % w).saturating_sub(16)..(worst % w + 12).min(w) {
         let i = y * w + x;
-        let (t, n, ca) = (c.f.truth_normals[gi(i)], ch.normals[i], cands.cand[i]);
+        let (t, n, ca) = (c.f.truth_normals[gi(i)], ch.normals[wi(x, y)], cands.cand[wi(x, y)]);
         println!(
             "x {x} err {:+.2} src {} wt {:.2} chosen ({:+.2},{:+.2},{:+.2}) truth ({:+.2},{:+.2},{:+.2}) candidates ({:+.2},{:+.2}) ({:+.2},{:+.2}) stereo {:+.1} valid {}",
             out.depth_mm[i] - c.f.truth_depth_mm[gi(i)],
-            ch.source[i],
-            ch.weight[i],
+            ch.source[wi(x, y)],
+            ch.weight[wi(x, y)],
             n[0],
             n[1],
             n[2],
@@ -598,8 +606,8 @@ fn explore_crease_row() {
             ca[0][1],
             ca[1][0],
             ca[1][1],
-            c.stereo.0[i] - c.f.truth_depth_mm[gi(i)],
-            c.stereo.1[i]
+            c.stereo.roi.0[i] - c.f.truth_depth_mm[gi(i)],
+            c.stereo.roi.1[i]
         );
     }
 }
@@ -637,12 +645,13 @@ fn explore_normal_bias() {
         let iw = c.f.cam.width as usize;
         let up = c.f.pol_from_world.rotate([0.0, 0.0, 1.0]);
         let (chosen, cands) = (rec.chosen(), rec.candidates());
+        let wi = window_index(&rec);
         let mut faces = [Face::default(); 2];
         for y in 0..c.roi.height {
             for x in 0..c.roi.width {
                 let gi = (c.roi.row0 + y) * iw + c.roi.col0 + x;
                 let (zt, nt) = (c.f.truth_depth_mm[gi], f64s(c.f.truth_normals[gi]));
-                let i = y * c.roi.width + x;
+                let i = wi(x, y);
                 if !zt.is_finite() || cands.weight[i] <= 0.0 {
                     continue;
                 }
@@ -723,4 +732,31 @@ fn explore_vplate_seeds() {
         line += &format!(" {seed}:{:.0}°:{:.3}/{:.3}", c.f.v_angle_deg.unwrap_or(0.0), e.mean_abs_mm, e.max_abs_mm);
     }
     println!("vtune{line}  worst {worst:.3}");
+}
+
+/// Mean and max error of a V-plate (EXPLORE_SEED, default 2) per distance
+/// to the ROI's border (0–39 px): `--ignored --nocapture explore_border_profile`.
+#[test]
+#[ignore]
+fn explore_border_profile() {
+    let c = case(Scene::Vplate, knob("EXPLORE_SEED").unwrap_or(2), None);
+    let (_rec, out, _) = stairsense::recon_eval::reconstruct(&c.f, c.roi, explore_params(), FULL, &c.stereo).unwrap();
+    let (w, h, iw) = (c.roi.width, c.roi.height, c.f.cam.width as usize);
+    let gi = |i: usize| (c.roi.row0 + i / w) * iw + c.roi.col0 + i % w;
+    let mut acc = vec![(0.0f64, 0.0f32, 0usize); 40];
+    for y in 0..h {
+        for x in 0..w {
+            let d = x.min(w - 1 - x).min(y).min(h - 1 - y);
+            let i = y * w + x;
+            let e = (out.depth_mm[i] - c.f.truth_depth_mm[gi(i)]).abs();
+            if d < acc.len() && e.is_finite() {
+                acc[d].0 += f64::from(e);
+                acc[d].1 = acc[d].1.max(e);
+                acc[d].2 += 1;
+            }
+        }
+    }
+    for (d, a) in acc.iter().enumerate() {
+        println!("border {d:2}: mean {:.3} max {:.3} mm", a.0 / a.2.max(1) as f64, a.1);
+    }
 }

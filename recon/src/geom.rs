@@ -61,6 +61,27 @@ impl Roi {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// The window `margin` pixels wider on every side, its size kept fixed
+    /// and its position clamped into a `width`×`height` image (shrunk to the
+    /// image where it is larger): it always contains `self` when `self` lies
+    /// in the image, off-centre near the image's edges.
+    pub fn grown(&self, margin: usize, width: usize, height: usize) -> Roi {
+        let size = |s: usize| s.saturating_add(2 * margin);
+        self.grown_to(size(self.width), size(self.height), width, height)
+    }
+
+    /// The window of `w`×`h` (at least this one's size) centred on this
+    /// one, shrunk to and clamped into a `width`×`height` image.
+    pub fn grown_to(&self, w: usize, h: usize, width: usize, height: usize) -> Roi {
+        let axis = |lo: usize, size: usize, grown: usize, extent: usize| {
+            let s = grown.max(size).min(extent);
+            (lo.saturating_sub((s - size.min(s)) / 2).min(extent - s), s)
+        };
+        let (col0, w) = axis(self.col0, self.width, w, width);
+        let (row0, h) = axis(self.row0, self.height, h, height);
+        Roi { col0, row0, width: w, height: h }
+    }
+
     /// Fails when the ROI is too small or leaves the camera's image.
     pub fn check_in(&self, cam: &Pinhole) -> Result<(), ReconError> {
         if self.width < ROI_MIN_SIDE || self.height < ROI_MIN_SIDE {
@@ -103,5 +124,58 @@ impl RigidTransform {
             r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + t[1],
             r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + t[2],
         ]
+    }
+}
+
+/// The least n' ≥ n whose only prime factors are 2, 3 and 5: the DCTs'
+/// FFTs are fastest there (a 632×532 window, 8·79 × 4·7·19, solved in
+/// twice the time of 640×540).
+pub fn fft_friendly(n: usize) -> usize {
+    (n.max(1)..)
+        .find(|&m| {
+            let mut k = m;
+            for p in [2, 3, 5] {
+                while k % p == 0 {
+                    k /= p;
+                }
+            }
+            k == 1
+        })
+        .unwrap_or(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Roi;
+
+    #[test]
+    fn a_grown_window_keeps_its_size_inside_the_image() {
+        let roi = Roi { col0: 100, row0: 50, width: 60, height: 40 };
+        assert_eq!(roi.grown(16, 400, 300), Roi { col0: 84, row0: 34, width: 92, height: 72 });
+        assert_eq!(roi.grown(0, 400, 300), roi);
+        // At the image's corner it shifts in, the ROI off its centre.
+        let corner = Roi { col0: 0, row0: 260, width: 60, height: 40 };
+        assert_eq!(corner.grown(16, 400, 300), Roi { col0: 0, row0: 228, width: 92, height: 72 });
+        // An odd growth puts the extra pixel after the ROI.
+        assert_eq!(roi.grown_to(63, 40, 400, 300), Roi { col0: 99, row0: 50, width: 63, height: 40 });
+        // Larger than the image: the whole image.
+        assert_eq!(roi.grown(500, 400, 300), Roi { col0: 0, row0: 0, width: 400, height: 300 });
+        for (c, r) in [(0, 0), (7, 3), (340, 260), (200, 100)] {
+            let a = Roi { col0: c, row0: r, width: 60, height: 40 };
+            let g = a.grown(16, 400, 300);
+            assert!(g.col0 <= a.col0 && g.row0 <= a.row0, "{a:?} {g:?}");
+            assert!(g.col0 + g.width >= a.col0 + a.width && g.row0 + g.height >= a.row0 + a.height);
+            assert!(g.col0 + g.width <= 400 && g.row0 + g.height <= 300);
+        }
+    }
+
+    #[test]
+    fn fft_friendly_sizes_have_only_small_factors() {
+        assert_eq!(super::fft_friendly(632), 640);
+        assert_eq!(super::fft_friendly(532), 540);
+        assert_eq!(super::fft_friendly(600), 600);
+        assert_eq!(super::fft_friendly(1), 1);
+        assert_eq!(super::fft_friendly(0), 1);
+        assert_eq!(super::fft_friendly(1223), 1250);
     }
 }

@@ -77,6 +77,11 @@ pub struct ReconParams {
     pub min_pol_fraction: f32,
     /// Cut the gradient field at depth jumps of the prior (dilated by this, px; 0 = no cut).
     pub cut_dilate_px: usize,
+    /// The solve runs on the ROI grown by this on every side, then to
+    /// FFT-friendly sizes (inside the image), and the ROI is cut out of it: a pixel on a window's border has
+    /// gradients on one side only and leans on the prior twice as much (on a
+    /// 90° V-plate the ROI's outer 10 px had 1.6× the interior's max error).
+    pub margin_px: usize,
 }
 
 impl Default for ReconParams {
@@ -99,6 +104,7 @@ impl Default for ReconParams {
             stereo_normal_radius: 4,
             min_pol_fraction: 0.05,
             cut_dilate_px: 2,
+            margin_px: 16,
         }
     }
 }
@@ -279,7 +285,11 @@ impl ReconOutput {
 #[derive(Debug)]
 pub struct Reconstructor {
     cam: Pinhole,
+    /// The window reported (`ReconOutput`'s grid).
     roi: Roi,
+    /// The window solved: `roi` grown by `margin_px`, the grid of every
+    /// buffer here and of the stereo input.
+    win: Roi,
     params: ReconParams,
     normals: NormalEstimator,
     cands: NormalCandidates,
@@ -308,10 +318,12 @@ pub struct Reconstructor {
 }
 
 impl Reconstructor {
-    /// `cam`: the polarization angle image; `roi`: the window reconstructed.
+    /// `cam`: the polarization angle image; `roi`: the window reported (the
+    /// one solved is `window()`).
     pub fn new(cam: Pinhole, roi: Roi, pol_from_tof: RigidTransform, params: ReconParams) -> Result<Self, ReconError> {
         cam.validate()?;
         roi.check_in(&cam)?;
+        let win = solve_window(&roi, params.margin_px, &cam);
         for (name, v) in [
             ("grad_sigma", params.grad_sigma),
             ("tof_sigma_rel", params.tof_sigma_rel),
@@ -331,19 +343,20 @@ impl Reconstructor {
         if !(zr.is_finite() && (0.0..90.0).contains(&zr)) {
             return Err(ReconError::Parameter { name: "grad_zenith_ref_deg", value: f64::from(zr) });
         }
-        let normals = NormalEstimator::new(cam, roi, params.normals)?;
+        let normals = NormalEstimator::new(cam, win, params.normals)?;
         let zen_gain = (zr > 0.0).then(|| {
             crate::gradnoise::ZenithGain::new(f64::from(params.normals.refractive_index), f64::from(zr).to_radians())
         });
-        let (w, h) = (roi.width, roi.height);
+        let (w, h) = (win.width, win.height);
         let n = w * h;
         Ok(Reconstructor {
             cam,
             roi,
+            win,
             params,
             normals,
             cands: NormalCandidates::new(w, h),
-            prior_builder: PriorBuilder::new(cam, roi, pol_from_tof, params.prior)?,
+            prior_builder: PriorBuilder::new(cam, win, pol_from_tof, params.prior)?,
             prior: DepthPrior::new(w, h),
             dis: Disambiguator::new(w, h, params.disambig)?,
             chosen: Disambiguated::new(w, h),
@@ -365,8 +378,19 @@ impl Reconstructor {
         })
     }
 
+    /// The window reported.
     pub fn roi(&self) -> Roi {
         self.roi
+    }
+
+    /// The window solved, which the stereo input covers (the ROI inside it).
+    pub fn window(&self) -> Roi {
+        self.win
+    }
+
+    /// The window solved for a ROI moved to start at `col0`, `row0`.
+    pub fn window_at(&self, col0: usize, row0: usize) -> Roi {
+        solve_window(&Roi { col0, row0, ..self.roi }, self.params.margin_px, &self.cam)
     }
 
     /// Moves the window, its size unchanged, to start at `col0`, `row0`
@@ -375,13 +399,23 @@ impl Reconstructor {
     pub fn move_to(&mut self, col0: usize, row0: usize) -> Result<(), ReconError> {
         let roi = Roi { col0, row0, ..self.roi };
         roi.check_in(&self.cam)?;
-        self.normals.move_to(roi);
-        self.prior_builder.move_to(roi);
-        self.roi = roi;
+        let win = self.window_at(col0, row0);
+        self.normals.move_to(win);
+        self.prior_builder.move_to(win);
+        (self.roi, self.win) = (roi, win);
         Ok(())
     }
 
-    /// The last frame's candidates, prior and choices (for evaluation and display).
+    /// `src` (on `window()`'s grid) cut to the ROI, into `dst`.
+    pub fn crop_into<T: Copy + Send + Sync>(&self, src: &[T], dst: &mut [T]) -> Result<(), ReconError> {
+        check_len("crop source", self.win.len(), src.len())?;
+        check_len("crop destination", self.roi.len(), dst.len())?;
+        crop(&self.win, &self.roi, src, dst);
+        Ok(())
+    }
+
+    /// The last frame's candidates, prior and choices on `window()`'s grid
+    /// (for evaluation and display).
     pub fn candidates(&self) -> &NormalCandidates {
         &self.cands
     }
@@ -392,25 +426,26 @@ impl Reconstructor {
         &self.chosen
     }
 
-    /// One frame. Errors only for wrongly sized inputs; missing data degrades `out.status`.
+    /// One frame: `input.stereo` on `window()`'s grid, `out` on the ROI's.
+    /// Errors only for wrongly sized inputs; missing data degrades `out.status`.
     pub fn reconstruct_into(&mut self, input: &ReconInput<'_>, out: &mut ReconOutput) -> Result<Status, ReconError> {
-        let (w, h) = (self.roi.width, self.roi.height);
+        let (w, h) = (self.win.width, self.win.height);
         let n = w * h;
-        check_len("out.depth_mm", n, out.depth_mm.len())?;
-        check_len("out.valid", n, out.valid.len())?;
+        check_len("out.depth_mm", self.roi.len(), out.depth_mm.len())?;
+        check_len("out.valid", self.roi.len(), out.valid.len())?;
         if let Some(s) = input.stereo {
             check_len("stereo.depth_mm", n, s.depth_mm.len())?;
             check_len("stereo.valid", n, s.valid.len())?;
         }
-        out.width = w;
-        out.height = h;
+        out.width = self.roi.width;
+        out.height = self.roi.height;
         out.stats = ReconStats::default();
         let t_start = std::time::Instant::now();
         // The three inputs are independent: normals, TOF prior and stereo
         // reference run side by side (each is parallel itself; together the
         // serial parts of one, such as the z-buffer and Canny's hysteresis,
         // overlap the others' work). Each stage's time is its own wall time.
-        let Reconstructor { cam, roi, params, normals, cands, prior_builder, prior, dis, stereo_n, stereo_nv, .. } =
+        let Reconstructor { cam, win, params, normals, cands, prior_builder, prior, dis, stereo_n, stereo_nv, .. } =
             self;
         let (normals_res, (prior_res, stereo_res)) = rayon::join(
             || {
@@ -442,7 +477,7 @@ impl Reconstructor {
                                 }
                                 None => normals_from_depth_into(
                                     cam,
-                                    roi,
+                                    win,
                                     s.depth_mm,
                                     s.valid,
                                     params.stereo_normal_radius,
@@ -537,7 +572,7 @@ impl Reconstructor {
                     depth_mm: s.depth_mm,
                     sigma_per_mm,
                     cam: self.cam,
-                    roi: self.roi,
+                    roi: self.win,
                 });
                 out.stats.disambig =
                     self.dis.resolve_into(&self.cands, stereo_ref, holes_copy, tof_ref, rims, &mut self.chosen)?;
@@ -601,11 +636,8 @@ impl Reconstructor {
 
         if low_dop {
             // Prior only: the fused prior depth itself.
-            for i in 0..n {
-                let ok = self.lambda[i] > 0.0;
-                out.valid[i] = u8::from(ok);
-                out.depth_mm[i] = if ok { (self.lp[i] + lref).exp() } else { f32::NAN };
-            }
+            let (lam, lp) = (&self.lambda, &self.lp);
+            self.write_out(out, |i| (lam[i] > 0.0).then(|| (lp[i] + lref).exp()));
             let s = Status::Degraded(Degraded::LowDop);
             out.status = s;
             out.stats.times.fuse_us = us_since(t);
@@ -618,7 +650,7 @@ impl Reconstructor {
         // Gradients, cut at the prior's depth jumps.
         self.weight.copy_from_slice(&self.chosen.weight);
         out.stats.grazing =
-            log_gradients_from_normals(&self.cam, &self.roi, &self.chosen.normals, &mut self.weight, &mut self.grads)?;
+            log_gradients_from_normals(&self.cam, &self.win, &self.chosen.normals, &mut self.weight, &mut self.grads)?;
         let cut = if self.params.cut_dilate_px > 0 {
             let prior = &self.prior;
             let pj = params.prior;
@@ -683,15 +715,47 @@ impl Reconstructor {
         }
         out.stats.times.solve_us = us_since(t);
         let (src, lam, xs) = (&self.chosen.source, &self.lambda, &self.x);
-        out.valid.par_iter_mut().zip(out.depth_mm.par_iter_mut()).enumerate().for_each(|(i, (v, d))| {
+        self.write_out(out, |i| {
             let ok = src[i] != crate::disambig::SRC_NONE || lam[i] > 0.0;
-            *v = u8::from(ok && xs[i].is_finite());
-            *d = if *v != 0 { (xs[i] + lref).exp() } else { f32::NAN };
+            (ok && xs[i].is_finite()).then(|| (xs[i] + lref).exp())
         });
         out.status = status;
         out.stats.times.total_us = us_since(t_start);
         Ok(status)
     }
+
+    /// The ROI's depth from `z` of each window pixel (None = no depth).
+    fn write_out(&self, out: &mut ReconOutput, z: impl Fn(usize) -> Option<f32> + Sync) {
+        let (rw, ww) = (self.roi.width, self.win.width);
+        let (ox, oy) = (self.roi.col0 - self.win.col0, self.roi.row0 - self.win.row0);
+        out.valid.par_chunks_mut(rw).zip(out.depth_mm.par_chunks_mut(rw)).enumerate().for_each(|(y, (vr, dr))| {
+            let b = (y + oy) * ww + ox;
+            for (x, (v, d)) in vr.iter_mut().zip(dr.iter_mut()).enumerate() {
+                let zi = z(b + x);
+                *v = u8::from(zi.is_some());
+                *d = zi.unwrap_or(f32::NAN);
+            }
+        });
+    }
+}
+
+/// `roi` grown by `margin` on every side and then to FFT-friendly sizes
+/// (the solver's DCTs), inside the image.
+fn solve_window(roi: &Roi, margin: usize, cam: &Pinhole) -> Roi {
+    if margin == 0 {
+        return *roi;
+    }
+    let size = |s: usize| crate::geom::fft_friendly(s.saturating_add(2 * margin));
+    roi.grown_to(size(roi.width), size(roi.height), cam.width, cam.height)
+}
+
+/// The rows of `inner` cut out of `src` on `outer`'s grid (`inner` inside `outer`).
+fn crop<T: Copy + Send + Sync>(outer: &Roi, inner: &Roi, src: &[T], dst: &mut [T]) {
+    let (ox, oy) = (inner.col0 - outer.col0, inner.row0 - outer.row0);
+    dst.par_chunks_mut(inner.width).enumerate().for_each(|(y, row)| {
+        let b = (y + oy) * outer.width + ox;
+        row.copy_from_slice(&src[b..b + inner.width]);
+    });
 }
 
 /// The least zenith gain applied (a prior at most 20× heavier): below it,

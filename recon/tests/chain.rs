@@ -454,11 +454,15 @@ fn chain_statuses_and_accuracy() {
     let (dop, aop, mask) = planes(n, n);
     let pts = plane_points(n, -500.0);
     let depth = plane_depth(&roi, n, -500.0);
-    let valid = vec![1u8; roi.len()];
     let mut rec = Reconstructor::new(CAM, roi, RigidTransform::IDENTITY, ReconParams::default()).unwrap();
+    // Stereo covers the solve window (the ROI and its margin); the output is the ROI.
+    let win = rec.window();
+    assert!(win.width > roi.width && win.height > roi.height);
+    let win_depth = plane_depth(&win, n, -500.0);
+    let valid = vec![1u8; win.len()];
     let mut out = ReconOutput::new(&roi);
     let pol = PolInput { dop: &dop, aop: &aop, mask: &mask };
-    let stereo = StereoInput { depth_mm: &depth, valid: &valid, normals: None };
+    let stereo = StereoInput { depth_mm: &win_depth, valid: &valid, normals: None };
     let full = ReconInput { pol, tof_points_mm: Some(&pts), stereo: Some(stereo), right_camera: true, tof_age_ms: 0.0 };
     assert_eq!(rec.reconstruct_into(&full, &mut out).unwrap(), Status::Ok);
     let errs: Vec<f32> = out.depth_mm.iter().zip(&depth).map(|(a, b)| (a - b).abs()).collect();
@@ -498,6 +502,13 @@ fn chain_statuses_and_accuracy() {
         &mut out,
     );
     assert!(matches!(e, Err(ReconError::Size { .. })));
+    // Stereo on the ROI alone, not on the window: a size error naming it.
+    let roi_valid = vec![1u8; roi.len()];
+    let e = rec.reconstruct_into(
+        &ReconInput { stereo: Some(StereoInput { depth_mm: &depth, valid: &roi_valid, normals: None }), ..full },
+        &mut out,
+    );
+    assert!(matches!(e, Err(ReconError::Size { name: "stereo.depth_mm", .. })), "{e:?}");
     let mut small = ReconOutput::new(&Roi { col0: 0, row0: 0, width: 10, height: 10 });
     assert!(matches!(rec.reconstruct_into(&full, &mut small), Err(ReconError::Size { .. })));
 }
@@ -555,7 +566,14 @@ fn frontal_normals_lean_on_the_prior_and_grazing_ones_do_not() {
         // A heavier prior than the pipeline's (its screening length, ~8 px,
         // then matches the bump), solved to convergence.
         let screened = ScreenedParams { max_iters: 200, rel_tol: 1e-9 };
-        let p = ReconParams { grad_zenith_ref_deg: zref, grad_sigma: 2e-3, screened, ..ReconParams::default() };
+        // No margin: the bump sits in the window's middle either way.
+        let p = ReconParams {
+            grad_zenith_ref_deg: zref,
+            grad_sigma: 2e-3,
+            screened,
+            margin_px: 0,
+            ..ReconParams::default()
+        };
         let mut rec = Reconstructor::new(CAM, roi, RigidTransform::IDENTITY, p).unwrap();
         let mut out = ReconOutput::new(&roi);
         let input = ReconInput {
@@ -592,8 +610,17 @@ fn a_moved_window_reconstructs_as_one_built_there() {
     let n = unit([0.4, -0.3, -0.85]);
     let (dop, aop, mask) = planes(n, n);
     let pts = plane_points(n, -500.0);
-    let depth = plane_depth(&there, n, -500.0);
-    let valid = vec![1u8; there.len()];
+    let p = ReconParams::default();
+    let mut built = Reconstructor::new(CAM, there, RigidTransform::IDENTITY, p).unwrap();
+    let mut moved = Reconstructor::new(CAM, home, RigidTransform::IDENTITY, p).unwrap();
+    // Both windows have one size; near the image's bottom the window is
+    // shifted up to stay inside, the ROI off its centre.
+    assert_eq!(moved.window_at(there.col0, there.row0), built.window());
+    let win = built.window();
+    // 100×80 grown by 16 is 132×112, then 135×120 (FFT-friendly), and 120 is the whole image's height.
+    assert_eq!((win.col0, win.row0, win.width, win.height), (23, 0, 135, 120));
+    let depth = plane_depth(&win, n, -500.0);
+    let valid = vec![1u8; win.len()];
     let input = ReconInput {
         pol: PolInput { dop: &dop, aop: &aop, mask: &mask },
         tof_points_mm: Some(&pts),
@@ -601,9 +628,6 @@ fn a_moved_window_reconstructs_as_one_built_there() {
         right_camera: true,
         tof_age_ms: 0.0,
     };
-    let p = ReconParams::default();
-    let mut built = Reconstructor::new(CAM, there, RigidTransform::IDENTITY, p).unwrap();
-    let mut moved = Reconstructor::new(CAM, home, RigidTransform::IDENTITY, p).unwrap();
     let (mut a, mut b) = (ReconOutput::new(&there), ReconOutput::new(&there));
     // A frame at home first, so that nothing of it may linger.
     moved.reconstruct_into(&input, &mut b).unwrap();
@@ -617,6 +641,7 @@ fn a_moved_window_reconstructs_as_one_built_there() {
     let e = moved.move_to(CAM.width - 50, 0);
     assert!(matches!(e, Err(ReconError::RoiOutside { .. })), "{e:?}");
     assert_eq!(moved.roi(), there);
+    assert_eq!(moved.window(), win);
 }
 
 /// One-sided differences where a neighbour is missing, out of the window or
