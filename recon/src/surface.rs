@@ -78,9 +78,10 @@ pub struct ReconParams {
     /// Cut the gradient field at depth jumps of the prior (dilated by this, px; 0 = no cut).
     pub cut_dilate_px: usize,
     /// The solve runs on the ROI grown by this on every side, then to
-    /// FFT-friendly sizes (inside the image), and the ROI is cut out of it: a pixel on a window's border has
-    /// gradients on one side only and leans on the prior twice as much (on a
-    /// 90° V-plate the ROI's outer 10 px had 1.6× the interior's max error).
+    /// FFT-friendly sizes (inside the image), and the ROI is cut out of it:
+    /// a pixel on a window's border has gradients on one side only and leans
+    /// on the prior more (on the 90° tuning plates the border ring's max
+    /// error was 1.4× that 20–30 px inside). 0 = the ROI alone.
     pub margin_px: usize,
 }
 
