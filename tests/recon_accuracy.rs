@@ -762,3 +762,40 @@ fn explore_border_profile() {
         println!("border {d:2}: mean {:.3} max {:.3} mm", a.0 / a.2.max(1) as f64, a.1);
     }
 }
+
+/// How much of a staircase's error sits on TOF-prior edge cells inside
+/// stereo holes (cut from the gradient field there, so the surface is that
+/// cell's mixed depth): `--ignored --nocapture explore_edge_error_share`
+/// (EXPLORE_SEED, default 76; EXPLORE_DIST, default 2.0 m).
+#[test]
+#[ignore]
+fn explore_edge_error_share() {
+    let seed: u64 = knob("EXPLORE_SEED").unwrap_or(76);
+    let dist: f64 = knob("EXPLORE_DIST").unwrap_or(2.0);
+    let c = case(Scene::Upstairs, seed, Some(dist));
+    let (rec, out, _) = stairsense::recon_eval::reconstruct(&c.f, c.roi, explore_params(), FULL, &c.stereo).unwrap();
+    let (w, iw) = (c.roi.width, c.f.cam.width as usize);
+    let gi = |i: usize| (c.roi.row0 + i / w) * iw + c.roi.col0 + i % w;
+    let wi = window_index(&rec);
+    let pr = rec.prior();
+    let (mut big, mut big_edge, mut sq, mut sq_edge) = (0usize, 0usize, 0.0f64, 0.0f64);
+    for i in 0..w * c.roi.height {
+        let e = (out.depth_mm[i] - c.f.truth_depth_mm[gi(i)]).abs();
+        if !e.is_finite() {
+            continue;
+        }
+        let edge = pr.edge[wi(i % w, i / w)] != 0 && c.stereo.roi.1[i] == 0;
+        sq += f64::from(e * e);
+        if edge {
+            sq_edge += f64::from(e * e);
+        }
+        if e > 50.0 {
+            big += 1;
+            big_edge += usize::from(edge);
+        }
+    }
+    println!(
+        "seed {seed} at {dist} m: {big} px > 50 mm, {big_edge} of them on TOF edge cells in stereo holes; those cells carry {:.2} of the squared error",
+        sq_edge / sq.max(f64::MIN_POSITIVE)
+    );
+}
