@@ -267,22 +267,9 @@ pub struct StandInDepth {
 impl StandInDepth {
     /// Depth and validity cut to `win` (inside `window`).
     pub fn cut(&self, win: &Roi) -> Result<(Vec<f32>, Vec<u8>), ReconEvalError> {
-        let w = &self.window;
-        let inside = win.col0 >= w.col0
-            && win.row0 >= w.row0
-            && win.col0 + win.width <= w.col0 + w.width
-            && win.row0 + win.height <= w.row0 + w.height;
-        if !inside {
-            return Err(ReconEvalError::Other(format!("stereo stand-in on {w:?} does not cover {win:?}")));
-        }
-        let (ox, oy) = (win.col0 - w.col0, win.row0 - w.row0);
-        let mut d = Vec::with_capacity(win.len());
-        let mut v = Vec::with_capacity(win.len());
-        for y in 0..win.height {
-            let b = (y + oy) * w.width + ox;
-            d.extend_from_slice(&self.depth_mm[b..b + win.width]);
-            v.extend_from_slice(&self.valid[b..b + win.width]);
-        }
+        let (mut d, mut v) = (vec![f32::NAN; win.len()], vec![0u8; win.len()]);
+        win.cut_into(&self.window, &self.depth_mm, &mut d)?;
+        win.cut_into(&self.window, &self.valid, &mut v)?;
         Ok((d, v))
     }
 }

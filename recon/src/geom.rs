@@ -1,7 +1,7 @@
 //! Small camera types of our own, so the crate does not depend on `drivers`
 //! (the root crate converts its `CameraModel` / `Transform`).
 
-use crate::ReconError;
+use crate::{check_len, ReconError};
 
 /// A distortion-free pinhole camera (pixel units of the image the planes are in).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -80,6 +80,28 @@ impl Roi {
         let (col0, w) = axis(self.col0, self.width, w, width);
         let (row0, h) = axis(self.row0, self.height, h, height);
         Roi { col0, row0, width: w, height: h }
+    }
+
+    /// Where this window starts inside `outer` (column and row offsets);
+    /// None where it does not lie wholly inside.
+    pub fn offset_in(&self, outer: &Roi) -> Option<(usize, usize)> {
+        let inside = self.col0 >= outer.col0
+            && self.row0 >= outer.row0
+            && self.col0 + self.width <= outer.col0 + outer.width
+            && self.row0 + self.height <= outer.row0 + outer.height;
+        inside.then(|| (self.col0 - outer.col0, self.row0 - outer.row0))
+    }
+
+    /// This window's rows cut out of `src`, a plane on `outer`'s grid, into `dst`.
+    pub fn cut_into<T: Copy>(&self, outer: &Roi, src: &[T], dst: &mut [T]) -> Result<(), ReconError> {
+        check_len("cut source", outer.len(), src.len())?;
+        check_len("cut destination", self.len(), dst.len())?;
+        let (ox, oy) = self.offset_in(outer).ok_or(ReconError::NotInside { inner: *self, outer: *outer })?;
+        for (y, row) in dst.chunks_exact_mut(self.width).enumerate() {
+            let b = (y + oy) * outer.width + ox;
+            row.copy_from_slice(&src[b..b + self.width]);
+        }
+        Ok(())
     }
 
     /// Fails when the ROI is too small or leaves the camera's image.
@@ -167,6 +189,21 @@ mod tests {
             assert!(g.col0 + g.width >= a.col0 + a.width && g.row0 + g.height >= a.row0 + a.height);
             assert!(g.col0 + g.width <= 400 && g.row0 + g.height <= 300);
         }
+    }
+
+    #[test]
+    fn a_window_is_cut_out_of_the_one_around_it() {
+        let outer = Roi { col0: 10, row0: 20, width: 4, height: 3 };
+        let inner = Roi { col0: 11, row0: 21, width: 2, height: 2 };
+        assert_eq!(inner.offset_in(&outer), Some((1, 1)));
+        let src: Vec<u32> = (0..12).collect();
+        let mut dst = [0u32; 4];
+        inner.cut_into(&outer, &src, &mut dst).unwrap();
+        assert_eq!(dst, [5, 6, 9, 10]);
+        let off = Roi { col0: 13, ..inner };
+        assert_eq!(off.offset_in(&outer), None);
+        assert!(matches!(off.cut_into(&outer, &src, &mut dst), Err(crate::ReconError::NotInside { .. })));
+        assert!(matches!(inner.cut_into(&outer, &src[..5], &mut dst), Err(crate::ReconError::Size { .. })));
     }
 
     #[test]

@@ -29,6 +29,8 @@ pub enum ReconError {
     Size { name: &'static str, expected: usize, got: usize },
     #[error("ROI {width}x{height} at ({col0}, {row0}) does not fit a {image_width}x{image_height} image")]
     RoiOutside { col0: usize, row0: usize, width: usize, height: usize, image_width: usize, image_height: usize },
+    #[error("window {inner:?} does not lie inside {outer:?}")]
+    NotInside { inner: crate::geom::Roi, outer: crate::geom::Roi },
     #[error("ROI {width}x{height} too small (at least {min}x{min})")]
     RoiTooSmall { width: usize, height: usize, min: usize },
     #[error("bad parameter {name}: {value}")]

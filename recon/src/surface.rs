@@ -408,11 +408,8 @@ impl Reconstructor {
     }
 
     /// `src` (on `window()`'s grid) cut to the ROI, into `dst`.
-    pub fn crop_into<T: Copy + Send + Sync>(&self, src: &[T], dst: &mut [T]) -> Result<(), ReconError> {
-        check_len("crop source", self.win.len(), src.len())?;
-        check_len("crop destination", self.roi.len(), dst.len())?;
-        crop(&self.win, &self.roi, src, dst);
-        Ok(())
+    pub fn crop_into<T: Copy>(&self, src: &[T], dst: &mut [T]) -> Result<(), ReconError> {
+        self.roi.cut_into(&self.win, src, dst)
     }
 
     /// The last frame's candidates, prior and choices on `window()`'s grid
@@ -748,15 +745,6 @@ fn solve_window(roi: &Roi, margin: usize, cam: &Pinhole) -> Roi {
     }
     let size = |s: usize| crate::geom::fft_friendly(s.saturating_add(2 * margin));
     roi.grown_to(size(roi.width), size(roi.height), cam.width, cam.height)
-}
-
-/// The rows of `inner` cut out of `src` on `outer`'s grid (`inner` inside `outer`).
-fn crop<T: Copy + Send + Sync>(outer: &Roi, inner: &Roi, src: &[T], dst: &mut [T]) {
-    let (ox, oy) = (inner.col0 - outer.col0, inner.row0 - outer.row0);
-    dst.par_chunks_mut(inner.width).enumerate().for_each(|(y, row)| {
-        let b = (y + oy) * outer.width + ox;
-        row.copy_from_slice(&src[b..b + inner.width]);
-    });
 }
 
 /// The least zenith gain applied (a prior at most 20× heavier): below it,
